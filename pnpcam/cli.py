@@ -1,0 +1,130 @@
+"""The ``pnpcam`` command line.  The only module that maps errors to exit codes.
+
+Exit codes: 0 success · 1 unexpected pnpcam error · 2 usage error (click) · 3 unreadable or
+bad input · 4 infeasible transformation · 5 planning / plan file · 6 machine profile or dialect
+· 7 toolpath or timing · 8 verification failed · 9 streaming.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from pnpcam import __version__
+from pnpcam.errors import (
+    DialectError,
+    FeasibilityError,
+    InputError,
+    PlanError,
+    PnpcamError,
+    ProfileError,
+    StreamError,
+    TimingError,
+    ToolpathError,
+    VerifyError,
+    VoxelizeError,
+)
+
+EXIT_CODES: dict[type[PnpcamError], int] = {
+    InputError: 3,
+    VoxelizeError: 3,
+    FeasibilityError: 4,
+    PlanError: 5,
+    ProfileError: 6,
+    DialectError: 6,
+    ToolpathError: 7,
+    TimingError: 7,
+    VerifyError: 8,
+    StreamError: 9,
+}
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def exit_code(exc: PnpcamError) -> int:
+    for cls in type(exc).__mro__:
+        if cls in EXIT_CODES:
+            return EXIT_CODES[cls]  # type: ignore[index]
+    return 1
+
+
+@contextmanager
+def errors_to_exit() -> Iterator[None]:
+    try:
+        yield
+    except PnpcamError as exc:
+        click.echo(f"pnpcam: error: {exc}", err=True)
+        sys.exit(exit_code(exc))
+
+
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder, then rename."""
+    path = Path(path)
+    raw = data.encode() if isinstance(data, str) else data
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(raw)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from exc
+
+
+class Reporter:
+    """Progress lines on stderr (suppressed by --quiet), with elapsed time."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+
+    def __call__(self, msg: str) -> None:
+        if not self.quiet:
+            click.echo(f"[{time.perf_counter() - self.t0:7.2f} s] {msg}…", err=True)
+
+
+def structure_options(f: F) -> F:
+    """Options shared by every command that reads two structures."""
+    opts = [
+        click.option("--pitch", "pitch_mm", type=float, default=None,
+                     help="Rasterization pitch in mm (mesh units). Default: 10, or the machine's part size."),
+        click.option("--voxels", type=int, default=None,
+                     help="Scale each mesh to about N parts (pitch found automatically)."),
+        click.option("--fill-overhangs", is_flag=True,
+                     help="Fill the cells under overhangs so both structures are buildable."),
+        click.option("--no-align", is_flag=True, help="Keep the given positions (no alignment search)."),
+        click.option("--z-max", type=int, default=None,
+                     help="Clearance layer of the cost (default: first free layer above all)."),
+        click.option("--stock-side", type=click.Choice(["+x", "-x", "+y", "-y"]), default=None,
+                     help="Side of the build area where the stock lies (default +y)."),
+        click.option("--stock-gap", type=int, default=None, help="Empty cells between build area and stock."),
+        click.option("--stock-row", type=int, default=None, help="Stock cells per row."),
+        click.option("--stock-layers", type=int, default=None, help="Stock layers (stack height)."),
+        click.option("--max-cells", type=int, default=None, help="Memory guard on one grid (cells)."),
+        click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", "-V", prog_name="pnpcam")
+def main() -> None:
+    """Pick-and-place CAM: turn one voxel structure into another on a gantry with a vacuum gripper."""
+
+
+from pnpcam import cli_commands  # noqa: E402,F401  (registers the subcommands)

@@ -1,0 +1,248 @@
+"""The paper's four sequencing strategies (§3.5) on the column model.
+
+Both structures and the stock are solid stacks (checked by :func:`make_scene`), so every
+column either only loses parts (source height ``h0`` > final height ``hf``: movers
+``k ∈ [hf, h0)``, picked top-down) or only gains them (voids ``k ∈ [h0, hf)``, filled
+bottom-up).  At any moment the accessible movers are the tops of the shrinking columns and the
+accessible voids the next cells of the growing ones, so the state is one height per column.
+
+Cells are ordered canonically by ``(k, j, i)`` — layer, then y, then x, the numbering of the
+paper's worked example — which fixes the rows and columns of every cost matrix.
+
+* **GOS** one Hungarian assignment of all movers to all voids: the lower bound; its pairs may
+  admit no feasible order, which :func:`gos` reports (and orders them when they do).
+* **LOS** repeat: Hungarian on the accessible movers × voids (rectangular), move all pairs.
+* **GSS** repeat: move the first lowest-cost pair of the accessible matrix (row-major).
+* **RSS** repeat: move a uniformly random accessible pair (seeded).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from pnpcam.errors import PlanError
+from pnpcam.plan.cost import cost_matrix, pair_costs
+from pnpcam.voxel.grid import IntArray
+
+STRATEGIES = ("gos", "los", "gss", "rss")
+
+
+@dataclass(frozen=True)
+class Columns:
+    """The column model of a scene.
+
+    Attributes:
+        h0: ``int64 (NX, NY)`` heights at the start (source + initial stock).
+        hf: ``int64 (NX, NY)`` heights at the end (destination + final stock).
+        z_max: clearance layer of Eq. 1.
+    """
+
+    h0: IntArray
+    hf: IntArray
+    z_max: int
+
+    def __post_init__(self) -> None:
+        if self.h0.shape != self.hf.shape:
+            raise PlanError(f"height maps differ in shape: {self.h0.shape} vs {self.hf.shape}")
+        n_m = int(np.maximum(self.h0 - self.hf, 0).sum())
+        n_v = int(np.maximum(self.hf - self.h0, 0).sum())
+        if n_m != n_v:
+            raise PlanError(f"{n_m} movers but {n_v} voids: the stock must balance them")
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """An ordered list of moves.
+
+    Attributes:
+        picks: ``int64 (n, 3)`` cells picked, in order.
+        places: ``int64 (n, 3)`` cells placed into.
+        stages: ``int64 (n,)`` stage number from 1 (LOS stages; one per step for GSS/RSS;
+            dependency level for an ordered GOS).
+        costs: ``int64 (n,)`` Eq. 1 cost of each move.
+        feasible: whether the moves can be executed in this order (False only for a GOS
+            assignment without feasible order).
+    """
+
+    picks: IntArray
+    places: IntArray
+    stages: IntArray
+    costs: IntArray
+    feasible: bool = True
+
+    @property
+    def cost(self) -> int:
+        return int(self.costs.sum())
+
+    def __len__(self) -> int:
+        return len(self.picks)
+
+
+def _canon(cells: IntArray) -> IntArray:
+    """``cells`` sorted by (k, j, i)."""
+    if len(cells) == 0:
+        return cells
+    return cells[np.lexsort((cells[:, 0], cells[:, 1], cells[:, 2]))]
+
+
+def movers(cols: Columns) -> IntArray:
+    """All movers, ``int64 (n, 3)``, canonical order."""
+    return _canon(_spans(cols.hf, cols.h0))
+
+
+def voids(cols: Columns) -> IntArray:
+    """All voids, ``int64 (n, 3)``, canonical order."""
+    return _canon(_spans(cols.h0, cols.hf))
+
+
+def _spans(lo: IntArray, hi: IntArray) -> IntArray:
+    """Cells ``[i, j, k]`` with ``lo[i, j] <= k < hi[i, j]``."""
+    n = np.maximum(hi - lo, 0)
+    i, j = np.nonzero(n)
+    cnt = n[i, j]
+    rep_i, rep_j = np.repeat(i, cnt), np.repeat(j, cnt)
+    first = np.cumsum(cnt) - cnt
+    k = np.repeat(lo[i, j], cnt) + np.arange(int(cnt.sum())) - np.repeat(first, cnt)
+    return np.stack([rep_i, rep_j, k], axis=1).astype(np.int64)
+
+
+def _accessible(h: IntArray, hf: IntArray) -> tuple[IntArray, IntArray]:
+    """Accessible movers and voids for current heights ``h`` (canonical order each)."""
+    mi, mj = np.nonzero(h > hf)
+    vi, vj = np.nonzero(h < hf)
+    am = np.stack([mi, mj, h[mi, mj] - 1], axis=1).astype(np.int64)
+    av = np.stack([vi, vj, h[vi, vj]], axis=1).astype(np.int64)
+    return _canon(am), _canon(av)
+
+
+def _pack(picks: list[IntArray], places: list[IntArray], stages: list[IntArray], z_max: int) -> Sequence:
+    if picks:
+        p, q, s = np.concatenate(picks), np.concatenate(places), np.concatenate(stages)
+    else:
+        p = q = np.zeros((0, 3), dtype=np.int64)
+        s = np.zeros(0, dtype=np.int64)
+    return Sequence(p, q, s.astype(np.int64), pair_costs(p, q, z_max))
+
+
+def los(cols: Columns) -> Sequence:
+    """Local Optimization Strategy: one rectangular Hungarian assignment per stage."""
+    h = cols.h0.copy()
+    picks, places, stages = [], [], []
+    stage = 0
+    while True:
+        am, av = _accessible(h, cols.hf)
+        if len(am) == 0:
+            break
+        stage += 1
+        r, c = linear_sum_assignment(cost_matrix(am, av, cols.z_max))
+        p, q = am[r], av[c]
+        picks.append(p)
+        places.append(q)
+        stages.append(np.full(len(r), stage))
+        h[p[:, 0], p[:, 1]] -= 1
+        h[q[:, 0], q[:, 1]] += 1
+    return _pack(picks, places, stages, cols.z_max)
+
+
+def gss(cols: Columns) -> Sequence:
+    """Greedy Selection Strategy: the first lowest-cost accessible pair, one at a time."""
+    return _one_at_a_time(cols, None)
+
+
+def rss(cols: Columns, seed: int = 0) -> Sequence:
+    """Random Selection Strategy: a uniformly random accessible pair each step (seeded)."""
+    return _one_at_a_time(cols, np.random.default_rng(seed))
+
+
+def _one_at_a_time(cols: Columns, rng: np.random.Generator | None) -> Sequence:
+    h = cols.h0.copy()
+    n = int(np.maximum(cols.h0 - cols.hf, 0).sum())
+    picks = np.zeros((n, 3), dtype=np.int64)
+    places = np.zeros((n, 3), dtype=np.int64)
+    for step in range(n):
+        am, av = _accessible(h, cols.hf)
+        if rng is None:
+            # np.argmin on the flattened matrix = first minimum in row-major order
+            flat = int(np.argmin(cost_matrix(am, av, cols.z_max)))
+            r, c = divmod(flat, len(av))
+        else:
+            r, c = int(rng.integers(len(am))), int(rng.integers(len(av)))
+        picks[step], places[step] = am[r], av[c]
+        h[am[r, 0], am[r, 1]] -= 1
+        h[av[c, 0], av[c, 1]] += 1
+    return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
+
+
+@dataclass(frozen=True)
+class GosResult:
+    """GOS outcome: the sequence (ordered if feasible) and the lower bound it proves."""
+
+    sequence: Sequence
+    lower_bound: int
+
+
+def gos(cols: Columns) -> GosResult:
+    """Global Optimization Strategy: one Hungarian assignment of all movers to all voids.
+
+    The order is found by a topological sort of the precedence graph (a mover is picked after
+    every mover above it; a void is filled after every void below it).  A cycle means the
+    assignment has no feasible order (the paper's deadlock, Fig. 5); the sequence is then
+    returned in mover order with ``feasible=False``.
+    """
+    m, v = movers(cols), voids(cols)
+    if len(m) == 0:
+        return GosResult(_pack([], [], [], cols.z_max), 0)
+    r, c = linear_sum_assignment(cost_matrix(m, v, cols.z_max))
+    p, q = m[r], v[c]
+    levels = _order_levels(p, q)
+    costs = pair_costs(p, q, cols.z_max)
+    bound = int(costs.sum())
+    if levels is None:
+        return GosResult(Sequence(p, q, np.ones(len(p), dtype=np.int64), costs, feasible=False), bound)
+    order = np.lexsort((np.arange(len(p)), levels))
+    seq = Sequence(p[order], q[order], levels[order] + 1, costs[order])
+    return GosResult(seq, bound)
+
+
+def _order_levels(picks: IntArray, places: IntArray) -> IntArray | None:
+    """Dependency level of each move (0 = no predecessor), or None if the graph has a cycle."""
+    n = len(picks)
+    succ: list[list[int]] = [[] for _ in range(n)]
+    indeg = np.zeros(n, dtype=np.int64)
+    # movers in one column: the upper one (larger k) goes first
+    for cells, top_first in ((picks, True), (places, False)):
+        key = np.lexsort((-cells[:, 2] if top_first else cells[:, 2], cells[:, 1], cells[:, 0]))
+        sc = cells[key]
+        same = (sc[1:, 0] == sc[:-1, 0]) & (sc[1:, 1] == sc[:-1, 1])
+        for a, b in zip(key[:-1][same].tolist(), key[1:][same].tolist(), strict=True):
+            succ[a].append(b)
+            indeg[b] += 1
+    level = np.zeros(n, dtype=np.int64)
+    queue = deque(np.nonzero(indeg == 0)[0].tolist())
+    seen = 0
+    while queue:
+        a = queue.popleft()
+        seen += 1
+        for b in succ[a]:
+            level[b] = max(level[b], level[a] + 1)
+            indeg[b] -= 1
+            if indeg[b] == 0:
+                queue.append(b)
+    return level if seen == n else None
+
+
+def run_strategy(name: str, cols: Columns, seed: int = 0) -> Sequence:
+    """Dispatch by strategy name (``gos``, ``los``, ``gss``, ``rss``)."""
+    if name == "los":
+        return los(cols)
+    if name == "gss":
+        return gss(cols)
+    if name == "rss":
+        return rss(cols, seed)
+    if name == "gos":
+        return gos(cols).sequence
+    raise PlanError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")

@@ -1,0 +1,219 @@
+"""Reading structures from files: meshes (via trimesh) and voxel files (.npy, .binvox, .vox).
+
+This is resource loading, the one place of the voxel stage that does I/O.  The result of
+:func:`read_structure` is either a :class:`MeshData` (to be rasterized) or a voxel grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from pnpcam.errors import InputError, VoxelizeError
+from pnpcam.voxel.grid import VoxelGrid
+from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT, grid_shape, rasterize
+from pnpcam.voxel.vox_format import parse_vox
+
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf")
+VOXEL_SUFFIXES = (".npy", ".binvox", ".vox")
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """A closed triangle mesh ready for rasterization.
+
+    Attributes:
+        vertices: ``float64`` ``(nv, 3)``, mesh units (mm), +z up.
+        faces: ``int64`` ``(nf, 3)``, outward orientation.
+        volume: enclosed volume in mesh units³.
+        name: file name for messages.
+        repairs: human-readable notes on repairs applied while loading.
+    """
+
+    vertices: npt.NDArray[np.float64]
+    faces: npt.NDArray[np.int64]
+    volume: float
+    name: str
+    repairs: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RasterSpec:
+    """How to rasterize a mesh: exactly one of ``pitch_mm`` or ``voxels``.
+
+    Attributes:
+        pitch_mm: rasterization pitch in mesh units (mm).
+        voxels: target number of cells; the pitch is searched (within 2 % when possible).
+        max_cells: memory guard on the grid size.
+    """
+
+    pitch_mm: float | None = None
+    voxels: int | None = None
+    max_cells: int = MAX_CELLS_DEFAULT
+
+    def __post_init__(self) -> None:
+        if (self.pitch_mm is None) == (self.voxels is None):
+            raise VoxelizeError("give exactly one of --pitch MM or --voxels N")
+        if self.pitch_mm is not None and not (math.isfinite(self.pitch_mm) and self.pitch_mm > 0):
+            raise VoxelizeError(f"--pitch must be a positive number of mm, got {self.pitch_mm}")
+        if self.voxels is not None and self.voxels < 1:
+            raise VoxelizeError(f"--voxels must be at least 1, got {self.voxels}")
+
+
+def read_mesh(path: Path) -> MeshData:
+    """Load and check a mesh file.  Raises InputError naming the file and the problem."""
+    import trimesh  # imported lazily: it is slow to import and unused for voxel files
+
+    name = path.name
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many unrelated types for bad files
+        raise InputError(f"{path}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise InputError(f"{path}: contains no triangles")
+    mesh = loaded
+    repairs: list[str] = []
+    if not mesh.is_watertight:
+        open_before = _open_edges(mesh)
+        mesh.merge_vertices()
+        trimesh.repair.fill_holes(mesh)
+        if not mesh.is_watertight:
+            raise InputError(
+                f"{path}: the mesh is not closed ({_open_edges(mesh)} open edges after repair); "
+                "close the holes in a mesh editor so inside and outside are defined"
+            )
+        repairs.append(f"closed {open_before} open edges")
+    if not mesh.is_winding_consistent:
+        trimesh.repair.fix_winding(mesh)
+        repairs.append("made triangle winding consistent")
+    if mesh.volume < 0:
+        mesh.invert()
+        repairs.append("flipped inside-out normals")
+    if not np.isfinite(mesh.vertices).all():
+        raise InputError(f"{path}: vertices contain NaN or infinite coordinates")
+    vol = float(mesh.volume)
+    if vol <= 0:
+        raise InputError(f"{path}: the mesh encloses no volume")
+    return MeshData(
+        np.asarray(mesh.vertices, dtype=np.float64).copy(),
+        np.asarray(mesh.faces, dtype=np.int64).copy(),
+        vol,
+        name,
+        tuple(repairs),
+    )
+
+
+def _open_edges(mesh: object) -> int:
+    import trimesh
+
+    assert isinstance(mesh, trimesh.Trimesh)
+    edges = mesh.edges_sorted
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return int((counts == 1).sum())
+
+
+def voxelize(mesh: MeshData, spec: RasterSpec) -> VoxelGrid:
+    """Rasterize ``mesh`` per ``spec`` into a grid cropped to its parts (pure).
+
+    With ``spec.voxels`` the pitch is found by fixed-point iteration on
+    ``pitch ← pitch · (count / N)^(1/3)`` from ``(volume / N)^(1/3)``, keeping the closest.
+    """
+    if spec.pitch_mm is not None:
+        return _grid(mesh, spec.pitch_mm, spec.max_cells)
+    target = int(spec.voxels or 0)
+    pitch = (mesh.volume / target) ** (1.0 / 3.0)
+    extent = mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)
+    # the memory guard applies to the search too: never try a pitch whose grid is too big
+    best: VoxelGrid | None = None
+    for _ in range(12):
+        nx, ny, nz = grid_shape(extent, pitch)
+        if nx * ny * nz > spec.max_cells:
+            raise VoxelizeError(
+                f"{mesh.name}: --voxels {target} needs a grid over the {spec.max_cells:,}-cell "
+                "limit; ask for fewer voxels"
+            )
+        g = _grid(mesh, pitch, spec.max_cells, allow_empty=True)
+        if g.count and (best is None or abs(g.count - target) < abs(best.count - target)):
+            best = g
+        if g.count and abs(g.count - target) <= 0.005 * target:
+            break
+        ratio = max(g.count, 1) / target
+        pitch *= ratio ** (1.0 / 3.0) if g.count else 0.5
+    if best is None:
+        raise VoxelizeError(f"{mesh.name}: no pitch gives a non-empty grid for --voxels {target}")
+    return best
+
+
+def _grid(mesh: MeshData, pitch: float, max_cells: int, allow_empty: bool = False) -> VoxelGrid:
+    occ = rasterize(mesh.vertices, mesh.faces, pitch, name=mesh.name, max_cells=max_cells)
+    lo = mesh.vertices.min(axis=0)
+    origin = (round(float(lo[0]) / pitch), round(float(lo[1]) / pitch))
+    g = VoxelGrid(occ, pitch, mesh.name, origin)
+    if not occ.any():
+        if allow_empty:
+            return g
+        raise VoxelizeError(
+            f"{mesh.name}: no cell centre falls inside the mesh at pitch {pitch:g}; use a smaller --pitch"
+        )
+    return g.cropped()
+
+
+def read_voxels(path: Path, pitch_mm: float) -> VoxelGrid:
+    """Load a voxel file (``.npy``, ``.binvox`` or ``.vox``) as a grid of ``pitch_mm`` parts.
+
+    ``.npy`` must hold a 3-D array of bools or integers (non-zero = occupied), axes
+    ``(x, y, z)`` with z up.  The structure is cropped and dropped onto the floor.
+    """
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+            if arr.ndim != 3 or not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool):
+                raise InputError(
+                    f"{path}: .npy must hold a 3-D bool or integer array (x, y, z), "
+                    f"got {arr.dtype} {arr.shape}"
+                )
+            occ = arr != 0
+        elif suffix == ".binvox":
+            from trimesh.exchange.binvox import load_binvox
+
+            with path.open("rb") as fh:
+                vg = load_binvox(fh)
+            occ = np.asarray(vg.matrix, dtype=bool)
+        elif suffix == ".vox":
+            occ = parse_vox(path.read_bytes(), str(path))
+        else:
+            raise InputError(f"{path}: unknown voxel file type {suffix!r}")
+    except InputError:
+        raise
+    except (OSError, ValueError, EOFError) as exc:
+        raise InputError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from exc
+    if not occ.any():
+        raise InputError(f"{path}: the voxel file has no occupied cell")
+    return VoxelGrid(occ, pitch_mm, path.name).cropped()
+
+
+def is_voxel_file(path: Path) -> bool:
+    return path.suffix.lower() in VOXEL_SUFFIXES
+
+
+def load_structure(path: Path, spec: RasterSpec) -> VoxelGrid:
+    """Read ``path`` (mesh or voxel file) into a grid.  Raises InputError / VoxelizeError."""
+    if not path.exists():
+        raise InputError(f"{path}: no such file (and not a sample name)")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, expected a mesh or voxel file")
+    if is_voxel_file(path):
+        if spec.voxels is not None:
+            raise InputError(f"{path}: --voxels applies to meshes; a voxel file has its own cells")
+        return read_voxels(path, float(spec.pitch_mm or 0))
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(
+            f"{path}: unsupported file type {path.suffix!r}; use one of "
+            + ", ".join(MESH_SUFFIXES + VOXEL_SUFFIXES)
+        )
+    return voxelize(read_mesh(path), spec)
