@@ -1,0 +1,1 @@
+"""Machine profiles (declarative TOML in ``machines/``)."""

@@ -1,0 +1,283 @@
+"""Machine profiles: the gantry as validated data (reference: ``docs/machines.md``).
+
+A profile names its firmware dialect, work envelope, where grid cell ``(0, 0, 0)`` sits, the
+stock layout, clearance, tool offset, vacuum method and settle dwells, per-axis limits and
+serial defaults.  ``extends = "other"`` takes another profile and overrides tables key by key.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pnpcam.errors import ProfileError
+from pnpcam.plan.stock import SIDES, StockSpec
+from pnpcam.post.dialect import Dialect, load_dialect_file
+from pnpcam.resources import data_dir
+from pnpcam.tomlschema import Table, deep_merge
+
+ENV_MACHINES = "PNPCAM_MACHINES_DIR"
+ENV_DIALECTS = "PNPCAM_DIALECTS_DIR"
+_PARAM = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-axis kinematic limits, each ``(x, y, z)``."""
+
+    max_velocity_mm_s: tuple[float, float, float]
+    max_accel_mm_s2: tuple[float, float, float]
+    max_jerk_mm_s3: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Serial:
+    """Serial-port defaults for the streamer."""
+
+    baud: int
+    flow_control: str  # "none", "rtscts" or "xonxoff"
+    rx_buffer_bytes: int  # controller receive buffer (char-count protocol)
+    max_in_flight: int  # lines sent before their "ok" (ok-per-line protocol)
+    protocol: str  # "char-count" (GRBL) or "ok-per-line" (Marlin, Klipper)
+
+
+@dataclass(frozen=True)
+class MachineProfile:
+    """A resolved, validated machine profile (all lengths mm, times s)."""
+
+    name: str
+    description: str
+    dialect: Dialect
+    envelope_mm: tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
+    part_mm: float
+    grid_origin_mm: tuple[float, float, float]
+    stock: StockSpec
+    clearance_mm: float
+    approach_mm: float
+    approach_feed_mm_min: float
+    rapid_feed_mm_min: float
+    travel: str  # "x_then_y" or "xy"
+    tool_offset_mm: tuple[float, float, float]
+    pick_tolerance_mm: float
+    vacuum_method: str
+    vacuum_params: dict[str, str]
+    settle_on_s: float
+    settle_off_s: float
+    limits: Limits
+    work_offset: str  # "set" or "user"
+    work_offset_mm: tuple[float, float, float]
+    serial: Serial
+    source: str
+    extends: str | None
+
+    def vacuum_lines(self, on: bool) -> list[str]:
+        """The dialect's vacuum on/off lines with this profile's parameters filled in."""
+        m = self.dialect.vacuum[self.vacuum_method]
+        out = [" ".join(w) for w in m.sync_before]
+        for words in m.on if on else m.off:
+            out.append(" ".join(_subst(w, self.vacuum_params) for w in words))
+        return out
+
+
+def _subst(word: str, params: dict[str, str]) -> str:
+    if "$" not in word:
+        return word
+    head, name = word.split("$", 1)
+    return head + params[name]
+
+
+def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends: str | None) -> MachineProfile:
+    """Validate a merged profile document (``extends`` already applied)."""
+    top = Table(doc, where, ProfileError)
+    top.used.add("extends")
+    m = top.sub("machine", required=True)
+    env = top.sub("envelope", required=True)
+    grid = top.sub("grid", required=True)
+    st = top.sub("stock")
+    mo = top.sub("motion", required=True)
+    lim = top.sub("limits", required=True)
+    tool = top.sub("tool")
+    vac = top.sub("vacuum", required=True)
+    wo = top.sub("work_offset")
+    ser = top.sub("serial")
+    m.str_("dialect")
+    x = env.vec("x_mm", 2, hi=10_000, lo=-10_000)
+    y = env.vec("y_mm", 2, hi=10_000, lo=-10_000)
+    z = env.vec("z_mm", 2, hi=10_000, lo=-10_000)
+    for k, (a, b) in (("x_mm", x), ("y_mm", y), ("z_mm", z)):
+        if b <= a:
+            raise env.fail(k, f"upper limit {b:g} must exceed lower limit {a:g}")
+    method = vac.str_("method", choices=tuple(dialect.vacuum))
+    raw_params = vac.sub("params")
+    params: dict[str, str] = {}
+    for pname in dialect.vacuum[method].params:
+        if not raw_params.has(pname):
+            raise raw_params.fail(pname, f"vacuum method {method!r} of dialect {dialect.name} needs this parameter")
+        v = raw_params.data[pname]
+        raw_params.used.add(pname)
+        if isinstance(v, bool) or not isinstance(v, int | float | str) or not _PARAM.match(str(v)):
+            raise raw_params.fail(pname, f"must be a number or a plain identifier, got {v!r}")
+        params[pname] = str(v)
+    raw_params.done()
+    wo_mode = wo.str_("mode", "user", choices=("set", "user", "none"))
+    if wo_mode == "set" and not dialect.work_offset_set:
+        raise wo.fail("mode", f"dialect {dialect.name} cannot set a work offset; use 'user' or 'none'")
+    if wo_mode == "user" and not dialect.work_offset_select:
+        raise wo.fail("mode", f"dialect {dialect.name} has no work coordinate systems; use 'none'")
+    prof = MachineProfile(
+        name=m.str_("name"),
+        description=m.str_("description", ""),
+        dialect=dialect,
+        envelope_mm=((x[0], x[1]), (y[0], y[1]), (z[0], z[1])),
+        part_mm=grid.float_("part_mm", lo=0.5, hi=500, lo_open=True),
+        grid_origin_mm=_vec3(grid.vec("origin_mm", 3, lo=-10_000, hi=10_000)),
+        stock=StockSpec(
+            side=st.str_("side", "+y", choices=SIDES),
+            gap_cells=st.int_("gap_cells", 1, lo=0, hi=1000),
+            offset_cells=st.int_("offset_cells", 0, lo=-1000, hi=1000),
+            row_cells=st.int_("row_cells", 0, lo=0, hi=10_000) or None,
+            layers=st.int_("layers", 1, lo=1, hi=1000),
+        ),
+        clearance_mm=mo.float_("clearance_mm", lo=-10_000, hi=10_000),
+        approach_mm=mo.float_("approach_mm", 5.0, lo=0.0, hi=100),
+        approach_feed_mm_min=mo.float_("approach_feed_mm_min", lo=1.0, hi=100_000),
+        rapid_feed_mm_min=mo.float_("rapid_feed_mm_min", lo=1.0, hi=200_000),
+        travel=mo.str_("travel", "x_then_y", choices=("x_then_y", "xy")),
+        tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
+        pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),
+        vacuum_method=method,
+        vacuum_params=params,
+        settle_on_s=vac.float_("settle_on_s", lo=0.0, hi=60),
+        settle_off_s=vac.float_("settle_off_s", lo=0.0, hi=60),
+        limits=Limits(
+            _vec3(lim.vec("max_velocity_mm_s", 3, lo=0.0, hi=5_000, lo_open=True)),
+            _vec3(lim.vec("max_accel_mm_s2", 3, lo=0.0, hi=100_000, lo_open=True)),
+            _vec3(lim.vec("max_jerk_mm_s3", 3, lo=0.0, hi=10_000_000, lo_open=True)),
+        ),
+        work_offset=wo_mode,
+        work_offset_mm=_vec3(wo.vec("machine_mm", 3, [0.0, 0.0, 0.0], lo=-10_000, hi=10_000)),
+        serial=Serial(
+            baud=ser.int_("baud", 115200, lo=300, hi=4_000_000),
+            flow_control=ser.str_("flow_control", "none", choices=("none", "rtscts", "xonxoff")),
+            rx_buffer_bytes=ser.int_("rx_buffer_bytes", 128, lo=16, hi=1_000_000),
+            max_in_flight=ser.int_("max_in_flight", 1, lo=1, hi=64),
+            protocol=ser.str_("protocol", "ok-per-line", choices=("char-count", "ok-per-line")),
+        ),
+        source=where,
+        extends=extends,
+    )
+    for t in (m, env, grid, st, mo, lim, tool, vac, wo, ser):
+        t.done()
+    top.done()
+    _check_consistency(prof)
+    return prof
+
+
+def _vec3(v: tuple[float, ...]) -> tuple[float, float, float]:
+    return (v[0], v[1], v[2])
+
+
+def _check_consistency(p: MachineProfile) -> None:
+    (x0, x1), (y0, y1), (z0, z1) = p.envelope_mm
+    if not (z0 <= p.clearance_mm <= z1):
+        raise ProfileError(
+            f"{p.source}: key 'motion.clearance_mm' = {p.clearance_mm:g} lies outside the Z envelope [{z0:g}, {z1:g}]"
+        )
+    ox, oy, oz = p.grid_origin_mm
+    if not (x0 <= ox <= x1 and y0 <= oy <= y1 and z0 <= oz <= z1):
+        raise ProfileError(f"{p.source}: key 'grid.origin_mm' {list(p.grid_origin_mm)} lies outside the envelope")
+    if p.approach_feed_mm_min / 60.0 > max(p.limits.max_velocity_mm_s) * 1.0001:
+        raise ProfileError(f"{p.source}: key 'motion.approach_feed_mm_min' exceeds every axis' max velocity")
+
+
+# ---------------------------------------------------------------------------- loading
+
+
+def search_dirs(kind: str, extra: tuple[Path, ...] = ()) -> list[Path]:
+    """Folders searched for ``kind`` (``machines``/``postprocessors``): user folders first."""
+    env = ENV_MACHINES if kind == "machines" else ENV_DIALECTS
+    dirs = list(extra)
+    dirs += [Path(p) for p in os.environ.get(env, "").split(os.pathsep) if p]
+    dirs.append(data_dir(kind))
+    return dirs
+
+
+def find_file(kind: str, name: str, extra: tuple[Path, ...] = ()) -> Path | None:
+    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", name):
+        return None
+    for d in search_dirs(kind, extra):
+        p = d / f"{name}.toml"
+        if p.is_file():
+            return p
+    return None
+
+
+def list_profiles(extra: tuple[Path, ...] = ()) -> list[tuple[str, Path]]:
+    """``(name, path)`` of every visible profile; a user profile shadows a bundled one."""
+    seen: dict[str, Path] = {}
+    for d in search_dirs("machines", extra):
+        if d.is_dir():
+            for p in sorted(d.glob("*.toml")):
+                seen.setdefault(p.stem, p)
+    return sorted(seen.items())
+
+
+def load_dialect(name: str, extra: tuple[Path, ...] = ()) -> Dialect:
+    p = find_file("postprocessors", name, extra)
+    if p is None:
+        known = sorted({q.stem for d in search_dirs("postprocessors", extra) if d.is_dir() for q in d.glob("*.toml")})
+        raise ProfileError(f"unknown dialect {name!r}; known: {', '.join(known)}")
+    return load_dialect_file(p)
+
+
+def _read_toml(p: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ProfileError(f"{p}: cannot be read ({exc.strerror})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"{p}: invalid TOML ({exc})") from exc
+
+
+def load_profile(
+    name_or_path: str,
+    machines_dirs: tuple[Path, ...] = (),
+    dialect_dirs: tuple[Path, ...] = (),
+) -> MachineProfile:
+    """Find, merge (``extends``) and validate a profile by name or path."""
+    as_path = Path(name_or_path)
+    if as_path.suffix == ".toml" and as_path.is_file():
+        path: Path | None = as_path
+    else:
+        path = find_file("machines", name_or_path, machines_dirs)
+    if path is None:
+        known = ", ".join(n for n, _ in list_profiles(machines_dirs))
+        raise ProfileError(f"unknown machine {name_or_path!r}; known: {known} (see `pnpcam machines`)")
+    doc = _read_toml(path)
+    chain = [str(path)]
+    merged = doc
+    base_name = doc.get("extends")
+    first_base = base_name if isinstance(base_name, str) else None
+    while base_name is not None:
+        if not isinstance(base_name, str):
+            raise ProfileError(f"{chain[-1]}: key 'extends' must be a profile name")
+        bp = find_file("machines", base_name, machines_dirs)
+        if bp is None:
+            raise ProfileError(f"{chain[-1]}: key 'extends' names unknown machine {base_name!r}")
+        if str(bp) in chain:
+            raise ProfileError(f"{path}: 'extends' chain loops: {' -> '.join([*chain, str(bp)])}")
+        chain.append(str(bp))
+        base = _read_toml(bp)
+        merged = deep_merge(base, merged)
+        base_name = base.get("extends")
+    machine = merged.get("machine")
+    dname = machine.get("dialect") if isinstance(machine, dict) else None
+    if not isinstance(dname, str):
+        raise ProfileError(f"{path}: missing required key 'machine.dialect'")
+    merged = dict(merged)
+    merged.pop("extends", None)
+    return profile_from_dict(merged, str(path), load_dialect(dname, dialect_dirs), first_base)

@@ -1,0 +1,1 @@
+"""Post-processing: one emitter, many dialects (declarative TOML in ``postprocessors/``)."""

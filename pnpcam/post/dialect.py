@@ -1,0 +1,163 @@
+"""Post-processor dialects: what a firmware accepts, as validated data.
+
+A dialect file (``postprocessors/NAME.toml``, reference in ``docs/dialects.md``) describes the
+program frame, number and comment format, dwell units, work-offset codes and the vacuum
+switching methods the firmware's default build accepts.  Vacuum lines are lists of words;
+the ``$name`` at the end of a word (``S$power``, ``PIN=$pin``) is replaced by the machine profile's vacuum parameter ``name`` (a number or
+a plain identifier) — the only substitution there is, no templates are evaluated.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pnpcam.errors import DialectError
+from pnpcam.tomlschema import Table
+
+_WORD = re.compile(r"^([A-Za-z0-9_.=+\-]*)(\$[a-z_][a-z0-9_]*)?$")
+
+
+@dataclass(frozen=True)
+class VacuumMethod:
+    """One way to switch the vacuum.
+
+    Attributes:
+        on, off: lines, each a tuple of words (``$param`` words substituted from the profile).
+        sync_before: lines emitted before ``on``/``off`` so the switch waits for motion to end
+            (e.g. Marlin ``M400``); empty when the firmware already executes it in order.
+        params: parameter names the method needs from the profile.
+        source: where the behaviour is documented.
+    """
+
+    on: tuple[tuple[str, ...], ...]
+    off: tuple[tuple[str, ...], ...]
+    sync_before: tuple[tuple[str, ...], ...]
+    params: tuple[str, ...]
+    source: str
+
+
+@dataclass(frozen=True)
+class Dialect:
+    """A firmware's G-code dialect (see module doc)."""
+
+    name: str
+    firmware: str
+    description: str
+    decimals: int
+    line_numbers: bool
+    line_number_step: int
+    comment: str  # "paren" or "semicolon"
+    preamble: tuple[str, ...]
+    postamble: tuple[str, ...]
+    rapid_needs_feed: bool
+    dwell_word: str
+    dwell_units: str  # "s" or "ms"
+    work_offset_set: tuple[str, ...]  # e.g. ("G10", "L2", "P1"); empty = cannot set
+    work_offset_select: str  # e.g. "G54"; empty = none
+    sync_end: tuple[str, ...]  # lines that wait for all motion before the program ends
+    vacuum: dict[str, VacuumMethod]
+    accepted: tuple[str, ...]  # G/M codes the firmware's default build accepts
+    sources: tuple[str, ...]
+    path: str
+
+    def words_of(self, line: str) -> list[str]:
+        return line.split()
+
+
+def _lines(t: Table, k: str) -> tuple[tuple[str, ...], ...]:
+    raw = t.str_list(k, [])
+    out = []
+    for line in raw:
+        words = tuple(line.split())
+        for w in words:
+            if not w or not _WORD.match(w):
+                raise t.fail(k, f"word {w!r} is not a plain G-code word or $parameter")
+        out.append(words)
+    return tuple(out)
+
+
+def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
+    """Validate a parsed dialect document.  Raises DialectError naming file and key."""
+    top = Table(doc, where, DialectError)
+    d = top.sub("dialect", required=True)
+    fmt = top.sub("format")
+    prog = top.sub("program")
+    dwell = top.sub("dwell", required=True)
+    wo = top.sub("work_offset")
+    vac = top.sub("vacuum", required=True)
+    methods: dict[str, VacuumMethod] = {}
+    for mname in list(vac.data):
+        m = vac.sub(mname)
+        on, off = _lines(m, "on"), _lines(m, "off")
+        if not on or not off:
+            raise m.fail("on", "a vacuum method needs both 'on' and 'off' lines")
+        sync = _lines(m, "sync_before")
+        params = tuple(sorted({w.split("$", 1)[1] for line in on + off for w in line if "$" in w}))
+        methods[mname] = VacuumMethod(on, off, sync, params, m.str_("source"))
+        m.done()
+    vac.done()
+    dialect = Dialect(
+        name=d.str_("name"),
+        firmware=d.str_("firmware"),
+        description=d.str_("description", ""),
+        decimals=fmt.int_("decimals", 3, lo=0, hi=6),
+        line_numbers=fmt.bool_("line_numbers", False),
+        line_number_step=fmt.int_("line_number_step", 10, lo=1, hi=1000),
+        comment=fmt.str_("comment", "paren", choices=("paren", "semicolon")),
+        preamble=prog.str_list("preamble", []),
+        postamble=prog.str_list("postamble", []),
+        rapid_needs_feed=prog.bool_("rapid_needs_feed", False),
+        dwell_word=dwell.str_("word", "P", choices=("P", "S")),
+        dwell_units=dwell.str_("units", choices=("s", "ms")),
+        work_offset_set=tuple(wo.str_("set", "").split()),
+        work_offset_select=wo.str_("select", ""),
+        sync_end=prog.str_list("sync_end", []),
+        vacuum=methods,
+        accepted=tuple(w.upper() for w in d.str_list("accepted")),
+        sources=d.str_list("sources", []),
+        path=where,
+    )
+    for t in (d, fmt, prog, dwell, wo):
+        t.done()
+    top.done()
+    _check_accepted(dialect)
+    return dialect
+
+
+def _check_accepted(dl: Dialect) -> None:
+    """Every G/M code the dialect itself emits must be in its ``accepted`` list."""
+    lines: list[tuple[str, ...]] = [tuple(x.split()) for x in dl.preamble + dl.postamble + dl.sync_end]
+    for m in dl.vacuum.values():
+        lines += list(m.on + m.off + m.sync_before)
+    if dl.work_offset_set:
+        lines.append(dl.work_offset_set)
+    if dl.work_offset_select:
+        lines.append((dl.work_offset_select,))
+    lines += [("G0",), ("G1",), ("G4",)]
+    for words in lines:
+        for w in words:
+            code = w.upper()
+            if re.fullmatch(r"[GM]\d+(\.\d+)?", code) and _norm(code) not in {_norm(a) for a in dl.accepted}:
+                raise DialectError(
+                    f"{dl.path}: emits {code} but 'dialect.accepted' does not list it for {dl.firmware}"
+                )
+
+
+def _norm(code: str) -> str:
+    letter, num = code[0], code[1:]
+    return letter + (str(float(num)).rstrip("0").rstrip(".") if "." in num else str(int(num)))
+
+
+def load_dialect_file(path: Path) -> Dialect:
+    """Read and validate one dialect file (resource loading)."""
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise DialectError(f"{path}: cannot be read ({exc.strerror})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise DialectError(f"{path}: invalid TOML ({exc})") from exc
+    return dialect_from_dict(doc, str(path))
