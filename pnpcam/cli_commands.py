@@ -12,7 +12,7 @@ import click
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
 from pnpcam.errors import InputError
 from pnpcam.pipeline import LoadOptions, Loaded, load_pair
-from pnpcam.plan.planner import Plan, assemble, lower_bound, plan_to_dict, sequence
+from pnpcam.plan.planner import Plan, assemble, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.plan.stock import StockSpec
 from pnpcam.plan.strategies import STRATEGIES
@@ -115,3 +115,177 @@ def dump_json(doc: dict[str, Any]) -> str:
     body = json.dumps(head, separators=(",", ":"))[:-1]
     lines = [json.dumps(m, separators=(",", ":")) for m in moves]
     return body + ',"moves":[\n' + ",\n".join(lines) + "\n]}\n"
+
+
+# ------------------------------------------------------------------------------- machines
+
+def _dirs(values: tuple[Path, ...]) -> tuple[Path, ...]:
+    return tuple(values)
+
+
+machines_dir_option = click.option(
+    "--machines-dir", "machines_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+    help="Extra folder of machine profiles (searched before $PNPCAM_MACHINES_DIR and the bundled ones).")
+dialects_dir_option = click.option(
+    "--dialects-dir", "dialects_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+    help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
+
+
+@main.group("machines", invoke_without_command=True)
+@machines_dir_option
+@dialects_dir_option
+@click.pass_context
+def machines_cmd(ctx: click.Context, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
+    """List machine profiles and where each came from."""
+    from pnpcam.machine.profile import list_profiles, load_profile
+
+    ctx.obj = (machines_dirs, dialects_dirs)
+    if ctx.invoked_subcommand is not None:
+        return
+    with errors_to_exit():
+        for name, path in list_profiles(machines_dirs):
+            try:
+                prof = load_profile(str(path), machines_dirs, dialects_dirs)
+                click.echo(f"{name:22s} {prof.dialect.name:9s} {prof.description}  [{path}]")
+            except PnpcamErrorAlias as exc:
+                click.echo(f"{name:22s} INVALID   {exc}  [{path}]")
+
+
+@machines_cmd.command("show")
+@click.argument("name")
+@click.pass_context
+def machines_show(ctx: click.Context, name: str) -> None:
+    """Print the resolved profile NAME (after `extends`) as TOML-like text."""
+    from dataclasses import asdict
+
+    from pnpcam.machine.profile import load_profile
+
+    machines_dirs, dialects_dirs = ctx.obj
+    with errors_to_exit():
+        prof = load_profile(name, machines_dirs, dialects_dirs)
+        doc = asdict(prof)
+        doc["dialect"] = f"{prof.dialect.name} ({prof.dialect.path})"
+        click.echo(f"# {prof.name} from {prof.source}" + (f" (extends {prof.extends})" if prof.extends else ""))
+        for k, v in doc.items():
+            if k in ("source", "extends"):
+                continue
+            click.echo(f"{k} = {json.dumps(v, ensure_ascii=False, default=str)}")
+        click.echo(f"vacuum_on = {json.dumps(prof.vacuum_lines(True))}")
+        click.echo(f"vacuum_off = {json.dumps(prof.vacuum_lines(False))}")
+
+
+from pnpcam.errors import PnpcamError as PnpcamErrorAlias  # noqa: E402
+
+
+# ---------------------------------------------------------------------------------- build
+
+@main.command("build")
+@click.argument("source")
+@click.argument("dest")
+@click.option("--machine", "-m", default="grbl-gantry", show_default=True, help="Machine profile name or .toml path.")
+@click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
+              show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
+@click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")
+@machines_dir_option
+@dialects_dir_option
+@structure_options
+def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
+              no_verify: bool, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+              pitch_mm: float | None, voxels: int | None, fill_overhangs: bool, no_align: bool,
+              z_max: int | None, stock_side: str | None, stock_gap: int | None, stock_row: int | None,
+              stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
+    """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
+    from pnpcam.job import build_job
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.verify.simulate import verify_program
+
+    rep = Reporter(quiet)
+    with errors_to_exit():
+        prof = load_profile(machine, machines_dirs, dialects_dirs)
+        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
+        loaded = load_pair(source, dest, lo, rep)
+        sopts = SceneOptions(align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap,
+                             stock_row, stock_layers), z_max=z_max, pitch_mm=prof.part_mm)
+        rep("aligning and classifying")
+        scene = make_scene(loaded.source, loaded.destination, sopts)
+        rep(f"sequencing with {strategy}")
+        t0 = time.perf_counter()
+        p = plan(scene, strategy, seed)
+        dt = time.perf_counter() - t0
+        rep("toolpaths, ruckig timing and post-processing")
+        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",))
+        report = None
+        if not no_verify:
+            rep("verifying the program (dry run)")
+            report = verify_program(job.program.text, prof, p)
+            if not report.ok:
+                for v in report.violations[:20]:
+                    click.echo(f"  {v}", err=True)
+                raise VerifyErrorAlias(
+                    f"the generated program failed verification ({len(report.violations)} violations); "
+                    f"nothing was written. This is a pnpcam bug: please report it"
+                )
+        plan_path = output.with_suffix("").with_suffix(".plan.json") if output.suffix else Path(str(output) + ".plan.json")
+        write_atomic(plan_path, dump_json(plan_to_dict(p)))
+        write_atomic(output, job.program.text)
+        for line in summary_lines(scene, p, loaded, dt):
+            click.echo(line)
+        click.echo(f"machine {prof.name} ({prof.dialect.firmware}): {job.program.n_lines} G-code lines, "
+                   f"estimated machine time {_hms(job.timing.total_s)}")
+        if report is not None:
+            click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel")
+        click.echo(f"wrote {output} and {plan_path}")
+
+
+from pnpcam.errors import VerifyError as VerifyErrorAlias  # noqa: E402
+
+
+def _hms(s: float) -> str:
+    h, r = divmod(int(round(s)), 3600)
+    m, sec = divmod(r, 60)
+    return f"{h}:{m:02d}:{sec:02d} ({s:.1f} s)"
+
+
+# --------------------------------------------------------------------------------- verify
+
+@main.command("verify")
+@click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.option("--machine", "-m", default="grbl-gantry", show_default=True)
+@click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Plan JSON written by build (default: PROGRAM's NAME.plan.json).")
+@machines_dir_option
+@dialects_dir_option
+def verify_cmd(program: Path, machine: str, plan_path: Path | None, machines_dirs: tuple[Path, ...],
+               dialects_dirs: tuple[Path, ...]) -> None:
+    """Dry-run PROGRAM on the voxel world: exit 0 when safe, 8 with every violation otherwise."""
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.plan.planner import plan_from_dict
+    from pnpcam.verify.simulate import verify_program
+
+    with errors_to_exit():
+        prof = load_profile(machine, machines_dirs, dialects_dirs)
+        pp = plan_path or program.with_suffix("").with_suffix(".plan.json")
+        try:
+            doc = json.loads(pp.read_text(encoding="utf-8"))
+        except FileNotFoundError as exc:
+            raise InputError(f"{pp}: no plan file; give --plan (build writes NAME.plan.json beside the program)") from exc
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
+        p = plan_from_dict(doc, str(pp))
+        try:
+            text = program.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"{program}: cannot be read ({exc})") from exc
+        t0 = time.perf_counter()
+        rep = verify_program(text, prof, p)
+        dt = time.perf_counter() - t0
+        for v in rep.violations:
+            click.echo(str(v))
+        click.echo(f"{program}: {rep.lines} lines in {dt:.2f} s ({rep.lines / max(dt, 1e-9):,.0f} lines/s); "
+                   f"{rep.picks} picks, {rep.places} places, {rep.distance_mm / 1000:.2f} m, "
+                   f"estimated {_hms(rep.est_time_s)}")
+        if not rep.ok:
+            raise VerifyErrorAlias(f"{program}: {len(rep.violations)} violations — do not run this program")
+        click.echo("safe: every pick, place and motion checks out")

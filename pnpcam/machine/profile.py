@@ -143,7 +143,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             layers=st.int_("layers", 1, lo=1, hi=1000),
         ),
         clearance_mm=mo.float_("clearance_mm", lo=-10_000, hi=10_000),
-        approach_mm=mo.float_("approach_mm", 5.0, lo=0.0, hi=100),
+        approach_mm=mo.float_("approach_mm", 5.0, lo=0.0, hi=100, lo_open=True),
         approach_feed_mm_min=mo.float_("approach_feed_mm_min", lo=1.0, hi=100_000),
         rapid_feed_mm_min=mo.float_("rapid_feed_mm_min", lo=1.0, hi=200_000),
         travel=mo.str_("travel", "x_then_y", choices=("x_then_y", "xy")),

@@ -1,0 +1,36 @@
+"""The build stage chain ``Plan -> Toolpath -> Timing -> Program -> Report`` (pure)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pnpcam.machine.profile import MachineProfile
+from pnpcam.plan.planner import Plan
+from pnpcam.post.emit import Program, emit
+from pnpcam.timing.ruckig_timing import Timing, time_toolpath
+from pnpcam.toolpath.generate import toolpath
+from pnpcam.toolpath.ops import Toolpath
+
+
+@dataclass(frozen=True)
+class Job:
+    """A built job: the plan, its toolpath, timing and G-code program."""
+
+    plan: Plan
+    toolpath: Toolpath
+    timing: Timing
+    program: Program
+
+
+def start_position(prof: MachineProfile) -> tuple[float, float, float]:
+    """Where timing assumes the head starts: the grid origin corner at clearance height."""
+    return (prof.grid_origin_mm[0], prof.grid_origin_mm[1], prof.clearance_mm)
+
+
+def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = ()) -> Job:
+    """Toolpaths, ruckig timing and post-processing of ``plan`` for machine ``prof``."""
+    tp = toolpath(plan, prof)
+    tm = time_toolpath(tp, prof.limits, start_position(prof))
+    head = (*header, f"moves {tp.n_moves}, paper cost {plan.cost}, lower bound {plan.lower_bound}",
+            f"estimated machine time {tm.total_s:.1f} s (ruckig, jerk-limited)")
+    return Job(plan, tp, tm, emit(tp, prof, head))

@@ -1,0 +1,1 @@
+"""Jerk-limited timing of toolpaths with ruckig (community edition, state-to-state)."""

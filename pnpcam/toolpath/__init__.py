@@ -1,0 +1,1 @@
+"""Toolpaths: each planned move as clearance-plane operations in work coordinates (mm)."""

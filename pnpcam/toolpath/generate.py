@@ -1,0 +1,137 @@
+"""Plan -> Toolpath: every move as a fixed, clearance-safe template of operations.
+
+Per move (heights are tool-tip Z in work coordinates, cell tops at ``origin_z + (k+1)·part``):
+
+1. MARK (move boundary: vacuum off, head at clearance — a safe resume point);
+2. rapid at clearance to above the pick (x then y, or x and y together: ``motion.travel``);
+3. rapid down to ``approach_mm`` above the part's top face, feed down onto it;
+4. vacuum on, settle dwell; feed up ``approach_mm``, rapid up to clearance;
+5. rapid at clearance to above the place cell (x then y, or together);
+6. rapid down to ``approach_mm`` above the seat, feed down until the part sits on its support;
+7. vacuum off, settle dwell; feed up ``approach_mm``, rapid up to clearance.
+
+The program opens with a Z-only rapid to the clearance plane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pnpcam.errors import ToolpathError
+from pnpcam.machine.profile import MachineProfile
+from pnpcam.plan.planner import Plan
+from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
+from pnpcam.voxel.grid import IntArray
+
+NAN = float("nan")
+
+
+def cell_top_mm(prof: MachineProfile, cells: IntArray) -> np.ndarray:
+    """Tool-tip target above each cell's top face, ``float64 (n, 3)`` work mm (no tool offset)."""
+    p = prof.part_mm
+    o = np.asarray(prof.grid_origin_mm)
+    xyz = np.empty((len(cells), 3))
+    xyz[:, 0] = o[0] + (cells[:, 0] + 0.5) * p
+    xyz[:, 1] = o[1] + (cells[:, 1] + 0.5) * p
+    xyz[:, 2] = o[2] + (cells[:, 2] + 1.0) * p
+    return xyz
+
+
+def check_fits(prof: MachineProfile, plan: Plan) -> None:
+    """Raise ToolpathError if the job does not fit the machine (before anything is written)."""
+    if abs(plan.pitch_mm - prof.part_mm) > 1e-9:
+        raise ToolpathError(
+            f"the plan's parts are {plan.pitch_mm:g} mm but machine {prof.name} handles {prof.part_mm:g} mm "
+            f"parts ({prof.source}: grid.part_mm); plan with --pitch {prof.part_mm:g}"
+        )
+    nx, ny, nz = plan.grid_shape
+    p = prof.part_mm
+    o = prof.grid_origin_mm
+    (x0, x1), (y0, y1), (z0, z1) = prof.envelope_mm
+    lo = (o[0], o[1])
+    hi = (o[0] + nx * p, o[1] + ny * p)
+    if lo[0] < x0 or hi[0] > x1 or lo[1] < y0 or hi[1] > y1:
+        raise ToolpathError(
+            f"the job (structures + stock) spans X {lo[0]:g}..{hi[0]:g}, Y {lo[1]:g}..{hi[1]:g} mm but machine "
+            f"{prof.name} reaches X {x0:g}..{x1:g}, Y {y0:g}..{y1:g} ({prof.source}: envelope); "
+            "use a smaller model (--voxels), move grid.origin_mm, or change the stock side"
+        )
+    top = o[2] + nz * p
+    need = top + p  # a carried part hangs one part below the tip
+    if prof.clearance_mm - prof.tool_offset_mm[2] < need:
+        raise ToolpathError(
+            f"clearance {prof.clearance_mm:g} mm is below the tallest stack ({top:g} mm) plus a carried part "
+            f"({p:g} mm); raise motion.clearance_mm in {prof.source} to at least {need:g}"
+        )
+    if need > z1:
+        raise ToolpathError(f"the job needs Z {need:g} mm but machine {prof.name} reaches {z1:g} mm")
+
+
+def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
+    """The operations of ``plan`` on machine ``prof`` (pure).  Raises ToolpathError."""
+    if not plan.sequence.feasible:
+        raise ToolpathError("the plan's moves have no feasible order (GOS deadlock); plan with los, gss or rss")
+    check_fits(prof, plan)
+    seq = plan.sequence
+    n = len(seq)
+    off = np.asarray(prof.tool_offset_mm)
+    pick = cell_top_mm(prof, seq.picks) - off
+    place = cell_top_mm(prof, seq.places) - off
+    zc = prof.clearance_mm - off[2]
+    ap = prof.approach_mm
+    fa = prof.approach_feed_mm_min
+    split = prof.travel == "x_then_y"
+    # previous head xy at clearance for each move (for x-then-y legs): the last place, or the pick
+    prev = np.empty((n, 2))
+    if n:
+        prev[0] = pick[0, :2]
+        prev[1:] = place[:-1, :2]
+    # template rows: (kind, x, y, z, feed, dwell) with arrays per move
+    rows: list[tuple[int, object, object, object, float, float]] = [(MARK, NAN, NAN, NAN, 0.0, 0.0)]
+    if split:
+        rows.append((RAPID, pick[:, 0], prev[:, 1], zc, 0.0, 0.0))
+    rows += [
+        (RAPID, pick[:, 0], pick[:, 1], zc, 0.0, 0.0),
+        (RAPID, pick[:, 0], pick[:, 1], pick[:, 2] + ap, 0.0, 0.0),
+        (FEED, pick[:, 0], pick[:, 1], pick[:, 2], fa, 0.0),
+        (VAC_ON, NAN, NAN, NAN, 0.0, 0.0),
+        (DWELL, NAN, NAN, NAN, 0.0, prof.settle_on_s),
+        (FEED, pick[:, 0], pick[:, 1], pick[:, 2] + ap, fa, 0.0),
+        (RAPID, pick[:, 0], pick[:, 1], zc, 0.0, 0.0),
+    ]
+    if split:
+        rows.append((RAPID, place[:, 0], pick[:, 1], zc, 0.0, 0.0))
+    rows += [
+        (RAPID, place[:, 0], place[:, 1], zc, 0.0, 0.0),
+        (RAPID, place[:, 0], place[:, 1], place[:, 2] + ap, 0.0, 0.0),
+        (FEED, place[:, 0], place[:, 1], place[:, 2], fa, 0.0),
+        (VAC_OFF, NAN, NAN, NAN, 0.0, 0.0),
+        (DWELL, NAN, NAN, NAN, 0.0, prof.settle_off_s),
+        (FEED, place[:, 0], place[:, 1], place[:, 2] + ap, fa, 0.0),
+        (RAPID, place[:, 0], place[:, 1], zc, 0.0, 0.0),
+    ]
+    t = len(rows)
+    kind = np.empty((n, t), dtype=np.int8)
+    xyz = np.empty((n, t, 3))
+    feed = np.empty((n, t))
+    dwell = np.empty((n, t))
+    for c, (k, x, y, z, f, d) in enumerate(rows):
+        kind[:, c] = k
+        xyz[:, c, 0] = x
+        xyz[:, c, 1] = y
+        xyz[:, c, 2] = z
+        feed[:, c] = f
+        dwell[:, c] = d
+    move = np.repeat(np.arange(n, dtype=np.int32), t)
+    head_kind = np.array([RAPID], dtype=np.int8)
+    head_xyz = np.array([[NAN, NAN, zc]])
+    return Toolpath(
+        kind=np.concatenate([head_kind, kind.reshape(-1)]),
+        xyz_mm=np.concatenate([head_xyz, xyz.reshape(-1, 3)]),
+        feed_mm_min=np.concatenate([[0.0], feed.reshape(-1)]),
+        dwell_s=np.concatenate([[0.0], dwell.reshape(-1)]),
+        move=np.concatenate([np.array([-1], dtype=np.int32), move]),
+        picks=seq.picks,
+        places=seq.places,
+        costs=seq.costs,
+    )

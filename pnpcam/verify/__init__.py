@@ -1,0 +1,1 @@
+"""Dry-run verification: read G-code as the firmware would and simulate it on the voxel world."""
