@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from click.testing import CliRunner
+
+from pnpcam import __version__
+from pnpcam.cli import main
+from pnpcam.plan.planner import plan_from_dict
+
+
+def run(*args: str):
+    return CliRunner().invoke(main, list(args))
+
+
+def test_version():
+    r = run("--version")
+    assert r.exit_code == 0 and __version__ in r.output
+
+
+def test_plan_samples_writes_replayable_json(tmp_path: Path):
+    out = tmp_path / "p.json"
+    r = run("plan", "pyramid", "igloo", "-q", "-o", str(out))
+    assert r.exit_code == 0, r.output
+    assert "lower bound" in r.output and "stages" in r.output
+    doc = json.loads(out.read_text())
+    for key in ("format", "strategy", "pitch_mm", "z_max", "source", "destination", "stock_initial",
+                "stock_final", "moves", "cost", "lower_bound"):
+        assert key in doc
+    assert doc["format"] == "pnpcam.plan/1"
+    assert doc["cost"] == sum(m["cost"] for m in doc["moves"])
+    p = plan_from_dict(doc)
+    assert p.replay_violation() is None
+    # determinism: same inputs, same bytes
+    out2 = tmp_path / "p2.json"
+    run("plan", "pyramid", "igloo", "-q", "-o", str(out2))
+    assert out.read_bytes() == out2.read_bytes()
+
+
+def test_plan_bad_inputs(tmp_path: Path):
+    assert run("plan", "wall", "no-such-thing", "-q").exit_code == 3
+    f = tmp_path / "t.npy"
+    occ = np.zeros((3, 1, 3), bool)
+    occ[0, 0, :] = occ[2, 0, :] = occ[1, 0, 2] = True
+    np.save(f, occ)
+    r = run("plan", "wall", str(f), "-q")
+    assert r.exit_code == 4 and "--fill-overhangs" in r.output
+    r = run("plan", "wall", str(f), "-q", "--fill-overhangs")
+    assert r.exit_code == 0 and "added 2 parts" in r.output
+    assert run("plan", "wall", "cube", "--pitch", "10", "--voxels", "100", "-q").exit_code == 3
+    assert run("plan", "wall", "cube", "--strategy", "nope").exit_code == 2
+
+
+def test_corrupt_plan_file_rejected():
+    import pytest
+
+    from pnpcam.errors import PlanError
+
+    with pytest.raises(PlanError, match="format"):
+        plan_from_dict({"format": "x"})
+    with pytest.raises(PlanError, match="missing key"):
+        plan_from_dict({"format": "pnpcam.plan/1"})
+    doc = {"format": "pnpcam.plan/1", "strategy": "los", "pitch_mm": 10, "z_max": 2, "lower_bound": 0,
+           "source": [[0, 0, 0]], "destination": [[1, 0, 0]], "stock_initial": [], "stock_final": [],
+           "moves": [{"pick": [0, 0, 0], "place": [1, 0, 1]}]}
+    with pytest.raises(PlanError, match="onto air"):
+        plan_from_dict(doc)

@@ -1,0 +1,50 @@
+"""Planner invariants on random buildable structures (Hypothesis)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pnpcam.plan.cost import pair_costs
+from pnpcam.plan.planner import plan
+from pnpcam.plan.scene import SceneOptions, make_scene
+from pnpcam.plan.stock import StockSpec
+from pnpcam.voxel.grid import VoxelGrid
+
+
+@st.composite
+def stable(draw, name: str) -> VoxelGrid:
+    nx, ny = draw(st.integers(1, 5)), draw(st.integers(1, 4))
+    h = np.array(draw(st.lists(st.integers(0, 4), min_size=nx * ny, max_size=nx * ny))).reshape(nx, ny)
+    if h.sum() == 0:
+        h[0, 0] = 1
+    occ = np.arange(4)[None, None, :] < h[:, :, None]
+    return VoxelGrid(occ, 10.0, name).cropped()
+
+
+@settings(max_examples=60, deadline=None)
+@given(stable("a"), stable("b"), st.sampled_from(["+x", "-x", "+y", "-y"]), st.integers(1, 2), st.booleans(),
+       st.integers(0, 2**16))
+def test_every_strategy_replays_and_gos_is_a_lower_bound(src, dst, side, layers, align, seed):
+    scene = make_scene(src, dst, SceneOptions(align=align, stock=StockSpec(side=side, layers=layers)))
+    results = {s: plan(scene, s, seed) for s in ("gos", "los", "gss", "rss")}
+    bound = results["gos"].lower_bound
+    for name, p in results.items():
+        seq = p.sequence
+        assert np.array_equal(seq.costs, pair_costs(seq.picks, seq.places, p.z_max))
+        assert p.cost == int(seq.costs.sum())
+        assert len(seq) == scene.n_movers + len(scene.stock_initial)
+        if name != "gos" or seq.feasible:
+            assert p.replay_violation() is None, name
+            assert p.cost >= bound
+    assert results["gos"].cost == bound
+
+
+@settings(max_examples=40, deadline=None)
+@given(stable("a"), stable("b"))
+def test_gos_infeasible_assignments_really_deadlock(src, dst):
+    p = plan(make_scene(src, dst, SceneOptions()), "gos")
+    if not p.sequence.feasible:
+        # the pairs in any order break top access: try the given order
+        assert p.replay_violation() is not None
