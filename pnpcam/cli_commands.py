@@ -55,9 +55,10 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
         lines.append("alignment: kept given positions (--no-align)")
     lines.append(f"movers {scene.n_movers}, voids {scene.n_voids}, overlapped {scene.n_overlap}; "
                  f"stock {len(scene.stock_initial)} parts supplied, {len(scene.stock_final)} parts received")
-    gap = (p.cost / p.lower_bound - 1) * 100 if p.lower_bound else 0.0
+    bound = "lower bound skipped: too large for GOS" if p.lower_bound is None else (
+        f"lower bound {p.lower_bound}, +{(p.cost / p.lower_bound - 1) * 100 if p.lower_bound else 0.0:.2f} %")
     lines.append(f"strategy {p.strategy}: {p.n_moves} moves in {p.n_stages} stages, cost {p.cost} "
-                 f"(lower bound {p.lower_bound}, +{gap:.2f} %), z_max {p.z_max}, "
+                 f"({bound}), z_max {p.z_max}, "
                  f"compute {compute_s * 1000:.1f} ms")
     if not p.sequence.feasible:
         lines.append("warning: the GOS assignment has no feasible order (deadlock under top access); "
@@ -198,6 +199,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
+    from pnpcam.toolpath.generate import check_grid_fits
     from pnpcam.machine.profile import load_profile
     from pnpcam.verify.simulate import verify_program
 
@@ -210,6 +212,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                              stock_row, stock_layers), z_max=z_max, pitch_mm=prof.part_mm)
         rep("aligning and classifying")
         scene = make_scene(loaded.source, loaded.destination, sopts)
+        check_grid_fits(prof, scene.shape, scene.pitch_mm)
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         p = plan(scene, strategy, seed)

@@ -11,7 +11,7 @@ from pnpcam.errors import PlanError
 from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.physics import Violation, validate
 from pnpcam.plan.scene import Scene, scene_heights
-from pnpcam.plan.strategies import STRATEGIES, Columns, Sequence, gos, run_strategy
+from pnpcam.plan.strategies import GOS_MAX_PAIRS, STRATEGIES, Columns, Sequence, gos, movers, run_strategy
 from pnpcam.voxel.grid import BoolGrid, IntArray
 
 PLAN_FORMAT = "pnpcam.plan/1"
@@ -30,7 +30,8 @@ class Plan:
         stock_initial, stock_final: ``int64 (n, 3)`` stock cells filled before / after.
         grid_shape: ``(NX, NY, NZ)`` of the common grid.
         sequence: the moves.
-        lower_bound: GOS cost (the minimum over all assignments, feasible or not).
+        lower_bound: GOS cost (the minimum over all assignments, feasible or not); None when
+            the problem is too large for GOS (see ``GOS_MAX_PAIRS``).
     """
 
     strategy: str
@@ -43,7 +44,7 @@ class Plan:
     stock_final: IntArray
     grid_shape: tuple[int, int, int]
     sequence: Sequence
-    lower_bound: int
+    lower_bound: int | None
 
     @property
     def cost(self) -> int:
@@ -88,9 +89,12 @@ def columns(scene: Scene) -> Columns:
     return Columns(h0, hf, scene.z_max)
 
 
-def lower_bound(scene: Scene) -> int:
-    """The GOS cost of ``scene``: no feasible sequence costs less."""
-    return gos(columns(scene)).lower_bound
+def lower_bound(scene: Scene) -> int | None:
+    """The GOS cost of ``scene`` (no feasible sequence costs less), None if too large for GOS."""
+    cols = columns(scene)
+    if len(movers(cols)) > GOS_MAX_PAIRS:
+        return None
+    return gos(cols).lower_bound
 
 
 def sequence(scene: Scene, strategy: str = "los", seed: int = 0) -> Sequence:
@@ -100,7 +104,7 @@ def sequence(scene: Scene, strategy: str = "los", seed: int = 0) -> Sequence:
     return run_strategy(strategy, columns(scene), seed)
 
 
-def assemble(scene: Scene, strategy: str, seed: int, seq: Sequence, bound: int) -> Plan:
+def assemble(scene: Scene, strategy: str, seed: int, seq: Sequence, bound: int | None) -> Plan:
     """The plan of ``scene`` sequenced as ``seq`` with lower bound ``bound``."""
     return Plan(
         strategy=strategy,
@@ -125,9 +129,10 @@ def plan(scene: Scene, strategy: str = "los", seed: int = 0) -> Plan:
     if strategy not in STRATEGIES:
         raise PlanError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
     cols = columns(scene)
-    g = gos(cols)
-    seq = g.sequence if strategy == "gos" else run_strategy(strategy, cols, seed)
-    return assemble(scene, strategy, seed, seq, g.lower_bound)
+    if strategy == "gos":
+        g = gos(cols)
+        return assemble(scene, strategy, seed, g.sequence, g.lower_bound)
+    return assemble(scene, strategy, seed, run_strategy(strategy, cols, seed), lower_bound(scene))
 
 
 def plan_to_dict(p: Plan) -> dict[str, Any]:
@@ -186,7 +191,8 @@ def plan_from_dict(doc: Any, where: str = "plan") -> Plan:
         pitch = float(doc["pitch_mm"])
         z_max = int(doc["z_max"])
         moves = doc["moves"]
-        lower = int(doc["lower_bound"])
+        lb = doc["lower_bound"]
+        lower = None if lb is None else int(lb)
     except KeyError as exc:
         raise PlanError(f"{where}: missing key {exc.args[0]!r}") from exc
     except (TypeError, ValueError) as exc:

@@ -30,6 +30,9 @@ from pnpcam.voxel.grid import IntArray
 
 STRATEGIES = ("gos", "los", "gss", "rss")
 
+#: GOS builds a dense n×n int64 matrix (8·n² bytes): refuse beyond this many movers.
+GOS_MAX_PAIRS = 16_000
+
 
 @dataclass(frozen=True)
 class Columns:
@@ -196,6 +199,11 @@ def gos(cols: Columns) -> GosResult:
     m, v = movers(cols), voids(cols)
     if len(m) == 0:
         return GosResult(_pack([], [], [], cols.z_max), 0)
+    if len(m) > GOS_MAX_PAIRS:
+        raise PlanError(
+            f"GOS on {len(m):,} pairs needs a {len(m):,}² cost matrix ({8 * len(m) ** 2 / 2**30:.1f} GiB); "
+            f"the limit is {GOS_MAX_PAIRS:,} pairs — use los, gss or rss, or fewer voxels"
+        )
     r, c = linear_sum_assignment(cost_matrix(m, v, cols.z_max))
     p, q = m[r], v[c]
     levels = _order_levels(p, q)

@@ -39,12 +39,17 @@ def cell_top_mm(prof: MachineProfile, cells: IntArray) -> np.ndarray:
 
 def check_fits(prof: MachineProfile, plan: Plan) -> None:
     """Raise ToolpathError if the job does not fit the machine (before anything is written)."""
-    if abs(plan.pitch_mm - prof.part_mm) > 1e-9:
+    check_grid_fits(prof, plan.grid_shape, plan.pitch_mm)
+
+
+def check_grid_fits(prof: MachineProfile, grid_shape: tuple[int, int, int], pitch_mm: float) -> None:
+    """Raise ToolpathError if a common grid of ``grid_shape`` cells does not fit ``prof``."""
+    if abs(pitch_mm - prof.part_mm) > 1e-9:
         raise ToolpathError(
-            f"the plan's parts are {plan.pitch_mm:g} mm but machine {prof.name} handles {prof.part_mm:g} mm "
+            f"the plan's parts are {pitch_mm:g} mm but machine {prof.name} handles {prof.part_mm:g} mm "
             f"parts ({prof.source}: grid.part_mm); plan with --pitch {prof.part_mm:g}"
         )
-    nx, ny, nz = plan.grid_shape
+    nx, ny, nz = grid_shape
     p = prof.part_mm
     o = prof.grid_origin_mm
     (x0, x1), (y0, y1), (z0, z1) = prof.envelope_mm

@@ -1,0 +1,39 @@
+"""Helpers that build real jobs for the tests (shared by build, golden and verify tests)."""
+
+from __future__ import annotations
+
+from functools import cache
+
+from pnpcam.job import Job, build_job
+from pnpcam.machine.profile import MachineProfile, load_profile
+from pnpcam.plan.planner import plan
+from pnpcam.plan.scene import SceneOptions, make_scene
+from pnpcam.verify.simulate import Report, verify_program
+
+MACHINES = ("grbl-gantry", "grbl-gantry-spindle", "marlin-xyz", "linuxcnc-gantry", "klipper-gantry")
+
+
+@cache
+def profile(name: str) -> MachineProfile:
+    return load_profile(name)
+
+
+def tiny_job(machine: str, strategy: str = "los") -> Job:
+    from conftest import tiny_pair
+
+    prof = profile(machine)
+    src, dst = tiny_pair()
+    scene = make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
+    return build_job(plan(scene, strategy), prof, ("tiny test job",))
+
+
+def sample_job(machine: str, source: str, dest: str, strategy: str = "los") -> Job:
+    from conftest import sample_grid
+
+    prof = profile(machine)
+    scene = make_scene(sample_grid(source), sample_grid(dest), SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
+    return build_job(plan(scene, strategy, seed=1), prof)
+
+
+def verify(job: Job, machine: str, text: str | None = None) -> Report:
+    return verify_program(job.program.text if text is None else text, profile(machine), job.plan)

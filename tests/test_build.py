@@ -1,0 +1,99 @@
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from jobs import MACHINES, profile, sample_job, tiny_job, verify
+
+from pnpcam.cli import main
+from pnpcam.errors import ToolpathError
+from pnpcam.toolpath.generate import check_fits
+
+GOLDEN = Path(__file__).parent / "golden"
+UPDATE = os.environ.get("PNPCAM_UPDATE_GOLDEN") == "1"
+
+
+@pytest.mark.parametrize("machine", MACHINES)
+def test_golden_tiny_job(machine):
+    job = tiny_job(machine)
+    f = GOLDEN / f"{machine}.gcode"
+    if UPDATE:
+        f.write_text(job.program.text)
+    assert job.program.text == f.read_text(), f"golden differs: PNPCAM_UPDATE_GOLDEN=1 pytest {__file__}"
+    assert verify(job, machine).ok
+    assert tiny_job(machine).program.text == job.program.text  # deterministic
+
+
+@pytest.mark.parametrize("machine", MACHINES)
+@pytest.mark.parametrize("strategy", ["los", "gss", "rss"])
+def test_sample_builds_verify_clean(machine, strategy):
+    job = sample_job(machine, "igloo", "pyramid", strategy)
+    rep = verify(job, machine)
+    assert rep.ok, rep.violations[:3]
+    assert rep.picks == rep.places == job.plan.n_moves
+    assert rep.final_ok
+    # verifier's independent time estimate agrees with the build's
+    assert abs(rep.est_time_s - job.timing.total_s) / job.timing.total_s < 0.01
+
+
+@pytest.mark.parametrize("pair", [("wall", "castle"), ("stairs", "starfish"), ("eiger", "cube")])
+def test_more_samples_verify(pair):
+    job = sample_job("klipper-gantry", *pair)
+    assert verify(job, "klipper-gantry").ok
+
+
+def test_program_shape_grbl():
+    text = tiny_job("grbl-gantry").program.text
+    lines = text.splitlines()
+    assert "G54" in lines and "M8" in lines and "M9" in lines and lines[-1] == "M2"
+    assert "G4 P0.3" in lines and "M106" not in text and "M7" not in lines
+    assert any(x.startswith("(move 1/") for x in lines)
+
+
+def test_dwell_units_per_dialect():
+    assert "G4 P400" in tiny_job("marlin-xyz").program.text.splitlines()
+    assert "G4 P300" in tiny_job("klipper-gantry").program.text.splitlines()
+    assert "G4 P0.25" in tiny_job("linuxcnc-gantry").program.text.splitlines()
+    lc = tiny_job("linuxcnc-gantry").program.text
+    assert "G10 L2 P1 X-950 Y-750 Z-320" in lc and "M64 P0" in lc
+
+
+def test_marlin_syncs_before_vacuum():
+    lines = tiny_job("marlin-xyz").program.text.splitlines()
+    for n, line in enumerate(lines):
+        if line.startswith(("M106", "M107")):
+            assert lines[n - 1] == "M400"
+
+
+def test_job_too_big_for_envelope():
+    job = sample_job("grbl-gantry", "wall", "pyramid")
+    prof = profile("marlin-xyz")
+    import dataclasses
+
+    small = dataclasses.replace(prof, envelope_mm=((0, 200), (0, 200), (0, 300)))
+    with pytest.raises(ToolpathError, match="envelope"):
+        check_fits(small, job.plan)
+    low = dataclasses.replace(prof, clearance_mm=100.0)
+    with pytest.raises(ToolpathError, match="clearance"):
+        check_fits(low, job.plan)
+
+
+def test_build_cli_writes_program_and_plan(tmp_path: Path):
+    out = tmp_path / "job.gcode"
+    r = CliRunner().invoke(main, ["build", "pyramid", "igloo", "-o", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    assert out.exists() and (tmp_path / "job.plan.json").exists()
+    assert "estimated machine time" in r.output and "verified" in r.output
+    r = CliRunner().invoke(main, ["verify", str(out)])
+    assert r.exit_code == 0 and "safe" in r.output and "lines/s" in r.output
+
+
+def test_build_cli_errors_write_nothing(tmp_path: Path):
+    out = tmp_path / "job.gcode"
+    r = CliRunner().invoke(main, ["build", "wall", "pyramid", "-m", "nope", "-o", str(out), "-q"])
+    assert r.exit_code == 6 and not out.exists()
+    r = CliRunner().invoke(main, ["build", "wall", "pyramid", "--pitch", "2", "-o", str(out), "-q"])
+    assert r.exit_code == 7 and not out.exists() and "envelope" in r.output
+    assert list(tmp_path.iterdir()) == []

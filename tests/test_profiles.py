@@ -1,0 +1,96 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from pnpcam.cli import main
+from pnpcam.errors import DialectError, ProfileError
+from pnpcam.machine.profile import list_profiles, load_profile
+from pnpcam.post.dialect import dialect_from_dict
+from pnpcam.resources import data_dir
+
+BASE = (data_dir("machines") / "grbl-gantry.toml").read_text()
+
+
+def test_bundled_profiles_load():
+    names = [n for n, _ in list_profiles()]
+    for n in ("grbl-gantry", "marlin-xyz", "linuxcnc-gantry", "klipper-gantry"):
+        assert n in names
+        p = load_profile(n)
+        assert p.part_mm > 0 and p.dialect.name in p.source or p.dialect.name
+
+
+def test_extends_overrides_only_what_it_says():
+    p = load_profile("grbl-gantry-spindle")
+    base = load_profile("grbl-gantry")
+    assert p.vacuum_lines(True) == ["M3 S1000"] and p.vacuum_lines(False) == ["M5"]
+    assert p.limits == base.limits and p.extends == "grbl-gantry"
+
+
+def write(tmp: Path, name: str, text: str) -> Path:
+    f = tmp / f"{name}.toml"
+    f.write_text(text)
+    return f
+
+
+def test_unknown_key_rejected_with_file_and_key(tmp_path: Path):
+    write(tmp_path, "m", BASE.replace("[motion]", "[motion]\nclearence_mm = 5"))
+    with pytest.raises(ProfileError, match=r"m.toml: unknown key 'motion.clearence_mm'"):
+        load_profile("m", (tmp_path,))
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ("max_velocity_mm_s = [100.0, 100.0, 30.0]", "max_velocity_mm_s = [0.0, 100.0, 30.0]", "limits.max_velocity_mm_s"),
+    ("max_accel_mm_s2 = [500.0, 500.0, 200.0]", "max_accel_mm_s2 = [5e9, 500.0, 200.0]", "absurd"),
+    ('dialect = "grbl"', 'dialect = "fanuc"', "unknown dialect 'fanuc'"),
+    ('method = "coolant"', 'method = "mist"', "vacuum.method"),
+    ("clearance_mm = 240.0", "clearance_mm = 400.0", "outside the Z envelope"),
+    ('mode = "user"', 'mode = "sometimes"', "work_offset.mode"),
+    ("part_mm = 10.0", 'part_mm = "ten"', "grid.part_mm"),
+])
+def test_bad_values(tmp_path: Path, old, new, match):
+    assert old in BASE
+    write(tmp_path, "m", BASE.replace(old, new))
+    with pytest.raises(ProfileError, match=match):
+        load_profile("m", (tmp_path,))
+
+
+def test_extends_loop_and_unknown_machine(tmp_path: Path):
+    write(tmp_path, "a", 'extends = "b"\n[machine]\nname="a"\n')
+    write(tmp_path, "b", 'extends = "a"\n[machine]\nname="b"\n')
+    with pytest.raises(ProfileError, match="loops"):
+        load_profile("a", (tmp_path,))
+    with pytest.raises(ProfileError, match="unknown machine 'nope'"):
+        load_profile("nope")
+
+
+def test_user_dir_via_env_shadows(tmp_path: Path, monkeypatch):
+    write(tmp_path, "grbl-gantry", BASE.replace('description = "', 'description = "MINE '))
+    monkeypatch.setenv("PNPCAM_MACHINES_DIR", str(tmp_path))
+    assert load_profile("grbl-gantry").description.startswith("MINE")
+    r = CliRunner().invoke(main, ["machines"])
+    assert r.exit_code == 0 and str(tmp_path) in r.output and "marlin-xyz" in r.output
+
+
+def test_machines_show():
+    r = CliRunner().invoke(main, ["machines", "show", "grbl-gantry-spindle"])
+    assert r.exit_code == 0 and "extends grbl-gantry" in r.output and "M3 S1000" in r.output
+    assert CliRunner().invoke(main, ["machines", "show", "nope"]).exit_code == 6
+
+
+def test_dialect_must_list_what_it_emits():
+    doc = {"dialect": {"name": "x", "firmware": "X", "accepted": ["G0", "G1", "G4"]},
+           "dwell": {"units": "s"},
+           "vacuum": {"v": {"on": ["M8"], "off": ["M9"], "source": "s"}}}
+    with pytest.raises(DialectError, match="emits M8"):
+        dialect_from_dict(doc, "x.toml")
+    doc["dialect"]["accepted"] += ["M8", "M9"]
+    doc["dialect"]["colour"] = "red"
+    with pytest.raises(DialectError, match="unknown key 'dialect.colour'"):
+        dialect_from_dict(doc, "x.toml")
+    del doc["dialect"]["colour"]
+    doc["vacuum"]["v"]["on"] = ["M8 {pin}"]
+    with pytest.raises(DialectError, match="not a plain G-code word"):
+        dialect_from_dict(doc, "x.toml")
