@@ -7,7 +7,6 @@ bad input · 4 infeasible transformation · 5 planning / plan file · 6 machine 
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import tempfile
@@ -53,7 +52,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 def exit_code(exc: PnpcamError) -> int:
     for cls in type(exc).__mro__:
         if cls in EXIT_CODES:
-            return EXIT_CODES[cls]  # type: ignore[index]
+            return EXIT_CODES[cls]
     return 1
 
 

@@ -11,7 +11,7 @@ import click
 
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
 from pnpcam.errors import InputError
-from pnpcam.pipeline import LoadOptions, Loaded, load_pair
+from pnpcam.pipeline import Loaded, LoadOptions, load_pair
 from pnpcam.plan.planner import Plan, assemble, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.plan.stock import StockSpec
@@ -177,7 +177,6 @@ def machines_show(ctx: click.Context, name: str) -> None:
 
 from pnpcam.errors import PnpcamError as PnpcamErrorAlias  # noqa: E402
 
-
 # ---------------------------------------------------------------------------------- build
 
 @main.command("build")
@@ -199,8 +198,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
-    from pnpcam.toolpath.generate import check_grid_fits
     from pnpcam.machine.profile import load_profile
+    from pnpcam.toolpath.generate import check_grid_fits
     from pnpcam.verify.simulate import verify_program
 
     rep = Reporter(quiet)
@@ -246,7 +245,7 @@ from pnpcam.errors import VerifyError as VerifyErrorAlias  # noqa: E402
 
 
 def _hms(s: float) -> str:
-    h, r = divmod(int(round(s)), 3600)
+    h, r = divmod(round(s), 3600)
     m, sec = divmod(r, 60)
     return f"{h}:{m:02d}:{sec:02d} ({s:.1f} s)"
 

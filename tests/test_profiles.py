@@ -19,7 +19,7 @@ def test_bundled_profiles_load():
     for n in ("grbl-gantry", "marlin-xyz", "linuxcnc-gantry", "klipper-gantry"):
         assert n in names
         p = load_profile(n)
-        assert p.part_mm > 0 and p.dialect.name in p.source or p.dialect.name
+        assert (p.part_mm > 0 and p.dialect.name in p.source) or p.dialect.name
 
 
 def test_extends_overrides_only_what_it_says():
@@ -84,11 +84,11 @@ def test_dialect_must_list_what_it_emits():
     doc = {"dialect": {"name": "x", "firmware": "X", "accepted": ["G0", "G1", "G4"]},
            "dwell": {"units": "s"},
            "vacuum": {"v": {"on": ["M8"], "off": ["M9"], "source": "s"}}}
-    with pytest.raises(DialectError, match="emits M8"):
+    with pytest.raises(DialectError, match=r"emits M8"):
         dialect_from_dict(doc, "x.toml")
     doc["dialect"]["accepted"] += ["M8", "M9"]
     doc["dialect"]["colour"] = "red"
-    with pytest.raises(DialectError, match="unknown key 'dialect.colour'"):
+    with pytest.raises(DialectError, match=r"unknown key 'dialect\.colour'"):
         dialect_from_dict(doc, "x.toml")
     del doc["dialect"]["colour"]
     doc["vacuum"]["v"]["on"] = ["M8 {pin}"]

@@ -30,7 +30,7 @@ def test_vox_errors():
     with pytest.raises(InputError, match="magic"):
         parse_vox(b"RIFF0000")
     data = encode_vox(_shape())
-    with pytest.raises(InputError, match="past the end|declares"):
+    with pytest.raises(InputError, match=r"past the end|declares"):
         parse_vox(data[:-8])
     two = data + data[20:]
     with pytest.raises(InputError):

@@ -8,6 +8,7 @@ from pnpcam.plan.cost import cost_matrix
 from pnpcam.plan.planner import columns, plan
 from pnpcam.plan.strategies import _accessible, gos, movers, voids
 
+
 # common grid: the source's x = -1 is column 0, so paper x -> x + 1
 def paper(c: tuple[int, int]) -> list[int]:
     return [c[0] + 1, 0, c[1]]
@@ -57,7 +58,7 @@ def test_los_stages(worked_scene):
     p = plan(worked_scene, "los")
     s = p.sequence
     assert p.cost == 27 and p.n_stages == 2
-    stage1 = {(tuple(a), tuple(b)) for a, b, st in zip(s.picks.tolist(), s.places.tolist(), s.stages.tolist()) if st == 1}
+    stage1 = {(tuple(a), tuple(b)) for a, b, st in zip(s.picks.tolist(), s.places.tolist(), s.stages.tolist(), strict=False) if st == 1}
     assert stage1 == {(tuple(paper(M[1])), tuple(paper(V[5]))), (tuple(paper(M[8])), tuple(paper(V[6])))}
     assert int(s.costs[s.stages == 2].sum()) == 14
     assert p.replay_violation() is None

@@ -11,7 +11,15 @@ from pnpcam.errors import PlanError
 from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.physics import Violation, validate
 from pnpcam.plan.scene import Scene, scene_heights
-from pnpcam.plan.strategies import GOS_MAX_PAIRS, STRATEGIES, Columns, Sequence, gos, movers, run_strategy
+from pnpcam.plan.strategies import (
+    GOS_MAX_PAIRS,
+    STRATEGIES,
+    Columns,
+    Sequence,
+    gos,
+    movers,
+    run_strategy,
+)
 from pnpcam.voxel.grid import BoolGrid, IntArray
 
 PLAN_FORMAT = "pnpcam.plan/1"

@@ -70,7 +70,7 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     picks = tp.picks.tolist()
     places = tp.places.tolist()
     for n, k in enumerate(kinds):
-        if k == RAPID or k == FEED:
+        if k in (RAPID, FEED):
             words = ["G0" if k == RAPID else "G1"]
             for letter, v in zip("XYZ", xyz[n], strict=True):
                 if v == v:  # not NaN

@@ -89,5 +89,5 @@ def time_toolpath(tp: Toolpath, limits: Limits, start_mm: tuple[float, float, fl
     dur[idx] = sol[inverse.reshape(-1)] if len(idx) else 0.0
     n_moves = tp.n_moves
     in_move = tp.move >= 0
-    move_dur = np.bincount(tp.move[in_move], weights=dur[in_move], minlength=n_moves) if n_moves else np.zeros(0)
+    move_dur = np.bincount(tp.move[in_move], weights=dur[in_move], minlength=n_moves).astype(np.float64)
     return Timing(dur, move_dur, float(dur.sum()), len(uniq))

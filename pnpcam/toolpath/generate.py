@@ -15,6 +15,8 @@ The program opens with a Z-only rapid to the clearance plane.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from pnpcam.errors import ToolpathError
@@ -52,7 +54,7 @@ def check_grid_fits(prof: MachineProfile, grid_shape: tuple[int, int, int], pitc
     nx, ny, nz = grid_shape
     p = prof.part_mm
     o = prof.grid_origin_mm
-    (x0, x1), (y0, y1), (z0, z1) = prof.envelope_mm
+    (x0, x1), (y0, y1), (_z0, z1) = prof.envelope_mm
     lo = (o[0], o[1])
     hi = (o[0] + nx * p, o[1] + ny * p)
     if lo[0] < x0 or hi[0] > x1 or lo[1] < y0 or hi[1] > y1:
@@ -89,10 +91,10 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     # previous head xy at clearance for each move (for x-then-y legs): the last place, or the pick
     prev = np.empty((n, 2))
     if n:
-        prev[0] = pick[0, :2]
+        prev[0] = (pick[0, 0], NAN)  # first x leg: y unchanged from wherever the head is
         prev[1:] = place[:-1, :2]
     # template rows: (kind, x, y, z, feed, dwell) with arrays per move
-    rows: list[tuple[int, object, object, object, float, float]] = [(MARK, NAN, NAN, NAN, 0.0, 0.0)]
+    rows: list[tuple[int, Any, Any, Any, float, float]] = [(MARK, NAN, NAN, NAN, 0.0, 0.0)]
     if split:
         rows.append((RAPID, pick[:, 0], prev[:, 1], zc, 0.0, 0.0))
     rows += [

@@ -118,7 +118,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
     world = _World(plan.world_initial(), prof)
     p = prof.part_mm
     tol = prof.pick_tolerance_mm
-    ox, oy, oz = prof.grid_origin_mm
+    _ox, _oy, _oz = prof.grid_origin_mm
     off = prof.tool_offset_mm
     (ex0, ex1), (ey0, ey1), (ez0, ez1) = prof.envelope_mm
     dwell_scale = 0.001 if d.dwell_units == "ms" else 1.0
@@ -168,14 +168,14 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
                 elif tip is None:
                     bad(n, "vacuum on before the head position is known")
                 else:
-                    c, why = _pick_cell(world, tip, tol)
+                    cell, why = _pick_cell(world, tip, tol)
                     if why:
                         bad(n, why)
                     else:
-                        assert c is not None
-                        carrying = c
-                        world.occ[c] = False
-                        world.refresh(c[0], c[1])
+                        assert cell is not None
+                        carrying = cell
+                        world.occ[cell] = False
+                        world.refresh(cell[0], cell[1])
                         picks += 1
                         need_settle = prof.settle_on_s
             else:
@@ -183,12 +183,12 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
                     if tip is None:
                         bad(n, "vacuum off before the head position is known")
                     else:
-                        c, why = _place_cell(world, tip, tol)
+                        cell, why = _place_cell(world, tip, tol)
                         if why:
                             bad(n, why)
-                        if c is not None:
-                            world.occ[c] = True
-                            world.refresh(c[0], c[1])
+                        if cell is not None:
+                            world.occ[cell] = True
+                            world.refresh(cell[0], cell[1])
                             places += 1
                     carrying = None
                     need_settle = prof.settle_off_s
@@ -217,10 +217,10 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
             elif c == "G20":
                 scale = 25.4
             elif c == "G4":
-                key = d.dwell_word
-                dur = params.get(key)
+                dword = d.dwell_word
+                dur = params.get(dword)
                 if dur is None:
-                    bad(n, f"G4 without {key} word")
+                    bad(n, f"G4 without {dword} word")
                     continue
                 secs = dur * dwell_scale
                 if secs > MAX_DWELL_S:

@@ -1,7 +1,7 @@
 (pnpcam 0.1.0 for machine grbl-gantry [GRBL 1.1])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 66.3 s [ruckig, jerk-limited])
+(estimated machine time 66.5 s [ruckig, jerk-limited])
 G21
 G90
 G94
@@ -10,7 +10,7 @@ G54
 M9
 G0 Z240
 (move 1/2 pick [2, 0, 0] place [1, 0, 1])
-G0 X65 Y45 Z240
+G0 X65 Z240
 G0 X65 Y45 Z240
 G0 X65 Y45 Z14
 G1 X65 Y45 Z10 F600

@@ -1,0 +1,5 @@
+"""``python -m pnpcam``: the same as the ``pnpcam`` command."""
+
+from pnpcam.cli import main
+
+main()
