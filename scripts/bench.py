@@ -1,0 +1,155 @@
+"""Benchmarks: the paper's Table 1 (56 transformations × 4 strategies), the Fig. 9 resolution
+sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/benchmarks/.
+
+    python scripts/bench.py            # everything (~5 min on 2 cores)
+    python scripts/bench.py --quick    # Table 1 only
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pnpcam.job import build_job
+from pnpcam.machine.profile import load_profile
+from pnpcam.plan.planner import assemble, columns, sequence
+from pnpcam.plan.scene import SceneOptions, make_scene
+from pnpcam.plan.strategies import Sequence, gos
+from pnpcam.plan.cost import pair_costs
+from pnpcam.resources import SAMPLE_NAMES, sample_path
+from pnpcam.verify.simulate import verify_program
+from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
+
+OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks"
+
+
+def timed(f, *a):
+    t = time.perf_counter()
+    r = f(*a)
+    return r, time.perf_counter() - t
+
+
+def table1() -> None:
+    grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0)) for n in SAMPLE_NAMES}
+    rows = []
+    for a in SAMPLE_NAMES:
+        for b in SAMPLE_NAMES:
+            if a == b:
+                continue
+            scene = make_scene(grids[a], grids[b], SceneOptions())
+            g, tg = timed(gos, columns(scene))
+            row = {"source": a, "destination": b, "pairs": len(g.sequence), "gos_cost": g.lower_bound,
+                   "gos_feasible": g.sequence.feasible, "gos_s": tg}
+            for s in ("los", "gss", "rss"):
+                seq, ts = timed(sequence, scene, s, 0)
+                row[f"{s}_cost"], row[f"{s}_s"] = seq.cost, ts
+            rows.append(row)
+            print(f"{a:>8s} -> {b:<8s} {row['pairs']:5d} pairs  GOS {row['gos_cost']:6d} ({tg:.3f} s)  "
+                  f"LOS {row['los_cost']:6d} ({row['los_s']:.3f} s)  GSS {row['gss_cost']:6d}  RSS {row['rss_cost']:6d}",
+                  flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    with (OUT / "table1.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in r.items()})
+    gaps = np.array([r["los_cost"] / r["gos_cost"] - 1 for r in rows]) * 100
+    lines = ["# Table 1 reproduction (56 transformations, ~2,400 parts each, 10 mm pitch)", "",
+             "Costs in voxel units (Eq. 1); times are sequencing only, one core of this machine.", "",
+             "| source | destination | pairs | GOS | LOS | GSS | RSS | LOS−GOS % | GOS s | LOS s | GSS s | RSS s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r, gp in zip(rows, gaps, strict=True):
+        lines.append(f"| {r['source']} | {r['destination']} | {r['pairs']} | {r['gos_cost']} | {r['los_cost']} | "
+                     f"{r['gss_cost']} | {r['rss_cost']} | {gp:.2f} | {r['gos_s']:.3f} | {r['los_s']:.3f} | "
+                     f"{r['gss_s']:.3f} | {r['rss_s']:.3f} |")
+    order_ok = sum(r["gos_cost"] <= r["los_cost"] <= r["rss_cost"] for r in rows)
+    lines += ["", f"LOS − GOS: mean {gaps.mean():.2f} %, max {gaps.max():.2f} % "
+              f"({sum(gaps <= 3)} of 56 within 3 %); GOS ≤ LOS ≤ RSS in {order_ok} of 56.",
+              f"Max time: GOS {max(r['gos_s'] for r in rows):.3f} s, LOS {max(r['los_s'] for r in rows):.3f} s, "
+              f"GSS {max(r['gss_s'] for r in rows):.3f} s, RSS {max(r['rss_s'] for r in rows):.3f} s.",
+              f"GOS assignments with a feasible order: {sum(r['gos_feasible'] for r in rows)} of 56."]
+    (OUT / "table1.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines[-3:]))
+
+
+def sweep() -> None:
+    src, dst = read_mesh(sample_path("starfish")), read_mesh(sample_path("castle"))
+    lines = ["# Resolution sweep (paper Fig. 9): starfish -> castle", "",
+             "| parts (target) | pairs | GOS cost | GOS s | LOS cost | LOS s | GSS cost | GSS s | RSS cost | RSS s |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for n in (1000, 2400, 5000, 10000, 25000):
+        scene = make_scene(voxelize(src, RasterSpec(voxels=n)), voxelize(dst, RasterSpec(voxels=n)), SceneOptions())
+        cols = columns(scene)
+        cells = []
+        pairs = scene.n_movers + len(scene.stock_initial)
+        if pairs <= 6000:
+            g, tg = timed(gos, cols)
+            cells += [str(g.lower_bound), f"{tg:.3f}"]
+        else:
+            cells += ["—", "—"]
+        for s in ("los", "gss", "rss"):
+            if s == "gss" and pairs > 6000:
+                cells += ["—", "—"]
+                continue
+            seq, ts = timed(sequence, scene, s, 0)
+            cells += [str(seq.cost), f"{ts:.3f}"]
+        lines.append(f"| {n} | {pairs} | " + " | ".join(cells) + " |")
+        print(lines[-1], flush=True)
+    lines += ["", "— : skipped (GOS and the naive GSS are quadratic-to-cubic; see docs/algorithms.md)."]
+    (OUT / "sweep.md").write_text("\n".join(lines) + "\n")
+
+
+def throughput() -> None:
+    prof = load_profile("grbl-gantry")
+    prof = dataclasses.replace(prof, envelope_mm=((0.0, 3000.0), (0.0, 3000.0), (0.0, 600.0)))
+    # 100,000 moves: a 50 × 50 × 40 block shuttled 55 cells along x, column by column
+    w, h = 50, 40
+    src = np.zeros((105, w, h), bool)
+    src[:w] = True
+    dst = np.zeros_like(src)
+    dst[55:] = True
+    from pnpcam.voxel.grid import VoxelGrid
+
+    scene = make_scene(VoxelGrid(src, 10.0, "block").cropped(), VoxelGrid(dst, 10.0, "block2"),
+                       SceneOptions(align=False))
+    picks, places = [], []
+    for i in range(w):
+        for j in range(w):
+            for k in range(h - 1, -1, -1):
+                picks.append((i, j, k))
+                places.append((i + 55, j, h - 1 - k))
+    p_arr, q_arr = np.array(picks), np.array(places)
+    seq = Sequence(p_arr, q_arr, np.arange(1, len(p_arr) + 1), pair_costs(p_arr, q_arr, scene.z_max))
+    plan = assemble(scene, "los", 0, seq, None)
+    prof = dataclasses.replace(prof, clearance_mm=(h + 2) * 10.0 + 20)
+    job, tb = timed(build_job, plan, prof)
+    rep, tv = timed(verify_program, job.program.text, prof, plan)
+    assert rep.ok, rep.violations[:3]
+    sample_scene = make_scene(voxelize(read_mesh(sample_path("wall")), RasterSpec(pitch_mm=10.0)),
+                              voxelize(read_mesh(sample_path("pyramid")), RasterSpec(pitch_mm=10.0)), SceneOptions())
+    from pnpcam.plan.planner import plan as plan_fn
+
+    t0 = time.perf_counter()
+    small = plan_fn(sample_scene, "los")
+    sj = build_job(small, load_profile("grbl-gantry"))
+    t_small = time.perf_counter() - t0
+    lines = ["# Build and verify throughput", "",
+             "| job | moves | G-code lines | build s (toolpath+timing+post) | verify s | verify lines/s | distinct ruckig segments |",
+             "|---|---:|---:|---:|---:|---:|---:|",
+             f"| wall -> pyramid (plan incl. GOS bound + build) | {small.n_moves} | {sj.program.n_lines} | {t_small:.2f} | — | — | {sj.timing.distinct_segments} |",
+             f"| synthetic 100,000-move shuttle | {plan.n_moves} | {job.program.n_lines} | {tb:.2f} | {tv:.2f} | "
+             f"{job.program.n_lines / tv:,.0f} | {job.timing.distinct_segments} |"]
+    (OUT / "throughput.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    table1()
+    if "--quick" not in sys.argv:
+        sweep()
+        throughput()
