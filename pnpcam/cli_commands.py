@@ -120,10 +120,6 @@ def dump_json(doc: dict[str, Any]) -> str:
 
 # ------------------------------------------------------------------------------- machines
 
-def _dirs(values: tuple[Path, ...]) -> tuple[Path, ...]:
-    return tuple(values)
-
-
 machines_dir_option = click.option(
     "--machines-dir", "machines_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
     help="Extra folder of machine profiles (searched before $PNPCAM_MACHINES_DIR and the bundled ones).")

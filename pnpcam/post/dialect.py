@@ -64,9 +64,6 @@ class Dialect:
     sources: tuple[str, ...]
     path: str
 
-    def words_of(self, line: str) -> list[str]:
-        return line.split()
-
 
 def _lines(t: Table, k: str) -> tuple[tuple[str, ...], ...]:
     raw = t.str_list(k, [])

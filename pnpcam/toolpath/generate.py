@@ -95,28 +95,19 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
         prev[1:] = place[:-1, :2]
     # template rows: (kind, x, y, z, feed, dwell) with arrays per move
     rows: list[tuple[int, Any, Any, Any, float, float]] = [(MARK, NAN, NAN, NAN, 0.0, 0.0)]
-    if split:
-        rows.append((RAPID, pick[:, 0], prev[:, 1], zc, 0.0, 0.0))
-    rows += [
-        (RAPID, pick[:, 0], pick[:, 1], zc, 0.0, 0.0),
-        (RAPID, pick[:, 0], pick[:, 1], pick[:, 2] + ap, 0.0, 0.0),
-        (FEED, pick[:, 0], pick[:, 1], pick[:, 2], fa, 0.0),
-        (VAC_ON, NAN, NAN, NAN, 0.0, 0.0),
-        (DWELL, NAN, NAN, NAN, 0.0, prof.settle_on_s),
-        (FEED, pick[:, 0], pick[:, 1], pick[:, 2] + ap, fa, 0.0),
-        (RAPID, pick[:, 0], pick[:, 1], zc, 0.0, 0.0),
-    ]
-    if split:
-        rows.append((RAPID, place[:, 0], pick[:, 1], zc, 0.0, 0.0))
-    rows += [
-        (RAPID, place[:, 0], place[:, 1], zc, 0.0, 0.0),
-        (RAPID, place[:, 0], place[:, 1], place[:, 2] + ap, 0.0, 0.0),
-        (FEED, place[:, 0], place[:, 1], place[:, 2], fa, 0.0),
-        (VAC_OFF, NAN, NAN, NAN, 0.0, 0.0),
-        (DWELL, NAN, NAN, NAN, 0.0, prof.settle_off_s),
-        (FEED, place[:, 0], place[:, 1], place[:, 2] + ap, fa, 0.0),
-        (RAPID, place[:, 0], place[:, 1], zc, 0.0, 0.0),
-    ]
+    legs = ((pick, prev[:, 1], VAC_ON, prof.settle_on_s), (place, pick[:, 1], VAC_OFF, prof.settle_off_s))
+    for at, y_before, vac, settle in legs:
+        if split:  # x leg first, keeping the y the head came from
+            rows.append((RAPID, at[:, 0], y_before, zc, 0.0, 0.0))
+        rows += [
+            (RAPID, at[:, 0], at[:, 1], zc, 0.0, 0.0),
+            (RAPID, at[:, 0], at[:, 1], at[:, 2] + ap, 0.0, 0.0),
+            (FEED, at[:, 0], at[:, 1], at[:, 2], fa, 0.0),
+            (vac, NAN, NAN, NAN, 0.0, 0.0),
+            (DWELL, NAN, NAN, NAN, 0.0, settle),
+            (FEED, at[:, 0], at[:, 1], at[:, 2] + ap, fa, 0.0),
+            (RAPID, at[:, 0], at[:, 1], zc, 0.0, 0.0),
+        ]
     t = len(rows)
     kind = np.empty((n, t), dtype=np.int8)
     xyz = np.empty((n, t, 3))

@@ -23,7 +23,7 @@ cannot be proven safe); mode codes with no motion (G17, G94, G40, G49, G61, G64,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -67,7 +67,6 @@ class Report:
     distance_mm: float
     est_time_s: float
     final_ok: bool
-    warnings: tuple[str, ...] = field(default=())
 
     @property
     def ok(self) -> bool:
@@ -79,10 +78,7 @@ def _code(letter: str, v: float) -> str:
 
 
 def _signature(line: str) -> tuple[str, ...]:
-    p = parse_line(line, 0)
-    if p.extended:
-        return (p.extended,)
-    return tuple(_code(a, b) if a in "GM" else f"{a}{b:g}" for a, b in p.words)
+    return _signature_of(parse_line(line, 0))
 
 
 class _World:
@@ -123,7 +119,6 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
     (ex0, ex1), (ey0, ey1), (ez0, ez1) = prof.envelope_mm
     dwell_scale = 0.001 if d.dwell_units == "ms" else 1.0
     viol: list[Violation] = []
-    warnings: list[str] = []
     pos: list[float | None] = [None, None, None]  # commanded, work mm; None = unknown
     absolute = True
     scale = 1.0
@@ -276,8 +271,6 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
             if hit is not None:
                 what = "carried part" if carrying is not None else "gripper"
                 bad(n, f"{what} sweeps through occupied cell {list(hit)}")
-        elif a_tip is None and b_tip is not None and any(v is None for v in pos):
-            pass  # first positioning move: start point unknown (e.g. Z-only clearance move)
         pos = new
     if carrying is not None:
         bad(len(lines), "program ends while carrying a part")
@@ -287,7 +280,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
         c0 = [int(x) for x in diff[0]]
         state = "filled" if world.occ[tuple(c0)] else "empty"
         bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
-    return Report(tuple(viol), len(lines), picks, places, dist, t_est, final, tuple(warnings))
+    return Report(tuple(viol), len(lines), picks, places, dist, t_est, final)
 
 
 def _signature_of(ln: Line) -> tuple[str, ...]:
@@ -314,30 +307,36 @@ def _cell_at(world: _World, x: float, y: float, tol: float) -> tuple[int, int] |
     return int(i), int(j)
 
 
-def _pick_cell(world: _World, tip: tuple[float, float, float], tol: float) -> tuple[tuple[int, int, int] | None, str]:
+def _cell_under_tip(world: _World, tip: tuple[float, float, float], tol: float,
+                    what: str) -> tuple[tuple[int, int, int] | None, str]:
+    """The cell whose top face the tip touches (within ``tol``), or None and why not."""
     col = _cell_at(world, tip[0], tip[1], tol)
     if col is None:
-        return None, f"vacuum on at X{tip[0]:g} Y{tip[1]:g}: not over the centre of a grid cell"
+        return None, f"{what} at X{tip[0]:g} Y{tip[1]:g}: not over the centre of a grid cell"
     fk = (tip[2] - world.o[2]) / world.p - 1.0
     k = round(fk)
     if abs(fk - k) * world.p > tol or not (0 <= k < world.nz):
-        return None, f"vacuum on at Z{tip[2]:g}: the gripper is not on a part's top face"
-    c = (col[0], col[1], int(k))
-    why = pick_problem(world.occ, c)
+        return None, f"{what} at Z{tip[2]:g}: the tip is not on a cell's top face"
+    return (col[0], col[1], int(k)), ""
+
+
+def _pick_cell(world: _World, tip: tuple[float, float, float], tol: float) -> tuple[tuple[int, int, int] | None, str]:
+    c, why = _cell_under_tip(world, tip, tol, "vacuum on")
+    if c is None:
+        return None, why
+    why = pick_problem(world.occ, c) or ""
     return (None, f"vacuum on over cell {list(c)}: {why}") if why else (c, "")
 
 
 def _place_cell(world: _World, tip: tuple[float, float, float], tol: float) -> tuple[tuple[int, int, int] | None, str]:
-    col = _cell_at(world, tip[0], tip[1], tol)
-    if col is None:
-        return None, f"vacuum off at X{tip[0]:g} Y{tip[1]:g}: the part would drop off-grid"
-    fk = (tip[2] - world.o[2]) / world.p - 1.0
-    k = round(fk)
-    if abs(fk - k) * world.p > tol or not (0 <= k < world.nz):
-        return None, f"vacuum off at Z{tip[2]:g}: the part is not seated on a cell floor (it would drop)"
-    c = (col[0], col[1], int(k))
-    why = place_problem(world.occ, c)
-    return (c if why and "onto air" in why else None, f"vacuum off into cell {list(c)}: {why}") if why else (c, "")
+    """The cell the carried part is released into; on air it is still returned (it lands there)."""
+    c, why = _cell_under_tip(world, tip, tol, "vacuum off")
+    if c is None:
+        return None, why + " (the part would drop)"
+    why = place_problem(world.occ, c) or ""
+    if not why:
+        return c, ""
+    return (c if "onto air" in why else None), f"vacuum off into cell {list(c)}: {why}"
 
 
 def _sweep_hit(world: _World, a: tuple[float, float, float], b: tuple[float, float, float],
