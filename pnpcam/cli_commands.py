@@ -253,31 +253,51 @@ def _hms(s: float) -> str:
 @click.option("--machine", "-m", default="grbl-gantry", show_default=True)
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Plan JSON written by build (default: PROGRAM's NAME.plan.json).")
+@click.option("--source", default=None, help="Rebuild the worlds from SOURCE and --dest instead of a plan file "
+              "(give the same structure options as for build).")
+@click.option("--dest", default=None, help="Destination structure, with --source.")
 @machines_dir_option
 @dialects_dir_option
-def verify_cmd(program: Path, machine: str, plan_path: Path | None, machines_dirs: tuple[Path, ...],
-               dialects_dirs: tuple[Path, ...]) -> None:
+@structure_options
+def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str | None, dest: str | None,
+               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], pitch_mm: float | None,
+               voxels: int | None, fill_overhangs: bool, no_align: bool, z_max: int | None,
+               stock_side: str | None, stock_gap: int | None, stock_row: int | None,
+               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
     """Dry-run PROGRAM on the voxel world: exit 0 when safe, 8 with every violation otherwise."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.plan.planner import plan_from_dict
-    from pnpcam.verify.simulate import verify_program
+    from pnpcam.verify.simulate import Worlds, verify_program
 
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
-        pp = plan_path or program.with_suffix("").with_suffix(".plan.json")
-        try:
-            doc = json.loads(pp.read_text(encoding="utf-8"))
-        except FileNotFoundError as exc:
-            raise InputError(f"{pp}: no plan file; give --plan (build writes NAME.plan.json beside the program)") from exc
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
-        p = plan_from_dict(doc, str(pp))
+        worlds: Worlds
+        if (source is None) != (dest is None):
+            raise InputError("give both --source and --dest to rebuild the worlds, or neither")
+        if source is not None and dest is not None:
+            if plan_path is not None:
+                raise InputError("give either --plan or --source/--dest, not both")
+            lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
+            loaded = load_pair(source, dest, lo, Reporter(quiet))
+            worlds = make_scene(loaded.source, loaded.destination, SceneOptions(
+                align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap, stock_row, stock_layers),
+                z_max=z_max, pitch_mm=prof.part_mm))
+        else:
+            pp = plan_path or program.with_suffix("").with_suffix(".plan.json")
+            try:
+                doc = json.loads(pp.read_text(encoding="utf-8"))
+            except FileNotFoundError as exc:
+                raise InputError(f"{pp}: no plan file; give --plan, or --source and --dest "
+                                 "(build writes NAME.plan.json beside the program)") from exc
+            except (OSError, json.JSONDecodeError) as exc:
+                raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
+            worlds = plan_from_dict(doc, str(pp))
         try:
             text = program.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise InputError(f"{program}: cannot be read ({exc})") from exc
         t0 = time.perf_counter()
-        rep = verify_program(text, prof, p)
+        rep = verify_program(text, prof, worlds)
         dt = time.perf_counter() - t0
         for v in rep.violations:
             click.echo(str(v))

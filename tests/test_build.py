@@ -97,3 +97,15 @@ def test_build_cli_errors_write_nothing(tmp_path: Path):
     r = CliRunner().invoke(main, ["build", "wall", "pyramid", "--pitch", "2", "-o", str(out), "-q"])
     assert r.exit_code == 7 and not out.exists() and "envelope" in r.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_verify_rebuilds_worlds_from_meshes(tmp_path: Path):
+    out = tmp_path / "job.gcode"
+    assert CliRunner().invoke(main, ["build", "castle", "igloo", "-m", "klipper-gantry", "-o", str(out), "-q"]).exit_code == 0
+    (tmp_path / "job.plan.json").unlink()
+    r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry"])
+    assert r.exit_code == 3 and "--source" in r.output
+    r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry", "--source", "castle", "--dest", "igloo", "-q"])
+    assert r.exit_code == 0 and "safe" in r.output
+    r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry", "--source", "castle", "--dest", "wall", "-q"])
+    assert r.exit_code == 8 and "final world differs" in r.output

@@ -182,3 +182,14 @@ def test_verifier_never_crashes_on_junk(junk_lines):
     job = sample_job("klipper-gantry", "pyramid", "igloo")
     rep = verify(job, "klipper-gantry", "\n".join(junk_lines))
     assert not rep.ok  # junk never reaches the destination
+
+
+def test_modal_motion_words_without_g_code(job):
+    """"X.. Y.. Z.." alone continues the last G0/G1: dropping G0 from a safe line stays safe."""
+    lines = lines_of(job)
+    n = next(i for i, x in enumerate(lines) if x.startswith("G0 X") and i > 15)
+    lines[n] = lines[n][3:]
+    assert run(job, lines).ok
+    lines[n] = "G2 " + lines[n]  # an arc cannot be proven safe
+    rep = run(job, lines)
+    assert rep.violations[0].line == n + 1 and "cannot be simulated" in rep.violations[0].reason

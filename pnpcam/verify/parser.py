@@ -16,6 +16,9 @@ from pnpcam.errors import VerifyError
 _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _EXT = re.compile(r"^[A-Z_][A-Z0-9_]*(\s+[A-Z0-9_]+=\S+)*$")
 _MOVE = re.compile(r"move (\d+)/(\d+)")
+_LINE = re.compile(r"(?:\s*[A-Z]\s*[-+]?(?:\d+\.?\d*|\.\d+))*\s*")
+_FIRST = re.compile(r"[A-Z][-+]?[\d.]+")
+_N = re.compile(r"N\s*\d+\s*")
 
 
 @dataclass(frozen=True)
@@ -45,48 +48,47 @@ class Line:
 def parse_line(raw: str, number: int) -> Line:
     """Parse one line of G-code (any dialect pnpcam knows)."""
     comment_parts: list[str] = []
-    code_chars: list[str] = []
-    depth = 0
-    i = 0
-    n = len(raw)
-    while i < n:
-        ch = raw[i]
-        if depth:
-            if ch == ")":
-                depth = 0
-            else:
-                comment_parts.append(ch)
-        elif ch == "(":
-            depth = 1
-        elif ch == ";":
-            comment_parts.append(raw[i + 1 :])
-            break
-        else:
-            code_chars.append(ch)
-        i += 1
-    if depth:
-        raise VerifyError(f"line {number}: unclosed '(' comment")
-    code = "".join(code_chars).strip().upper()
+    code = raw
+    if "(" in code or ";" in code:
+        pieces: list[str] = []
+        rest = code
+        while rest:
+            po, sc = rest.find("("), rest.find(";")
+            if sc != -1 and (po == -1 or sc < po):
+                pieces.append(rest[:sc])
+                comment_parts.append(rest[sc + 1 :])
+                break
+            if po == -1:
+                pieces.append(rest)
+                break
+            close = rest.find(")", po + 1)
+            if close == -1:
+                raise VerifyError(f"line {number}: unclosed '(' comment")
+            pieces.append(rest[:po])
+            comment_parts.append(rest[po + 1 : close])
+            rest = rest[close + 1 :]
+        code = "".join(pieces)
+    code = code.strip().upper()
     comment = "".join(comment_parts).strip()
     if "*" in code:  # RepRap checksum: "N12 G1 X1*57"
         code = code.split("*", 1)[0].strip()
     if code.startswith("N"):
-        m = re.match(r"N\s*\d+\s*", code)
+        m = _N.match(code)
         if m:
             code = code[m.end() :]
     if not code:
         return Line(number, (), "", comment, "")
+    if _LINE.fullmatch(code):  # fast path: a well-formed word line
+        words = tuple((a, float(b)) for a, b in _WORD.findall(code))
+        return Line(number, words, "", comment, " ".join(code.split()))
     first = code.split()[0]
-    if not re.fullmatch(r"[A-Z][-+]?[\d.]+", first) and _EXT.match(code):
+    if not _FIRST.fullmatch(first) and _EXT.match(code):
         return Line(number, (), " ".join(code.split()), comment, " ".join(code.split()))
-    words = []
+    # not a word line: name the first piece that is not a word
     pos = 0
     for m in _WORD.finditer(code):
-        gap = code[pos : m.start()]
-        if gap.strip():
-            raise VerifyError(f"line {number}: cannot read {gap.strip()!r} in {raw.strip()!r}")
-        words.append((m.group(1), float(m.group(2))))
+        if code[pos : m.start()].strip():
+            break
         pos = m.end()
-    if code[pos:].strip():
-        raise VerifyError(f"line {number}: cannot read {code[pos:].strip()!r} in {raw.strip()!r}")
-    return Line(number, tuple(words), "", comment, " ".join(code.split()))
+    bad = code[pos:].strip().split()[0] if code[pos:].strip() else code
+    raise VerifyError(f"line {number}: cannot read {bad!r} in {raw.strip()!r}")

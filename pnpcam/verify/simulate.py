@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
-from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import segment_duration_s
 from pnpcam.verify.parser import Line, parse_line
 
@@ -93,36 +93,141 @@ class _World:
         self.p = prof.part_mm
         self.o = prof.grid_origin_mm
         self.nx, self.ny, self.nz = occ.shape
+        self.top_max = int(self.top.max(initial=0))
 
     def refresh(self, i: int, j: int) -> None:
         col = self.occ[i, j]
         self.top[i, j] = (len(col) - int(np.argmax(col[::-1]))) if col.any() else 0
+        self.top_max = int(self.top.max(initial=0))
 
     def col_top_mm(self, i: int, j: int) -> float:
         return self.o[2] + self.top[i, j] * self.p
 
 
-def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
-    """Dry-run ``text`` on ``prof`` starting from ``plan``'s initial world (pure)."""
+@dataclass(frozen=True)
+class _Decoded:
+    """What one line means, independent of the machine state (cached per distinct line)."""
+
+    marker: int | None  # "move N/M" comment
+    empty: bool  # no code on the line
+    vac: int  # 0 none, 1 vacuum on, 2 vacuum off
+    sig: tuple[str, ...]  # normalized words, for the "sync line before vacuum" rule
+    errors: tuple[str, ...]  # violations the line has wherever it stands
+    set_abs: bool | None
+    set_scale: float | None
+    dwell_s: float | None
+    ends: bool
+    motion: str | None  # "G0"/"G1" when the line names one
+    feed: float | None  # F word, in program units
+    axes: tuple[float | None, float | None, float | None] | None  # X Y Z words, None = no motion words
+
+
+@dataclass(frozen=True)
+class _Ctx:
+    accepted: frozenset[str]
+    harmless: frozenset[str]
+    on_sig: tuple[str, ...]
+    off_sig: tuple[str, ...]
+    firmware: str
+    dwell_word: str
+    dwell_units: str
+    dwell_scale: float
+
+
+_OUTPUTS = frozenset({"M3", "M5", "M7", "M8", "M9", "M42", "M62", "M63", "M64", "M65", "M106", "M107"})
+
+
+def _decode(ln: Line, cx: _Ctx) -> _Decoded:
+    marker = ln.move_marker()
+    if not ln.text:
+        return _Decoded(marker, True, 0, (), (), None, None, None, False, None, None, None)
+    has_m = ln.extended or any(a == "M" for a, _ in ln.words)
+    sig = _signature_of(ln) if has_m else ()
+    if sig and sig in (cx.on_sig, cx.off_sig):
+        vac = 1 if sig == cx.on_sig else 2
+        return _Decoded(marker, False, vac, sig, (), None, None, None, False, None, None, None)
+    errors: list[str] = []
+    if ln.extended:
+        name = ln.extended.split()[0]
+        if name not in cx.accepted:
+            errors.append(f"unknown command {name!r} for {cx.firmware}")
+        return _Decoded(marker, False, 0, sig, tuple(errors), None, None, None, False, None, None, None)
+    codes = [_code(a, v) for a, v in ln.words if a in "GM"]
+    params = {a: v for a, v in ln.words if a not in "GMN"}
+    set_abs: bool | None = None
+    set_scale: float | None = None
+    dwell: float | None = None
+    ends = False
+    motion: str | None = None
+    for c in codes:
+        if c not in cx.accepted:
+            errors.append(f"{c} is not accepted by {cx.firmware}'s default build")
+        elif c in ("G0", "G1"):
+            motion = c
+        elif c in ("G90", "G91"):
+            set_abs = c == "G90"
+        elif c in ("G20", "G21"):
+            set_scale = 25.4 if c == "G20" else 1.0
+        elif c == "G4":
+            dur = params.pop(cx.dwell_word, None)
+            params.clear()
+            if dur is None:
+                errors.append(f"G4 without {cx.dwell_word} word")
+                continue
+            dwell = dur * cx.dwell_scale
+            if dwell > MAX_DWELL_S:
+                errors.append(f"dwell of {dwell:g} s is implausible — {cx.dwell_word} is in "
+                              f"{cx.dwell_units} for {cx.firmware}")
+        elif c in ("M2", "M30"):
+            ends = True
+        elif c == "G10":
+            params.clear()  # G10 L2 P1 X.. Y.. Z..: the words set an offset, they do not move
+        elif c in cx.harmless:
+            pass
+        elif c in _OUTPUTS:
+            errors.append(f"{ln.text!r} switches an output that is not this machine's vacuum ({' '.join(cx.on_sig)})")
+        else:
+            errors.append(f"{c} is accepted by {cx.firmware} but cannot be simulated; pnpcam cannot prove it safe")
+    axes = (params.get("X"), params.get("Y"), params.get("Z"))
+    return _Decoded(marker, False, 0, sig, tuple(errors), set_abs, set_scale, dwell, ends, motion,
+                    params.get("F"), None if axes == (None, None, None) else axes)
+
+
+class Worlds(Protocol):
+    """Start and goal worlds: a :class:`~pnpcam.plan.planner.Plan` or a
+    :class:`~pnpcam.plan.scene.Scene` (rebuilt from the meshes) both qualify."""
+
+    def world_initial(self) -> np.ndarray: ...
+
+    def world_final(self) -> np.ndarray: ...
+
+
+def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
+    """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure)."""
     d = prof.dialect
-    accepted = {a.upper() for a in d.accepted}
-    on_lines = prof.vacuum_lines(True)
-    off_lines = prof.vacuum_lines(False)
-    sync = [_signature(x) for x in (" ".join(w) for w in d.vacuum[prof.vacuum_method].sync_before)]
-    on_sig = _signature(on_lines[-1])
-    off_sig = _signature(off_lines[-1])
+    sync = [_signature(" ".join(w)) for w in d.vacuum[prof.vacuum_method].sync_before]
+    on_sig = _signature(prof.vacuum_lines(True)[-1])
+    cx = _Ctx(
+        accepted=frozenset(a.upper() for a in d.accepted),
+        harmless=frozenset({"G54", "M400", *_HARMLESS, *(x.split()[0] for x in d.preamble)}),
+        on_sig=on_sig,
+        off_sig=_signature(prof.vacuum_lines(False)[-1]),
+        firmware=d.firmware,
+        dwell_word=d.dwell_word,
+        dwell_units=d.dwell_units,
+        dwell_scale=0.001 if d.dwell_units == "ms" else 1.0,
+    )
     world = _World(plan.world_initial(), prof)
     p = prof.part_mm
     tol = prof.pick_tolerance_mm
-    _ox, _oy, _oz = prof.grid_origin_mm
     off = prof.tool_offset_mm
     (ex0, ex1), (ey0, ey1), (ez0, ez1) = prof.envelope_mm
-    dwell_scale = 0.001 if d.dwell_units == "ms" else 1.0
     viol: list[Violation] = []
     pos: list[float | None] = [None, None, None]  # commanded, work mm; None = unknown
     absolute = True
     scale = 1.0
     feed = 0.0
+    motion_mode = "G0"
     carrying: tuple[int, int, int] | None = None
     need_settle = 0.0  # seconds of dwell still required before the next motion
     move_no: int | None = None
@@ -137,27 +242,33 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
     def bad(n: int, msg: str) -> None:
         viol.append(Violation(n, move_no, msg))
 
+    decoded: dict[str, _Decoded] = {}  # lines repeat a lot (same columns, same codes)
     for n, raw in enumerate(lines, start=1):
-        try:
-            ln = parse_line(raw, n)
-        except VerifyError as exc:
-            bad(n, str(exc).split(": ", 1)[1])
-            continue
-        mk = ln.move_marker()
-        if mk is not None:
-            move_no = mk
-        if not ln.text:
+        dec = decoded.get(raw)
+        if dec is None:
+            try:
+                ln = parse_line(raw, n)
+            except VerifyError as exc:
+                bad(n, str(exc).split(": ", 1)[1])
+                continue
+            dec = _decode(ln, cx)
+            if dec.marker is None:
+                decoded[raw] = dec
+        if dec.marker is not None:
+            move_no = dec.marker
+        if dec.empty:
             continue
         if ended:
             bad(n, "code after the program end")
             continue
-        sig = _signature_of(ln)
-        is_on, is_off = sig == on_sig, sig == off_sig
-        if is_on or is_off:
+        for e in dec.errors:
+            bad(n, e)
+        if dec.vac:
             if sync and prev_sig not in sync:
                 bad(n, f"vacuum switched without {' '.join(sync[0])} first: it would switch while the head still moves")
+            prev_sig = dec.sig
             tip = _tip(pos, off)
-            if is_on:
+            if dec.vac == 1:
                 if carrying is not None:
                     bad(n, "vacuum on while already carrying a part")
                 elif tip is None:
@@ -173,73 +284,38 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
                         world.refresh(cell[0], cell[1])
                         picks += 1
                         need_settle = prof.settle_on_s
-            else:
-                if carrying is not None:
-                    if tip is None:
-                        bad(n, "vacuum off before the head position is known")
-                    else:
-                        cell, why = _place_cell(world, tip, tol)
-                        if why:
-                            bad(n, why)
-                        if cell is not None:
-                            world.occ[cell] = True
-                            world.refresh(cell[0], cell[1])
-                            places += 1
-                    carrying = None
-                    need_settle = prof.settle_off_s
-            prev_sig = sig
+            elif carrying is not None:
+                if tip is None:
+                    bad(n, "vacuum off before the head position is known")
+                else:
+                    cell, why = _place_cell(world, tip, tol)
+                    if why:
+                        bad(n, why)
+                    if cell is not None:
+                        world.occ[cell] = True
+                        world.refresh(cell[0], cell[1])
+                        places += 1
+                carrying = None
+                need_settle = prof.settle_off_s
             continue
-        prev_sig = sig
-        if ln.extended:
-            if ln.extended.split()[0] in accepted:
-                continue
-            bad(n, f"unknown command {ln.extended.split()[0]!r} for {d.firmware}")
-            continue
-        codes = [_code(a, v) for a, v in ln.words if a in "GM"]
-        params = {a: v for a, v in ln.words if a not in "GMN"}
-        motion: str | None = None
-        for c in codes:
-            if c not in accepted:
-                bad(n, f"{c} is not accepted by {d.firmware}'s default build")
-            elif c in ("G0", "G1"):
-                motion = c
-            elif c == "G90":
-                absolute = True
-            elif c == "G91":
-                absolute = False
-            elif c == "G21":
-                scale = 1.0
-            elif c == "G20":
-                scale = 25.4
-            elif c == "G4":
-                dword = d.dwell_word
-                dur = params.get(dword)
-                if dur is None:
-                    bad(n, f"G4 without {dword} word")
-                    continue
-                secs = dur * dwell_scale
-                if secs > MAX_DWELL_S:
-                    bad(n, f"dwell of {secs:g} s is implausible — {d.dwell_word} is in {d.dwell_units} for {d.firmware}")
-                need_settle = max(0.0, need_settle - secs)
-                t_est += secs
-                params = {}
-            elif c in ("M2", "M30"):
-                ended = True
-            elif c in ("G10", "G54", "M400", *_HARMLESS) or c in {x.split()[0] for x in d.preamble}:
-                params = {} if c in ("G10",) else params
-            elif c in ("M3", "M5", "M8", "M9", "M106", "M107", "M42", "M62", "M63", "M64", "M65", "M7"):
-                bad(n, f"{ln.text!r} switches an output that is not this machine's vacuum ({' '.join(on_sig)})")
-            else:
-                bad(n, f"{c} is accepted by {d.firmware} but cannot be simulated; pnpcam cannot prove it safe")
-        if "F" in params:
-            feed = params["F"] * scale
-        axes = [params.get(a) for a in "XYZ"]
-        if any(a is not None for a in axes) and motion is None and not codes:
-            motion = "G1"  # modal motion continues (G0/G1 are modal)
-        if motion is None or all(a is None for a in axes):
+        prev_sig = dec.sig
+        if dec.set_abs is not None:
+            absolute = dec.set_abs
+        if dec.set_scale is not None:
+            scale = dec.set_scale
+        if dec.dwell_s is not None:
+            need_settle = max(0.0, need_settle - dec.dwell_s)
+            t_est += dec.dwell_s
+        if dec.ends:
+            ended = True
+        if dec.motion is not None:
+            motion_mode = dec.motion
+        if dec.feed is not None:
+            feed = dec.feed * scale
+        if dec.axes is None:
             continue
         new = list(pos)
-        for a, v in enumerate(axes):
+        for a, v in enumerate(dec.axes):
             if v is None:
                 continue
             v *= scale
@@ -247,7 +323,6 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
                 new[a] = v
             elif pos[a] is None:
                 bad(n, "relative move before the position is known")
-                new[a] = None
             else:
                 new[a] = float(pos[a]) + v  # type: ignore[arg-type]
         if need_settle > 1e-9:
@@ -259,14 +334,14 @@ def verify_program(text: str, prof: MachineProfile, plan: Plan) -> Report:
             if not (ex0 - 1e-6 <= bx <= ex1 + 1e-6 and ey0 - 1e-6 <= by <= ey1 + 1e-6 and ez0 - 1e-6 <= bz <= ez1 + 1e-6):
                 bad(n, f"head leaves the envelope at X{bx:g} Y{by:g} Z{bz:g}")
         if a_tip is not None and b_tip is not None:
-            seg = (b_tip[0] - a_tip[0], b_tip[1] - a_tip[1], b_tip[2] - a_tip[2])
-            length = math.sqrt(seg[0] ** 2 + seg[1] ** 2 + seg[2] ** 2)
-            dist += length
-            fkey = feed if motion == "G1" else 0.0
-            key = (round(abs(seg[0]), 3), round(abs(seg[1]), 3), round(abs(seg[2]), 3), fkey)
-            if key not in dur_cache:
-                dur_cache[key] = segment_duration_s(key[:3], prof.limits, fkey)
-            t_est += dur_cache[key]
+            dx, dy, dz = abs(b_tip[0] - a_tip[0]), abs(b_tip[1] - a_tip[1]), abs(b_tip[2] - a_tip[2])
+            dist += math.sqrt(dx * dx + dy * dy + dz * dz)
+            fkey = feed if motion_mode == "G1" else 0.0
+            key = (round(dx, 3), round(dy, 3), round(dz, 3), fkey)
+            dur = dur_cache.get(key)
+            if dur is None:
+                dur = dur_cache[key] = segment_duration_s(key[:3], prof.limits, fkey)
+            t_est += dur
             hit = _sweep_hit(world, a_tip, b_tip, carrying is not None, p, tol)
             if hit is not None:
                 what = "carried part" if carrying is not None else "gripper"
@@ -344,12 +419,20 @@ def _sweep_hit(world: _World, a: tuple[float, float, float], b: tuple[float, flo
     """First occupied cell the swept tip (or tip + carried cube) passes through, or None."""
     below = p if carrying else 0.0
     zlow = min(a[2], b[2]) - below  # lowest point of the swept volume
-    gmax = world.o[2] + int(world.top.max(initial=0)) * world.p
+    gmax = world.o[2] + world.top_max * world.p
     if zlow >= gmax - tol:
         return None
     half = (p / 2 - tol) if carrying else 0.0
-    # candidate columns: the xy footprint of the sweep, each tested exactly (2-D slab test)
     o, pp = world.o, world.p
+    if a[0] == b[0] and a[1] == b[1]:  # vertical: the footprint is one column
+        fi, fj = (a[0] - o[0]) / pp, (a[1] - o[1]) / pp
+        i, j = math.floor(fi), math.floor(fj)
+        if half < pp / 2 and 0 <= i < world.nx and 0 <= j < world.ny and \
+                (fi - i) * pp > tol + half - 1e-9 and (i + 1 - fi) * pp > tol + half - 1e-9 and \
+                (fj - j) * pp > tol + half - 1e-9 and (j + 1 - fj) * pp > tol + half - 1e-9:
+            h = int(world.top[i, j])
+            return (i, j, h - 1) if h and zlow < o[2] + h * pp - tol else None
+    # candidate columns: the xy footprint of the sweep, each tested exactly (2-D slab test)
     x_lo, x_hi = min(a[0], b[0]) - half, max(a[0], b[0]) + half
     y_lo, y_hi = min(a[1], b[1]) - half, max(a[1], b[1]) + half
     i0 = max(0, math.floor((x_lo - o[0]) / pp))
