@@ -55,7 +55,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
         lines.append("alignment: kept given positions (--no-align)")
     lines.append(f"movers {scene.n_movers}, voids {scene.n_voids}, overlapped {scene.n_overlap}; "
                  f"stock {len(scene.stock_initial)} parts supplied, {len(scene.stock_final)} parts received")
-    bound = "lower bound skipped: too large for GOS" if p.lower_bound is None else (
+    bound = "lower bound unknown" if p.lower_bound is None else (
         f"lower bound {p.lower_bound}, +{(p.cost / p.lower_bound - 1) * 100 if p.lower_bound else 0.0:.2f} %")
     lines.append(f"strategy {p.strategy}: {p.n_moves} moves in {p.n_stages} stages, cost {p.cost} "
                  f"({bound}), z_max {p.z_max}, "

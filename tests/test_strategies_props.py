@@ -28,8 +28,12 @@ def stable(draw, name: str) -> VoxelGrid:
        st.integers(0, 2**16))
 def test_every_strategy_replays_and_gos_is_a_lower_bound(src, dst, side, layers, align, seed):
     scene = make_scene(src, dst, SceneOptions(align=align, stock=StockSpec(side=side, layers=layers)))
-    results = {s: plan(scene, s, seed) for s in ("gos", "los", "gss", "rss")}
+    results = {s: plan(scene, s, seed) for s in ("gos", "los", "gss", "rss", "opt")}
     bound = results["gos"].lower_bound
+    # the column-flow bound used by every other strategy equals GOS's assignment cost
+    assert all(p.lower_bound == bound for p in results.values())
+    # OPT reaches the bound with a feasible order
+    assert results["opt"].cost == bound
     for name, p in results.items():
         seq = p.sequence
         assert np.array_equal(seq.costs, pair_costs(seq.picks, seq.places, p.z_max))

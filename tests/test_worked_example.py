@@ -77,3 +77,8 @@ def test_rss_is_seeded_and_valid(worked_scene):
     a, b = plan(worked_scene, "rss", seed=3), plan(worked_scene, "rss", seed=3)
     assert a.sequence.picks.tolist() == b.sequence.picks.tolist()
     assert a.replay_violation() is None and a.cost >= 27
+
+
+def test_opt_reaches_the_bound(worked_scene):
+    p = plan(worked_scene, "opt")
+    assert p.cost == 27 and p.replay_violation() is None

@@ -9,17 +9,10 @@ import numpy as np
 
 from pnpcam.errors import PlanError
 from pnpcam.plan.cost import pair_costs
+from pnpcam.plan.flow import flow_lower_bound
 from pnpcam.plan.physics import Violation, validate
 from pnpcam.plan.scene import Scene, scene_heights
-from pnpcam.plan.strategies import (
-    GOS_MAX_PAIRS,
-    STRATEGIES,
-    Columns,
-    Sequence,
-    gos,
-    movers,
-    run_strategy,
-)
+from pnpcam.plan.strategies import STRATEGIES, Columns, Sequence, gos, run_strategy
 from pnpcam.voxel.grid import BoolGrid, IntArray
 
 PLAN_FORMAT = "pnpcam.plan/1"
@@ -30,7 +23,7 @@ class Plan:
     """A sequenced transformation.
 
     Attributes:
-        strategy: ``gos``, ``los``, ``gss`` or ``rss``.
+        strategy: ``gos``, ``los``, ``gss``, ``rss`` or ``opt``.
         seed: RNG seed (RSS only; recorded for all).
         pitch_mm: part size in mm.
         z_max: clearance layer of Eq. 1.
@@ -38,8 +31,8 @@ class Plan:
         stock_initial, stock_final: ``int64 (n, 3)`` stock cells filled before / after.
         grid_shape: ``(NX, NY, NZ)`` of the common grid.
         sequence: the moves.
-        lower_bound: GOS cost (the minimum over all assignments, feasible or not); None when
-            the problem is too large for GOS (see ``GOS_MAX_PAIRS``).
+        lower_bound: GOS cost (the minimum over all assignments, feasible or not); None only
+            in plans built by hand without it.
     """
 
     strategy: str
@@ -97,12 +90,10 @@ def columns(scene: Scene) -> Columns:
     return Columns(h0, hf, scene.z_max)
 
 
-def lower_bound(scene: Scene) -> int | None:
-    """The GOS cost of ``scene`` (no feasible sequence costs less), None if too large for GOS."""
-    cols = columns(scene)
-    if len(movers(cols)) > GOS_MAX_PAIRS:
-        return None
-    return gos(cols).lower_bound
+def lower_bound(scene: Scene) -> int:
+    """The GOS cost of ``scene`` (no sequence costs less), by the column flow of
+    :mod:`pnpcam.plan.flow` — equal to GOS's assignment cost, without its O(n³)."""
+    return flow_lower_bound(columns(scene))
 
 
 def sequence(scene: Scene, strategy: str = "los", seed: int = 0) -> Sequence:

@@ -14,6 +14,7 @@ paper's worked example — which fixes the rows and columns of every cost matrix
 * **LOS** repeat: Hungarian on the accessible movers × voids (rectangular), move all pairs.
 * **GSS** repeat: move the first lowest-cost pair of the accessible matrix (row-major).
 * **RSS** repeat: move a uniformly random accessible pair (seeded).
+* **OPT** (not in the paper, :mod:`pnpcam.plan.flow`): the GOS cost in a feasible order.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pnpcam.errors import PlanError
 from pnpcam.plan.cost import cost_matrix, pair_costs
 from pnpcam.voxel.grid import IntArray
 
-STRATEGIES = ("gos", "los", "gss", "rss")
+STRATEGIES = ("gos", "los", "gss", "rss", "opt")
 
 #: GOS builds a dense n×n int64 matrix (8·n² bytes): refuse beyond this many movers.
 GOS_MAX_PAIRS = 16_000
@@ -244,7 +245,7 @@ def _order_levels(picks: IntArray, places: IntArray) -> IntArray | None:
 
 
 def run_strategy(name: str, cols: Columns, seed: int = 0) -> Sequence:
-    """Dispatch by strategy name (``gos``, ``los``, ``gss``, ``rss``)."""
+    """Dispatch by strategy name (``gos``, ``los``, ``gss``, ``rss``, ``opt``)."""
     if name == "los":
         return los(cols)
     if name == "gss":
@@ -253,4 +254,8 @@ def run_strategy(name: str, cols: Columns, seed: int = 0) -> Sequence:
         return rss(cols, seed)
     if name == "gos":
         return gos(cols).sequence
+    if name == "opt":
+        from pnpcam.plan.flow import opt
+
+        return opt(cols)
     raise PlanError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
