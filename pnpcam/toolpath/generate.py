@@ -123,7 +123,7 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     move = np.repeat(np.arange(n, dtype=np.int32), t)
     head_kind = np.array([RAPID], dtype=np.int8)
     head_xyz = np.array([[NAN, NAN, zc]])
-    return Toolpath(
+    tp = Toolpath(
         kind=np.concatenate([head_kind, kind.reshape(-1)]),
         xyz_mm=np.concatenate([head_xyz, xyz.reshape(-1, 3)]),
         feed_mm_min=np.concatenate([[0.0], feed.reshape(-1)]),
@@ -133,3 +133,14 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
         places=seq.places,
         costs=seq.costs,
     )
+    return _without_null_moves(tp)
+
+
+def _without_null_moves(tp: Toolpath) -> Toolpath:
+    """Drop motion ops that do not move (an x-then-y leg whose y is already right)."""
+    pos = tp.resolved_positions((NAN, NAN, NAN))
+    prev = np.vstack([np.full((1, 3), NAN), pos[:-1]])
+    motion = (tp.kind == RAPID) | (tp.kind == FEED)
+    keep = ~(motion & np.all(pos == prev, axis=1))
+    return Toolpath(tp.kind[keep], tp.xyz_mm[keep], tp.feed_mm_min[keep], tp.dwell_s[keep], tp.move[keep],
+                    tp.picks, tp.places, tp.costs)
