@@ -109,3 +109,20 @@ def test_verify_rebuilds_worlds_from_meshes(tmp_path: Path):
     assert r.exit_code == 0 and "safe" in r.output
     r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry", "--source", "castle", "--dest", "wall", "-q"])
     assert r.exit_code == 8 and "final world differs" in r.output
+
+
+def test_build_leaves_nothing_when_verification_fails(tmp_path: Path, monkeypatch):
+    import pnpcam.verify.simulate as sim
+
+    real = sim.verify_program
+
+    def broken(text, prof, plan):  # a program with one bad line, as a post-processor bug would make
+        return real(text.replace("M9\n", "", 3), prof, plan)
+
+    monkeypatch.setattr(sim, "verify_program", broken)
+    out = tmp_path / "job.gcode"
+    r = CliRunner().invoke(main, ["build", "pyramid", "igloo", "-o", str(out), "-q"])
+    assert r.exit_code == 8 and "nothing was written" in r.output
+    assert list(tmp_path.iterdir()) == []
+    r = CliRunner().invoke(main, ["build", "pyramid", "igloo", "-o", str(out), "-q", "--no-verify"])
+    assert r.exit_code == 0 and out.exists()

@@ -193,3 +193,17 @@ def test_modal_motion_words_without_g_code(job):
     lines[n] = "G2 " + lines[n]  # an arc cannot be proven safe
     rep = run(job, lines)
     assert rep.violations[0].line == n + 1 and "cannot be simulated" in rep.violations[0].reason
+
+
+def test_relative_and_inch_modes_are_followed(job):
+    lines = lines_of(job)
+    n = next(i for i, x in enumerate(lines) if x.startswith("G0 X") and x.endswith("Z240") and i > 15)
+    z_next = float(re.search(r"Z([-\d.]+)", lines[n + 1]).group(1))
+    assert lines[n + 1].startswith("G0 X")
+    # replace the descent by the same move in relative millimetres, then in inches
+    rel = [*lines[: n + 1], "G91", f"G0 Z{z_next - 240:g}", "G90", *lines[n + 2 :]]
+    assert run(job, rel).ok
+    inch = [*lines[: n + 1], "G20", f"G0 Z{z_next / 25.4:.6f}", "G21", *lines[n + 2 :]]
+    assert run(job, inch).ok
+    wrong = [*lines[: n + 1], "G91", f"G0 Z{z_next:g}", "G90", *lines[n + 2 :]]  # forgot it is relative
+    assert not run(job, wrong).ok
