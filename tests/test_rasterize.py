@@ -97,10 +97,15 @@ def test_pitch_too_large():
         voxelize(md, RasterSpec(pitch_mm=25.0))
 
 
-@pytest.mark.parametrize("fmt", ["obj", "ply", "off", "glb"])
+@pytest.mark.parametrize("fmt", ["obj", "ply", "off", "glb", "gltf", "3mf"])
 def test_mesh_formats(tmp_path: Path, fmt):
     m = trimesh.creation.box((30, 20, 10))
     f = tmp_path / f"box.{fmt}"
-    m.export(f)
+    data = m.export(file_type=fmt)
+    if isinstance(data, dict):  # glTF: the .gltf and its buffers
+        for name, blob in data.items():
+            (tmp_path / ("box.gltf" if name.endswith(".gltf") else name)).write_bytes(blob)
+    else:
+        f.write_bytes(data if isinstance(data, bytes) else data.encode())
     g = load_structure(f, RasterSpec(pitch_mm=10))
     assert g.count == 6

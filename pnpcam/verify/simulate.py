@@ -224,6 +224,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
     (ex0, ex1), (ey0, ey1), (ez0, ez1) = prof.envelope_mm
     viol: list[Violation] = []
     pos: list[float | None] = [None, None, None]  # commanded, work mm; None = unknown
+    cur_tip: tuple[float, float, float] | None = None  # tip position once all axes are known
     absolute = True
     scale = 1.0
     feed = 0.0
@@ -267,7 +268,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
             if sync and prev_sig not in sync:
                 bad(n, f"vacuum switched without {' '.join(sync[0])} first: it would switch while the head still moves")
             prev_sig = dec.sig
-            tip = _tip(pos, off)
+            tip = cur_tip
             if dec.vac == 1:
                 if carrying is not None:
                     bad(n, "vacuum on while already carrying a part")
@@ -328,7 +329,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         if need_settle > 1e-9:
             bad(n, f"moves {need_settle:.3g} s too early after the vacuum switch (settle dwell missing or too short)")
             need_settle = 0.0
-        a_tip, b_tip = _tip(pos, off), _tip(new, off)
+        a_tip, b_tip = cur_tip, _tip(new, off)
         if b_tip is not None:
             bx, by, bz = b_tip
             if not (ex0 - 1e-6 <= bx <= ex1 + 1e-6 and ey0 - 1e-6 <= by <= ey1 + 1e-6 and ez0 - 1e-6 <= bz <= ez1 + 1e-6):
@@ -337,7 +338,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
             dx, dy, dz = abs(b_tip[0] - a_tip[0]), abs(b_tip[1] - a_tip[1]), abs(b_tip[2] - a_tip[2])
             dist += math.sqrt(dx * dx + dy * dy + dz * dz)
             fkey = feed if motion_mode == "G1" else 0.0
-            key = (round(dx, 3), round(dy, 3), round(dz, 3), fkey)
+            key = (dx, dy, dz, fkey)  # the same program lines give bit-identical displacements
             dur = dur_cache.get(key)
             if dur is None:
                 dur = dur_cache[key] = segment_duration_s(key[:3], prof.limits, fkey)
@@ -347,6 +348,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
                 what = "carried part" if carrying is not None else "gripper"
                 bad(n, f"{what} sweeps through occupied cell {list(hit)}")
         pos = new
+        cur_tip = b_tip
     if carrying is not None:
         bad(len(lines), "program ends while carrying a part")
     final = np.array_equal(world.occ, plan.world_final())
