@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
-from pnpcam.errors import InputError
+from pnpcam.errors import InputError, PnpcamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
 from pnpcam.plan.planner import Plan, assemble, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
@@ -144,7 +144,7 @@ def machines_cmd(ctx: click.Context, machines_dirs: tuple[Path, ...], dialects_d
             try:
                 prof = load_profile(str(path), machines_dirs, dialects_dirs)
                 click.echo(f"{name:22s} {prof.dialect.name:9s} {prof.description}  [{path}]")
-            except PnpcamErrorAlias as exc:
+            except PnpcamError as exc:
                 click.echo(f"{name:22s} INVALID   {exc}  [{path}]")
 
 
@@ -171,7 +171,6 @@ def machines_show(ctx: click.Context, name: str) -> None:
         click.echo(f"vacuum_off = {json.dumps(prof.vacuum_lines(False))}")
 
 
-from pnpcam.errors import PnpcamError as PnpcamErrorAlias  # noqa: E402
 
 # ---------------------------------------------------------------------------------- build
 
@@ -221,7 +220,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             if not report.ok:
                 for v in report.violations[:20]:
                     click.echo(f"  {v}", err=True)
-                raise VerifyErrorAlias(
+                raise VerifyError(
                     f"the generated program failed verification ({len(report.violations)} violations); "
                     f"nothing was written. This is a pnpcam bug: please report it"
                 )
@@ -237,7 +236,6 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         click.echo(f"wrote {output} and {plan_path}")
 
 
-from pnpcam.errors import VerifyError as VerifyErrorAlias  # noqa: E402
 
 
 def _hms(s: float) -> str:
@@ -305,5 +303,5 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
                    f"{rep.picks} picks, {rep.places} places, {rep.distance_mm / 1000:.2f} m, "
                    f"estimated {_hms(rep.est_time_s)}")
         if not rep.ok:
-            raise VerifyErrorAlias(f"{program}: {len(rep.violations)} violations — do not run this program")
+            raise VerifyError(f"{program}: {len(rep.violations)} violations — do not run this program")
         click.echo("safe: every pick, place and motion checks out")

@@ -1,6 +1,6 @@
 """Composition of the pure stages into jobs used by the CLI and the benchmarks.
 
-``load_scene`` reads files (resource loading); everything after is pure.
+``load_pair`` reads files (resource loading); the stages after it are pure.
 """
 
 from __future__ import annotations
@@ -9,8 +9,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pnpcam.plan.planner import Plan, plan
-from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.resources import resolve_structure
 from pnpcam.voxel.grid import VoxelGrid
 from pnpcam.voxel.io import RasterSpec, load_structure
@@ -58,9 +56,3 @@ def load_pair(source: str, dest: str, opts: LoadOptions, progress: Progress = _q
                 notes.append(f"--fill-overhangs added {added} parts under overhangs of {role} {g.name}")
         grids.append(g)
     return Loaded(grids[0], grids[1], tuple(notes))
-
-
-def plan_pair(loaded: Loaded, scene_opts: SceneOptions, strategy: str, seed: int) -> tuple[Scene, Plan]:
-    """Align, classify and sequence two loaded structures (pure)."""
-    scene = make_scene(loaded.source, loaded.destination, scene_opts)
-    return scene, plan(scene, strategy, seed)

@@ -60,3 +60,11 @@ def test_validate_reports_first_violation():
     v = validate(w, np.array([[1, 0, 0]]), np.array([[1, 0, 1]]))
     assert v is not None and "empty" in v.reason
     assert validate(w, np.array([[0, 0, 1]]), np.array([[1, 0, 0]])) is None
+
+
+def test_grid_helpers():
+    g = table()
+    assert g.heights().tolist() == [[3], [3], [3]]
+    assert sorted(map(tuple, g.top_accessible().tolist())) == [(0, 0, 2), (1, 0, 2), (2, 0, 2)]
+    assert g.floating_cells().tolist() == [[1, 0, 2]]
+    assert block().floating_cells().shape == (0, 3)
