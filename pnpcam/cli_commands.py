@@ -224,7 +224,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                     f"the generated program failed verification ({len(report.violations)} violations); "
                     f"nothing was written. This is a pnpcam bug: please report it"
                 )
-        plan_path = output.with_suffix("").with_suffix(".plan.json") if output.suffix else Path(str(output) + ".plan.json")
+        plan_path = plan_path_for(output)
         write_atomic(plan_path, dump_json(plan_to_dict(p)))
         write_atomic(output, job.program.text)
         for line in summary_lines(scene, p, loaded, dt):
@@ -236,6 +236,11 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         click.echo(f"wrote {output} and {plan_path}")
 
 
+
+
+def plan_path_for(program: Path) -> Path:
+    """``job.gcode`` -> ``job.plan.json`` (``a.b.nc`` -> ``a.b.plan.json``), beside the program."""
+    return program.with_name((program.stem if program.suffix else program.name) + ".plan.json")
 
 
 def _hms(s: float) -> str:
@@ -281,7 +286,7 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
                 align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap, stock_row, stock_layers),
                 z_max=z_max, pitch_mm=prof.part_mm))
         else:
-            pp = plan_path or program.with_suffix("").with_suffix(".plan.json")
+            pp = plan_path or plan_path_for(program)
             try:
                 doc = json.loads(pp.read_text(encoding="utf-8"))
             except FileNotFoundError as exc:

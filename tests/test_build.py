@@ -126,3 +126,11 @@ def test_build_leaves_nothing_when_verification_fails(tmp_path: Path, monkeypatc
     assert list(tmp_path.iterdir()) == []
     r = CliRunner().invoke(main, ["build", "pyramid", "igloo", "-o", str(out), "-q", "--no-verify"])
     assert r.exit_code == 0 and out.exists()
+
+
+def test_plan_path_beside_program():
+    from pnpcam.cli_commands import plan_path_for
+
+    assert plan_path_for(Path("out/job.gcode")) == Path("out/job.plan.json")
+    assert plan_path_for(Path("my.job.nc")) == Path("my.job.plan.json")
+    assert plan_path_for(Path("job")) == Path("job.plan.json")
