@@ -147,6 +147,17 @@ def throughput() -> None:
              f"| wall -> pyramid (plan incl. GOS bound + build) | {small.n_moves} | {sj.program.n_lines} | {t_small:.2f} | — | — | {sj.timing.distinct_segments} |",
              f"| synthetic 100,000-move shuttle | {plan.n_moves} | {job.program.n_lines} | {tb:.2f} | {tv:.2f} | "
              f"{job.program.n_lines / tv:,.0f} | {job.timing.distinct_segments} |"]
+    lines += ["", "## Estimated machine time: fixed clearance (paper) vs adaptive clearance", "",
+              "| job (LOS) | moves | grbl-gantry (fixed 240 mm) | grbl-gantry-adaptive | saved |",
+              "|---|---:|---:|---:|---:|"]
+    grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0)) for n in ("wall", "pyramid", "castle", "starfish", "eiger", "stairs")}
+    for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
+        pl = plan_fn(make_scene(grids[a], grids[b], SceneOptions()), "los")
+        tf = build_job(pl, load_profile("grbl-gantry")).timing.total_s
+        ja = build_job(pl, load_profile("grbl-gantry-adaptive"))
+        assert verify_program(ja.program.text, load_profile("grbl-gantry-adaptive"), pl).ok
+        ta = ja.timing.total_s
+        lines.append(f"| {a} -> {b} | {pl.n_moves} | {tf / 3600:.2f} h | {ta / 3600:.2f} h | {(1 - ta / tf) * 100:.0f} % |")
     (OUT / "throughput.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -134,3 +134,19 @@ def test_plan_path_beside_program():
     assert plan_path_for(Path("out/job.gcode")) == Path("out/job.plan.json")
     assert plan_path_for(Path("my.job.nc")) == Path("my.job.plan.json")
     assert plan_path_for(Path("job")) == Path("job.plan.json")
+
+
+@pytest.mark.parametrize("pair", [("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")])
+def test_adaptive_clearance_is_faster_and_verified(pair):
+    fixed = sample_job("grbl-gantry", *pair)
+    adaptive = sample_job("grbl-gantry-adaptive", *pair)
+    rep = verify(adaptive, "grbl-gantry-adaptive")
+    assert rep.ok, rep.violations[:3]
+    assert adaptive.timing.total_s < 0.8 * fixed.timing.total_s
+    # one part lower than the adaptive height collides somewhere: the height is tight
+    lines = adaptive.program.text.splitlines()
+    import re
+
+    lowered = [re.sub(r"^(G0 X[-\d.]+( Y[-\d.]+)?) Z([-\d.]+)$", lambda m: f"{m.group(1)} Z{float(m.group(3)) - 10:g}", x)
+               if not x.endswith("Z240") else x for x in lines]
+    assert not verify(adaptive, "grbl-gantry-adaptive", "\n".join(lowered)).ok

@@ -94,3 +94,9 @@ def test_dialect_must_list_what_it_emits():
     doc["vacuum"]["v"]["on"] = ["M8 {pin}"]
     with pytest.raises(DialectError, match="not a plain G-code word"):
         dialect_from_dict(doc, "x.toml")
+
+
+def test_adaptive_margin_must_cover_the_approach(tmp_path: Path):
+    write(tmp_path, "m", BASE.replace("[motion]", '[motion]\nclearance_mode = "adaptive"\nclearance_margin_mm = 1.0'))
+    with pytest.raises(ProfileError, match="clearance_margin_mm"):
+        load_profile("m", (tmp_path,))

@@ -61,6 +61,8 @@ class MachineProfile:
     approach_feed_mm_min: float
     rapid_feed_mm_min: float
     travel: str  # "x_then_y" or "xy"
+    clearance_mode: str  # "fixed" (every travel at clearance_mm) or "adaptive"
+    clearance_margin_mm: float  # adaptive: gap kept above every part the travel passes over
     tool_offset_mm: tuple[float, float, float]
     pick_tolerance_mm: float
     vacuum_method: str
@@ -147,6 +149,8 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         approach_feed_mm_min=mo.float_("approach_feed_mm_min", lo=1.0, hi=100_000),
         rapid_feed_mm_min=mo.float_("rapid_feed_mm_min", lo=1.0, hi=200_000),
         travel=mo.str_("travel", "x_then_y", choices=("x_then_y", "xy")),
+        clearance_mode=mo.str_("clearance_mode", "fixed", choices=("fixed", "adaptive")),
+        clearance_margin_mm=mo.float_("clearance_margin_mm", 10.0, lo=0.0, hi=1000),
         tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),
         vacuum_method=method,
@@ -190,6 +194,11 @@ def _check_consistency(p: MachineProfile) -> None:
     ox, oy, oz = p.grid_origin_mm
     if not (x0 <= ox <= x1 and y0 <= oy <= y1 and z0 <= oz <= z1):
         raise ProfileError(f"{p.source}: key 'grid.origin_mm' {list(p.grid_origin_mm)} lies outside the envelope")
+    if p.clearance_mode == "adaptive" and p.clearance_margin_mm < p.approach_mm:
+        raise ProfileError(
+            f"{p.source}: key 'motion.clearance_margin_mm' ({p.clearance_margin_mm:g}) must be at least "
+            f"motion.approach_mm ({p.approach_mm:g}) so descents start above the approach point"
+        )
     if p.approach_feed_mm_min / 60.0 > max(p.limits.max_velocity_mm_s) * 1.0001:
         raise ProfileError(f"{p.source}: key 'motion.approach_feed_mm_min' exceeds every axis' max velocity")
 

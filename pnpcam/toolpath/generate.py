@@ -23,7 +23,7 @@ from pnpcam.errors import ToolpathError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.voxel.grid import IntArray
+from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
 
@@ -93,20 +93,25 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     if n:
         prev[0] = (pick[0, 0], NAN)  # first x leg: y unchanged from wherever the head is
         prev[1:] = place[:-1, :2]
-    # template rows: (kind, x, y, z, feed, dwell) with arrays per move
-    rows: list[tuple[int, Any, Any, Any, float, float]] = [(MARK, NAN, NAN, NAN, 0.0, 0.0)]
+    zt = travel_heights(plan, prof) - off[2] if prof.clearance_mode == "adaptive" else np.full(n, zc)
+    # template rows: (kind, x, y, z, feed, dwell) with arrays per move; the move starts by
+    # going vertically to its travel height (a no-op, dropped, when it is already there)
+    rows: list[tuple[int, Any, Any, Any, float, float]] = [
+        (MARK, NAN, NAN, NAN, 0.0, 0.0),
+        (RAPID, NAN, NAN, zt, 0.0, 0.0),
+    ]
     legs = ((pick, prev[:, 1], VAC_ON, prof.settle_on_s), (place, pick[:, 1], VAC_OFF, prof.settle_off_s))
     for at, y_before, vac, settle in legs:
         if split:  # x leg first, keeping the y the head came from
-            rows.append((RAPID, at[:, 0], y_before, zc, 0.0, 0.0))
+            rows.append((RAPID, at[:, 0], y_before, zt, 0.0, 0.0))
         rows += [
-            (RAPID, at[:, 0], at[:, 1], zc, 0.0, 0.0),
+            (RAPID, at[:, 0], at[:, 1], zt, 0.0, 0.0),
             (RAPID, at[:, 0], at[:, 1], at[:, 2] + ap, 0.0, 0.0),
             (FEED, at[:, 0], at[:, 1], at[:, 2], fa, 0.0),
             (vac, NAN, NAN, NAN, 0.0, 0.0),
             (DWELL, NAN, NAN, NAN, 0.0, settle),
             (FEED, at[:, 0], at[:, 1], at[:, 2] + ap, fa, 0.0),
-            (RAPID, at[:, 0], at[:, 1], zc, 0.0, 0.0),
+            (RAPID, at[:, 0], at[:, 1], zt, 0.0, 0.0),
         ]
     t = len(rows)
     kind = np.empty((n, t), dtype=np.int8)
@@ -136,11 +141,56 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     return _without_null_moves(tp)
 
 
+def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:
+    """Adaptive clearance: tool-tip Z of each move's horizontal travel, ``float64 (n,)`` mm.
+
+    Each move travels at the lowest height that keeps the empty gripper (to the pick) and the
+    carried part (to the place) ``clearance_margin_mm`` above every column its path passes
+    over, with the heights as they are at that moment; never above ``clearance_mm``.  The
+    first move uses ``clearance_mm`` (where the head starts is not known).
+    """
+    seq = plan.sequence
+    n = len(seq)
+    p = prof.part_mm
+    oz = prof.grid_origin_mm[2]
+    m = prof.clearance_margin_mm
+    h = column_heights(plan.world_initial())
+    split = prof.travel == "x_then_y"
+    out = np.full(n, prof.clearance_mm)
+    picks = seq.picks.tolist()
+    places = seq.places.tolist()
+
+    def top(a: tuple[int, int], b: tuple[int, int]) -> int:
+        """Highest column (cells) under the path from column a to column b."""
+        i0, j0 = a
+        i1, j1 = b
+        if split:  # along x in row j0, then along y in column i1
+            ra = h[min(i0, i1) : max(i0, i1) + 1, j0]
+            rb = h[i1, min(j0, j1) : max(j0, j1) + 1]
+            return int(max(ra.max(), rb.max()))
+        return int(h[min(i0, i1) : max(i0, i1) + 1, min(j0, j1) : max(j0, j1) + 1].max())
+
+    for k in range(n):
+        pi, pj, _ = picks[k]
+        qi, qj, _ = places[k]
+        need = 0.0
+        if k > 0:
+            ai, aj, _ = places[k - 1]
+            need = oz + top((ai, aj), (pi, pj)) * p + m
+        h[pi, pj] -= 1
+        need = max(need, oz + top((pi, pj), (qi, qj)) * p + p + m)
+        h[qi, qj] += 1
+        if k > 0:
+            out[k] = min(prof.clearance_mm, need)
+    return out
+
+
 def _without_null_moves(tp: Toolpath) -> Toolpath:
     """Drop motion ops that do not move (an x-then-y leg whose y is already right)."""
     pos = tp.resolved_positions((NAN, NAN, NAN))
     prev = np.vstack([np.full((1, 3), NAN), pos[:-1]])
     motion = (tp.kind == RAPID) | (tp.kind == FEED)
-    keep = ~(motion & np.all(pos == prev, axis=1))
+    same = (pos == prev) | (np.isnan(pos) & np.isnan(prev))  # an unknown axis stays unknown
+    keep = ~(motion & np.all(same, axis=1))
     return Toolpath(tp.kind[keep], tp.xyz_mm[keep], tp.feed_mm_min[keep], tp.dwell_s[keep], tp.move[keep],
                     tp.picks, tp.places, tp.costs)
