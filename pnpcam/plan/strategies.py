@@ -133,23 +133,48 @@ def _pack(picks: list[IntArray], places: list[IntArray], stages: list[IntArray],
 
 
 def los(cols: Columns) -> Sequence:
-    """Local Optimization Strategy: one rectangular Hungarian assignment per stage."""
+    """Local Optimization Strategy: one rectangular Hungarian assignment per stage.
+
+    The pairs of a stage are independent (the paper: "in any order"); pnpcam orders them by
+    nearest neighbour — each next pick is the one closest (x + y) to the last place — which
+    shortens the empty travel the paper's cost leaves out, without changing that cost.
+    """
     h = cols.h0.copy()
     picks, places, stages = [], [], []
     stage = 0
+    last: IntArray | None = None
     while True:
         am, av = _accessible(h, cols.hf)
         if len(am) == 0:
             break
         stage += 1
         r, c = linear_sum_assignment(cost_matrix(am, av, cols.z_max))
-        p, q = am[r], av[c]
+        order = _nearest_neighbour(am[r], av[c], last)
+        p, q = am[r][order], av[c][order]
+        last = q[-1]
         picks.append(p)
         places.append(q)
         stages.append(np.full(len(r), stage))
         h[p[:, 0], p[:, 1]] -= 1
         h[q[:, 0], q[:, 1]] += 1
     return _pack(picks, places, stages, cols.z_max)
+
+
+def _nearest_neighbour(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
+    """Order of the independent moves ``p[n] -> q[n]``: greedily the pick nearest (L1 in xy)
+    to the previous place, from ``start`` (or the first move).  ``int64 (n,)``."""
+    n = len(p)
+    left = np.ones(n, dtype=bool)
+    order = np.empty(n, dtype=np.int64)
+    at = p[0, :2] if start is None else start[:2]
+    for t in range(n):
+        d = np.abs(p[:, 0] - at[0]) + np.abs(p[:, 1] - at[1])
+        d[~left] = np.iinfo(np.int64).max
+        k = int(np.argmin(d))
+        order[t] = k
+        left[k] = False
+        at = q[k, :2]
+    return order
 
 
 def gss(cols: Columns) -> Sequence:
