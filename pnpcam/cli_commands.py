@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
-from pnpcam.errors import InputError, PnpcamError, VerifyError
+from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
 from pnpcam.plan.planner import Plan, assemble, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
@@ -310,3 +310,72 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
         if not rep.ok:
             raise VerifyError(f"{program}: {len(rep.violations)} violations — do not run this program")
         click.echo("safe: every pick, place and motion checks out")
+
+
+# --------------------------------------------------------------------------------- stream
+
+@main.command("stream")
+@click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.option("--port", "-p", required=True, help="Serial device, e.g. /dev/ttyUSB0 or /tmp/printer.")
+@click.option("--machine", "-m", default="grbl-gantry", show_default=True)
+@click.option("--baud", type=int, default=None, help="Override the profile's serial.baud.")
+@click.option("--from-move", type=int, default=1, show_default=True,
+              help="Resume at this move boundary (the preamble is sent first, then a lift to clearance).")
+@click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
+              help="Give up after this many seconds without an answer.")
+@click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
+              help="Seconds to wait after opening the port (boards reset when it opens).")
+@click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Plan JSON for the safety check (default: PROGRAM's NAME.plan.json).")
+@click.option("--no-verify", is_flag=True, help="Stream without the dry-run check (not recommended).")
+@machines_dir_option
+@dialects_dir_option
+def stream_cmd(program: Path, port: str, machine: str, baud: int | None, from_move: int, timeout_s: float,
+               startup_wait_s: float, plan_path: Path | None, no_verify: bool,
+               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
+    """Send PROGRAM to the controller at PORT with the machine's flow control."""
+    import serial
+
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.plan.planner import plan_from_dict
+    from pnpcam.post.emit import fmt_num
+    from pnpcam.stream.prepare import prepare
+    from pnpcam.stream.streamer import StreamConfig, Streamer
+    from pnpcam.verify.simulate import verify_program
+
+    with errors_to_exit():
+        prof = load_profile(machine, machines_dirs, dialects_dirs)
+        try:
+            text = program.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"{program}: cannot be read ({exc})") from exc
+        if not no_verify:
+            pp = plan_path or plan_path_for(program)
+            try:
+                doc = json.loads(pp.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise InputError(f"{pp}: cannot read the plan for the safety check ({exc}); "
+                                 "give --plan or --no-verify") from exc
+            rep = verify_program(text, prof, plan_from_dict(doc, str(pp)))
+            if not rep.ok:
+                for v in rep.violations[:20]:
+                    click.echo(str(v), err=True)
+                raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed")
+        lift = (f"G0 Z{fmt_num(prof.clearance_mm - prof.tool_offset_mm[2], prof.dialect.decimals)}"
+                + (f" F{fmt_num(prof.rapid_feed_mm_min, prof.dialect.decimals)}" if prof.dialect.rapid_needs_feed else ""),)
+        out = prepare(text, from_move, lift if from_move > 1 else ())
+        s = prof.serial
+        cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
+                           checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s)
+        try:
+            ser = serial.Serial(port, baud or s.baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
+                                xonxoff=s.flow_control == "xonxoff")
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
+        try:
+            click.echo(f"streaming {len(out.text)} lines ({out.n_moves} moves) to {port} "
+                       f"({s.protocol}, {baud or s.baud} baud)")
+            res = Streamer(ser, cfg, lambda m: click.echo(f"  controller: {m}", err=True)).stream(out)
+        finally:
+            ser.close()
+        click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} moves, {_hms(res.elapsed_s)}")

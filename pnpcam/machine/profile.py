@@ -43,6 +43,7 @@ class Serial:
     rx_buffer_bytes: int  # controller receive buffer (char-count protocol)
     max_in_flight: int  # lines sent before their "ok" (ok-per-line protocol)
     protocol: str  # "char-count" (GRBL) or "ok-per-line" (Marlin, Klipper)
+    checksums: bool  # ok-per-line: send N<n> … *<xor> and honour "Resend: N" (Marlin)
 
 
 @dataclass(frozen=True)
@@ -170,6 +171,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             rx_buffer_bytes=ser.int_("rx_buffer_bytes", 128, lo=16, hi=1_000_000),
             max_in_flight=ser.int_("max_in_flight", 1, lo=1, hi=64),
             protocol=ser.str_("protocol", "ok-per-line", choices=("char-count", "ok-per-line")),
+            checksums=ser.bool_("checksums", False),
         ),
         source=where,
         extends=extends,

@@ -1,0 +1,229 @@
+"""The serial streamer: flow control by the controller's own protocol.
+
+* **char-count** (GRBL, per the GRBL wiki "Interface" page): keep the bytes of sent but not
+  yet acknowledged lines within the controller's receive buffer (``serial.rx_buffer_bytes``,
+  127 usable of GRBL's 128); each ``ok`` or ``error:N`` acknowledges the oldest line.
+  ``error:N`` stops the job with a feed hold (``!``); ``ALARM:N`` stops it; a ``Grbl …`` banner
+  mid-job means the controller reset.
+* **ok-per-line** (Marlin, Klipper): at most ``serial.max_in_flight`` lines unacknowledged.
+  With ``serial.checksums`` every line is sent as ``N<n> <code>*<xor>`` after ``M110 N0``
+  and a ``Resend: N`` (Marlin's answer to a garbled line) rewinds to line N;
+  ``echo:busy: processing`` keeps the link alive; ``Error:`` without a resend, or Klipper's
+  ``!!``, stops the job.
+
+A job that stops reports the last move whose lines were all acknowledged, so it can be resumed
+with ``--from-move`` at the next move boundary (a safe point).  The port is any object with
+``write(bytes)``, ``readline() -> bytes`` (with a timeout) and ``reset_input_buffer()``: a
+``serial.Serial`` in the CLI, a pseudo-terminal in the tests.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from pnpcam.errors import StreamError
+from pnpcam.stream.prepare import Outgoing, numbered
+
+
+class Port(Protocol):
+    def write(self, data: bytes) -> int | None: ...
+
+    def readline(self) -> bytes: ...
+
+    def reset_input_buffer(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    """How to talk to the controller.
+
+    Attributes:
+        protocol: ``"char-count"`` or ``"ok-per-line"``.
+        rx_buffer_bytes: controller receive buffer (char-count).
+        max_in_flight: unacknowledged lines allowed (ok-per-line).
+        checksums: send line numbers and checksums (ok-per-line, Marlin).
+        timeout_s: longest silence while lines are outstanding before giving up.
+        startup_wait_s: wait after opening the port (boards reset on DTR) before streaming.
+    """
+
+    protocol: str
+    rx_buffer_bytes: int = 128
+    max_in_flight: int = 1
+    checksums: bool = False
+    timeout_s: float = 60.0
+    startup_wait_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class StreamResult:
+    """What was streamed: lines acknowledged, moves completed, wall time."""
+
+    lines_acked: int
+    moves_done: int
+    elapsed_s: float
+
+
+Log = Callable[[str], None]
+
+
+def _nolog(_: str) -> None:
+    return None
+
+
+class Streamer:
+    """Streams :class:`Outgoing` lines to a :class:`Port` (see module doc)."""
+
+    def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog) -> None:
+        if cfg.protocol not in ("char-count", "ok-per-line"):
+            raise StreamError(f"unknown serial protocol {cfg.protocol!r}")
+        self.port = port
+        self.cfg = cfg
+        self.log = log
+
+    # -- helpers ----------------------------------------------------------------------
+    def _send(self, line: str) -> None:
+        self.port.write((line + "\n").encode("ascii"))
+
+    def _read(self) -> str:
+        raw = self.port.readline()
+        return raw.decode("ascii", "replace").strip()
+
+    def _moves_done(self, out: Outgoing, acked: int) -> int:
+        """Moves whose every line is acknowledged (acked = count of leading lines)."""
+        if acked >= len(out.text):
+            return out.n_moves
+        m = out.move[acked]  # the move of the first unacknowledged line
+        return max(0, m - 1)
+
+    def _fail(self, out: Outgoing, idx: int, acked: int, why: str) -> StreamError:
+        line = out.file_line[idx] if idx < len(out.file_line) else out.file_line[-1]
+        move = out.move[idx] if idx < len(out.move) else out.n_moves
+        done = self._moves_done(out, acked)
+        return StreamError(
+            f"line {line} (move {move}): {why}; {done} of {out.n_moves} moves completed — after fixing the "
+            f"cause, resume with --from-move {done + 1}"
+        )
+
+    def wake(self) -> None:
+        """Wake the controller and drop its start-up chatter."""
+        if self.cfg.protocol == "char-count":
+            self.port.write(b"\r\n\r\n")
+        if self.cfg.startup_wait_s > 0:
+            time.sleep(self.cfg.startup_wait_s)
+        self.port.reset_input_buffer()
+
+    # -- protocols --------------------------------------------------------------------
+    def stream(self, out: Outgoing) -> StreamResult:
+        t0 = time.monotonic()
+        self.wake()
+        if self.cfg.protocol == "char-count":
+            acked = self._char_count(out)
+        else:
+            acked = self._ok_per_line(out)
+        return StreamResult(acked, self._moves_done(out, acked), time.monotonic() - t0)
+
+    def _char_count(self, out: Outgoing) -> int:
+        cap = self.cfg.rx_buffer_bytes - 1
+        pending: deque[tuple[int, int]] = deque()  # (index, bytes)
+        used = 0
+        i = acked = 0
+        n = len(out.text)
+        last_progress = time.monotonic()
+        while acked < n:
+            while i < n:
+                size = len(out.text[i]) + 1
+                if size > cap:
+                    raise self._fail(out, i, acked, f"line of {size} bytes exceeds the {cap}-byte receive buffer")
+                if used + size > cap:
+                    break
+                self._send(out.text[i])
+                pending.append((i, size))
+                used += size
+                i += 1
+            resp = self._read()
+            if not resp:
+                if time.monotonic() - last_progress > self.cfg.timeout_s:
+                    raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
+                continue
+            last_progress = time.monotonic()
+            if resp == "ok" or resp.startswith("error:"):
+                if not pending:
+                    self.log(f"unexpected {resp!r} with nothing outstanding")
+                    continue
+                idx, size = pending.popleft()
+                used -= size
+                if resp != "ok":
+                    self.port.write(b"!")  # feed hold: stop what is already buffered
+                    raise self._fail(out, idx, acked, f"controller answered {resp} to {out.text[idx]!r}")
+                acked += 1
+            elif resp.startswith("ALARM:"):
+                raise self._fail(out, acked, acked, f"controller raised {resp}")
+            elif resp.startswith("Grbl "):
+                raise self._fail(out, acked, acked, f"controller reset during the job ({resp!r})")
+            else:
+                self.log(resp)  # status reports <…>, [MSG:…], feedback
+        return acked
+
+    def _ok_per_line(self, out: Outgoing) -> int:
+        cks = self.cfg.checksums
+        if cks:
+            self._send("M110 N0")
+            self._await_ok(out)
+        pending: deque[int] = deque()
+        i = acked = 0
+        n = len(out.text)
+        skip_oks = 0
+        resend_at: int | None = None
+        last_progress = time.monotonic()
+        while acked < n:
+            while i < n and len(pending) < self.cfg.max_in_flight:
+                self._send(numbered(i + 1, out.text[i]) if cks else out.text[i])
+                pending.append(i)
+                i += 1
+            resp = self._read()
+            if not resp:
+                if time.monotonic() - last_progress > self.cfg.timeout_s:
+                    raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
+                continue
+            last_progress = time.monotonic()
+            low = resp.lower()
+            if low.startswith("ok"):
+                if skip_oks:
+                    skip_oks -= 1
+                    continue
+                if pending:
+                    pending.popleft()
+                    acked += 1
+            elif low.startswith(("resend:", "rs ")) and cks:
+                num = int("".join(ch for ch in resp.split(":", 1)[-1] if ch.isdigit()) or 0)
+                if resend_at == num and skip_oks:
+                    continue  # repeated for each rejected in-flight line: already rewound
+                if not (1 <= num <= acked + len(pending) + 1):
+                    raise self._fail(out, acked, acked, f"controller asked to resend unknown line {num}")
+                self.log(f"resend from line {num}")
+                skip_oks += len(pending)  # each rejected in-flight line is still answered "ok"
+                pending.clear()
+                acked = num - 1
+                i = acked
+                resend_at = num
+            elif low.startswith("error:"):
+                if "line" in low or "checksum" in low:
+                    continue  # Marlin follows with "Resend: N"
+                raise self._fail(out, pending[0] if pending else acked, acked, f"controller reported {resp}")
+            elif resp.startswith("!!"):
+                raise self._fail(out, pending[0] if pending else acked, acked, f"controller reported {resp}")
+            else:
+                self.log(resp)  # echo:busy: processing, // info, temperatures
+        return acked
+
+    def _await_ok(self, out: Outgoing) -> None:
+        t = time.monotonic()
+        while time.monotonic() - t <= self.cfg.timeout_s:
+            resp = self._read().lower()
+            if resp.startswith("ok"):
+                return
+        raise self._fail(out, 0, 0, "no 'ok' to M110 N0 (line-number reset)")

@@ -1,0 +1,171 @@
+"""Fake controllers on a real pseudo-terminal, speaking GRBL 1.1 and Marlin 2 / Klipper
+serial protocols, with injectable faults.
+
+The fake owns the pty master; the code under test opens the slave path like a serial port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Faults:
+    error_at: int | None = None  # answer error:20 / !! to the n-th code line (1-based)
+    alarm_after: int | None = None  # GRBL: ALARM:1 after n lines
+    silent_after: int | None = None  # stop answering after n lines
+    reset_after: int | None = None  # GRBL: banner (controller reset) after n lines
+    corrupt: set[int] = field(default_factory=set)  # Marlin: garble the n-th numbered line (noise)
+    busy_every: int | None = None  # Marlin: "echo:busy: processing" before every n-th ok
+    kill_at: int | None = None  # Marlin: "Error:Printer halted. kill() called!"
+
+
+class FakeController(threading.Thread):
+    """Base: a thread reading the pty master, answering line by line."""
+
+    def __init__(self, kind: str, faults: Faults | None = None, line_delay_s: float = 0.0) -> None:
+        super().__init__(daemon=True)
+        self.kind = kind
+        self.faults = faults or Faults()
+        self.delay = line_delay_s
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)  # a serial line: no echo, no line editing (pyserial does the same)
+        self.path = os.ttyname(self.slave)
+        self.received: list[str] = []  # code lines, as received (numbers and checksums removed)
+        self.raw: list[str] = []
+        self.max_buffered_bytes = 0
+        self.max_unanswered = 0
+        self.overflow = False
+        self.stop = threading.Event()
+        self.banner()
+
+    def send(self, text: str) -> None:
+        os.write(self.master, (text + "\r\n").encode())
+
+    def banner(self) -> None:
+        if self.kind == "grbl":
+            self.send("")
+            self.send("Grbl 1.1h ['$' for help]")
+        elif self.kind == "marlin":
+            self.send("start")
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=5)
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def run(self) -> None:
+        buf = b""
+        while not self.stop.is_set():
+            r, _, _ = select.select([self.master], [], [], 0.02)
+            if r:
+                try:
+                    chunk = os.read(self.master, 4096)
+                except OSError:
+                    return
+                buf += chunk
+                if self.kind == "grbl":
+                    # bytes waiting in GRBL's 128-byte serial receive buffer
+                    self.max_buffered_bytes = max(self.max_buffered_bytes, len(buf))
+                    if len(buf) > 128:
+                        self.overflow = True
+            while True:
+                cut = min((i for i in (buf.find(b"\n"), buf.find(b"\r")) if i >= 0), default=-1)
+                if cut < 0:
+                    break
+                line, buf = buf[:cut].decode(errors="replace"), buf[cut + 1 :]
+                self.max_unanswered = max(self.max_unanswered, buf.count(b"\n") + 1)
+                if self.delay:
+                    time.sleep(self.delay)
+                self.handle(line.strip())
+
+    def handle(self, line: str) -> None:
+        getattr(self, f"_{self.kind}")(line)
+
+    # -- GRBL 1.1: "ok" / "error:N" per line, empty lines answered "ok" ------------------
+    def _grbl(self, line: str) -> None:
+        f = self.faults
+        if line == "!":
+            return
+        if not line:
+            self.send("ok")
+            return
+        self.received.append(line)
+        n = len(self.received)
+        if f.silent_after is not None and n > f.silent_after:
+            return
+        if f.reset_after is not None and n > f.reset_after:
+            self.send("Grbl 1.1h ['$' for help]")
+            return
+        if f.alarm_after is not None and n > f.alarm_after:
+            self.send("ALARM:1")
+            return
+        self.send("error:20" if n == f.error_at else "ok")
+
+    # -- Marlin 2: N<n> … *<xor>, Resend, echo:busy ---------------------------------------
+    last_line = 0
+    oks = 0
+
+    def _marlin(self, line: str) -> None:
+        f = self.faults
+        if not line:
+            return
+        self.raw.append(line)
+        if line.startswith("N"):
+            idx = len(self.raw)
+            if idx in f.corrupt:
+                line = line.replace("X", "Y", 1) if "X" in line else line[:-1] + "0"
+            body, _, cs = line.partition("*")
+            num = int(body.split()[0][1:])
+            code = body.split(" ", 1)[1] if " " in body else ""
+            xor = 0
+            for b in body.encode():
+                xor ^= b
+            if not cs or int(cs) != xor:
+                self._resend("Error:checksum mismatch, Last Line: ")
+                return
+            if num != self.last_line + 1:
+                self._resend("Error:Line Number is not Last Line Number+1, Last Line: ")
+                return
+            self.last_line = num
+        else:
+            code = line
+        if code.startswith("M110"):
+            self.last_line = int(code.split("N")[1]) if "N" in code else 0
+            self.send("ok")
+            return
+        self.received.append(code)
+        n = len(self.received)
+        if f.silent_after is not None and n > f.silent_after:
+            return
+        if f.kill_at == n:
+            self.send("Error:Printer halted. kill() called!")
+            return
+        self.oks += 1
+        if f.busy_every and self.oks % f.busy_every == 0:
+            self.send("echo:busy: processing")
+        self.send("ok")
+
+    def _resend(self, msg: str) -> None:
+        self.send(f"{msg}{self.last_line}")
+        self.send(f"Resend: {self.last_line + 1}")
+        self.send("ok")
+
+    # -- Klipper: "ok" per command, "!! …" on errors ---------------------------------------
+    def _klipper(self, line: str) -> None:
+        if not line:
+            return
+        self.received.append(line)
+        n = len(self.received)
+        if self.faults.error_at == n:
+            self.send(f'!! Unknown command:"{line.split()[0]}"')
+            return
+        self.send("ok")

@@ -1,0 +1,149 @@
+"""The streamer against fake controllers over a real pseudo-terminal, with faults."""
+
+from __future__ import annotations
+
+import functools
+import operator
+from pathlib import Path
+
+import pytest
+import serial
+from click.testing import CliRunner
+from fake_controllers import FakeController, Faults
+from jobs import sample_job, tiny_job
+
+from pnpcam.cli import main
+from pnpcam.errors import StreamError
+from pnpcam.stream.prepare import checksum, numbered, prepare, strip_comment
+from pnpcam.stream.streamer import StreamConfig, Streamer
+
+GRBL = StreamConfig("char-count", rx_buffer_bytes=128, timeout_s=3, startup_wait_s=0.2)
+MARLIN = StreamConfig("ok-per-line", max_in_flight=3, checksums=True, timeout_s=3, startup_wait_s=0.2)
+KLIPPER = StreamConfig("ok-per-line", max_in_flight=1, timeout_s=3, startup_wait_s=0.2)
+
+
+@pytest.fixture
+def controller(request):
+    kind, faults = request.param
+    fake = FakeController(kind, faults)
+    fake.start()
+    yield fake
+    fake.close()
+
+
+def stream_to(fake: FakeController, cfg: StreamConfig, program: str, from_move: int = 1):
+    port = serial.Serial(fake.path, 115200, timeout=0.05)
+    try:
+        return Streamer(port, cfg).stream(prepare(program, from_move, ("G0 Z240",) if from_move > 1 else ()))
+    finally:
+        port.close()
+
+
+def code_lines(program: str) -> list[str]:
+    return [c for c in (strip_comment(x) for x in program.splitlines()) if c]
+
+
+@pytest.fixture(scope="module")
+def grbl_program() -> str:
+    return sample_job("grbl-gantry", "pyramid", "igloo").program.text
+
+
+def test_prepare_and_checksums():
+    out = prepare("(head)\nG21\n(move 1/2 x)\nG0 X1 ; go\n\n(move 2/2 y)\nG0 X2\nM2\n")
+    assert out.text == ("G21", "G0 X1", "G0 X2", "M2") and out.move == (0, 1, 2, 2) and out.n_moves == 2
+    assert out.file_line == (2, 4, 7, 8)
+    r = prepare("G21\n(move 1/2 x)\nG0 X1\n(move 2/2 y)\nG0 X2\n", 2, ("G0 Z9",))
+    assert r.text == ("G21", "G0 Z9", "G0 X2")
+    with pytest.raises(StreamError, match="no 'move 5"):
+        prepare("G21\n(move 1/1 x)\n", 5)
+    assert checksum("N1 G28") == functools.reduce(operator.xor, b"N1 G28")
+    assert numbered(3, "G1 X1").startswith("N3 G1 X1*")
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_grbl_char_count_streams_everything_without_overflow(controller, grbl_program):
+    res = stream_to(controller, GRBL, grbl_program)
+    assert controller.received == code_lines(grbl_program)
+    assert not controller.overflow and controller.max_buffered_bytes <= 128
+    assert controller.max_buffered_bytes > 40  # it really fills the buffer, not line by line
+    assert res.moves_done == prepare(grbl_program).n_moves
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(error_at=200))], indirect=True)
+def test_grbl_error_stops_with_line_and_move(controller, grbl_program):
+    out = prepare(grbl_program)
+    with pytest.raises(StreamError) as exc:
+        stream_to(controller, GRBL, grbl_program)
+    msg = str(exc.value)
+    assert f"line {out.file_line[199]} (move {out.move[199]})" in msg and "error:20" in msg
+    assert f"--from-move {out.move[199]}" in msg
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(alarm_after=50))], indirect=True)
+def test_grbl_alarm(controller, grbl_program):
+    with pytest.raises(StreamError, match="ALARM:1"):
+        stream_to(controller, GRBL, grbl_program)
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(reset_after=30))], indirect=True)
+def test_grbl_reset_mid_job(controller, grbl_program):
+    with pytest.raises(StreamError, match="reset"):
+        stream_to(controller, GRBL, grbl_program)
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(silent_after=20))], indirect=True)
+def test_silent_controller_times_out(controller, grbl_program):
+    cfg = StreamConfig("char-count", timeout_s=0.5, startup_wait_s=0.2)
+    with pytest.raises(StreamError, match="no answer"):
+        stream_to(controller, cfg, grbl_program)
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_resume_from_a_move(controller, grbl_program):
+    stream_to(controller, GRBL, grbl_program, from_move=3)
+    lines = code_lines(grbl_program)
+    pre = prepare(grbl_program)
+    n_pre = pre.move.count(0)
+    first3 = pre.move.index(3)
+    assert controller.received == [*lines[:n_pre], "G0 Z240", *lines[first3:]]
+
+
+@pytest.mark.parametrize("controller", [("marlin", Faults(corrupt={7, 8, 40}, busy_every=5))], indirect=True)
+def test_marlin_resend_and_busy(controller):
+    program = tiny_job("marlin-xyz").program.text
+    res = stream_to(controller, MARLIN, program)
+    assert controller.received == code_lines(program)  # every line exactly once, in order
+    assert res.lines_acked == len(code_lines(program))
+    assert any(r.startswith("N") and "*" in r for r in controller.raw)
+
+
+@pytest.mark.parametrize("controller", [("marlin", Faults(kill_at=10))], indirect=True)
+def test_marlin_kill(controller):
+    with pytest.raises(StreamError, match="kill"):
+        stream_to(controller, MARLIN, tiny_job("marlin-xyz").program.text)
+
+
+@pytest.mark.parametrize("controller", [("klipper", Faults(error_at=12))], indirect=True)
+def test_klipper_error(controller):
+    program = tiny_job("klipper-gantry").program.text
+    with pytest.raises(StreamError, match="Unknown command") as exc:
+        stream_to(controller, KLIPPER, program)
+    assert "line " in str(exc.value)
+    assert controller.received == code_lines(program)[:12]  # nothing sent past the failing line
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_stream_cli(controller, tmp_path: Path):
+    out = tmp_path / "job.gcode"
+    assert CliRunner().invoke(main, ["build", "pyramid", "igloo", "-o", str(out), "-q"]).exit_code == 0
+    r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--startup-wait", "0.2",
+                                  "--timeout", "3"])
+    assert r.exit_code == 0, r.output
+    assert "done:" in r.output and controller.received == code_lines(out.read_text())
+    bad = tmp_path / "bad.gcode"
+    bad.write_text(out.read_text().replace("M8\n", "", 1))  # a pick without vacuum
+    (tmp_path / "bad.plan.json").write_text((tmp_path / "job.plan.json").read_text())
+    r = CliRunner().invoke(main, ["stream", str(bad), "--port", controller.path])
+    assert r.exit_code == 8 and "not streamed" in r.output
+    r = CliRunner().invoke(main, ["stream", str(out), "--port", "/dev/no-such-port", "--startup-wait", "0"])
+    assert r.exit_code == 9 and "cannot open" in r.output
