@@ -132,7 +132,6 @@ class Streamer:
         used = 0
         i = acked = 0
         n = len(out.text)
-        last_progress = time.monotonic()
         while acked < n:
             while i < n:
                 size = len(out.text[i]) + 1
@@ -144,12 +143,7 @@ class Streamer:
                 pending.append((i, size))
                 used += size
                 i += 1
-            resp = self._read()
-            if not resp:
-                if time.monotonic() - last_progress > self.cfg.timeout_s:
-                    raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
-                continue
-            last_progress = time.monotonic()
+            resp = self._next(out, acked)
             if resp == "ok" or resp.startswith("error:"):
                 if not pending:
                     self.log(f"unexpected {resp!r} with nothing outstanding")
@@ -178,18 +172,12 @@ class Streamer:
         n = len(out.text)
         skip_oks = 0
         resend_at: int | None = None
-        last_progress = time.monotonic()
         while acked < n:
             while i < n and len(pending) < self.cfg.max_in_flight:
                 self._send(numbered(i + 1, out.text[i]) if cks else out.text[i])
                 pending.append(i)
                 i += 1
-            resp = self._read()
-            if not resp:
-                if time.monotonic() - last_progress > self.cfg.timeout_s:
-                    raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
-                continue
-            last_progress = time.monotonic()
+            resp = self._next(out, acked)
             low = resp.lower()
             if low.startswith("ok"):
                 if skip_oks:
@@ -220,10 +208,16 @@ class Streamer:
                 self.log(resp)  # echo:busy: processing, // info, temperatures
         return acked
 
-    def _await_ok(self, out: Outgoing) -> None:
+    def _next(self, out: Outgoing, acked: int) -> str:
+        """The next non-empty response; StreamError after ``timeout_s`` of silence."""
         t = time.monotonic()
-        while time.monotonic() - t <= self.cfg.timeout_s:
-            resp = self._read().lower()
-            if resp.startswith("ok"):
-                return
-        raise self._fail(out, 0, 0, "no 'ok' to M110 N0 (line-number reset)")
+        while True:
+            resp = self._read()
+            if resp:
+                return resp
+            if time.monotonic() - t > self.cfg.timeout_s:
+                raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
+
+    def _await_ok(self, out: Outgoing) -> None:
+        while not self._next(out, 0).lower().startswith("ok"):
+            pass

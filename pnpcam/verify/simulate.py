@@ -95,6 +95,10 @@ class _World:
         self.nx, self.ny, self.nz = occ.shape
         self.top_max = int(self.top.max(initial=0))
 
+    def set(self, cell: tuple[int, int, int], filled: bool) -> None:
+        self.occ[cell] = filled
+        self.refresh(cell[0], cell[1])
+
     def refresh(self, i: int, j: int) -> None:
         col = self.occ[i, j]
         self.top[i, j] = (len(col) - int(np.argmax(col[::-1]))) if col.any() else 0
@@ -281,8 +285,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
                     else:
                         assert cell is not None
                         carrying = cell
-                        world.occ[cell] = False
-                        world.refresh(cell[0], cell[1])
+                        world.set(cell, False)
                         picks += 1
                         need_settle = prof.settle_on_s
             elif carrying is not None:
@@ -293,8 +296,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
                     if why:
                         bad(n, why)
                     if cell is not None:
-                        world.occ[cell] = True
-                        world.refresh(cell[0], cell[1])
+                        world.set(cell, True)
                         places += 1
                 carrying = None
                 need_settle = prof.settle_off_s
