@@ -150,3 +150,23 @@ def test_adaptive_clearance_is_faster_and_verified(pair):
     lowered = [re.sub(r"^(G0 X[-\d.]+( Y[-\d.]+)?) Z([-\d.]+)$", lambda m: f"{m.group(1)} Z{float(m.group(3)) - 10:g}", x)
                if not x.endswith("Z240") else x for x in lines]
     assert not verify(adaptive, "grbl-gantry-adaptive", "\n".join(lowered)).ok
+
+
+def test_line_numbered_dialect_from_user_dir(tmp_path: Path):
+    from pnpcam.job import build_job
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.resources import data_dir
+    from pnpcam.verify.simulate import verify_program
+
+    text = (data_dir("postprocessors") / "grbl.toml").read_text()
+    (tmp_path / "grbl-n.toml").write_text(
+        text.replace('name = "grbl"', 'name = "grbl-n"').replace("line_numbers = false", "line_numbers = true\nline_number_step = 5"))
+    mdir = tmp_path / "m"
+    mdir.mkdir()
+    (mdir / "numbered.toml").write_text('extends = "grbl-gantry"\n[machine]\nname = "numbered"\ndialect = "grbl-n"\n')
+    prof = load_profile("numbered", (mdir,), (tmp_path,))
+    job = build_job(tiny_job("grbl-gantry").plan, prof)
+    code = [x for x in job.program.text.splitlines() if not x.startswith("(")]
+    assert code[0].startswith("N") and all(x.split()[0][0] == "N" for x in code)
+    assert int(code[1].split()[0][1:]) - int(code[0].split()[0][1:]) >= 5
+    assert verify_program(job.program.text, prof, job.plan).ok
