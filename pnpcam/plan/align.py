@@ -41,8 +41,9 @@ def overlap_table(source: BoolGrid, dest: BoolGrid) -> np.ndarray:
     fd = scipy.fft.rfft2(dest[:, :, :nz].astype(np.float64), s=shape, axes=(0, 1))
     corr = scipy.fft.irfft2((np.conj(fs) * fd).sum(axis=2), s=shape, axes=(0, 1))
     # circular index t mod N -> linear shift in [-(sx-1), dx-1]
-    table = np.roll(corr, (sx - 1, sy - 1), axis=(0, 1))
-    return np.rint(table).astype(np.int64)
+    table = np.roll(np.asarray(corr, dtype=np.float64), (sx - 1, sy - 1), axis=(0, 1))
+    out: np.ndarray = np.rint(table).astype(np.int64)
+    return out
 
 
 def align(source: BoolGrid, dest: BoolGrid) -> Alignment:

@@ -17,10 +17,12 @@ def cost_matrix(picks: IntArray, places: IntArray, z_max: int) -> IntArray:
     """All-pairs costs, ``int64 (len(picks), len(places))``; cells are ``int64 (n, 3)``."""
     dx = np.abs(picks[:, None, 0] - places[None, :, 0])
     dy = np.abs(picks[:, None, 1] - places[None, :, 1])
-    return dx + dy + (2 * z_max - picks[:, None, 2] - places[None, :, 2])
+    c: IntArray = dx + dy + (2 * z_max - picks[:, None, 2] - places[None, :, 2])
+    return c
 
 
 def pair_costs(picks: IntArray, places: IntArray, z_max: int) -> IntArray:
     """Costs of matched pairs row by row, ``int64 (n,)``."""
     d = np.abs(picks[:, :2] - places[:, :2]).sum(axis=1)
-    return d + 2 * z_max - picks[:, 2] - places[:, 2]
+    c: IntArray = d + 2 * z_max - picks[:, 2] - places[:, 2]
+    return c

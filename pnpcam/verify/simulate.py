@@ -104,9 +104,6 @@ class _World:
         self.top[i, j] = (len(col) - int(np.argmax(col[::-1]))) if col.any() else 0
         self.top_max = int(self.top.max(initial=0))
 
-    def col_top_mm(self, i: int, j: int) -> float:
-        return self.o[2] + self.top[i, j] * self.p
-
 
 @dataclass(frozen=True)
 class _Decoded:
