@@ -170,3 +170,15 @@ def test_line_numbered_dialect_from_user_dir(tmp_path: Path):
     assert code[0].startswith("N") and all(x.split()[0][0] == "N" for x in code)
     assert int(code[1].split()[0][1:]) - int(code[0].split()[0][1:]) >= 5
     assert verify_program(job.program.text, prof, job.plan).ok
+
+
+def test_deadlocked_gos_plan_is_refused(worked_scene):
+    import dataclasses
+
+    from pnpcam.plan.planner import plan
+    from pnpcam.toolpath.generate import toolpath
+
+    p = plan(worked_scene, "gos")
+    stuck = dataclasses.replace(p, sequence=dataclasses.replace(p.sequence, feasible=False))
+    with pytest.raises(ToolpathError, match="no feasible order"):
+        toolpath(stuck, profile("grbl-gantry"))

@@ -52,3 +52,23 @@ def test_gos_infeasible_assignments_really_deadlock(src, dst):
     if not p.sequence.feasible:
         # the pairs in any order break top access: try the given order
         assert p.replay_violation() is not None
+
+
+@settings(max_examples=25, deadline=None)
+@given(stable("a"), stable("b"), st.sampled_from(["los", "gss", "rss", "opt", "gos"]),
+       st.sampled_from(["grbl-gantry", "grbl-gantry-adaptive", "marlin-xyz", "linuxcnc-gantry", "klipper-gantry"]))
+def test_every_built_program_verifies(src, dst, strategy, machine):
+    from jobs import profile
+
+    from pnpcam.job import build_job
+    from pnpcam.verify.simulate import verify_program
+
+    prof = profile(machine)
+    scene = make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
+    p = plan(scene, strategy, 1)
+    if not p.sequence.feasible:
+        return  # a GOS deadlock is refused by the toolpath stage (tested elsewhere)
+    job = build_job(p, prof)
+    rep = verify_program(job.program.text, prof, p)
+    assert rep.ok, rep.violations[:3]
+    assert rep.picks == rep.places == p.n_moves
