@@ -95,14 +95,11 @@ def sweep() -> None:
         else:
             cells += ["—", "—"]
         for s in ("los", "gss", "rss", "opt"):
-            if s == "gss" and pairs > 6000:
-                cells += ["—", "—"]
-                continue
             seq, ts = timed(sequence, scene, s, 0)
             cells += [str(seq.cost), f"{ts:.3f}"]
         lines.append(f"| {n} | {pairs} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
-    lines += ["", "— : skipped (GOS and the naive GSS are quadratic-to-cubic; see docs/algorithms.md).",
+    lines += ["", "— : skipped (GOS's dense n×n assignment; see docs/algorithms.md).",
               "OPT's cost is the GOS lower bound at every size (computed by the column flow)."]
     (OUT / "sweep.md").write_text("\n".join(lines) + "\n")
 

@@ -72,3 +72,46 @@ def test_every_built_program_verifies(src, dst, strategy, machine):
     rep = verify_program(job.program.text, prof, p)
     assert rep.ok, rep.violations[:3]
     assert rep.picks == rep.places == p.n_moves
+
+
+def gss_reference(cols):
+    """GSS by the book: rebuild the accessible matrix every step, take np.argmin (row-major)."""
+    from pnpcam.plan.cost import cost_matrix
+    from pnpcam.plan.strategies import _accessible
+
+    h = cols.h0.copy()
+    out = []
+    while True:
+        am, av = _accessible(h, cols.hf)
+        if len(am) == 0:
+            return out
+        r, c = divmod(int(np.argmin(cost_matrix(am, av, cols.z_max))), len(av))
+        out.append((tuple(am[r]), tuple(av[c])))
+        h[am[r, 0], am[r, 1]] -= 1
+        h[av[c, 0], av[c, 1]] += 1
+
+
+@settings(max_examples=80, deadline=None)
+@given(stable("a"), stable("b"), st.booleans())
+def test_incremental_gss_equals_the_reference(src, dst, align):
+    from pnpcam.plan.planner import columns
+    from pnpcam.plan.strategies import gss
+
+    cols = columns(make_scene(src, dst, SceneOptions(align=align)))
+    seq = gss(cols)
+    assert list(zip(map(tuple, seq.picks.tolist()), map(tuple, seq.places.tolist()), strict=True)) == [
+        (tuple(a), tuple(b)) for a, b in gss_reference(cols)]
+
+
+def test_incremental_gss_equals_the_reference_on_samples():
+    from conftest import sample_grid
+
+    from pnpcam.plan.planner import columns
+    from pnpcam.plan.strategies import gss
+
+    for a, b in (("pyramid", "igloo"), ("cube", "stairs")):
+        cols = columns(make_scene(sample_grid(a), sample_grid(b), SceneOptions()))
+        seq = gss(cols)
+        ref = gss_reference(cols)
+        assert [tuple(x) for x in seq.picks.tolist()] == [p for p, _ in ref]
+        assert [tuple(x) for x in seq.places.tolist()] == [q for _, q in ref]

@@ -178,28 +178,82 @@ def _nearest_neighbour(p: IntArray, q: IntArray, start: IntArray | None) -> IntA
 
 
 def gss(cols: Columns) -> Sequence:
-    """Greedy Selection Strategy: the first lowest-cost accessible pair, one at a time."""
-    return _one_at_a_time(cols, None)
+    """Greedy Selection Strategy: the first lowest-cost accessible pair, one at a time.
+
+    "First" is row-major in the canonical order of the accessible matrix (rows = movers,
+    columns = voids, each by (k, j, i)).  Incremental: with one accessible cell per column of
+    the grid, the matrix is ``D[r, c] − z_r − z_c + 2·z_max`` over shrinking columns r and
+    growing columns c, with ``D`` the fixed xy distance; each row keeps its best void, and a
+    move only changes one row and one column, so a step costs O(rows + columns), not
+    O(rows × columns).  Same moves as recomputing the matrix each step (tested).
+    """
+    nx, ny = cols.h0.shape
+    h = cols.h0.copy()
+    ri, rj = np.nonzero(cols.h0 > cols.hf)  # shrinking columns (rows)
+    ci, cj = np.nonzero(cols.h0 < cols.hf)  # growing columns (cols)
+    n = int(np.maximum(cols.h0 - cols.hf, 0).sum())
+    picks = np.zeros((n, 3), dtype=np.int64)
+    places = np.zeros((n, 3), dtype=np.int64)
+    if n == 0:
+        return Sequence(picks, places, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    d = np.abs(ri[:, None] - ci[None, :]) + np.abs(rj[:, None] - cj[None, :])
+    zr = h[ri, rj] - 1  # layer of each row's accessible mover
+    zc = h[ci, cj].copy()  # layer of each column's accessible void
+    r_on = np.ones(len(ri), dtype=bool)
+    c_on = np.ones(len(ci), dtype=bool)
+    big = 4 * (nx + ny + int(h.max()) + int(cols.hf.max()) + 4) * nx * ny  # > any key
+    inf = np.iinfo(np.int64).max // 4
+
+    def ckey() -> np.ndarray:
+        return (zc * ny + cj) * nx + ci  # canonical (k, j, i) rank of each column's void
+
+    def best_cols(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v = d[rows] - zc[None, :]
+        v = np.where(c_on[None, :], v * big + ckey()[None, :], inf)
+        arg = np.argmin(v, axis=1)
+        return arg, d[rows, arg] - zc[arg]
+
+    all_rows = np.arange(len(ri))
+    r_arg, r_val = best_cols(all_rows)  # per row: best column and D − z_c there
+    for step in range(n):
+        rkey = (zr * ny + rj) * nx + ri
+        score = np.where(r_on, (r_val - zr) * big + rkey, inf)
+        r = int(np.argmin(score))
+        c = int(r_arg[r])
+        picks[step] = (ri[r], rj[r], zr[r])
+        places[step] = (ci[c], cj[c], zc[c])
+        h[ri[r], rj[r]] -= 1
+        h[ci[c], cj[c]] += 1
+        zr[r] -= 1
+        r_on[r] = h[ri[r], rj[r]] > cols.hf[ri[r], rj[r]]
+        zc[c] += 1
+        if h[ci[c], cj[c]] >= cols.hf[ci[c], cj[c]]:
+            c_on[c] = False
+            stale = np.nonzero(r_on & (r_arg == c))[0]
+        else:
+            # column c got one cheaper for every row: it may become (or stay) their best
+            new = d[:, c] - zc[c]
+            better = (new < r_val) | ((new == r_val) & (ckey()[c] < ckey()[r_arg]))
+            better |= r_arg == c
+            r_arg = np.where(better, c, r_arg)
+            r_val = np.where(better, new, r_val)
+            stale = np.zeros(0, dtype=np.int64)
+        if len(stale) and c_on.any():
+            a, v = best_cols(stale)
+            r_arg[stale], r_val[stale] = a, v
+    return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
 
 
 def rss(cols: Columns, seed: int = 0) -> Sequence:
     """Random Selection Strategy: a uniformly random accessible pair each step (seeded)."""
-    return _one_at_a_time(cols, np.random.default_rng(seed))
-
-
-def _one_at_a_time(cols: Columns, rng: np.random.Generator | None) -> Sequence:
+    rng = np.random.default_rng(seed)
     h = cols.h0.copy()
     n = int(np.maximum(cols.h0 - cols.hf, 0).sum())
     picks = np.zeros((n, 3), dtype=np.int64)
     places = np.zeros((n, 3), dtype=np.int64)
     for step in range(n):
         am, av = _accessible(h, cols.hf)
-        if rng is None:
-            # np.argmin on the flattened matrix = first minimum in row-major order
-            flat = int(np.argmin(cost_matrix(am, av, cols.z_max)))
-            r, c = divmod(flat, len(av))
-        else:
-            r, c = int(rng.integers(len(am))), int(rng.integers(len(av)))
+        r, c = int(rng.integers(len(am))), int(rng.integers(len(av)))
         picks[step], places[step] = am[r], av[c]
         h[am[r, 0], am[r, 1]] -= 1
         h[av[c, 0], av[c, 1]] += 1
