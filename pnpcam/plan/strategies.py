@@ -204,8 +204,9 @@ def gss(cols: Columns) -> Sequence:
     big = 4 * (nx + ny + int(h.max()) + int(cols.hf.max()) + 4) * nx * ny  # > any key
     inf = np.iinfo(np.int64).max // 4
 
-    def ckey() -> np.ndarray:
-        return (zc * ny + cj) * nx + ci  # canonical (k, j, i) rank of each column's void
+    def ckey() -> IntArray:
+        key: IntArray = (zc * ny + cj) * nx + ci  # canonical (k, j, i) rank of each column's void
+        return key
 
     def best_cols(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         v = d[rows] - zc[None, :]
