@@ -57,7 +57,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
                  f"stock {len(scene.stock_initial)} parts supplied, {len(scene.stock_final)} parts received")
     bound = "lower bound unknown" if p.lower_bound is None else (
         f"lower bound {p.lower_bound}, +{(p.cost / p.lower_bound - 1) * 100 if p.lower_bound else 0.0:.2f} %")
-    lines.append(f"strategy {p.strategy}: {p.n_moves} moves in {p.n_stages} stages, cost {p.cost} "
+    lines.append(f"strategy {p.strategy}: {p.n_moves} pairs (moves) in {p.n_stages} stages, cost {p.cost} "
                  f"({bound}), z_max {p.z_max}, "
                  f"compute {compute_s * 1000:.1f} ms")
     if not p.sequence.feasible:

@@ -45,8 +45,8 @@ def test_samples_fill_ratio_and_size(name):
     assert len(g.floating_cells()) == 0
 
 
-@pytest.mark.parametrize("name", ["pyramid", "igloo", "eiger"])
-@pytest.mark.parametrize("target", [800, 5000])
+@pytest.mark.parametrize("name", SAMPLE_NAMES)
+@pytest.mark.parametrize("target", [800, 2400, 5000])
 def test_voxels_target_within_two_percent(name, target):
     g = voxelize(read_mesh(sample_path(name)), RasterSpec(voxels=target))
     assert abs(g.count - target) <= 0.02 * target

@@ -7,6 +7,7 @@ This is resource loading, the one place of the voxel stage that does I/O.  The r
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,38 +120,92 @@ def _open_edges(mesh: object) -> int:
 def voxelize(mesh: MeshData, spec: RasterSpec) -> VoxelGrid:
     """Rasterize ``mesh`` per ``spec`` into a grid cropped to its parts (pure).
 
-    With ``spec.voxels`` the pitch is found by fixed-point iteration on
-    ``pitch ← pitch · (count / N)^(1/3)`` from ``(volume / N)^(1/3)``, keeping the closest.
+    With ``spec.voxels`` = N the pitch is searched: fixed-point steps
+    ``pitch ← pitch · (count / N)^(1/3)`` from ``(volume / N)^(1/3)``, then bisection between
+    the closest pitches above and below N (the count is a step function of the pitch, for a
+    box a product of three integers), keeping the grid whose count is closest to N.
     """
     if spec.pitch_mm is not None:
         return _grid(mesh, spec.pitch_mm, spec.max_cells)
     target = int(spec.voxels or 0)
-    pitch = (mesh.volume / target) ** (1.0 / 3.0)
     extent = mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)
-    # the memory guard applies to the search too: never try a pitch whose grid is too big
-    best: VoxelGrid | None = None
-    for _ in range(12):
-        nx, ny, nz = grid_shape(extent, pitch)
-        if nx * ny * nz > spec.max_cells:
-            raise VoxelizeError(
-                f"{mesh.name}: --voxels {target} needs a grid over the {spec.max_cells:,}-cell "
-                "limit; ask for fewer voxels"
-            )
-        g = _grid(mesh, pitch, spec.max_cells, allow_empty=True)
-        if g.count and (best is None or abs(g.count - target) < abs(best.count - target)):
-            best = g
-        if g.count and abs(g.count - target) <= 0.005 * target:
-            break
-        ratio = max(g.count, 1) / target
-        pitch *= ratio ** (1.0 / 3.0) if g.count else 0.5
-    if best is None:
+    tried: dict[tuple[float, tuple[float, float, float]], VoxelGrid] = {}
+
+    def at(pitch: float, phase: tuple[float, float, float]) -> VoxelGrid:
+        key = (pitch, phase)
+        if key not in tried:
+            nx, ny, nz = grid_shape(extent + 1.0 * pitch, pitch)
+            if nx * ny * nz > spec.max_cells:  # the memory guard applies to the search too
+                raise VoxelizeError(
+                    f"{mesh.name}: --voxels {target} needs a grid over the {spec.max_cells:,}-cell "
+                    "limit; ask for fewer voxels"
+                )
+            tried[key] = _grid(mesh, pitch, spec.max_cells, allow_empty=True, phase=phase)
+        return tried[key]
+
+    def close_enough(g: VoxelGrid) -> bool:
+        return abs(g.count - target) <= 0.005 * target
+
+    zero = (0.0, 0.0, 0.0)
+    pitch = (mesh.volume / target) ** (1.0 / 3.0)
+    for _ in range(8):
+        g = at(pitch, zero)
+        if g.count and close_enough(g):
+            return g
+        pitch *= (g.count / target) ** (1.0 / 3.0) if g.count else 0.5
+    # the count is a step function of the pitch (for a box, a product of three integers):
+    # bisect to the step that crosses N, for the plain grid and, if that misses, for grids
+    # shifted by half a cell (which reach the counts in between for blocky models)
+    for phase in (zero, (0.5, 0.0, 0.0), (0.0, 0.5, 0.0), (0.5, 0.5, 0.0), (0.0, 0.0, 0.5),
+                  (0.5, 0.0, 0.5), (0.0, 0.5, 0.5), (0.5, 0.5, 0.5)):
+        found = _bisect(at, phase, target, [p for (p, _), _g in tried.items()], close_enough)
+        if found is not None:
+            return found
+    hits = [g for g in tried.values() if g.count]
+    if not hits:
         raise VoxelizeError(f"{mesh.name}: no pitch gives a non-empty grid for --voxels {target}")
-    return best
+    return min(hits, key=lambda g: (abs(g.count - target), g.pitch_mm))
 
 
-def _grid(mesh: MeshData, pitch: float, max_cells: int, allow_empty: bool = False) -> VoxelGrid:
-    occ = rasterize(mesh.vertices, mesh.faces, pitch, name=mesh.name, max_cells=max_cells)
-    lo = mesh.vertices.min(axis=0)
+def _bisect(at: Callable[[float, tuple[float, float, float]], VoxelGrid], phase: tuple[float, float, float],
+            target: int, pitches: list[float], ok: Callable[[VoxelGrid], bool]) -> VoxelGrid | None:
+    """Bisect the pitch at ``phase`` between counts above and below ``target``."""
+    above = [p for p in pitches if at(p, phase).count >= target]
+    below = [p for p in pitches if 0 < at(p, phase).count <= target]
+    for _ in range(10):  # widen the bracket if the tried pitches all fall on one side
+        if above and below:
+            break
+        if not above:
+            p = min(pitches) * 0.97
+            pitches = [*pitches, p]
+            if at(p, phase).count >= target:
+                above.append(p)
+        else:
+            p = max(pitches) * 1.03
+            pitches = [*pitches, p]
+            if 0 < at(p, phase).count <= target:
+                below.append(p)
+    if not above or not below:
+        return None
+    lo, hi = max(above), min(below)
+    for _ in range(40):
+        if hi - lo <= 1e-9 * hi:
+            break
+        mid = 0.5 * (lo + hi)
+        g = at(mid, phase)
+        if g.count and ok(g):
+            return g
+        if g.count >= target:
+            lo = mid
+        else:
+            hi = mid
+    return None
+
+
+def _grid(mesh: MeshData, pitch: float, max_cells: int, allow_empty: bool = False,
+          phase: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> VoxelGrid:
+    occ = rasterize(mesh.vertices, mesh.faces, pitch, name=mesh.name, max_cells=max_cells, phase=phase)
+    lo = mesh.vertices.min(axis=0) - np.asarray(phase) * pitch
     origin = (round(float(lo[0]) / pitch), round(float(lo[1]) / pitch))
     g = VoxelGrid(occ, pitch, mesh.name, origin)
     if not occ.any():

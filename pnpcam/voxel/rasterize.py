@@ -45,6 +45,7 @@ def rasterize(
     *,
     name: str = "mesh",
     max_cells: int = MAX_CELLS_DEFAULT,
+    phase: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> BoolGrid:
     """Rasterize a closed, outward-oriented triangle mesh.
 
@@ -54,10 +55,11 @@ def rasterize(
         pitch: cell edge in mesh units, > 0.
         name: used in error messages.
         max_cells: memory guard on ``nx·ny·nz``.
+        phase: shift of the grid origin, in cells (each in [0, 1)), below the mesh minimum.
 
     Returns:
         ``bool`` occupancy ``(nx, ny, nz)``; the grid origin is the mesh's bounding-box
-        minimum, so layer 0 starts at the lowest point of the mesh.
+        minimum (less ``phase`` cells), so layer 0 starts at the lowest point of the mesh.
 
     Raises:
         VoxelizeError: empty mesh, non-positive pitch, or a grid above ``max_cells``.
@@ -67,7 +69,7 @@ def rasterize(
     if len(faces) == 0 or len(vertices) == 0:
         raise VoxelizeError(f"{name}: the mesh has no triangles")
     v = np.asarray(vertices, dtype=np.float64)
-    lo = v.min(axis=0)
+    lo = v.min(axis=0) - np.asarray(phase, dtype=np.float64) * pitch
     nx, ny, nz = grid_shape(v.max(axis=0) - lo, pitch)
     cells = nx * ny * nz
     if cells > max_cells:
