@@ -62,7 +62,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
                  f"compute {compute_s * 1000:.1f} ms")
     if not p.sequence.feasible:
         lines.append("warning: the GOS assignment has no feasible order (deadlock under top access); "
-                     "it is a lower bound only — use los, gss or rss to get a runnable sequence")
+                     "it is a lower bound only — use opt (the same cost, always feasible) or los")
     return lines
 
 

@@ -283,7 +283,7 @@ def gos(cols: Columns) -> GosResult:
     if len(m) > GOS_MAX_PAIRS:
         raise PlanError(
             f"GOS on {len(m):,} pairs needs a {len(m):,}² cost matrix ({8 * len(m) ** 2 / 2**30:.1f} GiB); "
-            f"the limit is {GOS_MAX_PAIRS:,} pairs — use los, gss or rss, or fewer voxels"
+            f"the limit is {GOS_MAX_PAIRS:,} pairs — use opt (the same cost, by a column flow), los, gss or rss"
         )
     r, c = linear_sum_assignment(cost_matrix(m, v, cols.z_max))
     p, q = m[r], v[c]

@@ -77,7 +77,7 @@ def check_grid_fits(prof: MachineProfile, grid_shape: tuple[int, int, int], pitc
 def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     """The operations of ``plan`` on machine ``prof`` (pure).  Raises ToolpathError."""
     if not plan.sequence.feasible:
-        raise ToolpathError("the plan's moves have no feasible order (GOS deadlock); plan with los, gss or rss")
+        raise ToolpathError("the plan's moves have no feasible order (GOS deadlock); plan with opt (the same cost, always feasible) or los")
     check_fits(prof, plan)
     seq = plan.sequence
     n = len(seq)
