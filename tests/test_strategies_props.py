@@ -115,3 +115,44 @@ def test_incremental_gss_equals_the_reference_on_samples():
         ref = gss_reference(cols)
         assert [tuple(x) for x in seq.picks.tolist()] == [p for p, _ in ref]
         assert [tuple(x) for x in seq.places.tolist()] == [q for _, q in ref]
+
+
+def rss_reference(cols, seed):
+    """RSS by the book: rebuild the accessible lists every step, draw one mover and one void."""
+    from pnpcam.plan.strategies import _accessible
+
+    rng = np.random.default_rng(seed)
+    h = cols.h0.copy()
+    out = []
+    while True:
+        am, av = _accessible(h, cols.hf)
+        if len(am) == 0:
+            return out
+        r, c = int(rng.integers(len(am))), int(rng.integers(len(av)))
+        out.append((tuple(am[r]), tuple(av[c])))
+        h[am[r, 0], am[r, 1]] -= 1
+        h[av[c, 0], av[c, 1]] += 1
+
+
+@settings(max_examples=80, deadline=None)
+@given(stable("a"), stable("b"), st.booleans(), st.integers(0, 2**16))
+def test_incremental_rss_equals_the_reference(src, dst, align, seed):
+    from pnpcam.plan.planner import columns
+    from pnpcam.plan.strategies import rss
+
+    cols = columns(make_scene(src, dst, SceneOptions(align=align, stock=StockSpec(layers=2))))
+    seq = rss(cols, seed)
+    assert list(zip(map(tuple, seq.picks.tolist()), map(tuple, seq.places.tolist()), strict=True)) == rss_reference(cols, seed)
+
+
+def test_incremental_rss_equals_the_reference_on_a_sample():
+    from conftest import sample_grid
+
+    from pnpcam.plan.planner import columns
+    from pnpcam.plan.strategies import rss
+
+    cols = columns(make_scene(sample_grid("cube"), sample_grid("stairs"), SceneOptions()))
+    seq = rss(cols, 7)
+    ref = rss_reference(cols, 7)
+    assert [tuple(x) for x in seq.picks.tolist()] == [p for p, _ in ref]
+    assert [tuple(x) for x in seq.places.tolist()] == [q for _, q in ref]

@@ -19,6 +19,7 @@ paper's worked example — which fixes the rows and columns of every cost matrix
 
 from __future__ import annotations
 
+import bisect
 from collections import deque
 from dataclasses import dataclass
 
@@ -246,18 +247,41 @@ def gss(cols: Columns) -> Sequence:
 
 
 def rss(cols: Columns, seed: int = 0) -> Sequence:
-    """Random Selection Strategy: a uniformly random accessible pair each step (seeded)."""
+    """Random Selection Strategy: a uniformly random accessible pair each step (seeded).
+
+    Draws ``rng.integers(len(movers))`` and ``rng.integers(len(voids))`` over the accessible
+    lists in canonical (k, j, i) order, like rebuilding them every step, but keeps both lists
+    sorted incrementally (one removal and at most one insertion per step, by bisection) so a
+    step costs O(columns) memory moves instead of a full rebuild.  Same moves as the rebuild
+    (tested).
+    """
     rng = np.random.default_rng(seed)
+    nx, ny = cols.h0.shape
     h = cols.h0.copy()
     n = int(np.maximum(cols.h0 - cols.hf, 0).sum())
     picks = np.zeros((n, 3), dtype=np.int64)
     places = np.zeros((n, 3), dtype=np.int64)
+    plane = nx * ny
+    am, av = _accessible(h, cols.hf)
+    # canonical rank key of a cell: (k, j, i) -> (k·NY + j)·NX + i
+    mkeys = ((am[:, 2] * ny + am[:, 1]) * nx + am[:, 0]).tolist()
+    vkeys = ((av[:, 2] * ny + av[:, 1]) * nx + av[:, 0]).tolist()
+    hf = cols.hf
     for step in range(n):
-        am, av = _accessible(h, cols.hf)
-        r, c = int(rng.integers(len(am))), int(rng.integers(len(av)))
-        picks[step], places[step] = am[r], av[c]
-        h[am[r, 0], am[r, 1]] -= 1
-        h[av[c, 0], av[c, 1]] += 1
+        mk = mkeys.pop(int(rng.integers(len(mkeys))))
+        vk = vkeys.pop(int(rng.integers(len(vkeys))))
+        mz, mrest = divmod(mk, plane)
+        mj, mi = divmod(mrest, nx)
+        vz, vrest = divmod(vk, plane)
+        vj, vi = divmod(vrest, nx)
+        picks[step] = (mi, mj, mz)
+        places[step] = (vi, vj, vz)
+        h[mi, mj] -= 1
+        h[vi, vj] += 1
+        if h[mi, mj] > hf[mi, mj]:
+            bisect.insort(mkeys, mk - plane)
+        if h[vi, vj] < hf[vi, vj]:
+            bisect.insort(vkeys, vk + plane)
     return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
 
 
