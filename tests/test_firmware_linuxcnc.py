@@ -1,0 +1,124 @@
+"""LinuxCNC programs checked by LinuxCNC's own interpreter (``rs274``), not by pnpcam's.
+
+``rs274`` is the standalone RS274NGC interpreter of LinuxCNC (Debian package
+``linuxcnc-uspace``).  It reads the program exactly as the controller would and prints the
+canonical machining calls it makes (``STRAIGHT_TRAVERSE``, ``STRAIGHT_FEED``,
+``SET_AUX_OUTPUT_BIT``, ``DWELL``, ...).  These tests replay those calls on their own: every
+``M64 P0`` (vacuum on) must happen on the top face of the part the plan picks, every ``M65 P0``
+on the seat of the cell it places into, in plan order; every XY motion happens at or above
+the clearance plane; each vacuum change is followed by its settle dwell.
+
+Skipped where ``rs274`` is not installed (``apt install linuxcnc-uspace``); see
+docs/user-guide.md, "Checking programs with firmware interpreters".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from jobs import profile, sample_job, tiny_job
+
+from pnpcam.job import Job
+
+RS274 = shutil.which("rs274")
+pytestmark = pytest.mark.skipif(RS274 is None, reason="LinuxCNC's rs274 interpreter is not installed")
+
+CALL = re.compile(r"^\s*\d+ N\.\.\.\.\. ([A-Z_0-9]+)\((.*)\)\s*$")
+
+
+def canon_calls(job: Job, tmp_path: Path) -> list[tuple[str, list[float]]]:
+    """Run rs274 on the program; return its canonical calls ``(name, numeric args)``."""
+    src = tmp_path / "job.ngc"
+    out = tmp_path / "job.canon"
+    src.write_text(job.program.text)
+    assert RS274 is not None
+    res = subprocess.run([RS274, "-g", str(src), str(out)], stdin=subprocess.DEVNULL, capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 0, f"rs274 rejected the program: {res.stdout[-400:]}"
+    calls = []
+    for line in out.read_text().splitlines():
+        m = CALL.match(line)
+        if not m:
+            continue
+        args = []
+        for tok in m.group(2).replace(",", " ").split():
+            with contextlib.suppress(ValueError):
+                args.append(float(tok))
+        calls.append((m.group(1), args))
+    return calls
+
+
+def replay(job: Job, calls: list[tuple[str, list[float]]]) -> None:
+    prof = profile("linuxcnc-gantry")
+    p = prof.part_mm
+    ox, oy, oz = prof.grid_origin_mm
+    pos: list[float] | None = None
+    picks: list[tuple[int, int, int]] = []
+    places: list[tuple[int, int, int]] = []
+    pending_dwell: float | None = None
+    holding = False
+    for name, args in calls:
+        if name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
+            assert pending_dwell is None, "motion before the vacuum settle dwell"
+            new = args[:3]
+            if pos is not None and (abs(new[0] - pos[0]) > 1e-6 or abs(new[1] - pos[1]) > 1e-6):
+                # XY motion only at the clearance plane (fixed-clearance profile)
+                assert min(pos[2], new[2]) >= prof.clearance_mm - 1e-6, (pos, new)
+            pos = new
+        elif name in ("SET_AUX_OUTPUT_BIT", "CLEAR_AUX_OUTPUT_BIT"):
+            if pos is None:  # the preamble's "vacuum off" before any motion
+                assert name == "CLEAR_AUX_OUTPUT_BIT"
+                continue
+            i = (pos[0] - ox) / p - 0.5
+            j = (pos[1] - oy) / p - 0.5
+            k = (pos[2] - oz) / p - 1.0
+            cell = (round(i), round(j), round(k))
+            assert np.allclose((i, j, k), cell, atol=1e-6), f"vacuum switched off-grid at {pos}"
+            if name == "SET_AUX_OUTPUT_BIT":
+                assert not holding
+                picks.append(cell)
+                pending_dwell = prof.settle_on_s
+            else:
+                if holding:
+                    places.append(cell)
+                    pending_dwell = prof.settle_off_s
+            holding = name == "SET_AUX_OUTPUT_BIT"
+        elif name == "DWELL" and pending_dwell is not None:
+            assert args[0] >= pending_dwell - 1e-9
+            pending_dwell = None
+    seq = job.plan.sequence
+    assert picks == [tuple(c) for c in seq.picks.tolist()]
+    assert places == [tuple(c) for c in seq.places.tolist()]
+    assert not holding
+
+
+def test_rs274_accepts_and_executes_the_tiny_job(tmp_path):
+    job = tiny_job("linuxcnc-gantry")
+    replay(job, canon_calls(job, tmp_path))
+
+
+@pytest.mark.parametrize(("src", "dst", "strategy"), [("pyramid", "igloo", "los"), ("cube", "stairs", "opt")])
+def test_rs274_replays_sample_jobs_move_for_move(tmp_path, src, dst, strategy):
+    job = sample_job("linuxcnc-gantry", src, dst, strategy)
+    calls = canon_calls(job, tmp_path)
+    assert sum(name == "SET_AUX_OUTPUT_BIT" for name, _ in calls) == job.plan.n_moves
+    replay(job, calls)
+
+
+def test_the_replay_catches_a_vacuum_switched_in_the_wrong_place(tmp_path):
+    import dataclasses
+
+    job = tiny_job("linuxcnc-gantry")
+    lines = job.program.text.splitlines()
+    first_on = lines.index("M64 P0")
+    # feed to 1 mm above the part's top face instead of onto it: rs274 accepts it, the part is not held
+    lines[first_on - 1] = re.sub(r"Z([-\d.]+)", lambda m: f"Z{float(m.group(1)) + 1:g}", lines[first_on - 1])
+    bad = dataclasses.replace(job, program=dataclasses.replace(job.program, text="\n".join(lines) + "\n"))
+    with pytest.raises(AssertionError, match="off-grid"):
+        replay(bad, canon_calls(bad, tmp_path))
