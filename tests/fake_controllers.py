@@ -24,6 +24,7 @@ class Faults:
     corrupt: set[int] = field(default_factory=set)  # Marlin: garble the n-th numbered line (noise)
     busy_every: int | None = None  # Marlin: "echo:busy: processing" before every n-th ok
     kill_at: int | None = None  # Marlin: "Error:Printer halted. kill() called!"
+    unknown: set[str] = field(default_factory=set)  # Marlin: command words this build lacks (skipped)
 
 
 class FakeController(threading.Thread):
@@ -149,6 +150,9 @@ class FakeController(threading.Thread):
         if f.kill_at == n:
             self.send("Error:Printer halted. kill() called!")
             return
+        if code.split(" ", 1)[0] in f.unknown:
+            # Marlin 2 gcode.cpp: SERIAL_ECHO_MSG(STR_UNKNOWN_COMMAND, command, "\""), then "ok"
+            self.send(f'echo:Unknown command: "{code}"')
         self.oks += 1
         if f.busy_every and self.oks % f.busy_every == 0:
             self.send("echo:busy: processing")

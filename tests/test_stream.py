@@ -123,6 +123,18 @@ def test_marlin_kill(controller):
         stream_to(controller, MARLIN, tiny_job("marlin-xyz").program.text)
 
 
+@pytest.mark.parametrize("controller", [("marlin", Faults(unknown={"M106"}))], indirect=True)
+def test_marlin_skipping_the_vacuum_code_stops_the_job(controller):
+    program = tiny_job("marlin-xyz").program.text
+    lines = code_lines(program)
+    first_on = next(i for i, c in enumerate(lines) if c.startswith("M106"))
+    with pytest.raises(StreamError, match="does not know") as exc:
+        stream_to(controller, MARLIN, program)
+    assert "(move 1)" in str(exc.value) and "0 of 2 moves completed" in str(exc.value)
+    # stopped at the skipped code: at most the in-flight window beyond it was sent
+    assert len(controller.received) <= first_on + MARLIN.max_in_flight
+
+
 @pytest.mark.parametrize("controller", [("klipper", Faults(error_at=12))], indirect=True)
 def test_klipper_error(controller):
     program = tiny_job("klipper-gantry").program.text

@@ -204,6 +204,12 @@ class Streamer:
                 raise self._fail(out, pending[0] if pending else acked, acked, f"controller reported {resp}")
             elif resp.startswith("!!"):
                 raise self._fail(out, pending[0] if pending else acked, acked, f"controller reported {resp}")
+            elif low.startswith("echo:unknown command"):
+                # Marlin skips a command it was built without and still answers "ok"
+                # (gcode.cpp, STR_UNKNOWN_COMMAND): a skipped vacuum code would drop or keep a part
+                raise self._fail(out, pending[0] if pending else acked, acked,
+                                 f"controller skipped a command it does not know ({resp}); enable it in the "
+                                 f"firmware or pick the machine profile's other vacuum method")
             else:
                 self.log(resp)  # echo:busy: processing, // info, temperatures
         return acked
