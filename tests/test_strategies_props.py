@@ -74,9 +74,9 @@ def test_every_built_program_verifies(src, dst, strategy, machine):
     assert rep.picks == rep.places == p.n_moves
 
 
-def gss_reference(cols):
-    """GSS by the book: rebuild the accessible matrix every step, take np.argmin (row-major)."""
-    from pnpcam.plan.cost import cost_matrix
+def rebuild_reference(cols, choose):
+    """A selection strategy by the book: rebuild the accessible lists every step and move the
+    pair ``choose(movers, voids)`` returns (indices into the canonical lists)."""
     from pnpcam.plan.strategies import _accessible
 
     h = cols.h0.copy()
@@ -85,10 +85,18 @@ def gss_reference(cols):
         am, av = _accessible(h, cols.hf)
         if len(am) == 0:
             return out
-        r, c = divmod(int(np.argmin(cost_matrix(am, av, cols.z_max))), len(av))
+        r, c = choose(am, av)
         out.append((tuple(am[r]), tuple(av[c])))
         h[am[r, 0], am[r, 1]] -= 1
         h[av[c, 0], av[c, 1]] += 1
+
+
+def gss_reference(cols):
+    """GSS: the first minimum of the accessible matrix, row-major (np.argmin)."""
+    from pnpcam.plan.cost import cost_matrix
+
+    return rebuild_reference(
+        cols, lambda am, av: divmod(int(np.argmin(cost_matrix(am, av, cols.z_max))), len(av)))
 
 
 @settings(max_examples=80, deadline=None)
@@ -118,20 +126,9 @@ def test_incremental_gss_equals_the_reference_on_samples():
 
 
 def rss_reference(cols, seed):
-    """RSS by the book: rebuild the accessible lists every step, draw one mover and one void."""
-    from pnpcam.plan.strategies import _accessible
-
+    """RSS: one uniformly random mover and one void per step, drawn in that order."""
     rng = np.random.default_rng(seed)
-    h = cols.h0.copy()
-    out = []
-    while True:
-        am, av = _accessible(h, cols.hf)
-        if len(am) == 0:
-            return out
-        r, c = int(rng.integers(len(am))), int(rng.integers(len(av)))
-        out.append((tuple(am[r]), tuple(av[c])))
-        h[am[r, 0], am[r, 1]] -= 1
-        h[av[c, 0], av[c, 1]] += 1
+    return rebuild_reference(cols, lambda am, av: (int(rng.integers(len(am))), int(rng.integers(len(av)))))
 
 
 @settings(max_examples=80, deadline=None)
