@@ -70,7 +70,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.argument("source")
 @click.argument("dest")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True, help="RNG seed for rss.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("--part-mm", type=float, default=None, help="Part size recorded in the plan (default: pitch).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the plan JSON here.")
@@ -179,7 +179,7 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.argument("dest")
 @click.option("--machine", "-m", default="grbl-gantry", show_default=True, help="Machine profile name or .toml path.")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")

@@ -51,6 +51,8 @@ def test_plan_bad_inputs(tmp_path: Path):
     assert r.exit_code == 0 and "added 2 parts" in r.output
     assert run("plan", "wall", "cube", "--pitch", "10", "--voxels", "100", "-q").exit_code == 3
     assert run("plan", "wall", "cube", "--strategy", "nope").exit_code == 2
+    r = run("plan", "wall", "cube", "--strategy", "rss", "--seed", "-1")
+    assert r.exit_code == 2 and "--seed" in r.output
 
 
 def test_corrupt_plan_file_rejected():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pnpcam.plan.cost import cost_matrix
 from pnpcam.plan.planner import columns, plan
@@ -82,3 +83,10 @@ def test_rss_is_seeded_and_valid(worked_scene):
 def test_opt_reaches_the_bound(worked_scene):
     p = plan(worked_scene, "opt")
     assert p.cost == 27 and p.replay_violation() is None
+
+
+def test_rss_refuses_a_negative_seed(worked_scene):
+    from pnpcam.errors import PlanError
+
+    with pytest.raises(PlanError, match="non-negative"):
+        plan(worked_scene, "rss", seed=-1)

@@ -255,6 +255,8 @@ def rss(cols: Columns, seed: int = 0) -> Sequence:
     step costs O(columns) memory moves instead of a full rebuild.  Same moves as the rebuild
     (tested).
     """
+    if seed < 0:
+        raise PlanError(f"the rss seed must be a non-negative integer, got {seed}")
     rng = np.random.default_rng(seed)
     nx, ny = cols.h0.shape
     h = cols.h0.copy()
