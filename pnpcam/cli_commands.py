@@ -19,6 +19,11 @@ from pnpcam.plan.strategies import STRATEGIES
 from pnpcam.voxel.io import RasterSpec
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
+#: profile used when neither --machine nor a program header names one
+DEFAULT_MACHINE = "grbl-gantry"
+#: violations ``verify`` prints unless --all-violations
+MAX_SHOWN = 50
+
 
 def build_load_options(pitch_mm: float | None, voxels: int | None, fill: bool,
                        max_cells: int | None, default_pitch: float) -> LoadOptions:
@@ -177,7 +182,7 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @main.command("build")
 @click.argument("source")
 @click.argument("dest")
-@click.option("--machine", "-m", default="grbl-gantry", show_default=True, help="Machine profile name or .toml path.")
+@click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True, help="Machine profile name or .toml path.")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
@@ -243,6 +248,28 @@ def plan_path_for(program: Path) -> Path:
     return program.with_name((program.stem if program.suffix else program.name) + ".plan.json")
 
 
+
+
+def read_program(program: Path) -> str:
+    try:
+        return program.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{program}: cannot be read ({exc})") from exc
+
+
+def machine_for(program: Path, text: str, machine: str | None) -> str:
+    """The profile to check/stream ``program`` with: ``--machine``, else the one its header
+    names, else the default; a note on stderr when ``--machine`` differs from the header."""
+    from pnpcam.post.emit import built_for
+
+    named = built_for(text)
+    if machine is None:
+        return named or DEFAULT_MACHINE
+    if named is not None and named not in (machine, Path(machine).stem):
+        click.echo(f"note: {program} was built for machine {named}, not {machine}", err=True)
+    return machine
+
+
 def _hms(s: float) -> str:
     h, r = divmod(round(s), 3600)
     m, sec = divmod(r, 60)
@@ -253,7 +280,9 @@ def _hms(s: float) -> str:
 
 @main.command("verify")
 @click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
-@click.option("--machine", "-m", default="grbl-gantry", show_default=True)
+@click.option("--machine", "-m", default=None,
+              help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
+@click.option("--all-violations", is_flag=True, help=f"List every violation (default: the first {MAX_SHOWN}).")
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Plan JSON written by build (default: PROGRAM's NAME.plan.json).")
 @click.option("--source", default=None, help="Rebuild the worlds from SOURCE and --dest instead of a plan file "
@@ -262,7 +291,8 @@ def _hms(s: float) -> str:
 @machines_dir_option
 @dialects_dir_option
 @structure_options
-def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str | None, dest: str | None,
+def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_path: Path | None,
+               source: str | None, dest: str | None,
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], pitch_mm: float | None,
                voxels: int | None, fill_overhangs: bool, no_align: bool, z_max: int | None,
                stock_side: str | None, stock_gap: int | None, stock_row: int | None,
@@ -273,7 +303,8 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
     from pnpcam.verify.simulate import Worlds, verify_program
 
     with errors_to_exit():
-        prof = load_profile(machine, machines_dirs, dialects_dirs)
+        text = read_program(program)
+        prof = load_profile(machine_for(program, text, machine), machines_dirs, dialects_dirs)
         worlds: Worlds
         if (source is None) != (dest is None):
             raise InputError("give both --source and --dest to rebuild the worlds, or neither")
@@ -295,15 +326,14 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
             except (OSError, json.JSONDecodeError) as exc:
                 raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
             worlds = plan_from_dict(doc, str(pp))
-        try:
-            text = program.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"{program}: cannot be read ({exc})") from exc
         t0 = time.perf_counter()
         rep = verify_program(text, prof, worlds)
         dt = time.perf_counter() - t0
-        for v in rep.violations:
+        shown = rep.violations if all_violations else rep.violations[:MAX_SHOWN]
+        for v in shown:
             click.echo(str(v))
+        if len(shown) < len(rep.violations):
+            click.echo(f"… and {len(rep.violations) - len(shown):,} more (--all-violations lists them)")
         click.echo(f"{program}: {rep.lines} lines in {dt:.2f} s ({rep.lines / max(dt, 1e-9):,.0f} lines/s); "
                    f"{rep.picks} picks, {rep.places} places, {rep.distance_mm / 1000:.2f} m, "
                    f"estimated {_hms(rep.est_time_s)}")
@@ -317,7 +347,8 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
 @main.command("stream")
 @click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @click.option("--port", "-p", required=True, help="Serial device, e.g. /dev/ttyUSB0 or /tmp/printer.")
-@click.option("--machine", "-m", default="grbl-gantry", show_default=True)
+@click.option("--machine", "-m", default=None,
+              help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
 @click.option("--baud", type=int, default=None, help="Override the profile's serial.baud.")
 @click.option("--from-move", type=int, default=1, show_default=True,
               help="Resume at this move boundary (the preamble is sent first, then a lift to clearance).")
@@ -330,7 +361,7 @@ def verify_cmd(program: Path, machine: str, plan_path: Path | None, source: str 
 @click.option("--no-verify", is_flag=True, help="Stream without the dry-run check (not recommended).")
 @machines_dir_option
 @dialects_dir_option
-def stream_cmd(program: Path, port: str, machine: str, baud: int | None, from_move: int, timeout_s: float,
+def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, from_move: int, timeout_s: float,
                startup_wait_s: float, plan_path: Path | None, no_verify: bool,
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Send PROGRAM to the controller at PORT with the machine's flow control."""
@@ -344,11 +375,8 @@ def stream_cmd(program: Path, port: str, machine: str, baud: int | None, from_mo
     from pnpcam.verify.simulate import verify_program
 
     with errors_to_exit():
-        prof = load_profile(machine, machines_dirs, dialects_dirs)
-        try:
-            text = program.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"{program}: cannot be read ({exc})") from exc
+        text = read_program(program)
+        prof = load_profile(machine_for(program, text, machine), machines_dirs, dialects_dirs)
         if not no_verify:
             pp = plan_path or plan_path_for(program)
             try:

@@ -90,6 +90,26 @@ def test_build_cli_writes_program_and_plan(tmp_path: Path):
     assert r.exit_code == 0 and "safe" in r.output and "lines/s" in r.output
 
 
+def test_verify_takes_the_machine_from_the_program_header(tmp_path: Path):
+    from pnpcam.post.emit import built_for
+
+    out = tmp_path / "job.gcode"
+    assert CliRunner().invoke(main, ["build", "pyramid", "igloo", "-m", "marlin-xyz", "-o", str(out), "-q"]).exit_code == 0
+    assert built_for(out.read_text()) == "marlin-xyz"
+    r = CliRunner().invoke(main, ["verify", str(out)])  # no --machine: marlin-xyz from line 1
+    assert r.exit_code == 0 and "safe" in r.output
+    # checked against another machine: a note, every violation counted, the first 50 listed
+    r = CliRunner().invoke(main, ["verify", str(out), "-m", "grbl-gantry"])
+    assert r.exit_code == 8
+    assert "built for machine marlin-xyz, not grbl-gantry" in r.output
+    listed = [ln for ln in r.output.splitlines() if ln.startswith("line ")]
+    assert len(listed) == 50 and "--all-violations" in r.output
+    r_all = CliRunner().invoke(main, ["verify", str(out), "-m", "grbl-gantry", "--all-violations"])
+    n = int(r_all.output.split("pnpcam: error: ")[1].split(":")[1].split()[0])
+    assert len([ln for ln in r_all.output.splitlines() if ln.startswith("line ")]) == n > 50
+    assert built_for("G21\nG90\n") is None
+
+
 def test_build_cli_errors_write_nothing(tmp_path: Path):
     out = tmp_path / "job.gcode"
     r = CliRunner().invoke(main, ["build", "wall", "pyramid", "-m", "nope", "-o", str(out), "-q"])
@@ -107,7 +127,8 @@ def test_verify_rebuilds_worlds_from_meshes(tmp_path: Path):
     assert r.exit_code == 3 and "--source" in r.output
     r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry", "--source", "castle", "--dest", "igloo", "-q"])
     assert r.exit_code == 0 and "safe" in r.output
-    r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry", "--source", "castle", "--dest", "wall", "-q"])
+    r = CliRunner().invoke(main, ["verify", str(out), "-m", "klipper-gantry", "--source", "castle", "--dest", "wall", "-q",
+                                  "--all-violations"])
     assert r.exit_code == 8 and "final world differs" in r.output
 
 

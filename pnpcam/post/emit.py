@@ -5,6 +5,7 @@ The output is deterministic: same toolpath, profile and header, same bytes.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,20 @@ def fmt_num(v: float, decimals: int) -> str:
 def comment(d: Dialect, text: str) -> str:
     clean = text.replace("(", "[").replace(")", "]").replace(";", ",")
     return f"({clean})" if d.comment == "paren" else f"; {clean}"
+
+
+_BUILT_FOR = re.compile(r"^\s*[;(]\s*pnpcam \S+ for machine (\S+) [\[(]")
+
+
+def built_for(text: str) -> str | None:
+    """The machine profile named in a pnpcam program's first line, or None (pure).
+
+    Inverse of the header :func:`emit` writes: ``(pnpcam 0.1.0 for machine NAME [FIRMWARE])``
+    or ``; pnpcam 0.1.0 for machine NAME [FIRMWARE]``.
+    """
+    first = text.split("\n", 1)[0]
+    m = _BUILT_FOR.match(first)
+    return m.group(1) if m else None
 
 
 def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Program:
