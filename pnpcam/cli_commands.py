@@ -350,7 +350,7 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
 @click.option("--machine", "-m", default=None,
               help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
 @click.option("--baud", type=int, default=None, help="Override the profile's serial.baud.")
-@click.option("--from-move", type=int, default=1, show_default=True,
+@click.option("--from-move", type=click.IntRange(min=1), default=1, show_default=True,
               help="Resume at this move boundary (the preamble is sent first, then a lift to clearance).")
 @click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
               help="Give up after this many seconds without an answer.")
@@ -386,9 +386,10 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                                  "give --plan or --no-verify") from exc
             rep = verify_program(text, prof, plan_from_dict(doc, str(pp)))
             if not rep.ok:
-                for v in rep.violations[:20]:
+                for v in rep.violations[:MAX_SHOWN]:
                     click.echo(str(v), err=True)
-                raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed")
+                raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed "
+                                  f"(`pnpcam verify {program} --all-violations` lists them)")
         lift = (f"G0 Z{fmt_num(prof.clearance_mm - prof.tool_offset_mm[2], prof.dialect.decimals)}"
                 + (f" F{fmt_num(prof.rapid_feed_mm_min, prof.dialect.decimals)}" if prof.dialect.rapid_needs_feed else ""),)
         out = prepare(text, from_move, lift if from_move > 1 else ())

@@ -159,3 +159,5 @@ def test_stream_cli(controller, tmp_path: Path):
     assert r.exit_code == 8 and "not streamed" in r.output
     r = CliRunner().invoke(main, ["stream", str(out), "--port", "/dev/no-such-port", "--startup-wait", "0"])
     assert r.exit_code == 9 and "cannot open" in r.output
+    r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--from-move", "0"])
+    assert r.exit_code == 2 and "--from-move" in r.output

@@ -52,10 +52,14 @@ def column_flow(cols: Columns) -> tuple[IntArray, IntArray, IntArray]:
         (np.concatenate([np.ones(m), -np.ones(m)]), (np.concatenate([t, h]), np.concatenate([np.arange(m)] * 2))),
         shape=(nx * ny, m),
     )
-    res = linprog(np.ones(m), A_eq=a_eq, b_eq=supply, bounds=(0, None), method="highs")
+    # dual simplex, no presolve: 1.3–1.5× faster on these network LPs (measured), basic = integral
+    res = linprog(np.ones(m), A_eq=a_eq, b_eq=supply, bounds=(0, None), method="highs-ds",
+                  options={"presolve": False})
     if res.status != 0:
         raise PlanError(f"the column flow LP failed: {res.message}")
     f = np.rint(res.x).astype(np.int64)
+    if np.abs(res.x - f).max(initial=0.0) > 1e-6:
+        raise PlanError("the column flow LP returned a fractional flow (not a vertex); please report this input")
     return _decompose(f, t, h, supply.astype(np.int64), ny)
 
 
