@@ -39,6 +39,10 @@ class FakeController(threading.Thread):
         tty.setraw(self.slave)  # a serial line: no echo, no line editing (pyserial does the same)
         self.path = os.ttyname(self.slave)
         self.received: list[str] = []  # code lines, as received (numbers and checksums removed)
+        self.realtime: list[str] = []  # GRBL realtime characters received (!, ~, ?, ctrl-x)
+        self.check_mode = False  # GRBL $C
+        self.checked: list[str] = []  # lines parsed in check mode (no motion)
+        self.alarm = False  # GRBL refuses $C unless idle (grbl/system.c: STATUS_IDLE_ERROR)
         self.raw: list[str] = []
         self.max_buffered_bytes = 0
         self.max_unanswered = 0
@@ -72,6 +76,11 @@ class FakeController(threading.Thread):
                     chunk = os.read(self.master, 4096)
                 except OSError:
                     return
+                if self.kind == "grbl":
+                    # realtime commands never reach the line buffer (GRBL's serial ISR takes them)
+                    for rt in (b"!", b"~", b"?", b"\x18"):
+                        self.realtime += [rt.decode()] * chunk.count(rt)
+                        chunk = chunk.replace(rt, b"")
                 buf += chunk
                 if self.kind == "grbl":
                     # bytes waiting in GRBL's 128-byte serial receive buffer
@@ -92,12 +101,30 @@ class FakeController(threading.Thread):
         getattr(self, f"_{self.kind}")(line)
 
     # -- GRBL 1.1: "ok" / "error:N" per line, empty lines answered "ok" ------------------
+
     def _grbl(self, line: str) -> None:
         f = self.faults
-        if line == "!":
-            return
         if not line:
             self.send("ok")
+            return
+        if line == "$C":  # grbl/system.c: toggle check mode; leaving it soft-resets
+            if self.check_mode:
+                self.check_mode = False
+                self.send("[MSG:Disabled]")
+                self.send("ok")
+                self.send("")
+                self.send("Grbl 1.1h ['$' for help]")
+            elif self.alarm:
+                self.send("error:8")
+            else:
+                self.check_mode = True
+                self.checked = []
+                self.send("[MSG:Enabled]")
+                self.send("ok")
+            return
+        if self.check_mode:
+            self.checked.append(line)
+            self.send("error:20" if len(self.checked) == f.error_at else "ok")
             return
         self.received.append(line)
         n = len(self.received)

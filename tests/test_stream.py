@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import operator
+import time
 from pathlib import Path
 
 import pytest
@@ -77,6 +78,8 @@ def test_grbl_error_stops_with_line_and_move(controller, grbl_program):
     msg = str(exc.value)
     assert f"line {out.file_line[199]} (move {out.move[199]})" in msg and "error:20" in msg
     assert f"--from-move {out.move[199]}" in msg
+    time.sleep(0.1)
+    assert controller.realtime == ["!"]  # feed hold, as a realtime character (no newline)
 
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(alarm_after=50))], indirect=True)
@@ -161,3 +164,46 @@ def test_stream_cli(controller, tmp_path: Path):
     assert r.exit_code == 9 and "cannot open" in r.output
     r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--from-move", "0"])
     assert r.exit_code == 2 and "--from-move" in r.output
+    r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--check", "--startup-wait", "0.2",
+                                  "--timeout", "3"])
+    assert r.exit_code == 0 and "accepted all" in r.output, r.output
+    assert controller.checked == code_lines(out.read_text()) and not controller.check_mode
+
+
+def check_to(fake: FakeController, program: str):
+    port = serial.Serial(fake.path, 115200, timeout=0.05)
+    try:
+        return Streamer(port, GRBL).check(prepare(program))
+    finally:
+        port.close()
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_grbl_check_mode_parses_everything_without_motion(controller, grbl_program):
+    res = check_to(controller, grbl_program)
+    lines = code_lines(grbl_program)
+    assert controller.checked == lines and res.lines_acked == len(lines)
+    assert controller.received == []  # nothing reached the motion side
+    assert controller.raw == [] and not controller.check_mode and not controller.overflow
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(error_at=40))], indirect=True)
+def test_grbl_check_mode_reports_the_rejected_line_and_leaves_the_mode(controller, grbl_program):
+    with pytest.raises(StreamError, match="error:20") as exc:
+        check_to(controller, grbl_program)
+    out = prepare(grbl_program)
+    assert f"line {out.file_line[39]} " in str(exc.value)
+    assert not controller.check_mode  # the second $C was sent after the in-flight answers
+    assert controller.realtime == []  # nothing moves in check mode: no feed hold
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_grbl_check_mode_needs_an_idle_controller(controller, grbl_program):
+    controller.alarm = True
+    with pytest.raises(StreamError, match=r"\$X"):
+        check_to(controller, grbl_program)
+
+
+def test_check_mode_is_grbl_only():
+    with pytest.raises(StreamError, match="pnpcam verify"):
+        Streamer(None, MARLIN).check(prepare(tiny_job("marlin-xyz").program.text))  # type: ignore[arg-type]

@@ -11,6 +11,13 @@
   ``echo:busy: processing`` keeps the link alive; ``Error:`` without a resend, or Klipper's
   ``!!``, stops the job.
 
+**Check mode** (GRBL only, :meth:`Streamer.check`): ``$C`` switches GRBL's parser to "check
+G-code" mode — every line is parsed and executed as usual but no axis moves, dwells are
+skipped, spindle and coolant stay off (GRBL wiki, "Commands": ``$C``); the program is streamed
+with character counting, then a second ``$C`` leaves the mode, which soft-resets the
+controller (``[MSG:Disabled]``, ``ok``, then the ``Grbl …`` banner; grbl/system.c).  Any
+``error:N`` is the firmware's own verdict on that line.
+
 A job that stops reports the last move whose lines were all acknowledged, so it can be resumed
 with ``--from-move`` at the next move boundary (a safe point).  The port is any object with
 ``write(bytes)``, ``readline() -> bytes`` (with a timeout) and ``reset_input_buffer()``: a
@@ -83,6 +90,8 @@ class Streamer:
         self.port = port
         self.cfg = cfg
         self.log = log
+        self._in_flight = 0  # lines sent but unanswered when char-count streaming stopped
+        self._checking = False  # in GRBL check mode ($C): nothing moves, no feed hold needed
 
     # -- helpers ----------------------------------------------------------------------
     def _send(self, line: str) -> None:
@@ -126,6 +135,47 @@ class Streamer:
             acked = self._ok_per_line(out)
         return StreamResult(acked, self._moves_done(out, acked), time.monotonic() - t0)
 
+    def check(self, out: Outgoing) -> StreamResult:
+        """Run ``out`` through GRBL's check mode (``$C``): no motion; every line parsed by the
+        firmware.  StreamError at the first line it rejects; the mode is left either way."""
+        if self.cfg.protocol != "char-count":
+            raise StreamError("check mode is GRBL's $C; this machine's protocol "
+                              f"({self.cfg.protocol}) has none — use pnpcam verify")
+        t0 = time.monotonic()
+        self.wake()
+        self._toggle_check(out, "[MSG:Enabled]")
+        self._in_flight = 0
+        self._checking = True
+        try:
+            acked = self._char_count(out)
+        finally:
+            self._checking = False
+            # lines still in GRBL's buffer after a rejected one are answered before the $C
+            self._toggle_check(out, "[MSG:Disabled]", skip=self._in_flight)
+            self._await(out, lambda r: r.startswith("Grbl "))  # leaving $C soft-resets
+        return StreamResult(acked, self._moves_done(out, acked), time.monotonic() - t0)
+
+    def _toggle_check(self, out: Outgoing, expect: str, skip: int = 0) -> None:
+        self._send("$C")
+        seen = False
+        while True:
+            resp = self._next(out, 0)
+            if skip and (resp == "ok" or resp.startswith("error:")):
+                skip -= 1
+            elif resp == expect:
+                seen = True
+            elif resp == "ok" and seen:
+                return
+            elif resp.startswith(("error:", "ALARM:")) or resp == "ok":
+                raise StreamError(f"the controller refused $C ({resp}): check mode needs it idle — "
+                                  "clear an alarm with $X or home it first")
+            else:
+                self.log(resp)
+
+    def _await(self, out: Outgoing, done: Callable[[str], bool]) -> None:
+        while not done(self._next(out, 0)):
+            pass
+
     def _char_count(self, out: Outgoing) -> int:
         cap = self.cfg.rx_buffer_bytes - 1
         pending: deque[tuple[int, int]] = deque()  # (index, bytes)
@@ -150,8 +200,10 @@ class Streamer:
                     continue
                 idx, size = pending.popleft()
                 used -= size
+                self._in_flight = len(pending)
                 if resp != "ok":
-                    self.port.write(b"!")  # feed hold: stop what is already buffered
+                    if not self._checking:
+                        self.port.write(b"!")  # feed hold: stop what is already buffered
                     raise self._fail(out, idx, acked, f"controller answered {resp} to {out.text[idx]!r}")
                 acked += 1
             elif resp.startswith("ALARM:"):
@@ -225,5 +277,4 @@ class Streamer:
                 raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
 
     def _await_ok(self, out: Outgoing) -> None:
-        while not self._next(out, 0).lower().startswith("ok"):
-            pass
+        self._await(out, lambda r: r.lower().startswith("ok"))
