@@ -148,12 +148,21 @@ class Streamer:
         self._checking = True
         try:
             acked = self._char_count(out)
-        finally:
+        except StreamError as exc:
             self._checking = False
-            # lines still in GRBL's buffer after a rejected one are answered before the $C
-            self._toggle_check(out, "[MSG:Disabled]", skip=self._in_flight)
-            self._await(out, lambda r: r.startswith("Grbl "))  # leaving $C soft-resets
+            try:
+                self._leave_check(out)
+            except StreamError as exc2:
+                raise StreamError(f"{exc}; leaving check mode failed too ({exc2}): reset the controller") from exc
+            raise
+        self._checking = False
+        self._leave_check(out)
         return StreamResult(acked, self._moves_done(out, acked), time.monotonic() - t0)
+
+    def _leave_check(self, out: Outgoing) -> None:
+        # lines still in GRBL's buffer after a rejected one are answered before the $C
+        self._toggle_check(out, "[MSG:Disabled]", skip=self._in_flight)
+        self._await(out, lambda r: r.startswith("Grbl "))  # leaving $C soft-resets
 
     def _toggle_check(self, out: Outgoing, expect: str, skip: int = 0) -> None:
         self._send("$C")
