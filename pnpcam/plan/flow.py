@@ -24,7 +24,7 @@ from scipy.optimize import linprog
 
 from pnpcam.errors import PlanError
 from pnpcam.plan.cost import pair_costs
-from pnpcam.plan.strategies import Columns, Sequence
+from pnpcam.plan.strategies import Columns, Sequence, _nearest_neighbour
 from pnpcam.voxel.grid import IntArray
 
 
@@ -118,33 +118,50 @@ def opt(cols: Columns) -> Sequence:
 
     Round ``s`` takes one part from every source column that still owes parts, to the first
     of its paired columns still owed one.  Every move is physically valid by construction.
+    Within a round the moves are ordered by nearest neighbour (as LOS orders its stages),
+    which shortens the empty travel between them; a column that receives two parts in one
+    round gets them in that order, so the total Eq. 1 cost is unchanged.
     """
     src, dst, amount = column_flow(cols)
     h = cols.h0.copy()
     left = amount.copy()
     order = np.lexsort((dst[:, 1], dst[:, 0], src[:, 1], src[:, 0]))
     src, dst, left = src[order], dst[order], left[order]
-    picks: list[tuple[int, int, int]] = []
-    places: list[tuple[int, int, int]] = []
-    stages: list[int] = []
+    picks: list[IntArray] = []
+    places: list[IntArray] = []
+    stages: list[IntArray] = []
     stage = 0
+    last: IntArray | None = None
     # rows of the same source column are contiguous; each round serves each column once
     starts = np.nonzero(np.r_[True, (src[1:] != src[:-1]).any(axis=1)])[0].tolist() if len(src) else []
     bounds = [*starts, len(src)]
     while left.any():
         stage += 1
+        rows = []
         for g in range(len(starts)):
             for r in range(bounds[g], bounds[g + 1]):
                 if left[r] > 0:
-                    i, j = int(src[r, 0]), int(src[r, 1])
-                    a, b = int(dst[r, 0]), int(dst[r, 1])
-                    picks.append((i, j, int(h[i, j]) - 1))
-                    places.append((a, b, int(h[a, b])))
-                    h[i, j] -= 1
-                    h[a, b] += 1
+                    rows.append(r)
                     left[r] -= 1
-                    stages.append(stage)
                     break
-    p = np.array(picks, dtype=np.int64).reshape(-1, 3)
-    q = np.array(places, dtype=np.int64).reshape(-1, 3)
-    return Sequence(p, q, np.array(stages, dtype=np.int64), pair_costs(p, q, cols.z_max))
+        a, b = src[rows], dst[rows]
+        seq = _nearest_neighbour(a, b, last)
+        a, b = a[seq], b[seq]
+        p = np.empty((len(rows), 3), dtype=np.int64)
+        q = np.empty((len(rows), 3), dtype=np.int64)
+        p[:, :2], q[:, :2] = a, b
+        for t in range(len(rows)):  # heights in the chosen order (a column may receive twice)
+            i, j = int(a[t, 0]), int(a[t, 1])
+            x, y = int(b[t, 0]), int(b[t, 1])
+            p[t, 2] = h[i, j] - 1
+            q[t, 2] = h[x, y]
+            h[i, j] -= 1
+            h[x, y] += 1
+        last = q[-1]
+        picks.append(p)
+        places.append(q)
+        stages.append(np.full(len(rows), stage, dtype=np.int64))
+    pp = np.concatenate(picks) if picks else np.zeros((0, 3), dtype=np.int64)
+    qq = np.concatenate(places) if places else np.zeros((0, 3), dtype=np.int64)
+    st = np.concatenate(stages) if stages else np.zeros(0, dtype=np.int64)
+    return Sequence(pp, qq, st, pair_costs(pp, qq, cols.z_max))
