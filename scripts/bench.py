@@ -145,16 +145,19 @@ def throughput() -> None:
              f"| synthetic 100,000-move shuttle | {plan.n_moves} | {job.program.n_lines} | {tb:.2f} | {tv:.2f} | "
              f"{job.program.n_lines / tv:,.0f} | {job.timing.distinct_segments} |"]
     lines += ["", "## Estimated machine time: fixed clearance (paper) vs adaptive clearance", "",
-              "| job (LOS) | moves | grbl-gantry (fixed 240 mm) | grbl-gantry-adaptive | saved |",
-              "|---|---:|---:|---:|---:|"]
+              "| job | strategy | moves | paper cost | empty travel (cells) | grbl-gantry (fixed 240 mm) | grbl-gantry-adaptive | saved |",
+              "|---|---|---:|---:|---:|---:|---:|---:|"]
     grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0)) for n in ("wall", "pyramid", "castle", "starfish", "eiger", "stairs")}
     for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
-        pl = plan_fn(make_scene(grids[a], grids[b], SceneOptions()), "los")
-        tf = build_job(pl, load_profile("grbl-gantry")).timing.total_s
-        ja = build_job(pl, load_profile("grbl-gantry-adaptive"))
-        assert verify_program(ja.program.text, load_profile("grbl-gantry-adaptive"), pl).ok
-        ta = ja.timing.total_s
-        lines.append(f"| {a} -> {b} | {pl.n_moves} | {tf / 3600:.2f} h | {ta / 3600:.2f} h | {(1 - ta / tf) * 100:.0f} % |")
+        for strategy in ("los", "opt"):
+            pl = plan_fn(make_scene(grids[a], grids[b], SceneOptions()), strategy)
+            tf = build_job(pl, load_profile("grbl-gantry")).timing.total_s
+            ja = build_job(pl, load_profile("grbl-gantry-adaptive"))
+            assert verify_program(ja.program.text, load_profile("grbl-gantry-adaptive"), pl).ok
+            ta = ja.timing.total_s
+            empty = int(np.abs(pl.sequence.picks[1:, :2] - pl.sequence.places[:-1, :2]).sum())
+            lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {empty} | {tf / 3600:.2f} h | "
+                         f"{ta / 3600:.2f} h | {(1 - ta / tf) * 100:.0f} % |")
     (OUT / "throughput.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
