@@ -398,7 +398,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         out = prepare(text, from_move, lift if from_move > 1 else ())
         s = prof.serial
         cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
-                           checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s)
+                           checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
+                           messages=prof.dialect.messages)
         try:
             ser = serial.Serial(port, baud or s.baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
                                 xonxoff=s.flow_control == "xonxoff")

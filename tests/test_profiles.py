@@ -100,3 +100,15 @@ def test_adaptive_margin_must_cover_the_approach(tmp_path: Path):
     write(tmp_path, "m", BASE.replace("[motion]", '[motion]\nclearance_mode = "adaptive"\nclearance_margin_mm = 1.0'))
     with pytest.raises(ProfileError, match="clearance_margin_mm"):
         load_profile("m", (tmp_path,))
+
+
+def test_dialect_messages_are_validated():
+    import tomllib
+
+    base = tomllib.loads((data_dir("postprocessors") / "grbl.toml").read_text())
+    d = dialect_from_dict(base, "grbl.toml")
+    assert d.explain("error:9").startswith("G-code is locked") and d.explain("error:99") == ""
+    with pytest.raises(DialectError, match=r"'messages\.oops 9'"):
+        dialect_from_dict({**base, "messages": {"source": "x", "oops 9": "text"}}, "grbl.toml")
+    with pytest.raises(DialectError, match=r"messages\.source"):
+        dialect_from_dict({**base, "messages": {"error:9": "text"}}, "grbl.toml")

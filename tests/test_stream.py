@@ -15,10 +15,12 @@ from jobs import sample_job, tiny_job
 
 from pnpcam.cli import main
 from pnpcam.errors import StreamError
+from pnpcam.machine.profile import load_profile
 from pnpcam.stream.prepare import checksum, numbered, prepare, strip_comment
 from pnpcam.stream.streamer import StreamConfig, Streamer
 
-GRBL = StreamConfig("char-count", rx_buffer_bytes=128, timeout_s=3, startup_wait_s=0.2)
+GRBL = StreamConfig("char-count", rx_buffer_bytes=128, timeout_s=3, startup_wait_s=0.2,
+                    messages=load_profile("grbl-gantry").dialect.messages)
 MARLIN = StreamConfig("ok-per-line", max_in_flight=3, checksums=True, timeout_s=3, startup_wait_s=0.2)
 KLIPPER = StreamConfig("ok-per-line", max_in_flight=1, timeout_s=3, startup_wait_s=0.2)
 
@@ -77,6 +79,7 @@ def test_grbl_error_stops_with_line_and_move(controller, grbl_program):
         stream_to(controller, GRBL, grbl_program)
     msg = str(exc.value)
     assert f"line {out.file_line[199]} (move {out.move[199]})" in msg and "error:20" in msg
+    assert "does not support" in msg  # the dialect's documented meaning of error:20
     assert f"--from-move {out.move[199]}" in msg
     time.sleep(0.1)
     assert controller.realtime == ["!"]  # feed hold, as a realtime character (no newline)
@@ -84,7 +87,7 @@ def test_grbl_error_stops_with_line_and_move(controller, grbl_program):
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(alarm_after=50))], indirect=True)
 def test_grbl_alarm(controller, grbl_program):
-    with pytest.raises(StreamError, match="ALARM:1"):
+    with pytest.raises(StreamError, match=r"ALARM:1 \(a hard limit switch was hit.*re-home"):
         stream_to(controller, GRBL, grbl_program)
 
 

@@ -63,6 +63,12 @@ class Dialect:
     accepted: tuple[str, ...]  # G/M codes the firmware's default build accepts
     sources: tuple[str, ...]
     path: str
+    #: what a controller answer means, e.g. ("error:9", "G-code locked …"): shown when streaming stops
+    messages: tuple[tuple[str, str], ...] = ()
+
+    def explain(self, answer: str) -> str:
+        """The documented meaning of a controller answer (``error:9``, ``ALARM:2``), or ``""``."""
+        return dict(self.messages).get(answer.strip(), "")
 
 
 def _lines(t: Table, k: str) -> tuple[tuple[str, ...], ...]:
@@ -97,6 +103,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         methods[mname] = VacuumMethod(on, off, sync, params, m.str_("source"))
         m.done()
     vac.done()
+    messages = _messages(top.sub("messages"))
     dialect = Dialect(
         name=d.str_("name"),
         firmware=d.str_("firmware"),
@@ -117,12 +124,35 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         accepted=tuple(w.upper() for w in d.str_list("accepted")),
         sources=d.str_list("sources", []),
         path=where,
+        messages=messages,
     )
     for t in (d, fmt, prog, dwell, wo):
         t.done()
     top.done()
     _check_accepted(dialect)
     return dialect
+
+
+_ANSWER = re.compile(r"^[A-Za-z!]+:\d+$")
+
+
+def _messages(t: Table) -> tuple[tuple[str, str], ...]:
+    """``[messages]``: ``source`` plus ``"error:N" = "meaning"`` entries (answers as the
+    controller prints them)."""
+    out = []
+    if t.data:
+        t.str_("source")  # where the codes are documented (required when there are messages)
+    for k in sorted(t.data, key=lambda a: (a.split(":")[0], int(a.split(":")[1]) if _ANSWER.match(a) else 0)):
+        if k == "source":
+            continue
+        if not _ANSWER.match(k):
+            raise t.fail(k, "must be a controller answer like \"error:9\" or \"ALARM:2\"")
+        text = t.str_(k)
+        if not text.strip():
+            raise t.fail(k, "must not be empty")
+        out.append((k, text))
+    t.done()
+    return tuple(out)
 
 
 def _check_accepted(dl: Dialect) -> None:

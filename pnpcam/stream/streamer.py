@@ -55,6 +55,8 @@ class StreamConfig:
         checksums: send line numbers and checksums (ok-per-line, Marlin).
         timeout_s: longest silence while lines are outstanding before giving up.
         startup_wait_s: wait after opening the port (boards reset on DTR) before streaming.
+        messages: documented meanings of controller answers (the dialect's ``[messages]``),
+            added to the report when the job stops on one of them.
     """
 
     protocol: str
@@ -63,6 +65,7 @@ class StreamConfig:
     checksums: bool = False
     timeout_s: float = 60.0
     startup_wait_s: float = 2.0
+    messages: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,11 @@ class Streamer:
             return out.n_moves
         m = out.move[acked]  # the move of the first unacknowledged line
         return max(0, m - 1)
+
+    def _why(self, answer: str) -> str:
+        """``answer`` with its documented meaning, if the dialect has one."""
+        meaning = dict(self.cfg.messages).get(answer.strip(), "")
+        return f"{answer} ({meaning})" if meaning else answer
 
     def _fail(self, out: Outgoing, idx: int, acked: int, why: str) -> StreamError:
         line = out.file_line[idx] if idx < len(out.file_line) else out.file_line[-1]
@@ -176,7 +184,7 @@ class Streamer:
             elif resp == "ok" and seen:
                 return
             elif resp.startswith(("error:", "ALARM:")) or resp == "ok":
-                raise StreamError(f"the controller refused $C ({resp}): check mode needs it idle — "
+                raise StreamError(f"the controller refused $C ({self._why(resp)}): check mode needs it idle — "
                                   "clear an alarm with $X or home it first")
             else:
                 self.log(resp)
@@ -213,10 +221,10 @@ class Streamer:
                 if resp != "ok":
                     if not self._checking:
                         self.port.write(b"!")  # feed hold: stop what is already buffered
-                    raise self._fail(out, idx, acked, f"controller answered {resp} to {out.text[idx]!r}")
+                    raise self._fail(out, idx, acked, f"controller answered {self._why(resp)} to {out.text[idx]!r}")
                 acked += 1
             elif resp.startswith("ALARM:"):
-                raise self._fail(out, acked, acked, f"controller raised {resp}")
+                raise self._fail(out, acked, acked, f"controller raised {self._why(resp)}")
             elif resp.startswith("Grbl "):
                 raise self._fail(out, acked, acked, f"controller reset during the job ({resp!r})")
             else:
