@@ -25,6 +25,7 @@ class Faults:
     busy_every: int | None = None  # Marlin: "echo:busy: processing" before every n-th ok
     kill_at: int | None = None  # Marlin: "Error:Printer halted. kill() called!"
     unknown: set[str] = field(default_factory=set)  # Marlin: command words this build lacks (skipped)
+    boot_s: float = 0.0  # the board resets when the port opens: input is lost for this long
 
 
 class FakeController(threading.Thread):
@@ -40,6 +41,7 @@ class FakeController(threading.Thread):
         self.path = os.ttyname(self.slave)
         self.received: list[str] = []  # code lines, as received (numbers and checksums removed)
         self.realtime: list[str] = []  # GRBL realtime characters received (!, ~, ?, ctrl-x)
+        self.lost = 0  # lines sent while the board was still booting
         self.check_mode = False  # GRBL $C
         self.checked: list[str] = []  # lines parsed in check mode (no motion)
         self.alarm = False  # GRBL refuses $C unless idle (grbl/system.c: STATUS_IDLE_ERROR)
@@ -48,7 +50,9 @@ class FakeController(threading.Thread):
         self.max_unanswered = 0
         self.overflow = False
         self.stop = threading.Event()
-        self.banner()
+        self.booted_at = time.monotonic() + self.faults.boot_s
+        if not self.faults.boot_s:
+            self.banner()
 
     def send(self, text: str) -> None:
         os.write(self.master, (text + "\r\n").encode())
@@ -69,13 +73,20 @@ class FakeController(threading.Thread):
 
     def run(self) -> None:
         buf = b""
+        booting = bool(self.faults.boot_s)
         while not self.stop.is_set():
+            if booting and time.monotonic() >= self.booted_at:
+                booting = False
+                self.banner()
             r, _, _ = select.select([self.master], [], [], 0.02)
             if r:
                 try:
                     chunk = os.read(self.master, 4096)
                 except OSError:
                     return
+                if booting:
+                    self.lost += chunk.count(b"\n")  # the bootloader does not pass input on
+                    continue
                 if self.kind == "grbl":
                     # realtime commands never reach the line buffer (GRBL's serial ISR takes them)
                     for rt in (b"!", b"~", b"?", b"\x18"):

@@ -123,6 +123,15 @@ def test_marlin_resend_and_busy(controller):
     assert any(r.startswith("N") and "*" in r for r in controller.raw)
 
 
+@pytest.mark.parametrize("controller", [("marlin", Faults(boot_s=1.5, busy_every=4))], indirect=True)
+def test_marlin_that_resets_on_open_gets_every_line_once(controller):
+    program = tiny_job("marlin-xyz").program.text
+    res = stream_to(controller, MARLIN, program)  # startup wait 0.2 s: shorter than the boot
+    assert controller.lost >= 1  # the first M110 N0 went to the bootloader
+    assert controller.received == code_lines(program)  # every line exactly once, in order
+    assert res.lines_acked == len(code_lines(program))
+
+
 @pytest.mark.parametrize("controller", [("marlin", Faults(kill_at=10))], indirect=True)
 def test_marlin_kill(controller):
     with pytest.raises(StreamError, match="kill"):

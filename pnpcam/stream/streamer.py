@@ -234,8 +234,7 @@ class Streamer:
     def _ok_per_line(self, out: Outgoing) -> int:
         cks = self.cfg.checksums
         if cks:
-            self._send("M110 N0")
-            self._await_ok(out)
+            self._hello(out)
         pending: deque[int] = deque()
         i = acked = 0
         n = len(out.text)
@@ -293,5 +292,33 @@ class Streamer:
             if time.monotonic() - t > self.cfg.timeout_s:
                 raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
 
-    def _await_ok(self, out: Outgoing) -> None:
-        self._await(out, lambda r: r.lower().startswith("ok"))
+    def _hello(self, out: Outgoing, retry_s: float = 1.0, quiet_s: float = 1.0) -> None:
+        """Reset the line numbers with ``M110 N0`` until the controller answers.
+
+        A board that resets when the port opens (Marlin on an Arduino-class board) drops what
+        arrives while its bootloader runs, so ``M110 N0`` is repeated every ``retry_s`` until
+        the first ``ok``.  Every copy that was heard is answered, so after the first ``ok`` the
+        extra ones are read off (until as many ``ok`` as copies, or ``quiet_s`` of silence)
+        before streaming: none of them may count as the acknowledgement of a program line.
+        """
+        sent = oks = 0
+        t0 = last_send = time.monotonic()
+        last_heard = t0
+        while True:
+            now = time.monotonic()
+            if oks == 0:
+                if now - t0 > self.cfg.timeout_s:
+                    raise self._fail(out, 0, 0, f"no answer to M110 N0 for {self.cfg.timeout_s:g} s "
+                                                "(wrong port or baud, or the board did not start)")
+                if sent == 0 or now - last_send >= retry_s:
+                    self._send("M110 N0")
+                    sent += 1
+                    last_send = now
+            elif oks >= sent or now - last_heard >= quiet_s:
+                return
+            resp = self._read()
+            if resp.lower().startswith("ok"):
+                oks += 1
+                last_heard = time.monotonic()
+            elif resp:
+                self.log(resp)  # start-up chatter: "start", "echo:…"
