@@ -132,6 +132,14 @@ def test_marlin_that_resets_on_open_gets_every_line_once(controller):
     assert res.lines_acked == len(code_lines(program))
 
 
+@pytest.mark.parametrize("controller", [("grbl", Faults(boot_s=1.5))], indirect=True)
+def test_grbl_that_resets_on_open_gets_every_line_once(controller, grbl_program):
+    res = stream_to(controller, GRBL, grbl_program)  # startup wait 0.2 s: shorter than the boot
+    assert controller.lost >= 1  # the first hello went to the bootloader
+    assert controller.received == code_lines(grbl_program) and res.lines_acked == len(code_lines(grbl_program))
+    assert not controller.overflow
+
+
 @pytest.mark.parametrize("controller", [("marlin", Faults(kill_at=10))], indirect=True)
 def test_marlin_kill(controller):
     with pytest.raises(StreamError, match="kill"):

@@ -126,9 +126,7 @@ class Streamer:
         )
 
     def wake(self) -> None:
-        """Wake the controller and drop its start-up chatter."""
-        if self.cfg.protocol == "char-count":
-            self.port.write(b"\r\n\r\n")
+        """Let the controller start, drop its start-up chatter (and, for GRBL, handshake)."""
         if self.cfg.startup_wait_s > 0:
             time.sleep(self.cfg.startup_wait_s)
         self.port.reset_input_buffer()
@@ -138,6 +136,7 @@ class Streamer:
         t0 = time.monotonic()
         self.wake()
         if self.cfg.protocol == "char-count":
+            self._hello(out, "")  # GRBL answers an empty line with ok ("for syncing", protocol.c)
             acked = self._char_count(out)
         else:
             acked = self._ok_per_line(out)
@@ -151,6 +150,7 @@ class Streamer:
                               f"({self.cfg.protocol}) has none — use pnpcam verify")
         t0 = time.monotonic()
         self.wake()
+        self._hello(out, "")
         self._toggle_check(out, "[MSG:Enabled]")
         self._in_flight = 0
         self._checking = True
@@ -234,7 +234,7 @@ class Streamer:
     def _ok_per_line(self, out: Outgoing) -> int:
         cks = self.cfg.checksums
         if cks:
-            self._hello(out)
+            self._hello(out, "M110 N0")
         pending: deque[int] = deque()
         i = acked = 0
         n = len(out.text)
@@ -292,14 +292,15 @@ class Streamer:
             if time.monotonic() - t > self.cfg.timeout_s:
                 raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
 
-    def _hello(self, out: Outgoing, retry_s: float = 1.0, quiet_s: float = 1.0) -> None:
-        """Reset the line numbers with ``M110 N0`` until the controller answers.
+    def _hello(self, out: Outgoing, line: str, retry_s: float = 1.0, quiet_s: float = 1.0) -> None:
+        """Send ``line`` (Marlin ``M110 N0``: reset the line numbers; GRBL: an empty line)
+        until the controller answers ``ok``.
 
-        A board that resets when the port opens (Marlin on an Arduino-class board) drops what
-        arrives while its bootloader runs, so ``M110 N0`` is repeated every ``retry_s`` until
-        the first ``ok``.  Every copy that was heard is answered, so after the first ``ok`` the
-        extra ones are read off (until as many ``ok`` as copies, or ``quiet_s`` of silence)
-        before streaming: none of them may count as the acknowledgement of a program line.
+        A board that resets when the port opens (an Arduino-class board) drops what arrives
+        while its bootloader runs, so ``line`` is repeated every ``retry_s`` until the first
+        ``ok``.  Every copy that was heard is answered, so after the first ``ok`` the extra
+        ones are read off (until as many ``ok`` as copies, or ``quiet_s`` of silence) before
+        streaming: none of them may count as the acknowledgement of a program line.
         """
         sent = oks = 0
         t0 = last_send = time.monotonic()
@@ -308,10 +309,10 @@ class Streamer:
             now = time.monotonic()
             if oks == 0:
                 if now - t0 > self.cfg.timeout_s:
-                    raise self._fail(out, 0, 0, f"no answer to M110 N0 for {self.cfg.timeout_s:g} s "
+                    raise self._fail(out, 0, 0, f"no answer to {line or 'an empty line'} for {self.cfg.timeout_s:g} s "
                                                 "(wrong port or baud, or the board did not start)")
                 if sent == 0 or now - last_send >= retry_s:
-                    self._send("M110 N0")
+                    self._send(line)
                     sent += 1
                     last_send = now
             elif oks >= sent or now - last_heard >= quiet_s:
@@ -321,4 +322,4 @@ class Streamer:
                 oks += 1
                 last_heard = time.monotonic()
             elif resp:
-                self.log(resp)  # start-up chatter: "start", "echo:…"
+                self.log(resp)  # start-up chatter: "start", "echo:…", the "Grbl 1.1h" banner
