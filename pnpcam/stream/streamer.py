@@ -18,6 +18,10 @@ with character counting, then a second ``$C`` leaves the mode, which soft-resets
 controller (``[MSG:Disabled]``, ``ok``, then the ``Grbl …`` banner; grbl/system.c).  Any
 ``error:N`` is the firmware's own verdict on that line.
 
+**Handshake**: before the program, a line the controller must answer with ``ok`` (GRBL: an
+empty line; Marlin: ``M110 N0``) is repeated every second until it does — boards that reset
+when the port opens drop what arrives during boot — and extra answers are read off.
+
 A job that stops reports the last move whose lines were all acknowledged, so it can be resumed
 with ``--from-move`` at the next move boundary (a safe point).  The port is any object with
 ``write(bytes)``, ``readline() -> bytes`` (with a timeout) and ``reset_input_buffer()``: a
