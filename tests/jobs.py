@@ -25,7 +25,7 @@ def tiny_job(machine: str, strategy: str = "los") -> Job:
     prof = profile(machine)
     src, dst = tiny_pair()
     scene = make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
-    return build_job(plan(scene, strategy), prof, ("tiny test job",))
+    return verified(build_job(plan(scene, strategy), prof, ("tiny test job",)), machine)
 
 
 def sample_job(machine: str, source: str, dest: str, strategy: str = "los") -> Job:
@@ -33,7 +33,15 @@ def sample_job(machine: str, source: str, dest: str, strategy: str = "los") -> J
 
     prof = profile(machine)
     scene = make_scene(sample_grid(source), sample_grid(dest), SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
-    return build_job(plan(scene, strategy, seed=1), prof)
+    return verified(build_job(plan(scene, strategy, seed=1), prof), machine)
+
+
+def verified(job: Job, machine: str) -> Job:
+    """``job``, after checking that the dry-run verifier passes it: every program the tests
+    generate (and then stream, mutate or compare) is a safe one."""
+    rep = verify(job, machine)
+    assert rep.ok, rep.violations[:3]
+    return job
 
 
 def verify(job: Job, machine: str, text: str | None = None) -> Report:
