@@ -359,13 +359,14 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Plan JSON for the safety check (default: PROGRAM's NAME.plan.json).")
 @click.option("--no-verify", is_flag=True, help="Stream without the dry-run check (not recommended).")
+@click.option("--quiet", "-q", is_flag=True, help="Do not echo the controller's messages.")
 @click.option("--check", "check_only", is_flag=True,
               help="GRBL: run the program through the controller's check mode ($C): every line parsed by "
                    "the firmware, nothing moves.")
 @machines_dir_option
 @dialects_dir_option
 def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, from_move: int, timeout_s: float,
-               startup_wait_s: float, plan_path: Path | None, no_verify: bool, check_only: bool,
+               startup_wait_s: float, plan_path: Path | None, no_verify: bool, quiet: bool, check_only: bool,
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Send PROGRAM to the controller at PORT with the machine's flow control."""
     import serial
@@ -406,7 +407,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         except (serial.SerialException, OSError, ValueError) as exc:
             raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
         try:
-            streamer = Streamer(ser, cfg, lambda m: click.echo(f"  controller: {m}", err=True))
+            streamer = Streamer(ser, cfg, (lambda m: None) if quiet else (lambda m: click.echo(f"  controller: {m}", err=True)))
             if check_only:
                 click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check mode "
                            f"at {port} (nothing moves)")

@@ -185,7 +185,7 @@ def test_stream_cli(controller, tmp_path: Path):
     r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--from-move", "0"])
     assert r.exit_code == 2 and "--from-move" in r.output
     r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--check", "--startup-wait", "0.2",
-                                  "--timeout", "3"])
+                                  "--timeout", "3", "-q"])
     assert r.exit_code == 0 and "accepted all" in r.output, r.output
     assert controller.checked == code_lines(out.read_text()) and not controller.check_mode
 
