@@ -134,6 +134,23 @@ def test_dwell_units_changed(job):
     assert rep.violations[0].line == n + 2 and "too early" in rep.violations[0].reason
 
 
+def test_feed_move_without_a_feed_rate(job):
+    lines = lines_of(job)
+    n = next(i for i, x in enumerate(lines) if x.startswith("G1 "))
+    lines[n] = re.sub(r" F[\d.]+", "", lines[n])  # the first G1, before any F: GRBL error:22
+    rep = run(job, lines)
+    assert rep.violations[0].line == n + 1 and "feed rate" in rep.violations[0].reason
+    # Marlin runs G1 at its default feed rate: not a violation there
+    mj = sample_job("marlin-xyz", "pyramid", "igloo")
+    ml = mj.program.text.splitlines()
+    k = next(i for i, x in enumerate(ml) if x.startswith("G1 "))
+    ml[: k + 1] = [re.sub(r" F[\d.]+", "", x) for x in ml[: k + 1]]  # no F at all up to the first G1
+    assert not any("feed rate" in v.reason for v in verify(mj, "marlin-xyz", "\n".join(ml)).violations)
+    # the same text for a firmware that requires F is refused at that line
+    gl = [re.sub(r" F[\d.]+", "", x) for x in lines_of(job)[: n + 1]]
+    assert any("feed rate" in v.reason for v in run(job, gl + lines_of(job)[n + 1 :]).violations)
+
+
 def test_unsupported_codes(job):
     lines = lines_of(job)
     lines.insert(12, "M7")

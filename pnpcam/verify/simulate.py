@@ -328,6 +328,8 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         if need_settle > 1e-9:
             bad(n, f"moves {need_settle:.3g} s too early after the vacuum switch (settle dwell missing or too short)")
             need_settle = 0.0
+        if motion_mode == "G1" and feed <= 0.0 and d.feed_required:
+            bad(n, f"feed move (G1) before any feed rate (F) is set: {d.firmware} refuses it")
         a_tip, b_tip = cur_tip, _tip(new, off)
         if b_tip is not None:
             bx, by, bz = b_tip
