@@ -151,6 +151,31 @@ def test_feed_move_without_a_feed_rate(job):
     assert any("feed rate" in v.reason for v in run(job, gl + lines_of(job)[n + 1 :]).violations)
 
 
+@pytest.mark.parametrize(("line", "why"), [
+    ("G0 G1 Z240 F600", "both in the motion group"),
+    ("G90 G91", "both in the distance group"),
+    ("G0 Z240 Z240", "word Z appears twice"),
+    ("G0 Z240 F600 F700", "word F appears twice"),
+])
+def test_lines_the_firmware_refuses(job, line, why):
+    """GRBL error:21/25; LinuxCNC's rs274 refuses the same lines ("Two g codes used from same
+    modal group", "Multiple x words on one line")."""
+    lines = lines_of(job)
+    n = lines.index("G0 Z240")
+    lines.insert(n + 1, line)
+    rep = run(job, lines)
+    assert rep.violations and rep.violations[0].line == n + 2 and why in rep.violations[0].reason
+
+
+def test_marlin_runs_one_command_per_line():
+    mj = sample_job("marlin-xyz", "pyramid", "igloo")
+    ml = mj.program.text.splitlines()
+    n = ml.index("G90")
+    ml[n] = "G90 G0 Z240 F12000"  # Marlin would run G90 with "G0 Z240 F12000" as its parameters
+    rep = verify(mj, "marlin-xyz", "\n".join(ml))
+    assert rep.violations[0].line == n + 1 and "runs only the first" in rep.violations[0].reason
+
+
 def test_unsupported_codes(job):
     lines = lines_of(job)
     lines.insert(12, "M7")

@@ -55,6 +55,7 @@ class Dialect:
     postamble: tuple[str, ...]
     rapid_needs_feed: bool
     feed_required: bool  # a G1 before any F is an error in this firmware (GRBL error:22, LinuxCNC)
+    one_command_per_line: bool  # the firmware runs only a line's first G/M code (Marlin, Klipper)
     dwell_word: str
     dwell_units: str  # "s" or "ms"
     work_offset_set: tuple[str, ...]  # e.g. ("G10", "L2", "P1"); empty = cannot set
@@ -117,6 +118,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         postamble=prog.str_list("postamble", []),
         rapid_needs_feed=prog.bool_("rapid_needs_feed", False),
         feed_required=prog.bool_("feed_required", False),
+        one_command_per_line=prog.bool_("one_command_per_line", False),
         dwell_word=dwell.str_("word", "P", choices=("P", "S")),
         dwell_units=dwell.str_("units", choices=("s", "ms")),
         work_offset_set=tuple(wo.str_("set", "").split()),

@@ -133,9 +133,47 @@ class _Ctx:
     dwell_word: str
     dwell_units: str
     dwell_scale: float
+    one_command_per_line: bool
 
 
 _OUTPUTS = frozenset({"M3", "M5", "M7", "M8", "M9", "M42", "M62", "M63", "M64", "M65", "M106", "M107"})
+
+#: RS274/NGC modal groups (NIST RS274NGC v3 §3.4; GRBL gcode.c and LinuxCNC follow it): two codes
+#: of one group on a line are refused (GRBL error:21, LinuxCNC "two G-codes from the same group")
+_GROUPS = {
+    **dict.fromkeys(("G0", "G1", "G2", "G3", "G38.2", "G38.3", "G38.4", "G38.5", "G80"), "motion"),
+    **dict.fromkeys(("G4", "G10", "G28", "G30", "G53", "G92"), "non-modal"),
+    **dict.fromkeys(("G17", "G18", "G19"), "plane"),
+    **dict.fromkeys(("G90", "G91"), "distance"),
+    **dict.fromkeys(("G93", "G94"), "feed mode"),
+    **dict.fromkeys(("G20", "G21"), "units"),
+    **dict.fromkeys(("G40", "G41", "G42"), "cutter compensation"),
+    **dict.fromkeys(("G43", "G43.1", "G49"), "tool length"),
+    **dict.fromkeys(("G54", "G55", "G56", "G57", "G58", "G59"), "coordinate system"),
+    **dict.fromkeys(("G61", "G61.1", "G64"), "path control"),
+    **dict.fromkeys(("M0", "M1", "M2", "M30"), "stopping"),
+    **dict.fromkeys(("M3", "M4", "M5"), "spindle"),
+}
+
+
+def _line_form_errors(ln: Line, codes: list[str], cx: _Ctx) -> list[str]:
+    """Errors in a line's form that the firmware refuses wherever the line stands."""
+    errors = []
+    letters = [a for a, _ in ln.words if a not in "GMN"]
+    for a in sorted({a for a in letters if letters.count(a) > 1}):
+        errors.append(f"word {a} appears twice on one line: {cx.firmware} refuses it")
+    if cx.one_command_per_line and len(codes) > 1:
+        errors.append(f"{' and '.join(codes)} on one line: {cx.firmware} runs only the first, as a command "
+                      "with the rest as its parameters")
+    elif len(codes) > 1:
+        seen: dict[str, str] = {}
+        for c in codes:
+            g = _GROUPS.get(c)
+            if g is not None and g in seen:
+                errors.append(f"{seen[g]} and {c} are both in the {g} group: {cx.firmware} refuses the line")
+            elif g is not None:
+                seen[g] = c
+    return errors
 
 
 def _decode(ln: Line, cx: _Ctx) -> _Decoded:
@@ -155,6 +193,7 @@ def _decode(ln: Line, cx: _Ctx) -> _Decoded:
         return _Decoded(marker, False, 0, sig, tuple(errors), None, None, None, False, None, None, None)
     codes = [_code(a, v) for a, v in ln.words if a in "GM"]
     params = {a: v for a, v in ln.words if a not in "GMN"}
+    errors += _line_form_errors(ln, codes, cx)
     set_abs: bool | None = None
     set_scale: float | None = None
     dwell: float | None = None
@@ -217,6 +256,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         dwell_word=d.dwell_word,
         dwell_units=d.dwell_units,
         dwell_scale=0.001 if d.dwell_units == "ms" else 1.0,
+        one_command_per_line=d.one_command_per_line,
     )
     world = _World(plan.world_initial(), prof)
     p = prof.part_mm
