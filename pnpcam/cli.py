@@ -26,6 +26,7 @@ from pnpcam.errors import (
     PlanError,
     PnpcamError,
     ProfileError,
+    RenderError,
     StreamError,
     TimingError,
     ToolpathError,
@@ -44,6 +45,7 @@ EXIT_CODES: dict[type[PnpcamError], int] = {
     TimingError: 7,
     VerifyError: 8,
     StreamError: 9,
+    RenderError: 10,
 }
 
 F = TypeVar("F", bound=Callable[..., Any])

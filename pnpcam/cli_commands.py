@@ -344,6 +344,38 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
 
 # --------------------------------------------------------------------------------- stream
 
+@main.command("preview")
+@click.argument("plan_file", metavar="PLAN", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="PNG to write.")
+@click.option("--max-panels", type=click.IntRange(min=2, max=64), default=12, show_default=True,
+              help="Pictures on the sheet, the finished structure included.")
+@click.option("--cell-px", type=click.FloatRange(min=1.0, max=40.0), default=6.0, show_default=True,
+              help="Size of one part in pixels.")
+def preview_cmd(plan_file: Path, output: Path, max_panels: int, cell_px: float) -> None:
+    """Draw PLAN (a plan JSON, or a program with its NAME.plan.json beside it) stage by stage,
+    as in the paper's Fig. 10: red = picked in these stages, green = moves later, grey = in place,
+    blue = stock."""
+    import io
+
+    from pnpcam.plan.planner import plan_from_dict
+    from pnpcam.render.stages import sheet
+
+    with errors_to_exit():
+        pp = plan_file if plan_file.name.endswith(".json") else plan_path_for(plan_file)
+        try:
+            doc = json.loads(pp.read_text(encoding="utf-8"))
+        except FileNotFoundError as exc:
+            raise InputError(f"{pp}: no plan file (build writes NAME.plan.json beside the program)") from exc
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
+        img = sheet(plan_from_dict(doc, str(pp)), max_panels, cell_px)
+        buf = io.BytesIO()
+        img.save(buf, format="PNG")
+        write_atomic(output, buf.getvalue())
+        click.echo(f"wrote {output} ({img.width}×{img.height})")
+
+
 @main.command("stream")
 @click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @click.option("--port", "-p", required=True, help="Serial device, e.g. /dev/ttyUSB0 or /tmp/printer.")

@@ -48,3 +48,7 @@ class VerifyError(PnpcamError):
 
 class StreamError(PnpcamError):
     """Streaming to a controller failed."""
+
+
+class RenderError(PnpcamError):
+    """A picture cannot be drawn (e.g. Pillow, the ``preview`` extra, is not installed)."""

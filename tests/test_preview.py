@@ -1,0 +1,98 @@
+"""The stage sheet (paper Fig. 10): panels, colours, the PNG the CLI writes."""
+
+from __future__ import annotations
+
+import io
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from jobs import tiny_job
+
+from pnpcam.cli import main
+from pnpcam.plan.planner import plan
+from pnpcam.plan.scene import SceneOptions, make_scene
+from pnpcam.render.stages import BLUE, GREEN, GREY, RED, panels, sheet
+
+
+def sample_plan(strategy: str):
+    from conftest import sample_grid
+
+    return plan(make_scene(sample_grid("pyramid"), sample_grid("igloo"), SceneOptions()), strategy, seed=1)
+
+
+def count(p, colour) -> int:
+    return int((p.colours == np.array(colour, dtype=np.uint8)).all(axis=1).sum())
+
+
+def test_panels_follow_the_stages():
+    pl = sample_plan("los")
+    ps = panels(pl, max_panels=12)
+    assert len(ps) == pl.n_stages + 1  # 5 LOS stages fit: one panel each, then the result
+    seq = pl.sequence
+    for s, p in enumerate(ps[:-1], start=1):
+        assert count(p, RED) == int((seq.stages == s).sum())  # red = picked in this stage
+        assert p.title.startswith(f"stage {s} of {pl.n_stages}")
+    # at the start every part that is not where it belongs (movers, supplied stock) is red or green
+    assert count(ps[0], GREEN) + count(ps[0], RED) == pl.n_moves
+    done = ps[-1]
+    assert len(done.cells) == int(pl.world_final().sum())
+    assert count(done, GREY) + count(done, BLUE) == len(done.cells)
+    assert count(done, BLUE) == len(pl.stock_final)
+
+
+def test_many_stages_are_grouped():
+    pl = sample_plan("gss")  # one stage per move
+    ps = panels(pl, max_panels=6)
+    assert len(ps) == 6
+    assert sum(count(p, RED) for p in ps[:-1]) == pl.n_moves
+    assert ps[0].title.startswith("stages 1-")
+
+
+def test_sheet_size_and_pixels():
+    img = sheet(sample_plan("los"), max_panels=4, cell_px=4)
+    arr = np.asarray(img)
+    assert img.mode == "RGB" and arr.shape[0] > 50 and arr.shape[1] > 200
+    assert ((arr == np.array(RED)).all(axis=2)).any()  # top faces of picked parts, unshaded
+
+
+def test_preview_cli_writes_the_same_png_twice(tmp_path: Path):
+    import json
+
+    from PIL import Image
+
+    from pnpcam.plan.planner import plan_to_dict
+
+    job = tiny_job("grbl-gantry")
+    pf = tmp_path / "job.plan.json"
+    pf.write_text(json.dumps(plan_to_dict(job.plan)))
+    (tmp_path / "job.gcode").write_text(job.program.text)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    r = CliRunner().invoke(main, ["preview", str(pf), "-o", str(a)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["preview", str(tmp_path / "job.gcode"), "-o", str(b)])  # plan beside it
+    assert r.exit_code == 0, r.output
+    assert a.read_bytes() == b.read_bytes() and a.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert Image.open(io.BytesIO(a.read_bytes())).size[0] > 0
+    r = CliRunner().invoke(main, ["preview", str(tmp_path / "a.png"), "-o", str(b)])
+    assert r.exit_code == 3 and "no plan file" in r.output
+
+
+def test_without_pillow_the_preview_says_how_to_get_it(tmp_path: Path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "PIL", None)  # import PIL now raises ImportError
+    pf = tmp_path / "p.plan.json"
+    import json
+
+    from pnpcam.plan.planner import plan_to_dict
+
+    pf.write_text(json.dumps(plan_to_dict(tiny_job("grbl-gantry").plan)))
+    r = CliRunner().invoke(main, ["preview", str(pf), "-o", str(tmp_path / "x.png")])
+    assert r.exit_code == 10 and "pnpcam[preview]" in r.output
+    assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("strategy", ["opt", "rss"])
+def test_every_strategy_draws(strategy):
+    assert sheet(sample_plan(strategy), max_panels=3, cell_px=2).size[0] > 0
