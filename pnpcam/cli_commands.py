@@ -257,6 +257,20 @@ def read_program(program: Path) -> str:
         raise InputError(f"{program}: cannot be read ({exc})") from exc
 
 
+def read_plan(path: Path, what_to_do: str) -> Plan:
+    """The plan in ``path`` (``pnpcam.plan/1`` JSON), or an InputError/PlanError naming it."""
+    from pnpcam.plan.planner import plan_from_dict
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no plan file (build writes NAME.plan.json beside the program); "
+                         f"{what_to_do}") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: cannot read the plan ({exc}); {what_to_do}") from exc
+    return plan_from_dict(doc, str(path))
+
+
 def machine_for(program: Path, text: str, machine: str | None) -> str:
     """The profile to check/stream ``program`` with: ``--machine``, else the one its header
     names, else the default; a note on stderr when ``--machine`` differs from the header."""
@@ -299,7 +313,6 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
                stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
     """Dry-run PROGRAM on the voxel world: exit 0 when safe, 8 with every violation otherwise."""
     from pnpcam.machine.profile import load_profile
-    from pnpcam.plan.planner import plan_from_dict
     from pnpcam.verify.simulate import Worlds, verify_program
 
     with errors_to_exit():
@@ -317,15 +330,7 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
                 align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap, stock_row, stock_layers),
                 z_max=z_max, pitch_mm=prof.part_mm))
         else:
-            pp = plan_path or plan_path_for(program)
-            try:
-                doc = json.loads(pp.read_text(encoding="utf-8"))
-            except FileNotFoundError as exc:
-                raise InputError(f"{pp}: no plan file; give --plan, or --source and --dest "
-                                 "(build writes NAME.plan.json beside the program)") from exc
-            except (OSError, json.JSONDecodeError) as exc:
-                raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
-            worlds = plan_from_dict(doc, str(pp))
+            worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest")
         t0 = time.perf_counter()
         rep = verify_program(text, prof, worlds)
         dt = time.perf_counter() - t0
@@ -358,18 +363,11 @@ def preview_cmd(plan_file: Path, output: Path, max_panels: int, cell_px: float) 
     blue = stock."""
     import io
 
-    from pnpcam.plan.planner import plan_from_dict
     from pnpcam.render.stages import sheet
 
     with errors_to_exit():
         pp = plan_file if plan_file.name.endswith(".json") else plan_path_for(plan_file)
-        try:
-            doc = json.loads(pp.read_text(encoding="utf-8"))
-        except FileNotFoundError as exc:
-            raise InputError(f"{pp}: no plan file (build writes NAME.plan.json beside the program)") from exc
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"{pp}: cannot read the plan ({exc})") from exc
-        img = sheet(plan_from_dict(doc, str(pp)), max_panels, cell_px)
+        img = sheet(read_plan(pp, "give the plan JSON"), max_panels, cell_px)
         buf = io.BytesIO()
         img.save(buf, format="PNG")
         write_atomic(output, buf.getvalue())
@@ -404,7 +402,6 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
     import serial
 
     from pnpcam.machine.profile import load_profile
-    from pnpcam.plan.planner import plan_from_dict
     from pnpcam.post.emit import fmt_num
     from pnpcam.stream.prepare import prepare
     from pnpcam.stream.streamer import StreamConfig, Streamer
@@ -414,13 +411,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         text = read_program(program)
         prof = load_profile(machine_for(program, text, machine), machines_dirs, dialects_dirs)
         if not no_verify:
-            pp = plan_path or plan_path_for(program)
-            try:
-                doc = json.loads(pp.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError) as exc:
-                raise InputError(f"{pp}: cannot read the plan for the safety check ({exc}); "
-                                 "give --plan or --no-verify") from exc
-            rep = verify_program(text, prof, plan_from_dict(doc, str(pp)))
+            rep = verify_program(text, prof, read_plan(plan_path or plan_path_for(program),
+                                                       "give --plan, or --no-verify to skip the safety check"))
             if not rep.ok:
                 for v in rep.violations[:MAX_SHOWN]:
                     click.echo(str(v), err=True)
