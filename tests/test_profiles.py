@@ -112,3 +112,22 @@ def test_dialect_messages_are_validated():
         dialect_from_dict({**base, "messages": {"source": "x", "oops 9": "text"}}, "grbl.toml")
     with pytest.raises(DialectError, match=r"messages\.source"):
         dialect_from_dict({**base, "messages": {"error:9": "text"}}, "grbl.toml")
+
+
+def test_home_at_start_needs_a_dialect_that_can_home(tmp_path: Path):
+    write(tmp_path, "lc", 'extends = "linuxcnc-gantry"\n[machine]\nname = "lc"\n[motion]\nhome_at_start = true\n')
+    with pytest.raises(ProfileError, match=r"motion.home_at_start.*has no 'program.home' lines"):
+        load_profile("lc", (tmp_path,))
+    write(tmp_path, "g", 'extends = "grbl-gantry"\n[machine]\nname = "g"\n[motion]\nhome_at_start = true\n')
+    prof = load_profile("g", (tmp_path,))
+    assert prof.home_at_start
+    from jobs import tiny_job
+
+    from pnpcam.job import build_job
+    from pnpcam.verify.simulate import verify_program
+
+    job = build_job(tiny_job("grbl-gantry").plan, prof)
+    lines = job.program.text.splitlines()
+    assert lines.index("$H") < next(i for i, x in enumerate(lines) if "move 1/" in x)
+    assert lines.index("M9") < lines.index("$H")  # vacuum off before homing
+    assert verify_program(job.program.text, prof, job.plan).ok

@@ -176,6 +176,17 @@ def test_marlin_runs_one_command_per_line():
     assert rep.violations[0].line == n + 1 and "runs only the first" in rep.violations[0].reason
 
 
+def test_homing_only_before_the_job():
+    kj = sample_job("klipper-gantry", "pyramid", "igloo")  # the profile homes at the start
+    kl = kj.program.text.splitlines()
+    assert kl.index("G28 Z") < kl.index("G28 X Y") < next(i for i, x in enumerate(kl) if "move 1/" in x)
+    assert verify(kj, "klipper-gantry", kj.program.text).ok
+    m2 = next(i for i, x in enumerate(kl) if "move 2/" in x)
+    kl.insert(m2 + 1, "G28 X Y")  # homing in the middle of the job
+    rep = verify(kj, "klipper-gantry", "\n".join(kl))
+    assert rep.violations[0].line == m2 + 2 and "homing during the job" in rep.violations[0].reason
+
+
 def test_unsupported_codes(job):
     lines = lines_of(job)
     lines.insert(12, "M7")

@@ -64,6 +64,7 @@ class MachineProfile:
     travel: str  # "x_then_y" or "xy"
     clearance_mode: str  # "fixed" (every travel at clearance_mm) or "adaptive"
     clearance_margin_mm: float  # adaptive: gap kept above every part the travel passes over
+    home_at_start: bool  # emit the dialect's homing lines before the first move
     tool_offset_mm: tuple[float, float, float]
     pick_tolerance_mm: float
     vacuum_method: str
@@ -152,6 +153,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         travel=mo.str_("travel", "x_then_y", choices=("x_then_y", "xy")),
         clearance_mode=mo.str_("clearance_mode", "fixed", choices=("fixed", "adaptive")),
         clearance_margin_mm=mo.float_("clearance_margin_mm", 10.0, lo=0.0, hi=1000),
+        home_at_start=mo.bool_("home_at_start", False),
         tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),
         vacuum_method=method,
@@ -200,6 +202,11 @@ def _check_consistency(p: MachineProfile) -> None:
         raise ProfileError(
             f"{p.source}: key 'motion.clearance_margin_mm' ({p.clearance_margin_mm:g}) must be at least "
             f"motion.approach_mm ({p.approach_mm:g}) so descents start above the approach point"
+        )
+    if p.home_at_start and not p.dialect.home:
+        raise ProfileError(
+            f"{p.source}: key 'motion.home_at_start' is true but dialect {p.dialect.name} ({p.dialect.path}) has no "
+            "'program.home' lines; home the machine yourself before the job and set it to false"
         )
     if p.approach_feed_mm_min / 60.0 > max(p.limits.max_velocity_mm_s) * 1.0001:
         raise ProfileError(f"{p.source}: key 'motion.approach_feed_mm_min' exceeds every axis' max velocity")

@@ -56,6 +56,7 @@ class Dialect:
     rapid_needs_feed: bool
     feed_required: bool  # a G1 before any F is an error in this firmware (GRBL error:22, LinuxCNC)
     one_command_per_line: bool  # the firmware runs only a line's first G/M code (Marlin, Klipper)
+    home: tuple[str, ...]  # lines that home the machine (profiles with motion.home_at_start emit them)
     dwell_word: str
     dwell_units: str  # "s" or "ms"
     work_offset_set: tuple[str, ...]  # e.g. ("G10", "L2", "P1"); empty = cannot set
@@ -119,6 +120,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         rapid_needs_feed=prog.bool_("rapid_needs_feed", False),
         feed_required=prog.bool_("feed_required", False),
         one_command_per_line=prog.bool_("one_command_per_line", False),
+        home=prog.str_list("home", []),
         dwell_word=dwell.str_("word", "P", choices=("P", "S")),
         dwell_units=dwell.str_("units", choices=("s", "ms")),
         work_offset_set=tuple(wo.str_("set", "").split()),
@@ -161,7 +163,7 @@ def _messages(t: Table) -> tuple[tuple[str, str], ...]:
 
 def _check_accepted(dl: Dialect) -> None:
     """Every G/M code the dialect itself emits must be in its ``accepted`` list."""
-    lines: list[tuple[str, ...]] = [tuple(x.split()) for x in dl.preamble + dl.postamble + dl.sync_end]
+    lines: list[tuple[str, ...]] = [tuple(x.split()) for x in dl.preamble + dl.postamble + dl.sync_end + dl.home]
     for m in dl.vacuum.values():
         lines += list(m.on + m.off + m.sync_before)
     if dl.work_offset_set:

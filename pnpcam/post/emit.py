@@ -74,6 +74,8 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     on_lines = prof.vacuum_lines(True)
     off_lines = prof.vacuum_lines(False)
     out += off_lines  # start with the vacuum off whatever state the machine was left in
+    if prof.home_at_start:
+        out += list(d.home)  # then home (nothing is held)
     rapid_f = f" F{fmt_num(prof.rapid_feed_mm_min, dec)}" if d.rapid_needs_feed else ""
     n_moves = tp.n_moves
     first_line = np.zeros(n_moves, dtype=np.int64)

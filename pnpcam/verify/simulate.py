@@ -285,7 +285,15 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         viol.append(Violation(n, move_no, msg))
 
     decoded: dict[str, _Decoded] = {}  # lines repeat a lot (same columns, same codes)
+    home_lines = frozenset(h.strip().upper() for h in d.home) if prof.home_at_start else frozenset()
     for n, raw in enumerate(lines, start=1):
+        if home_lines and _code_text(raw) in home_lines:
+            # homing: the head goes to the machine's reference, wherever that is in work mm
+            if move_no is not None or picks or carrying is not None:
+                bad(n, "homing during the job: the head would leave the plan's path")
+            pos = [None, None, None]
+            cur_tip = None
+            continue
         dec = decoded.get(raw)
         if dec is None:
             try:
@@ -399,6 +407,15 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         state = "filled" if world.occ[tuple(c0)] else "empty"
         bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
     return Report(tuple(viol), len(lines), picks, places, dist, t_est, final)
+
+
+def _code_text(raw: str) -> str:
+    """A line's code without comments or surrounding space, upper case (for literal matches)."""
+    code = raw.split(";", 1)[0]
+    while "(" in code and ")" in code.split("(", 1)[1]:
+        head, rest = code.split("(", 1)
+        code = head + rest.split(")", 1)[1]
+    return " ".join(code.split()).upper()
 
 
 def _signature_of(ln: Line) -> tuple[str, ...]:

@@ -4,6 +4,8 @@
 ; estimated machine time 76.4 s [ruckig, jerk-limited]
 G90
 SET_PIN PIN=vacuum VALUE=0
+G28 Z
+G28 X Y
 G0 Z240 F12000
 ; move 1/2 pick [2, 0, 0] place [1, 0, 1]
 G0 X55 Y35 Z240 F12000
