@@ -11,6 +11,7 @@ from pnpcam.plan.scene import SceneOptions, make_scene
 from pnpcam.verify.simulate import Report, verify_program
 
 MACHINES = ("grbl-gantry", "grbl-gantry-spindle", "grbl-gantry-adaptive", "marlin-xyz", "linuxcnc-gantry",
+            "linuxcnc-gantry-sensor",
             "klipper-gantry")
 
 

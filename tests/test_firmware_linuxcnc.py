@@ -54,8 +54,8 @@ def canon_calls(job: Job, tmp_path: Path) -> list[tuple[str, list[float]]]:
     return calls
 
 
-def replay(job: Job, calls: list[tuple[str, list[float]]]) -> None:
-    prof = profile("linuxcnc-gantry")
+def replay(job: Job, calls: list[tuple[str, list[float]]], machine: str = "linuxcnc-gantry") -> None:
+    prof = profile(machine)
     p = prof.part_mm
     ox, oy, oz = prof.grid_origin_mm
     pos: list[float] | None = None
@@ -122,3 +122,26 @@ def test_the_replay_catches_a_vacuum_switched_in_the_wrong_place(tmp_path):
     bad = dataclasses.replace(job, program=dataclasses.replace(job.program, text="\n".join(lines) + "\n"))
     with pytest.raises(AssertionError, match="off-grid"):
         replay(bad, canon_calls(bad, tmp_path))
+
+
+def test_rs274_runs_the_vacuum_sensor_checks(tmp_path):
+    """M66 + an O-word abort block after every pick: rs274 parses them all (unique labels) and
+    the moves replay unchanged (its standalone M66 reads 0, so the abort never fires)."""
+    job = sample_job("linuxcnc-gantry-sensor", "pyramid", "igloo")
+    assert job.program.text.count("M66 P0 L3 Q2") == job.plan.n_moves
+    calls = canon_calls(job, tmp_path)
+    replay(job, calls, "linuxcnc-gantry-sensor")
+
+
+def test_rs274_aborts_when_the_sensor_check_fails(tmp_path):
+    import dataclasses
+
+    job = tiny_job("linuxcnc-gantry-sensor")
+    text = job.program.text.replace("if [#5399 LT 0]", "if [#5399 LT 1]", 1)  # as if the wait timed out
+    bad = dataclasses.replace(job, program=dataclasses.replace(job.program, text=text))
+    src = tmp_path / "job.ngc"
+    src.write_text(bad.program.text)
+    assert RS274 is not None
+    res = subprocess.run([RS274, "-g", str(src), str(tmp_path / "out")], stdin=subprocess.DEVNULL,
+                         capture_output=True, text=True, timeout=60, check=False)
+    assert res.returncode == 1 and "vacuum not confirmed at move 1" in res.stdout + res.stderr

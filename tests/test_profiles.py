@@ -131,3 +131,37 @@ def test_home_at_start_needs_a_dialect_that_can_home(tmp_path: Path):
     assert lines.index("$H") < next(i for i, x in enumerate(lines) if "move 1/" in x)
     assert lines.index("M9") < lines.index("$H")  # vacuum off before homing
     assert verify_program(job.program.text, prof, job.plan).ok
+
+
+def test_vacuum_confirm_needs_a_capable_dialect_and_its_parameters(tmp_path: Path):
+    write(tmp_path, "g", 'extends = "grbl-gantry"\n[machine]\nname = "g"\n[vacuum]\nconfirm = true\n')
+    with pytest.raises(ProfileError, match=r"'vacuum.confirm'.*cannot wait for a vacuum sensor"):
+        load_profile("g", (tmp_path,))
+    write(tmp_path, "l", 'extends = "linuxcnc-gantry"\n[machine]\nname = "l"\n[vacuum]\nconfirm = true\n')
+    with pytest.raises(ProfileError, match=r"'vacuum.params.input'.*vacuum sensor"):
+        load_profile("l", (tmp_path,))
+
+
+def test_marlin_waits_for_the_vacuum_switch(tmp_path: Path):
+    from jobs import tiny_job
+
+    from pnpcam.job import build_job
+    from pnpcam.verify.simulate import verify_program
+
+    write(tmp_path, "mz", 'extends = "marlin-xyz"\n[machine]\nname = "mz"\n[vacuum]\nconfirm = true\n'
+                          'params = { fan = 0, sensor_pin = 3 }\n')
+    prof = load_profile("mz", (tmp_path,))
+    job = build_job(tiny_job("marlin-xyz").plan, prof)
+    lines = job.program.text.splitlines()
+    on = [i for i, x in enumerate(lines) if x == "M106 P0 S255"]
+    assert on and all(lines[i + 1] == "M226 P3 S1" for i in on)
+    assert verify_program(job.program.text, prof, job.plan).ok
+
+
+def test_vacuum_confirm_on_fail_allows_only_the_move_number():
+    import tomllib
+
+    base = tomllib.loads((data_dir("postprocessors") / "linuxcnc.toml").read_text())
+    bad = {**base, "vacuum_confirm": {**base["vacuum_confirm"], "on_fail": ["o$input if [1]"]}}
+    with pytest.raises(DialectError, match=r"only substitution here is \$move"):
+        dialect_from_dict(bad, "linuxcnc.toml")

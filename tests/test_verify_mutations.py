@@ -187,6 +187,17 @@ def test_homing_only_before_the_job():
     assert rep.violations[0].line == m2 + 2 and "homing during the job" in rep.violations[0].reason
 
 
+def test_sensor_wait_only_while_holding_a_part():
+    sj = sample_job("linuxcnc-gantry-sensor", "pyramid", "igloo")
+    sl = sj.program.text.splitlines()
+    n = sl.index("M66 P0 L3 Q2")
+    off = next(i for i in range(n, len(sl)) if sl[i] == "M65 P0")
+    sl.insert(off + 1, sl.pop(n))  # the wait moved after the vacuum off
+    rep = verify(sj, "linuxcnc-gantry-sensor", "\n".join(sl))
+    assert rep.violations and "while no part is held" in rep.violations[0].reason
+    assert rep.violations[0].line == sl.index("M66 P0 L3 Q2") + 1
+
+
 def test_unsupported_codes(job):
     lines = lines_of(job)
     lines.insert(12, "M7")

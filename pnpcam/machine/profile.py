@@ -69,6 +69,7 @@ class MachineProfile:
     pick_tolerance_mm: float
     vacuum_method: str
     vacuum_params: dict[str, str]
+    vacuum_confirm: bool  # wait for the vacuum sensor after every vacuum on (dialect vacuum_confirm)
     settle_on_s: float
     settle_off_s: float
     limits: Limits
@@ -77,6 +78,15 @@ class MachineProfile:
     serial: Serial
     source: str
     extends: str | None
+
+    def confirm_lines(self, move: int | None = None) -> list[str]:
+        """The lines that wait for the vacuum sensor after "vacuum on" at 1-based ``move``
+        (``$move`` left in place when None); empty when the profile does not confirm."""
+        c = self.dialect.confirm
+        if not self.vacuum_confirm or c is None:
+            return []
+        tail = [line if move is None else line.replace("$move", str(move)) for line in c.on_fail]
+        return [" ".join(_subst(w, self.vacuum_params) for w in words) for words in c.wait] + tail
 
     def vacuum_lines(self, on: bool) -> list[str]:
         """The dialect's vacuum on/off lines with this profile's parameters filled in."""
@@ -118,9 +128,16 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
     method = vac.str_("method", choices=tuple(dialect.vacuum))
     raw_params = vac.sub("params")
     params: dict[str, str] = {}
-    for pname in dialect.vacuum[method].params:
+    confirm = vac.bool_("confirm", False)
+    if confirm and dialect.confirm is None:
+        raise vac.fail("confirm", f"dialect {dialect.name} ({dialect.path}) cannot wait for a vacuum sensor "
+                                  "(no [vacuum_confirm]); set it to false")
+    needed = list(dialect.vacuum[method].params)
+    needed += [n for n in (dialect.confirm.params if confirm and dialect.confirm else ()) if n not in needed]
+    for pname in needed:
         if not raw_params.has(pname):
-            raise raw_params.fail(pname, f"vacuum method {method!r} of dialect {dialect.name} needs this parameter")
+            what = "waiting for the vacuum sensor" if pname not in dialect.vacuum[method].params else f"vacuum method {method!r}"
+            raise raw_params.fail(pname, f"{what} of dialect {dialect.name} needs this parameter")
         v = raw_params.data[pname]
         raw_params.used.add(pname)
         if isinstance(v, bool) or not isinstance(v, int | float | str) or not _PARAM.match(str(v)):
@@ -158,6 +175,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),
         vacuum_method=method,
         vacuum_params=params,
+        vacuum_confirm=confirm,
         settle_on_s=vac.float_("settle_on_s", lo=0.0, hi=60),
         settle_off_s=vac.float_("settle_off_s", lo=0.0, hi=60),
         limits=Limits(

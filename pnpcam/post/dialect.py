@@ -41,6 +41,26 @@ class VacuumMethod:
 
 
 @dataclass(frozen=True)
+class VacuumConfirm:
+    """How the firmware waits for a vacuum sensor after switching the vacuum on.
+
+    Attributes:
+        wait: lines, each a tuple of words (``$param`` words from the profile's vacuum params),
+            that wait for the sensor (LinuxCNC ``M66 … L3 Q…``; Marlin ``M226 P… S1``).
+        on_fail: literal lines run after the wait (LinuxCNC: stop the program when the wait
+            timed out); empty when the wait itself never gives up (Marlin ``M226``).  ``$move``
+            becomes the move number (LinuxCNC O-word labels must be unique).
+        params: parameter names ``wait`` needs from the profile.
+        source: where the behaviour is documented.
+    """
+
+    wait: tuple[tuple[str, ...], ...]
+    on_fail: tuple[str, ...]
+    params: tuple[str, ...]
+    source: str
+
+
+@dataclass(frozen=True)
 class Dialect:
     """A firmware's G-code dialect (see module doc)."""
 
@@ -68,6 +88,8 @@ class Dialect:
     path: str
     #: what a controller answer means, e.g. ("error:9", "G-code locked …"): shown when streaming stops
     messages: tuple[tuple[str, str], ...] = ()
+    #: waiting for a vacuum sensor after "vacuum on", if the firmware can (``[vacuum_confirm]``)
+    confirm: VacuumConfirm | None = None
 
     def explain(self, answer: str) -> str:
         """The documented meaning of a controller answer (``error:9``, ``ALARM:2``), or ``""``."""
@@ -107,6 +129,19 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         m.done()
     vac.done()
     messages = _messages(top.sub("messages"))
+    confirm = None
+    if top.has("vacuum_confirm"):
+        vc = top.sub("vacuum_confirm")
+        wait = _lines(vc, "wait")
+        if not wait:
+            raise vc.fail("wait", "needs at least one line")
+        cparams = tuple(sorted({w.split("$", 1)[1] for line in wait for w in line if "$" in w}))
+        on_fail = vc.str_list("on_fail", [])
+        for line in on_fail:
+            if "$" in line.replace("$move", ""):
+                raise vc.fail("on_fail", f"{line!r}: the only substitution here is $move (the move number)")
+        confirm = VacuumConfirm(wait, on_fail, cparams, vc.str_("source"))
+        vc.done()
     dialect = Dialect(
         name=d.str_("name"),
         firmware=d.str_("firmware"),
@@ -131,6 +166,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         sources=d.str_list("sources", []),
         path=where,
         messages=messages,
+        confirm=confirm,
     )
     for t in (d, fmt, prog, dwell, wo):
         t.done()
@@ -166,6 +202,8 @@ def _check_accepted(dl: Dialect) -> None:
     lines: list[tuple[str, ...]] = [tuple(x.split()) for x in dl.preamble + dl.postamble + dl.sync_end + dl.home]
     for m in dl.vacuum.values():
         lines += list(m.on + m.off + m.sync_before)
+    if dl.confirm is not None:
+        lines += list(dl.confirm.wait)
     if dl.work_offset_set:
         lines.append(dl.work_offset_set)
     if dl.work_offset_select:

@@ -72,6 +72,7 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     if prof.work_offset in ("set", "user") and d.work_offset_select:
         out.append(d.work_offset_select)
     on_lines = prof.vacuum_lines(True)
+    confirm = bool(prof.confirm_lines())  # wait for the vacuum sensor after each "vacuum on"
     off_lines = prof.vacuum_lines(False)
     out += off_lines  # start with the vacuum off whatever state the machine was left in
     if prof.home_at_start:
@@ -104,6 +105,8 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
             out.append(comment(d, f"move {m + 1}/{n_moves} pick {picks[m]} place {places[m]}"))
         elif k == VAC_ON:
             out += on_lines
+            if confirm:
+                out += prof.confirm_lines(moves[n] + 1)
         elif k == VAC_OFF:
             out += off_lines
         elif k == DWELL:

@@ -23,6 +23,7 @@ cannot be proven safe); mode codes with no motion (G17, G94, G40, G49, G61, G64,
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -286,7 +287,14 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
 
     decoded: dict[str, _Decoded] = {}  # lines repeat a lot (same columns, same codes)
     home_lines = frozenset(h.strip().upper() for h in d.home) if prof.home_at_start else frozenset()
+    confirm = [re.compile(re.escape(t).replace(re.escape("$MOVE"), r"\d+") + "$")
+               for t in {_code_text(c) for c in prof.confirm_lines()} - {""}]
     for n, raw in enumerate(lines, start=1):
+        if confirm and any(c.match(_code_text(raw)) for c in confirm):
+            # waiting for the vacuum sensor: no motion, no output; right after a vacuum on
+            if carrying is None:
+                bad(n, "waits for the vacuum sensor while no part is held")
+            continue
         if home_lines and _code_text(raw) in home_lines:
             # homing: the head goes to the machine's reference, wherever that is in work mm
             if move_no is not None or picks or carrying is not None:
