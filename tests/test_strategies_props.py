@@ -56,7 +56,8 @@ def test_gos_infeasible_assignments_really_deadlock(src, dst):
 
 @settings(max_examples=25, deadline=None)
 @given(stable("a"), stable("b"), st.sampled_from(["los", "gss", "rss", "opt", "gos"]),
-       st.sampled_from(["grbl-gantry", "grbl-gantry-adaptive", "marlin-xyz", "linuxcnc-gantry", "klipper-gantry"]))
+       st.sampled_from(["grbl-gantry", "grbl-gantry-adaptive", "marlin-xyz", "linuxcnc-gantry", "linuxcnc-gantry-sensor",
+                        "klipper-gantry"]))
 def test_every_built_program_verifies(src, dst, strategy, machine):
     from jobs import profile
 
