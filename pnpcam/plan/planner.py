@@ -131,7 +131,11 @@ def plan(scene: Scene, strategy: str = "los", seed: int = 0) -> Plan:
     if strategy == "gos":
         g = gos(cols)
         return assemble(scene, strategy, seed, g.sequence, g.lower_bound)
-    return assemble(scene, strategy, seed, run_strategy(strategy, cols, seed), lower_bound(scene))
+    seq = run_strategy(strategy, cols, seed)
+    if strategy == "opt":
+        # OPT executes the optimal column flow itself: its cost is the bound (no second LP)
+        return assemble(scene, strategy, seed, seq, seq.cost)
+    return assemble(scene, strategy, seed, seq, lower_bound(scene))
 
 
 def plan_to_dict(p: Plan) -> dict[str, Any]:
