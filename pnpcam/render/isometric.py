@@ -49,11 +49,12 @@ def _faces(cells: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
 
 def _exposed(cells: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
     """Which of each cell's top, +y and +x faces no other cell covers: ``bool (n, 3)``."""
-    key = {tuple(c) for c in cells.tolist()}
-    out = np.ones((len(cells), 3), dtype=bool)
-    for n, (i, j, k) in enumerate(cells.tolist()):
-        out[n] = ((i, j, k + 1) not in key, (i, j + 1, k) not in key, (i + 1, j, k) not in key)
-    return out
+    lo = cells.min(axis=0)
+    c = cells - lo
+    occ = np.zeros(tuple(int(v) + 2 for v in c.max(axis=0)), dtype=bool)  # one spare layer per axis
+    occ[c[:, 0], c[:, 1], c[:, 2]] = True
+    i, j, k = c[:, 0], c[:, 1], c[:, 2]
+    return np.stack([~occ[i, j, k + 1], ~occ[i, j + 1, k], ~occ[i + 1, j, k]], axis=1)
 
 
 def extent_px(cells: npt.NDArray[np.int64], cell_px: float) -> tuple[float, float, float, float]:
