@@ -81,6 +81,7 @@ def table1() -> None:
 
 def sweep() -> None:
     src, dst = read_mesh(sample_path("starfish")), read_mesh(sample_path("castle"))
+    times: list[tuple[int, list[float | None]]] = []
     lines = ["# Resolution sweep (paper Fig. 9): starfish -> castle", "",
              "| parts (target) | pairs | GOS cost | GOS s | LOS cost | LOS s | GSS cost | GSS s | RSS cost | RSS s | OPT cost | OPT s |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -99,9 +100,53 @@ def sweep() -> None:
             cells += [str(seq.cost), f"{ts:.3f}"]
         lines.append(f"| {n} | {pairs} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
+        times.append((pairs, [None if c == "—" else float(c) for c in cells[1::2]]))
     lines += ["", "— : skipped (GOS's dense n×n assignment; see docs/algorithms.md).",
               "OPT's cost is the GOS lower bound at every size (computed by the column flow)."]
     (OUT / "sweep.md").write_text("\n".join(lines) + "\n")
+    plot_times(times, ("GOS", "LOS", "GSS", "RSS", "OPT"), OUT / "sweep-time.png")
+
+
+def plot_times(times: list[tuple[int, list[float | None]]], names: tuple[str, ...], out: Path) -> None:
+    """Log-log time against pairs per strategy, with a slope-1 (linear) guide (Pillow)."""
+    import math
+
+    from pnpcam.render.isometric import pillow
+
+    image, image_draw, image_font = pillow()
+    w, h, m = 640, 420, 60
+    img = image.new("RGB", (w, h), (255, 255, 255))
+    d = image_draw.Draw(img)
+    font = image_font.load_default()
+    xs = [math.log10(p) for p, _ in times]
+    ys = [math.log10(t) for _, ts in times for t in ts if t]
+    x0, x1, y0, y1 = min(xs) - 0.05, max(xs) + 0.05, min(ys) - 0.2, max(ys) + 0.2
+
+    def px(p: float, t: float) -> tuple[float, float]:
+        return (m + (math.log10(p) - x0) / (x1 - x0) * (w - 2 * m), h - m - (math.log10(t) - y0) / (y1 - y0) * (h - 2 * m))
+
+    d.rectangle([m, m, w - m, h - m], outline=(0, 0, 0))
+    for e in range(math.ceil(y0), math.floor(y1) + 1):
+        y = px(times[0][0], 10.0**e)[1]
+        d.line([m, y, w - m, y], fill=(225, 225, 225))
+        d.text((8, y - 6), f"{10.0**e:g} s", fill=(0, 0, 0), font=font)
+    for p, _ in times:
+        x = px(p, 10.0**y0)[0]
+        d.text((x - 14, h - m + 6), f"{p:,}", fill=(0, 0, 0), font=font)
+    colours = [(120, 120, 120), (215, 60, 50), (60, 140, 200), (60, 170, 80), (150, 80, 180)]
+    for k, (name, col) in enumerate(zip(names, colours, strict=True)):
+        pts = [px(p, ts[k]) for p, ts in times if ts[k]]
+        if len(pts) > 1:
+            d.line(pts, fill=col, width=2)
+        for x, y in pts:
+            d.ellipse([x - 3, y - 3, x + 3, y + 3], fill=col)
+        d.text((w - m + 6, m + 14 * k), name, fill=col, font=font)
+    p_lo, p_hi = times[0][0], times[-1][0]
+    t_lo = times[0][1][1] or 1e-3  # LOS at the smallest size: the linear guide starts there
+    d.line([px(p_lo, t_lo), px(p_hi, t_lo * p_hi / p_lo)], fill=(0, 0, 0), width=1)
+    d.text((m + 6, m + 6), "time per strategy vs M-V pairs (log-log); black: linear from LOS's first point",
+           fill=(0, 0, 0), font=font)
+    img.save(out)
 
 
 def throughput() -> None:
