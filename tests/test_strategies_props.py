@@ -112,18 +112,41 @@ def test_incremental_gss_equals_the_reference(src, dst, align):
         (tuple(a), tuple(b)) for a, b in gss_reference(cols)]
 
 
+@settings(max_examples=80, deadline=None)
+@given(stable("a"), stable("b"), st.booleans())
+def test_gss_grid_transform_path_equals_the_reference(src, dst, align):
+    """The same comparison with the grid-transform re-search forced at every column finish."""
+    import pnpcam.plan.strategies as strat
+    from pnpcam.plan.planner import columns
+
+    cols = columns(make_scene(src, dst, SceneOptions(align=align)))
+    old, strat.GSS_TRANSFORM_FACTOR = strat.GSS_TRANSFORM_FACTOR, -1
+    try:
+        seq = strat.gss(cols)
+    finally:
+        strat.GSS_TRANSFORM_FACTOR = old
+    assert list(zip(map(tuple, seq.picks.tolist()), map(tuple, seq.places.tolist()), strict=True)) == [
+        (tuple(a), tuple(b)) for a, b in gss_reference(cols)]
+
+
 def test_incremental_gss_equals_the_reference_on_samples():
     from conftest import sample_grid
 
+    import pnpcam.plan.strategies as strat
     from pnpcam.plan.planner import columns
     from pnpcam.plan.strategies import gss
 
     for a, b in (("pyramid", "igloo"), ("cube", "stairs")):
         cols = columns(make_scene(sample_grid(a), sample_grid(b), SceneOptions()))
-        seq = gss(cols)
         ref = gss_reference(cols)
-        assert [tuple(x) for x in seq.picks.tolist()] == [p for p, _ in ref]
-        assert [tuple(x) for x in seq.places.tolist()] == [q for _, q in ref]
+        for factor in (strat.GSS_TRANSFORM_FACTOR, -1, 10**9):  # default, always / never transform
+            old, strat.GSS_TRANSFORM_FACTOR = strat.GSS_TRANSFORM_FACTOR, factor
+            try:
+                seq = gss(cols)
+            finally:
+                strat.GSS_TRANSFORM_FACTOR = old
+            assert [tuple(x) for x in seq.picks.tolist()] == [p for p, _ in ref]
+            assert [tuple(x) for x in seq.places.tolist()] == [q for _, q in ref]
 
 
 def rss_reference(cols, seed):

@@ -35,6 +35,10 @@ STRATEGIES = ("gos", "los", "gss", "rss", "opt")
 #: GOS builds a dense n×n int64 matrix (8·n² bytes): refuse beyond this many movers.
 GOS_MAX_PAIRS = 16_000
 
+#: GSS re-finds the best void of many rows at once by one grid transform when rows × voids
+#: exceeds this many times the grid's cells (both ways give the same moves; tested)
+GSS_TRANSFORM_FACTOR = 4
+
 
 @dataclass(frozen=True)
 class Columns:
@@ -209,7 +213,19 @@ def gss(cols: Columns) -> Sequence:
         key: IntArray = (zc * ny + cj) * nx + ci  # canonical (k, j, i) rank of each column's void
         return key
 
+    colmap = np.full((nx, ny), -1, dtype=np.int64)
+    colmap[ci, cj] = np.arange(len(ci))
+
     def best_cols(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if len(rows) * len(ci) > GSS_TRANSFORM_FACTOR * nx * ny:
+            # many rows: one L1 distance transform of the active columns' keys over the grid
+            # gives every cell's min over columns of D·big − z_c·big + key, the same argmin
+            g = np.full((nx, ny), inf, dtype=np.int64)
+            g[ci[c_on], cj[c_on]] = -zc[c_on] * big + ckey()[c_on]
+            key = _l1_min(g, big)[ri[rows], rj[rows]]
+            ck = key % big  # the column's canonical key: (z·NY + j)·NX + i
+            arg = colmap[ck % nx, (ck // nx) % ny]
+            return arg, (key - ck) // big
         v = d[rows] - zc[None, :]
         v = np.where(c_on[None, :], v * big + ckey()[None, :], inf)
         arg = np.argmin(v, axis=1)
@@ -244,6 +260,20 @@ def gss(cols: Columns) -> Sequence:
             a, v = best_cols(stale)
             r_arg[stale], r_val[stale] = a, v
     return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
+
+
+def _l1_min(g: IntArray, step: int) -> IntArray:
+    """``out[x, y] = min over cells (a, b) of g[a, b] + step·(|x − a| + |y − b|)``, exactly,
+    for ``int64 (NX, NY)`` ``g`` (empty cells hold a huge value): two cumulative-minimum sweeps
+    per axis (L1 is separable).  O(NX·NY)."""
+    out = g
+    for axis in (0, 1):
+        n = out.shape[axis]
+        idx = (np.arange(n, dtype=np.int64) * step).reshape((-1, 1) if axis == 0 else (1, -1))
+        fwd = np.minimum.accumulate(out - idx, axis=axis) + idx
+        rev = np.flip(np.minimum.accumulate(np.flip(out + idx, axis=axis), axis=axis), axis=axis) - idx
+        out = np.minimum(fwd, rev)
+    return out
 
 
 def rss(cols: Columns, seed: int = 0) -> Sequence:
