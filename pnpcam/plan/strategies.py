@@ -37,7 +37,7 @@ GOS_MAX_PAIRS = 16_000
 
 #: GSS re-finds the best void of many rows at once by one grid transform when rows × voids
 #: exceeds this many times the grid's cells (both ways give the same moves; tested)
-GSS_TRANSFORM_FACTOR = 4
+GSS_TRANSFORM_FACTOR = 16  # measured: below it the dense search wins at 2,400 parts
 
 
 @dataclass(frozen=True)
