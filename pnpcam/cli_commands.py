@@ -424,7 +424,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         s = prof.serial
         cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
-                           messages=prof.dialect.messages)
+                           messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone)
         try:
             ser = serial.Serial(port, baud or s.baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
                                 xonxoff=s.flow_control == "xonxoff")

@@ -26,6 +26,7 @@ class Faults:
     kill_at: int | None = None  # Marlin: "Error:Printer halted. kill() called!"
     unknown: set[str] = field(default_factory=set)  # Marlin: command words this build lacks (skipped)
     boot_s: float = 0.0  # the board resets when the port opens: input is lost for this long
+    eeprom_s: float = 0.0  # GRBL: an EEPROM write (G10, G28.1, G30.1, $x=) stops serial RX this long
 
 
 class FakeController(threading.Thread):
@@ -41,7 +42,7 @@ class FakeController(threading.Thread):
         self.path = os.ttyname(self.slave)
         self.received: list[str] = []  # code lines, as received (numbers and checksums removed)
         self.realtime: list[str] = []  # GRBL realtime characters received (!, ~, ?, ctrl-x)
-        self.lost = 0  # lines sent while the board was still booting
+        self.lost = 0  # lines sent while the board was booting or writing EEPROM
         self.check_mode = False  # GRBL $C
         self.checked: list[str] = []  # lines parsed in check mode (no motion)
         self.alarm = False  # GRBL refuses $C unless idle (grbl/system.c: STATUS_IDLE_ERROR)
@@ -106,6 +107,15 @@ class FakeController(threading.Thread):
                 self.max_unanswered = max(self.max_unanswered, buf.count(b"\n") + 1)
                 if self.delay:
                     time.sleep(self.delay)
+                if self.kind == "grbl" and self.faults.eeprom_s and _writes_eeprom(line.strip()):
+                    # GRBL Known Issues: the AVR disables interrupts, serial RX included, while it
+                    # writes EEPROM, then answers: what arrives meanwhile (and the rest of the
+                    # burst still on the wire) is lost
+                    time.sleep(self.faults.eeprom_s)
+                    while select.select([self.master], [], [], 0)[0]:
+                        buf += os.read(self.master, 4096)
+                    self.lost += buf.count(b"\n")
+                    buf = b""
                 self.handle(line.strip())
 
     def handle(self, line: str) -> None:
@@ -211,3 +221,8 @@ class FakeController(threading.Thread):
             self.send(f'!! Unknown command:"{line.split()[0]}"')
             return
         self.send("ok")
+
+
+def _writes_eeprom(line: str) -> bool:
+    word = line.split(" ", 1)[0].upper()
+    return word in ("G10", "G28.1", "G30.1") or (word.startswith("$") and "=" in word)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import operator
 import time
@@ -138,6 +139,36 @@ def test_grbl_that_resets_on_open_gets_every_line_once(controller, grbl_program)
     assert controller.lost >= 1  # the first hello went to the bootloader
     assert controller.received == code_lines(grbl_program) and res.lines_acked == len(code_lines(grbl_program))
     assert not controller.overflow
+
+
+def eeprom_program() -> str:
+    """A GRBL program that sets its work offset with G10 L2 (an EEPROM write) in the preamble."""
+    import dataclasses
+
+    from pnpcam.job import build_job
+
+    prof = dataclasses.replace(load_profile("grbl-gantry"), work_offset="set", work_offset_mm=(-790.0, -790.0, -300.0))
+    text = build_job(tiny_job("grbl-gantry").plan, prof).program.text
+    assert "G10 L2 P1" in text
+    return text
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(eeprom_s=0.3))], indirect=True)
+def test_grbl_eeprom_write_is_streamed_alone(controller):
+    program = eeprom_program()
+    cfg = dataclasses.replace(GRBL, stream_alone=load_profile("grbl-gantry").dialect.stream_alone)
+    stream_to(controller, cfg, program)
+    assert controller.received == code_lines(program) and controller.lost == 0
+
+
+@pytest.mark.parametrize("controller", [("grbl", Faults(eeprom_s=0.3))], indirect=True)
+def test_grbl_eeprom_write_loses_lines_when_streamed_in_a_burst(controller):
+    """The control: without the rule, the lines behind G10 are lost and the job stalls."""
+    program = eeprom_program()
+    cfg = dataclasses.replace(GRBL, stream_alone=(), timeout_s=1.0)
+    with pytest.raises(StreamError, match="no answer"):
+        stream_to(controller, cfg, program)
+    assert controller.lost > 0
 
 
 @pytest.mark.parametrize("controller", [("marlin", Faults(kill_at=10))], indirect=True)

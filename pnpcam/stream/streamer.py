@@ -70,6 +70,7 @@ class StreamConfig:
     timeout_s: float = 60.0
     startup_wait_s: float = 2.0
     messages: tuple[tuple[str, str], ...] = ()
+    stream_alone: tuple[str, ...] = ()  # char-count: first words of lines sent alone (EEPROM writes)
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,11 @@ class Streamer:
             return out.n_moves
         m = out.move[acked]  # the move of the first unacknowledged line
         return max(0, m - 1)
+
+    def _alone(self, line: str) -> bool:
+        """Whether ``line`` must be streamed alone (its first word is in ``stream_alone``)."""
+        word = line.split(" ", 1)[0].upper()
+        return any(word == w or (w == "$" and word.startswith("$")) for w in self.cfg.stream_alone)
 
     def _why(self, answer: str) -> str:
         """``answer`` with its documented meaning, if the dialect has one."""
@@ -203,13 +209,19 @@ class Streamer:
         used = 0
         i = acked = 0
         n = len(out.text)
+        alone = self._alone
+        holding = False  # a line that must be alone is outstanding: send nothing more
         while acked < n:
-            while i < n:
+            while i < n and not holding:
                 size = len(out.text[i]) + 1
                 if size > cap:
                     raise self._fail(out, i, acked, f"line of {size} bytes exceeds the {cap}-byte receive buffer")
                 if used + size > cap:
                     break
+                if alone(out.text[i]):
+                    if pending:
+                        break  # let every earlier line be answered first
+                    holding = True
                 self._send(out.text[i])
                 pending.append((i, size))
                 used += size
@@ -221,6 +233,7 @@ class Streamer:
                     continue
                 idx, size = pending.popleft()
                 used -= size
+                holding = holding and bool(pending)
                 self._in_flight = len(pending)
                 if resp != "ok":
                     if not self._checking:
