@@ -157,6 +157,8 @@ class FakeController(threading.Thread):
         if f.alarm_after is not None and n > f.alarm_after:
             self.send("ALARM:1")
             return
+        if n != f.error_at and line.split(" ", 1)[0] in ("M2", "M30"):
+            self.send("[MSG:Pgm End]")  # GRBL 1.1 report.c: MESSAGE_PROGRAM_END, before the ok
         self.send("error:20" if n == f.error_at else "ok")
 
     # -- Marlin 2: N<n> … *<xor>, Resend, echo:busy ---------------------------------------
