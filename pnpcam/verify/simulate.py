@@ -33,10 +33,8 @@ from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
 from pnpcam.timing.ruckig_timing import segment_duration_s
-from pnpcam.verify.parser import Line, parse_line
-
-MAX_DWELL_S = 60.0
-_HARMLESS = {"G17", "G40", "G49", "G61", "G64", "G94", "G80", "M84", "M18", "M17", "M114", "M220", "M204"}
+from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, code_text, decode, signature
+from pnpcam.verify.parser import parse_line
 
 
 @dataclass(frozen=True)
@@ -74,14 +72,6 @@ class Report:
         return not self.violations
 
 
-def _code(letter: str, v: float) -> str:
-    return f"{letter}{int(v)}" if v == int(v) else f"{letter}{v:g}"
-
-
-def _signature(line: str) -> tuple[str, ...]:
-    return _signature_of(parse_line(line, 0))
-
-
 class _World:
     """Occupancy plus a per-column top (1 + highest occupied), work-mm mapping."""
 
@@ -106,134 +96,6 @@ class _World:
         self.top_max = int(self.top.max(initial=0))
 
 
-@dataclass(frozen=True)
-class _Decoded:
-    """What one line means, independent of the machine state (cached per distinct line)."""
-
-    marker: int | None  # "move N/M" comment
-    empty: bool  # no code on the line
-    vac: int  # 0 none, 1 vacuum on, 2 vacuum off
-    sig: tuple[str, ...]  # normalized words, for the "sync line before vacuum" rule
-    errors: tuple[str, ...]  # violations the line has wherever it stands
-    set_abs: bool | None
-    set_scale: float | None
-    dwell_s: float | None
-    ends: bool
-    motion: str | None  # "G0"/"G1" when the line names one
-    feed: float | None  # F word, in program units
-    axes: tuple[float | None, float | None, float | None] | None  # X Y Z words, None = no motion words
-
-
-@dataclass(frozen=True)
-class _Ctx:
-    accepted: frozenset[str]
-    harmless: frozenset[str]
-    on_sig: tuple[str, ...]
-    off_sig: tuple[str, ...]
-    firmware: str
-    dwell_word: str
-    dwell_units: str
-    dwell_scale: float
-    one_command_per_line: bool
-
-
-_OUTPUTS = frozenset({"M3", "M5", "M7", "M8", "M9", "M42", "M62", "M63", "M64", "M65", "M106", "M107"})
-
-#: RS274/NGC modal groups (NIST RS274NGC v3 §3.4; GRBL gcode.c and LinuxCNC follow it): two codes
-#: of one group on a line are refused (GRBL error:21, LinuxCNC "two G-codes from the same group")
-_GROUPS = {
-    **dict.fromkeys(("G0", "G1", "G2", "G3", "G38.2", "G38.3", "G38.4", "G38.5", "G80"), "motion"),
-    **dict.fromkeys(("G4", "G10", "G28", "G30", "G53", "G92"), "non-modal"),
-    **dict.fromkeys(("G17", "G18", "G19"), "plane"),
-    **dict.fromkeys(("G90", "G91"), "distance"),
-    **dict.fromkeys(("G93", "G94"), "feed mode"),
-    **dict.fromkeys(("G20", "G21"), "units"),
-    **dict.fromkeys(("G40", "G41", "G42"), "cutter compensation"),
-    **dict.fromkeys(("G43", "G43.1", "G49"), "tool length"),
-    **dict.fromkeys(("G54", "G55", "G56", "G57", "G58", "G59"), "coordinate system"),
-    **dict.fromkeys(("G61", "G61.1", "G64"), "path control"),
-    **dict.fromkeys(("M0", "M1", "M2", "M30"), "stopping"),
-    **dict.fromkeys(("M3", "M4", "M5"), "spindle"),
-}
-
-
-def _line_form_errors(ln: Line, codes: list[str], cx: _Ctx) -> list[str]:
-    """Errors in a line's form that the firmware refuses wherever the line stands."""
-    errors = []
-    letters = [a for a, _ in ln.words if a not in "GMN"]
-    for a in sorted({a for a in letters if letters.count(a) > 1}):
-        errors.append(f"word {a} appears twice on one line: {cx.firmware} refuses it")
-    if cx.one_command_per_line and len(codes) > 1:
-        errors.append(f"{' and '.join(codes)} on one line: {cx.firmware} runs only the first, as a command "
-                      "with the rest as its parameters")
-    elif len(codes) > 1:
-        seen: dict[str, str] = {}
-        for c in codes:
-            g = _GROUPS.get(c)
-            if g is not None and g in seen:
-                errors.append(f"{seen[g]} and {c} are both in the {g} group: {cx.firmware} refuses the line")
-            elif g is not None:
-                seen[g] = c
-    return errors
-
-
-def _decode(ln: Line, cx: _Ctx) -> _Decoded:
-    marker = ln.move_marker()
-    if not ln.text:
-        return _Decoded(marker, True, 0, (), (), None, None, None, False, None, None, None)
-    has_m = ln.extended or any(a == "M" for a, _ in ln.words)
-    sig = _signature_of(ln) if has_m else ()
-    if sig and sig in (cx.on_sig, cx.off_sig):
-        vac = 1 if sig == cx.on_sig else 2
-        return _Decoded(marker, False, vac, sig, (), None, None, None, False, None, None, None)
-    errors: list[str] = []
-    if ln.extended:
-        name = ln.extended.split()[0]
-        if name not in cx.accepted:
-            errors.append(f"unknown command {name!r} for {cx.firmware}")
-        return _Decoded(marker, False, 0, sig, tuple(errors), None, None, None, False, None, None, None)
-    codes = [_code(a, v) for a, v in ln.words if a in "GM"]
-    params = {a: v for a, v in ln.words if a not in "GMN"}
-    errors += _line_form_errors(ln, codes, cx)
-    set_abs: bool | None = None
-    set_scale: float | None = None
-    dwell: float | None = None
-    ends = False
-    motion: str | None = None
-    for c in codes:
-        if c not in cx.accepted:
-            errors.append(f"{c} is not accepted by {cx.firmware}'s default build")
-        elif c in ("G0", "G1"):
-            motion = c
-        elif c in ("G90", "G91"):
-            set_abs = c == "G90"
-        elif c in ("G20", "G21"):
-            set_scale = 25.4 if c == "G20" else 1.0
-        elif c == "G4":
-            dur = params.pop(cx.dwell_word, None)
-            params.clear()
-            if dur is None:
-                errors.append(f"G4 without {cx.dwell_word} word")
-                continue
-            dwell = dur * cx.dwell_scale
-            if dwell > MAX_DWELL_S:
-                errors.append(f"dwell of {dwell:g} s is implausible — {cx.dwell_word} is in "
-                              f"{cx.dwell_units} for {cx.firmware}")
-        elif c in ("M2", "M30"):
-            ends = True
-        elif c == "G10":
-            params.clear()  # G10 L2 P1 X.. Y.. Z..: the words set an offset, they do not move
-        elif c in cx.harmless:
-            pass
-        elif c in _OUTPUTS:
-            errors.append(f"{ln.text!r} switches an output that is not this machine's vacuum ({' '.join(cx.on_sig)})")
-        else:
-            errors.append(f"{c} is accepted by {cx.firmware} but cannot be simulated; pnpcam cannot prove it safe")
-    axes = (params.get("X"), params.get("Y"), params.get("Z"))
-    return _Decoded(marker, False, 0, sig, tuple(errors), set_abs, set_scale, dwell, ends, motion,
-                    params.get("F"), None if axes == (None, None, None) else axes)
-
-
 class Worlds(Protocol):
     """Start and goal worlds: a :class:`~pnpcam.plan.planner.Plan` or a
     :class:`~pnpcam.plan.scene.Scene` (rebuilt from the meshes) both qualify."""
@@ -246,13 +108,13 @@ class Worlds(Protocol):
 def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
     """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure)."""
     d = prof.dialect
-    sync = [_signature(" ".join(w)) for w in d.vacuum[prof.vacuum_method].sync_before]
-    on_sig = _signature(prof.vacuum_lines(True)[-1])
-    cx = _Ctx(
+    sync = [signature(" ".join(w)) for w in d.vacuum[prof.vacuum_method].sync_before]
+    on_sig = signature(prof.vacuum_lines(True)[-1])
+    cx = Ctx(
         accepted=frozenset(a.upper() for a in d.accepted),
-        harmless=frozenset({"G54", "M400", *_HARMLESS, *(x.split()[0] for x in d.preamble)}),
+        harmless=frozenset({"G54", "M400", *HARMLESS, *(x.split()[0] for x in d.preamble)}),
         on_sig=on_sig,
-        off_sig=_signature(prof.vacuum_lines(False)[-1]),
+        off_sig=signature(prof.vacuum_lines(False)[-1]),
         firmware=d.firmware,
         dwell_word=d.dwell_word,
         dwell_units=d.dwell_units,
@@ -285,17 +147,17 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
     def bad(n: int, msg: str) -> None:
         viol.append(Violation(n, move_no, msg))
 
-    decoded: dict[str, _Decoded] = {}  # lines repeat a lot (same columns, same codes)
+    decoded: dict[str, Decoded] = {}  # lines repeat a lot (same columns, same codes)
     home_lines = frozenset(h.strip().upper() for h in d.home) if prof.home_at_start else frozenset()
     confirm = [re.compile(re.escape(t).replace(re.escape("$MOVE"), r"\d+") + "$")
-               for t in {_code_text(c) for c in prof.confirm_lines()} - {""}]
+               for t in {code_text(c) for c in prof.confirm_lines()} - {""}]
     for n, raw in enumerate(lines, start=1):
-        if confirm and any(c.match(_code_text(raw)) for c in confirm):
+        if confirm and any(c.match(code_text(raw)) for c in confirm):
             # waiting for the vacuum sensor: no motion, no output; right after a vacuum on
             if carrying is None:
                 bad(n, "waits for the vacuum sensor while no part is held")
             continue
-        if home_lines and _code_text(raw) in home_lines:
+        if home_lines and code_text(raw) in home_lines:
             # homing: the head goes to the machine's reference, wherever that is in work mm
             if move_no is not None or picks or carrying is not None:
                 bad(n, "homing during the job: the head would leave the plan's path")
@@ -309,7 +171,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
             except VerifyError as exc:
                 bad(n, str(exc).split(": ", 1)[1])
                 continue
-            dec = _decode(ln, cx)
+            dec = decode(ln, cx)
             if dec.marker is None:
                 decoded[raw] = dec
         if dec.marker is not None:
@@ -415,21 +277,6 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         state = "filled" if world.occ[tuple(c0)] else "empty"
         bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
     return Report(tuple(viol), len(lines), picks, places, dist, t_est, final)
-
-
-def _code_text(raw: str) -> str:
-    """A line's code without comments or surrounding space, upper case (for literal matches)."""
-    code = raw.split(";", 1)[0]
-    while "(" in code and ")" in code.split("(", 1)[1]:
-        head, rest = code.split("(", 1)
-        code = head + rest.split(")", 1)[1]
-    return " ".join(code.split()).upper()
-
-
-def _signature_of(ln: Line) -> tuple[str, ...]:
-    if ln.extended:
-        return (ln.extended,)
-    return tuple(_code(a, b) if a in "GM" else f"{a}{b:g}" for a, b in ln.words)
 
 
 def _tip(pos: list[float | None], off: tuple[float, float, float]) -> tuple[float, float, float] | None:
