@@ -95,4 +95,8 @@ def test_without_pillow_the_preview_says_how_to_get_it(tmp_path: Path, monkeypat
 
 @pytest.mark.parametrize("strategy", ["opt", "rss"])
 def test_every_strategy_draws(strategy):
-    assert sheet(sample_plan(strategy), max_panels=3, cell_px=2).size[0] > 0
+    pl = sample_plan(strategy)
+    ps = panels(pl, max_panels=3)
+    assert len(ps) == 3 and sum(count(p, RED) for p in ps[:-1]) == pl.n_moves
+    arr = np.asarray(sheet(pl, max_panels=3, cell_px=2))
+    assert ((arr == np.array(RED)).all(axis=2)).any() and ((arr == np.array(GREY)).all(axis=2)).any()
