@@ -12,6 +12,8 @@ import pytest
 import serial
 from click.testing import CliRunner
 from fake_controllers import FakeController, Faults
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from jobs import sample_job, tiny_job
 
 from pnpcam.cli import main
@@ -258,3 +260,20 @@ def test_grbl_check_mode_needs_an_idle_controller(controller, grbl_program):
 def test_check_mode_is_grbl_only():
     with pytest.raises(StreamError, match="pnpcam verify"):
         Streamer(None, MARLIN).check(prepare(tiny_job("marlin-xyz").program.text))  # type: ignore[arg-type]
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.integers(1, 120))
+def test_grbl_error_anywhere_names_its_line(grbl_program, k):
+    """Wherever the controller rejects a line, the report names that line and its move, and the
+    buffer never held more than GRBL's 128 bytes."""
+    fake = FakeController("grbl", Faults(error_at=k))
+    fake.start()
+    try:
+        out = prepare(grbl_program)
+        with pytest.raises(StreamError) as exc:
+            stream_to(fake, GRBL, grbl_program)
+        assert f"line {out.file_line[k - 1]} (move {out.move[k - 1]})" in str(exc.value)
+        assert not fake.overflow and fake.received[k - 1] == out.text[k - 1]
+    finally:
+        fake.close()
