@@ -78,8 +78,10 @@ _GROUPS = {
 
 def _line_form_errors(ln: Line, codes: list[str], cx: Ctx) -> list[str]:
     """Errors in a line's form that the firmware refuses wherever the line stands."""
-    errors = []
     letters = [a for a, _ in ln.words if a not in "GMN"]
+    if len(codes) <= 1 and len(set(letters)) == len(letters):
+        return []  # the common case: one command, no repeated word
+    errors = []
     for a in sorted({a for a in letters if letters.count(a) > 1}):
         errors.append(f"word {a} appears twice on one line: {cx.firmware} refuses it")
     if cx.one_command_per_line and len(codes) > 1:
