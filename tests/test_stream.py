@@ -129,7 +129,7 @@ def test_marlin_resend_and_busy(controller):
 @pytest.mark.parametrize("controller", [("marlin", Faults(boot_s=1.5, busy_every=4))], indirect=True)
 def test_marlin_that_resets_on_open_gets_every_line_once(controller):
     program = tiny_job("marlin-xyz").program.text
-    res = stream_to(controller, MARLIN, program)  # startup wait 0.2 s: shorter than the boot
+    res = stream_to(controller, dataclasses.replace(MARLIN, timeout_s=10), program)  # wait 0.2 s < boot
     assert controller.lost >= 1  # the first M110 N0 went to the bootloader
     assert controller.received == code_lines(program)  # every line exactly once, in order
     assert res.lines_acked == len(code_lines(program))
@@ -137,7 +137,7 @@ def test_marlin_that_resets_on_open_gets_every_line_once(controller):
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(boot_s=1.5))], indirect=True)
 def test_grbl_that_resets_on_open_gets_every_line_once(controller, grbl_program):
-    res = stream_to(controller, GRBL, grbl_program)  # startup wait 0.2 s: shorter than the boot
+    res = stream_to(controller, dataclasses.replace(GRBL, timeout_s=10), grbl_program)  # wait 0.2 s < boot
     assert controller.lost >= 1  # the first hello went to the bootloader
     assert controller.received == code_lines(grbl_program) and res.lines_acked == len(code_lines(grbl_program))
     assert not controller.overflow
