@@ -431,7 +431,9 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         except (serial.SerialException, OSError, ValueError) as exc:
             raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
         try:
-            streamer = Streamer(ser, cfg, (lambda m: None) if quiet else (lambda m: click.echo(f"  controller: {m}", err=True)))
+            quiet_log = lambda m: None  # noqa: E731
+            streamer = Streamer(ser, cfg, quiet_log if quiet else (lambda m: click.echo(f"  controller: {m}", err=True)),
+                                progress=quiet_log if quiet else (lambda m: click.echo(f"  {m}", err=True)))
             if check_only:
                 click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check mode "
                            f"at {port} (nothing moves)")

@@ -277,3 +277,17 @@ def test_grbl_error_anywhere_names_its_line(grbl_program, k):
         assert not fake.overflow and fake.received[k - 1] == out.text[k - 1]
     finally:
         fake.close()
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_progress_lines_count_whole_moves(controller, grbl_program):
+    seen: list[str] = []
+    port = serial.Serial(controller.path, 115200, timeout=0.05)
+    try:
+        out = prepare(grbl_program)
+        Streamer(port, GRBL, progress=seen.append, progress_s=0.0).stream(out)
+    finally:
+        port.close()
+    done = [int(m.split(" of ")[0]) for m in seen]
+    assert done == sorted(set(done)) and done[-1] == out.n_moves  # each move reported once, in order
+    assert all(m.split(" of ")[1].startswith(f"{out.n_moves} moves acknowledged") for m in seen)

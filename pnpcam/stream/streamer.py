@@ -92,12 +92,18 @@ def _nolog(_: str) -> None:
 class Streamer:
     """Streams :class:`Outgoing` lines to a :class:`Port` (see module doc)."""
 
-    def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog) -> None:
+    def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: Log = _nolog,
+                 progress_s: float = 30.0) -> None:
         if cfg.protocol not in ("char-count", "ok-per-line"):
             raise StreamError(f"unknown serial protocol {cfg.protocol!r}")
         self.port = port
         self.cfg = cfg
         self.log = log
+        self.progress = progress  # "move K of M acknowledged …", at most every progress_s
+        self.progress_s = progress_s
+        self._last_report = 0.0
+        self._last_move = 0
+        self._t0 = time.monotonic()
         self._in_flight = 0  # lines sent but unanswered when char-count streaming stopped
         self._checking = False  # in GRBL check mode ($C): nothing moves, no feed hold needed
 
@@ -108,6 +114,18 @@ class Streamer:
     def _read(self) -> str:
         raw = self.port.readline()
         return raw.decode("ascii", "replace").strip()
+
+    def _report(self, out: Outgoing, acked: int) -> None:
+        """A progress line when a move completed and ``progress_s`` passed since the last one."""
+        now = time.monotonic()
+        if now - self._last_report < self.progress_s:
+            return
+        done = self._moves_done(out, acked)
+        if done == self._last_move or out.n_moves == 0:
+            return
+        self._last_report, self._last_move = now, done
+        self.progress(f"{done} of {out.n_moves} moves acknowledged ({100 * done / out.n_moves:.0f} %), "
+                      f"{acked} of {len(out.text)} lines, {now - self._t0:.0f} s")
 
     def _moves_done(self, out: Outgoing, acked: int) -> int:
         """Moves whose every line is acknowledged (acked = count of leading lines)."""
@@ -143,7 +161,7 @@ class Streamer:
 
     # -- protocols --------------------------------------------------------------------
     def stream(self, out: Outgoing) -> StreamResult:
-        t0 = time.monotonic()
+        t0 = self._t0 = time.monotonic()
         self.wake()
         if self.cfg.protocol == "char-count":
             self._hello(out, "")  # GRBL answers an empty line with ok ("for syncing", protocol.c)
@@ -240,6 +258,7 @@ class Streamer:
                         self.port.write(b"!")  # feed hold: stop what is already buffered
                     raise self._fail(out, idx, acked, f"controller answered {self._why(resp)} to {out.text[idx]!r}")
                 acked += 1
+                self._report(out, acked)
             elif resp.startswith("ALARM:"):
                 raise self._fail(out, acked, acked, f"controller raised {self._why(resp)}")
             elif resp.startswith("Grbl "):
@@ -271,6 +290,7 @@ class Streamer:
                 if pending:
                     pending.popleft()
                     acked += 1
+                    self._report(out, acked)
             elif low.startswith(("resend:", "rs ")) and cks:
                 num = int("".join(ch for ch in resp.split(":", 1)[-1] if ch.isdigit()) or 0)
                 if resend_at == num and skip_oks:
