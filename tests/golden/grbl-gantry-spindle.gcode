@@ -1,4 +1,4 @@
-(pnpcam 0.1.0 for machine grbl-gantry-spindle [GRBL 1.1])
+(pnpcam 0.2.0 for machine grbl-gantry-spindle [GRBL 1.1])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
 (estimated machine time 66.5 s [ruckig, jerk-limited])

@@ -1,4 +1,4 @@
-; pnpcam 0.1.0 for machine klipper-gantry [Klipper]
+; pnpcam 0.2.0 for machine klipper-gantry [Klipper]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
 ; estimated machine time 76.4 s [ruckig, jerk-limited]

@@ -1,4 +1,4 @@
-(pnpcam 0.1.0 for machine linuxcnc-gantry [LinuxCNC 2.9])
+(pnpcam 0.2.0 for machine linuxcnc-gantry [LinuxCNC 2.9])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
 (estimated machine time 52.9 s [ruckig, jerk-limited])
