@@ -50,8 +50,8 @@ _BUILT_FOR = re.compile(r"^\s*[;(]\s*pnpcam \S+ for machine (\S+) [\[(]")
 def built_for(text: str) -> str | None:
     """The machine profile named in a pnpcam program's first line, or None (pure).
 
-    Inverse of the header :func:`emit` writes: ``(pnpcam 0.1.0 for machine NAME [FIRMWARE])``
-    or ``; pnpcam 0.1.0 for machine NAME [FIRMWARE]``.
+    Inverse of the header :func:`emit` writes: ``(pnpcam 0.2.0 for machine NAME [FIRMWARE])``
+    or ``; pnpcam 0.2.0 for machine NAME [FIRMWARE]``.
     """
     first = text.split("\n", 1)[0]
     m = _BUILT_FOR.match(first)
