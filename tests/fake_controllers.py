@@ -144,6 +144,9 @@ class FakeController(threading.Thread):
                 self.send("ok")
             return
         if self.check_mode:
+            if line.startswith("$"):  # grbl/system.c: $H and other $ commands need IDLE (or ALARM)
+                self.send("error:8")
+                return
             self.checked.append(line)
             self.send("error:20" if len(self.checked) == f.error_at else "ok")
             return

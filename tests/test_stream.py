@@ -291,3 +291,20 @@ def test_progress_lines_count_whole_moves(controller, grbl_program):
     done = [int(m.split(" of ")[0]) for m in seen]
     assert done == sorted(set(done)) and done[-1] == out.n_moves  # each move reported once, in order
     assert all(m.split(" of ")[1].startswith(f"{out.n_moves} moves acknowledged") for m in seen)
+
+
+
+@pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
+def test_check_mode_skips_system_commands(controller, grbl_program):
+    """A program that homes with $H (refused in check mode) is checked without that line."""
+    lines = grbl_program.splitlines()
+    first = next(i for i, x in enumerate(lines) if "move 1/" in x)
+    program = "\n".join([*lines[:first], "$H", *lines[first:]]) + "\n"
+    notes: list[str] = []
+    port = serial.Serial(controller.path, 115200, timeout=0.05)
+    try:
+        Streamer(port, GRBL, notes.append).check(prepare(program))
+    finally:
+        port.close()
+    assert controller.checked == [c for c in code_lines(program) if c != "$H"]
+    assert any("skips" in n and "$H" in n for n in notes)

@@ -177,6 +177,12 @@ class Streamer:
             raise StreamError("check mode is GRBL's $C; this machine's protocol "
                               f"({self.cfg.protocol}) has none — use pnpcam verify")
         t0 = time.monotonic()
+        # "$" system commands (homing "$H") are not G-code, and GRBL refuses them in check mode
+        keep = [n for n, t in enumerate(out.text) if not t.startswith("$")]
+        for n in sorted(set(range(len(out.text))) - set(keep)):
+            self.log(f"check mode skips line {out.file_line[n]} ({out.text[n]}): a system command, not G-code")
+        out = Outgoing(tuple(out.text[n] for n in keep), tuple(out.file_line[n] for n in keep),
+                       tuple(out.move[n] for n in keep), out.n_moves)
         self.wake()
         self._hello(out, "")
         self._toggle_check(out, "[MSG:Enabled]")
