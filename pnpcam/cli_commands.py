@@ -12,7 +12,7 @@ import click
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
 from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
-from pnpcam.plan.planner import Plan, assemble, lower_bound, plan, plan_to_dict, sequence
+from pnpcam.plan.planner import Plan, assemble, columns, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.plan.stock import StockSpec
 from pnpcam.plan.strategies import STRATEGIES
@@ -101,7 +101,8 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         seq = sequence(scene, strategy, seed)
         dt = time.perf_counter() - t0
         rep("computing the GOS lower bound")
-        p = assemble(scene, strategy, seed, seq, lower_bound(scene) if strategy != "gos" else seq.cost)
+        # GOS's assignment and OPT's flow are optimal: their cost is the bound (no second solve)
+        p = assemble(scene, strategy, seed, seq, seq.cost if strategy in ("gos", "opt") else lower_bound(scene))
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
         if pairs:
@@ -112,6 +113,50 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         if output is not None:
             write_atomic(output, dump_json(plan_to_dict(p)))
             click.echo(f"wrote {output}")
+
+
+@main.command("compare")
+@click.argument("source")
+@click.argument("dest")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
+              help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
+@structure_options
+def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: float | None, voxels: int | None,
+                fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
+                stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
+                max_cells: int | None, quiet: bool) -> None:
+    """Plan SOURCE -> DEST with every strategy and print cost, stages and time side by side."""
+    from pnpcam.plan.strategies import GOS_MAX_PAIRS, gos
+
+    rep = Reporter(quiet)
+    names = [x.strip() for x in strategies.split(",") if x.strip()]
+    bad = [x for x in names if x not in STRATEGIES]
+    if bad or not names:
+        raise click.BadParameter(f"{', '.join(bad) or 'none given'}: choose from {', '.join(STRATEGIES)}",
+                                 param_hint="--strategies")
+    with errors_to_exit():
+        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, 10.0)
+        loaded = load_pair(source, dest, lo, rep)
+        sopts = SceneOptions(align=not no_align, stock=build_stock(StockSpec(), stock_side, stock_gap,
+                             stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or 10.0)
+        scene = make_scene(loaded.source, loaded.destination, sopts)
+        rep("computing the GOS lower bound (column flow)")
+        bound = lower_bound(scene)
+        n_pairs = scene.n_movers + len(scene.stock_initial)
+        click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound}")
+        click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} {'time s':>8s}")
+        for name in names:
+            if name == "gos" and n_pairs > GOS_MAX_PAIRS:
+                click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
+                continue
+            rep(f"sequencing with {name}")
+            t0 = time.perf_counter()
+            seq = gos(columns(scene)).sequence if name == "gos" else sequence(scene, name, seed)
+            dt = time.perf_counter() - t0
+            over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
+            click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
+                       f"{'yes' if seq.feasible else 'NO':>8s} {dt:8.3f}")
 
 
 def dump_json(doc: dict[str, Any]) -> str:

@@ -69,3 +69,16 @@ def test_corrupt_plan_file_rejected():
            "moves": [{"pick": [0, 0, 0], "place": [1, 0, 1]}]}
     with pytest.raises(PlanError, match="onto air"):
         plan_from_dict(doc)
+
+
+def test_compare_prints_every_strategy_against_the_bound():
+    r = run("compare", "pyramid", "igloo", "-q")
+    assert r.exit_code == 0, r.output
+    rows = {ln.split()[0]: ln.split() for ln in r.output.splitlines()[2:]}
+    assert list(rows) == ["gos", "los", "gss", "rss", "opt"]
+    bound = int(r.output.split("lower bound ")[1].split()[0])
+    assert int(rows["gos"][1]) == int(rows["opt"][1]) == bound  # both optimal
+    assert rows["gos"][4] == "NO" and rows["opt"][4] == "yes"  # GOS's pairs deadlock here, OPT's never
+    assert all(int(rows[s][1]) >= bound for s in ("los", "gss", "rss"))
+    r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,nope")
+    assert r.exit_code == 2 and "nope" in r.output
