@@ -12,7 +12,7 @@ import click
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
 from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
-from pnpcam.plan.planner import Plan, assemble, columns, lower_bound, plan, plan_to_dict, sequence
+from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.plan.stock import StockSpec
 from pnpcam.plan.strategies import STRATEGIES
@@ -101,8 +101,7 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         seq = sequence(scene, strategy, seed)
         dt = time.perf_counter() - t0
         rep("computing the GOS lower bound")
-        # GOS's assignment and OPT's flow are optimal: their cost is the bound (no second solve)
-        p = assemble(scene, strategy, seed, seq, seq.cost if strategy in ("gos", "opt") else lower_bound(scene))
+        p = assemble(scene, strategy, seed, seq, bound_for(scene, strategy, seq))
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
         if pairs:
@@ -127,7 +126,7 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
                 stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
                 max_cells: int | None, quiet: bool) -> None:
     """Plan SOURCE -> DEST with every strategy and print cost, stages and time side by side."""
-    from pnpcam.plan.strategies import GOS_MAX_PAIRS, gos
+    from pnpcam.plan.strategies import GOS_MAX_PAIRS
 
     rep = Reporter(quiet)
     names = [x.strip() for x in strategies.split(",") if x.strip()]
@@ -152,7 +151,7 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
                 continue
             rep(f"sequencing with {name}")
             t0 = time.perf_counter()
-            seq = gos(columns(scene)).sequence if name == "gos" else sequence(scene, name, seed)
+            seq = sequence(scene, name, seed)
             dt = time.perf_counter() - t0
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
@@ -291,8 +290,6 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
 def plan_path_for(program: Path) -> Path:
     """``job.gcode`` -> ``job.plan.json`` (``a.b.nc`` -> ``a.b.plan.json``), beside the program."""
     return program.with_name((program.stem if program.suffix else program.name) + ".plan.json")
-
-
 
 
 def read_program(program: Path) -> str:

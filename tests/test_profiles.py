@@ -107,7 +107,8 @@ def test_dialect_messages_are_validated():
 
     base = tomllib.loads((data_dir("postprocessors") / "grbl.toml").read_text())
     d = dialect_from_dict(base, "grbl.toml")
-    assert d.explain("error:9").startswith("G-code is locked") and d.explain("error:99") == ""
+    meaning = dict(d.messages)
+    assert meaning["error:9"].startswith("G-code is locked") and "error:99" not in meaning
     with pytest.raises(DialectError, match=r"'messages\.oops 9'"):
         dialect_from_dict({**base, "messages": {"source": "x", "oops 9": "text"}}, "grbl.toml")
     with pytest.raises(DialectError, match=r"messages\.source"):

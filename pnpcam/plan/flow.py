@@ -23,8 +23,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from pnpcam.errors import PlanError
-from pnpcam.plan.cost import pair_costs
-from pnpcam.plan.strategies import Columns, Sequence, _nearest_neighbour
+from pnpcam.plan.strategies import Columns, Sequence, nearest_neighbour_order, pack_sequence
 from pnpcam.voxel.grid import IntArray
 
 
@@ -145,7 +144,7 @@ def opt(cols: Columns) -> Sequence:
                     left[r] -= 1
                     break
         a, b = src[rows], dst[rows]
-        seq = _nearest_neighbour(a, b, last)
+        seq = nearest_neighbour_order(a, b, last)
         a, b = a[seq], b[seq]
         p = np.empty((len(rows), 3), dtype=np.int64)
         q = np.empty((len(rows), 3), dtype=np.int64)
@@ -161,7 +160,4 @@ def opt(cols: Columns) -> Sequence:
         picks.append(p)
         places.append(q)
         stages.append(np.full(len(rows), stage, dtype=np.int64))
-    pp = np.concatenate(picks) if picks else np.zeros((0, 3), dtype=np.int64)
-    qq = np.concatenate(places) if places else np.zeros((0, 3), dtype=np.int64)
-    st = np.concatenate(stages) if stages else np.zeros(0, dtype=np.int64)
-    return Sequence(pp, qq, st, pair_costs(pp, qq, cols.z_max))
+    return pack_sequence(picks, places, stages, cols.z_max)

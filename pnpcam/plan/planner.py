@@ -12,7 +12,7 @@ from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.flow import flow_lower_bound
 from pnpcam.plan.physics import Violation, validate
 from pnpcam.plan.scene import Scene, scene_heights
-from pnpcam.plan.strategies import STRATEGIES, Columns, Sequence, gos, run_strategy
+from pnpcam.plan.strategies import STRATEGIES, Columns, Sequence, run_strategy
 from pnpcam.voxel.grid import BoolGrid, IntArray
 
 PLAN_FORMAT = "pnpcam.plan/1"
@@ -128,14 +128,14 @@ def plan(scene: Scene, strategy: str = "los", seed: int = 0) -> Plan:
     if strategy not in STRATEGIES:
         raise PlanError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
     cols = columns(scene)
-    if strategy == "gos":
-        g = gos(cols)
-        return assemble(scene, strategy, seed, g.sequence, g.lower_bound)
     seq = run_strategy(strategy, cols, seed)
-    if strategy == "opt":
-        # OPT executes the optimal column flow itself: its cost is the bound (no second LP)
-        return assemble(scene, strategy, seed, seq, seq.cost)
-    return assemble(scene, strategy, seed, seq, lower_bound(scene))
+    return assemble(scene, strategy, seed, seq, bound_for(scene, strategy, seq))
+
+
+def bound_for(scene: Scene, strategy: str, seq: Sequence) -> int:
+    """The lower bound of a plan sequenced as ``seq``: GOS's assignment and OPT's column flow are
+    optimal, so their own cost is the bound (no second solve); otherwise the column flow."""
+    return seq.cost if strategy in ("gos", "opt") else lower_bound(scene)
 
 
 def plan_to_dict(p: Plan) -> dict[str, Any]:

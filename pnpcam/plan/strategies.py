@@ -128,7 +128,7 @@ def _accessible(h: IntArray, hf: IntArray) -> tuple[IntArray, IntArray]:
     return _canon(am), _canon(av)
 
 
-def _pack(picks: list[IntArray], places: list[IntArray], stages: list[IntArray], z_max: int) -> Sequence:
+def pack_sequence(picks: list[IntArray], places: list[IntArray], stages: list[IntArray], z_max: int) -> Sequence:
     if picks:
         p, q, s = np.concatenate(picks), np.concatenate(places), np.concatenate(stages)
     else:
@@ -154,7 +154,7 @@ def los(cols: Columns) -> Sequence:
             break
         stage += 1
         r, c = linear_sum_assignment(cost_matrix(am, av, cols.z_max))
-        order = _nearest_neighbour(am[r], av[c], last)
+        order = nearest_neighbour_order(am[r], av[c], last)
         p, q = am[r][order], av[c][order]
         last = q[-1]
         picks.append(p)
@@ -162,10 +162,10 @@ def los(cols: Columns) -> Sequence:
         stages.append(np.full(len(r), stage))
         h[p[:, 0], p[:, 1]] -= 1
         h[q[:, 0], q[:, 1]] += 1
-    return _pack(picks, places, stages, cols.z_max)
+    return pack_sequence(picks, places, stages, cols.z_max)
 
 
-def _nearest_neighbour(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
+def nearest_neighbour_order(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
     """Order of the independent moves ``p[n] -> q[n]``: greedily the pick nearest (L1 in xy)
     to the previous place, from ``start`` (or the first move).  ``int64 (n,)``."""
     n = len(p)
@@ -335,7 +335,7 @@ def gos(cols: Columns) -> GosResult:
     """
     m, v = movers(cols), voids(cols)
     if len(m) == 0:
-        return GosResult(_pack([], [], [], cols.z_max), 0)
+        return GosResult(pack_sequence([], [], [], cols.z_max), 0)
     if len(m) > GOS_MAX_PAIRS:
         raise PlanError(
             f"GOS on {len(m):,} pairs needs a {len(m):,}² cost matrix ({8 * len(m) ** 2 / 2**30:.1f} GiB); "

@@ -92,10 +92,6 @@ class Dialect:
     #: waiting for a vacuum sensor after "vacuum on", if the firmware can (``[vacuum_confirm]``)
     confirm: VacuumConfirm | None = None
 
-    def explain(self, answer: str) -> str:
-        """The documented meaning of a controller answer (``error:9``, ``ALARM:2``), or ``""``."""
-        return dict(self.messages).get(answer.strip(), "")
-
 
 def _lines(t: Table, k: str) -> tuple[tuple[str, ...], ...]:
     raw = t.str_list(k, [])

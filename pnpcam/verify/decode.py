@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pnpcam.stream.prepare import strip_comment
 from pnpcam.verify.parser import Line, parse_line
 
 MAX_DWELL_S = 60.0
@@ -157,12 +158,8 @@ def decode(ln: Line, cx: Ctx) -> Decoded:
 
 
 def code_text(raw: str) -> str:
-    """A line's code without comments or surrounding space, upper case (for literal matches)."""
-    code = raw.split(";", 1)[0]
-    while "(" in code and ")" in code.split("(", 1)[1]:
-        head, rest = code.split("(", 1)
-        code = head + rest.split(")", 1)[1]
-    return " ".join(code.split()).upper()
+    """A line's code without comments, single-spaced, upper case (for literal matches)."""
+    return " ".join(strip_comment(raw).split()).upper()
 
 
 def signature_of(ln: Line) -> tuple[str, ...]:

@@ -148,16 +148,18 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         viol.append(Violation(n, move_no, msg))
 
     decoded: dict[str, Decoded] = {}  # lines repeat a lot (same columns, same codes)
-    home_lines = frozenset(h.strip().upper() for h in d.home) if prof.home_at_start else frozenset()
-    confirm = [re.compile(re.escape(t).replace(re.escape("$MOVE"), r"\d+") + "$")
-               for t in {code_text(c) for c in prof.confirm_lines()} - {""}]
+    home_lines = frozenset(code_text(h) for h in d.home) if prof.home_at_start else frozenset()
+    waits = sorted({code_text(c) for c in prof.confirm_lines()} - {""})
+    confirm = re.compile("|".join(re.escape(t).replace(re.escape("$MOVE"), r"\d+") for t in waits)) if waits else None
+    literal = bool(home_lines) or confirm is not None  # only these profiles need each line's code text
     for n, raw in enumerate(lines, start=1):
-        if confirm and any(c.match(code_text(raw)) for c in confirm):
+        ct = code_text(raw) if literal else ""
+        if confirm is not None and confirm.fullmatch(ct):
             # waiting for the vacuum sensor: no motion, no output; right after a vacuum on
             if carrying is None:
                 bad(n, "waits for the vacuum sensor while no part is held")
             continue
-        if home_lines and code_text(raw) in home_lines:
+        if ct in home_lines:
             # homing: the head goes to the machine's reference, wherever that is in work mm
             if move_no is not None or picks or carrying is not None:
                 bad(n, "homing during the job: the head would leave the plan's path")
