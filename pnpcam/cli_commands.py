@@ -316,7 +316,7 @@ def read_plan(path: Path, what_to_do: str) -> Plan:
 def machine_for(program: Path, text: str, machine: str | None) -> str:
     """The profile to check/stream ``program`` with: ``--machine``, else the one its header
     names, else the default; a note on stderr when ``--machine`` differs from the header."""
-    from pnpcam.post.emit import built_for
+    from pnpcam.program_text import built_for
 
     named = built_for(text)
     if machine is None:

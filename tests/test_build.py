@@ -91,7 +91,7 @@ def test_build_cli_writes_program_and_plan(tmp_path: Path):
 
 
 def test_verify_takes_the_machine_from_the_program_header(tmp_path: Path):
-    from pnpcam.post.emit import built_for
+    from pnpcam.program_text import built_for
 
     out = tmp_path / "job.gcode"
     assert CliRunner().invoke(main, ["build", "pyramid", "igloo", "-m", "marlin-xyz", "-o", str(out), "-q"]).exit_code == 0

@@ -5,7 +5,6 @@ The output is deterministic: same toolpath, profile and header, same bytes.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,6 +12,7 @@ import numpy as np
 from pnpcam import __version__
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.post.dialect import Dialect
+from pnpcam.program_text import header_text, move_text
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
 
 
@@ -44,26 +44,12 @@ def comment(d: Dialect, text: str) -> str:
     return f"({clean})" if d.comment == "paren" else f"; {clean}"
 
 
-_BUILT_FOR = re.compile(r"^\s*[;(]\s*pnpcam \S+ for machine (\S+) [\[(]")
-
-
-def built_for(text: str) -> str | None:
-    """The machine profile named in a pnpcam program's first line, or None (pure).
-
-    Inverse of the header :func:`emit` writes: ``(pnpcam 0.2.0 for machine NAME [FIRMWARE])``
-    or ``; pnpcam 0.2.0 for machine NAME [FIRMWARE]``.
-    """
-    first = text.split("\n", 1)[0]
-    m = _BUILT_FOR.match(first)
-    return m.group(1) if m else None
-
-
 def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Program:
     """Post-process ``tp`` for ``prof``'s dialect (pure)."""
     d = prof.dialect
     dec = d.decimals
     out: list[str] = []
-    out.append(comment(d, f"pnpcam {__version__} for machine {prof.name} ({d.firmware})"))
+    out.append(comment(d, header_text(__version__, prof.name, d.firmware)))
     out += [comment(d, h) for h in header]
     out += list(d.preamble)
     if prof.work_offset == "set":
@@ -102,7 +88,7 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
         elif k == MARK:
             m = moves[n]
             first_line[m] = len(out) + 1
-            out.append(comment(d, f"move {m + 1}/{n_moves} pick {picks[m]} place {places[m]}"))
+            out.append(comment(d, move_text(m + 1, n_moves, picks[m], places[m])))
         elif k == VAC_ON:
             out += on_lines
             if confirm:

@@ -7,12 +7,12 @@ file and the move it belongs to, for error reports and resume.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 from pnpcam.errors import StreamError
+from pnpcam.program_text import checksum, move_marker, numbered, strip_comment
 
-_MOVE = re.compile(r"move (\d+)/(\d+)")
+__all__ = ["Outgoing", "checksum", "numbered", "prepare", "strip_comment"]
 
 
 @dataclass(frozen=True)
@@ -32,11 +32,6 @@ class Outgoing:
     n_moves: int
 
 
-def strip_comment(line: str) -> str:
-    out = re.sub(r"\([^)]*\)", "", line)
-    return out.split(";", 1)[0].strip()
-
-
 def prepare(program: str, from_move: int = 1, resume_lines: tuple[str, ...] = ()) -> Outgoing:
     """Lines of ``program`` to send, starting at move ``from_move``.
 
@@ -52,10 +47,9 @@ def prepare(program: str, from_move: int = 1, resume_lines: tuple[str, ...] = ()
     n_moves = 0
     found = from_move <= 1
     for n, raw in enumerate(program.splitlines(), start=1):
-        m = _MOVE.search(raw) if ("(" in raw or ";" in raw) else None
+        m = move_marker(raw) if ("(" in raw or ";" in raw) else None
         if m:
-            current = int(m.group(1))
-            n_moves = int(m.group(2))
+            current, n_moves = m
             if current == from_move and not found:
                 found = True
                 text.extend(resume_lines)
@@ -71,17 +65,3 @@ def prepare(program: str, from_move: int = 1, resume_lines: tuple[str, ...] = ()
     if not found:
         raise StreamError(f"--from-move {from_move}: the program has no 'move {from_move}/…' marker")
     return Outgoing(tuple(text), tuple(file_line), tuple(move), n_moves)
-
-
-def checksum(line: str) -> int:
-    """RepRap checksum: XOR of all bytes of ``N<n> <code>``."""
-    cs = 0
-    for b in line.encode("ascii", "replace"):
-        cs ^= b
-    return cs
-
-
-def numbered(n: int, code: str) -> str:
-    """``N<n> <code>*<checksum>`` as Marlin expects with line numbers."""
-    body = f"N{n} {code}"
-    return f"{body}*{checksum(body)}"

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pnpcam.stream.prepare import strip_comment
 from pnpcam.verify.parser import Line, parse_line
 
 MAX_DWELL_S = 60.0
@@ -155,11 +154,6 @@ def decode(ln: Line, cx: Ctx) -> Decoded:
     return Decoded(marker, False, 0, sig, tuple(errors), set_abs, set_scale, dwell, ends, motion,
                     params.get("F"), None if axes == (None, None, None) else axes)
 
-
-
-def code_text(raw: str) -> str:
-    """A line's code without comments, single-spaced, upper case (for literal matches)."""
-    return " ".join(strip_comment(raw).split()).upper()
 
 
 def signature_of(ln: Line) -> tuple[str, ...]:

@@ -12,10 +12,10 @@ import re
 from dataclasses import dataclass
 
 from pnpcam.errors import VerifyError
+from pnpcam.program_text import move_marker
 
 _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _EXT = re.compile(r"^[A-Z_][A-Z0-9_]*(\s+[A-Z0-9_]+=\S+)*$")
-_MOVE = re.compile(r"move (\d+)/(\d+)")
 _LINE = re.compile(r"(?:\s*[A-Z]\s*[-+]?(?:\d+\.?\d*|\.\d+))*\s*")
 _FIRST = re.compile(r"[A-Z][-+]?[\d.]+")
 _N = re.compile(r"N\s*\d+\s*")
@@ -41,8 +41,8 @@ class Line:
 
     def move_marker(self) -> int | None:
         """The 1-based move number of a ``move N/M`` comment, or None."""
-        m = _MOVE.search(self.comment)
-        return int(m.group(1)) if m else None
+        m = move_marker(self.comment)
+        return m[0] if m else None
 
 
 def parse_line(raw: str, number: int) -> Line:

@@ -32,8 +32,9 @@ import numpy as np
 from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
+from pnpcam.program_text import code_text
 from pnpcam.timing.ruckig_timing import segment_duration_s
-from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, code_text, decode, signature
+from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, decode, signature
 from pnpcam.verify.parser import parse_line
 
 
