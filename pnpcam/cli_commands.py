@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
-from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
+from pnpcam.errors import InputError, PnpcamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
 from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
@@ -414,79 +414,3 @@ def preview_cmd(plan_file: Path, output: Path, max_panels: int, cell_px: float) 
         img.save(buf, format="PNG")
         write_atomic(output, buf.getvalue())
         click.echo(f"wrote {output} ({img.width}×{img.height})")
-
-
-@main.command("stream")
-@click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
-@click.option("--port", "-p", required=True, help="Serial device, e.g. /dev/ttyUSB0 or /tmp/printer.")
-@click.option("--machine", "-m", default=None,
-              help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
-@click.option("--baud", type=int, default=None, help="Override the profile's serial.baud.")
-@click.option("--from-move", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Resume at this move boundary (the preamble is sent first, then a lift to clearance).")
-@click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
-              help="Give up after this many seconds without an answer.")
-@click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
-              help="Seconds to wait after opening the port (boards reset when it opens).")
-@click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Plan JSON for the safety check (default: PROGRAM's NAME.plan.json).")
-@click.option("--no-verify", is_flag=True, help="Stream without the dry-run check (not recommended).")
-@click.option("--quiet", "-q", is_flag=True, help="Do not echo the controller's messages.")
-@click.option("--check", "check_only", is_flag=True,
-              help="GRBL: run the program through the controller's check mode ($C): every line parsed by "
-                   "the firmware, nothing moves.")
-@machines_dir_option
-@dialects_dir_option
-def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, from_move: int, timeout_s: float,
-               startup_wait_s: float, plan_path: Path | None, no_verify: bool, quiet: bool, check_only: bool,
-               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
-    """Send PROGRAM to the controller at PORT with the machine's flow control."""
-    import serial
-
-    from pnpcam.machine.profile import load_profile
-    from pnpcam.post.emit import fmt_num
-    from pnpcam.stream.prepare import prepare
-    from pnpcam.stream.streamer import StreamConfig, Streamer
-    from pnpcam.verify.simulate import verify_program
-
-    with errors_to_exit():
-        text = read_program(program)
-        prof = load_profile(machine_for(program, text, machine), machines_dirs, dialects_dirs)
-        if not no_verify:
-            rep = verify_program(text, prof, read_plan(plan_path or plan_path_for(program),
-                                                       "give --plan, or --no-verify to skip the safety check"))
-            if not rep.ok:
-                for v in rep.violations[:MAX_SHOWN]:
-                    click.echo(str(v), err=True)
-                raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed "
-                                  f"(`pnpcam verify {program} --all-violations` lists them)")
-        lift = (f"G0 Z{fmt_num(prof.clearance_mm - prof.tool_offset_mm[2], prof.dialect.decimals)}"
-                + (f" F{fmt_num(prof.rapid_feed_mm_min, prof.dialect.decimals)}" if prof.dialect.rapid_needs_feed else ""),)
-        out = prepare(text, from_move, lift if from_move > 1 else ())
-        s = prof.serial
-        cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
-                           checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
-                           messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone)
-        try:
-            ser = serial.Serial(port, baud or s.baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
-                                xonxoff=s.flow_control == "xonxoff")
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
-        try:
-            quiet_log = lambda m: None  # noqa: E731
-            streamer = Streamer(ser, cfg, quiet_log if quiet else (lambda m: click.echo(f"  controller: {m}", err=True)),
-                                progress=quiet_log if quiet else (lambda m: click.echo(f"  {m}", err=True)))
-            if check_only:
-                click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check mode "
-                           f"at {port} (nothing moves)")
-                res = streamer.check(out)
-            else:
-                click.echo(f"streaming {len(out.text)} lines ({out.n_moves} moves) to {port} "
-                           f"({s.protocol}, {baud or s.baud} baud)")
-                res = streamer.stream(out)
-        finally:
-            ser.close()
-        if check_only:
-            click.echo(f"checked: the controller accepted all {res.lines_acked} lines, {_hms(res.elapsed_s)}")
-        else:
-            click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} moves, {_hms(res.elapsed_s)}")

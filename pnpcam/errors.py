@@ -52,3 +52,38 @@ class StreamError(PnpcamError):
 
 class RenderError(PnpcamError):
     """A picture cannot be drawn (e.g. Pillow, the ``preview`` extra, is not installed)."""
+
+
+class StreamStopped(StreamError):
+    """A streaming run stopped before the end.  Carries what the CLI reports (never parsed
+    back from the message).
+
+    Attributes:
+        reason: ``error``, ``alarm``, ``reset``, ``port-lost``, ``timeout``, ``interrupt``,
+            ``garbled``, ``resend-refused``, ``halt``, ``unknown-command``, ``refused``.
+        detail: the controller's words or what happened, in plain text.
+        line, move: program file line and 1-based move the stop concerns (0 = preamble).
+        moves_done, n_moves: moves whose part is placed / moves in the program.
+        held: the part in the gripper ``(move, pick, place)`` or None.
+        held_status: ``"held"``, ``"may have fallen"``, ``"placed"`` / ``"returned"`` (pnpcam set
+            it down), ``"uncertain"`` or ``""`` (no part involved).
+        machine_now: what the machine is doing now, in plain words.
+        position_lost: a reset or alarm may have lost the machine position (re-home).
+        resumable: ``--resume`` can continue (possibly after ``--held-part``).
+    """
+
+    def __init__(self, reason: str, detail: str, line: int, move: int, moves_done: int, n_moves: int,
+                 held: tuple[int, tuple[int, int, int], tuple[int, int, int]] | None, held_status: str,
+                 machine_now: str, position_lost: bool, resumable: bool = True) -> None:
+        super().__init__(f"line {line} (move {move}): {detail}")
+        self.reason = reason
+        self.detail = detail
+        self.line = line
+        self.move = move
+        self.moves_done = moves_done
+        self.n_moves = n_moves
+        self.held = held
+        self.held_status = held_status
+        self.machine_now = machine_now
+        self.position_lost = position_lost
+        self.resumable = resumable

@@ -70,3 +70,15 @@ def numbered(n: int, code: str) -> str:
     """``N<n> <code>*<checksum>`` as Marlin expects with line numbers."""
     body = f"N{n} {code}"
     return f"{body}*{checksum(body)}"
+
+
+_CELLS = re.compile(r"pick \[(-?\d+), (-?\d+), (-?\d+)\] place \[(-?\d+), (-?\d+), (-?\d+)\]")
+
+
+def move_cells(text: str) -> tuple[tuple[int, int, int], tuple[int, int, int]] | None:
+    """``(pick, place)`` grid cells named by a move boundary comment, or None."""
+    m = _CELLS.search(text)
+    if not m:
+        return None
+    v = [int(x) for x in m.groups()]
+    return (v[0], v[1], v[2]), (v[3], v[4], v[5])

@@ -17,15 +17,28 @@ from hypothesis import strategies as st
 from jobs import sample_job, tiny_job
 
 from pnpcam.cli import main
-from pnpcam.errors import StreamError
+from pnpcam.cli_stream import cells_by_move, lift_line
+from pnpcam.errors import StreamError, StreamStopped
 from pnpcam.machine.profile import load_profile
+from pnpcam.stream.facts import facts
+from pnpcam.stream.journal import Journal, program_hash
 from pnpcam.stream.prepare import checksum, numbered, prepare, strip_comment
-from pnpcam.stream.streamer import StreamConfig, Streamer
+from pnpcam.stream.streamer import Job, StreamConfig, Streamer
 
-GRBL = StreamConfig("char-count", rx_buffer_bytes=128, timeout_s=3, startup_wait_s=0.2,
-                    messages=load_profile("grbl-gantry").dialect.messages)
-MARLIN = StreamConfig("ok-per-line", max_in_flight=3, checksums=True, timeout_s=3, startup_wait_s=0.2)
-KLIPPER = StreamConfig("ok-per-line", max_in_flight=1, timeout_s=3, startup_wait_s=0.2)
+def cfg_for(machine: str, **kw) -> StreamConfig:
+    prof = load_profile(machine)
+    s = prof.serial
+    base = dict(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
+                checksums=s.checksums, timeout_s=3, startup_wait_s=0.2, messages=prof.dialect.messages,
+                stream_alone=prof.dialect.stream_alone, link=prof.dialect.link, status_s=0.05)
+    base.update(kw)
+    return StreamConfig(**base)
+
+
+GRBL = cfg_for("grbl-gantry", stream_alone=())
+MARLIN = cfg_for("marlin-xyz", max_in_flight=3, checksums=True)
+KLIPPER = cfg_for("klipper-gantry", max_in_flight=1)
+MACHINE = {id(GRBL): "grbl-gantry", id(MARLIN): "marlin-xyz", id(KLIPPER): "klipper-gantry"}
 
 
 @pytest.fixture
@@ -37,10 +50,20 @@ def controller(request):
     fake.close()
 
 
-def stream_to(fake: FakeController, cfg: StreamConfig, program: str, from_move: int = 1):
+def make_job(program: str, machine: str, from_move: int = 1, journals: list | None = None) -> Job:
+    prof = load_profile(machine)
+    out = prepare(program, from_move, (lift_line(prof),) if from_move > 1 else ())
+    sink = journals if journals is not None else []
+    j = Journal("job.gcode", program_hash(program), machine, out.n_moves, moves_done=from_move - 1)
+    return Job(out, facts(out, prof), cells_by_move(program), j, sink.append, moves_before=from_move - 1)
+
+
+def stream_to(fake: FakeController, cfg: StreamConfig, program: str, from_move: int = 1,
+              machine: str | None = None, journals: list | None = None, **kw):
     port = serial.Serial(fake.path, 115200, timeout=0.05)
     try:
-        return Streamer(port, cfg).stream(prepare(program, from_move, ("G0 Z240",) if from_move > 1 else ()))
+        job = make_job(program, machine or MACHINE.get(id(cfg), "grbl-gantry"), from_move, journals)
+        return Streamer(port, cfg, **kw).stream(job)
     finally:
         port.close()
 
@@ -80,12 +103,12 @@ def test_grbl_error_stops_with_line_and_move(controller, grbl_program):
     out = prepare(grbl_program)
     with pytest.raises(StreamError) as exc:
         stream_to(controller, GRBL, grbl_program)
-    msg = str(exc.value)
-    assert f"line {out.file_line[199]} (move {out.move[199]})" in msg and "error:20" in msg
-    assert "does not support" in msg  # the dialect's documented meaning of error:20
-    assert f"--from-move {out.move[199]}" in msg
+    e = exc.value
+    assert isinstance(e, StreamStopped) and e.reason == "error"
+    assert (e.line, e.move) == (out.file_line[199], out.move[199]) and "error:20" in e.detail
+    assert "does not support" in e.detail  # the dialect's documented meaning of error:20
     time.sleep(0.1)
-    assert controller.realtime == ["!"]  # feed hold, as a realtime character (no newline)
+    assert controller.realtime[0] == "!"  # feed hold first, as a realtime character (no newline)
 
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(alarm_after=50))], indirect=True)
@@ -102,7 +125,7 @@ def test_grbl_reset_mid_job(controller, grbl_program):
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(silent_after=20))], indirect=True)
 def test_silent_controller_times_out(controller, grbl_program):
-    cfg = StreamConfig("char-count", timeout_s=0.5, startup_wait_s=0.2)
+    cfg = dataclasses.replace(GRBL, timeout_s=0.5)
     with pytest.raises(StreamError, match="no answer"):
         stream_to(controller, cfg, grbl_program)
 
@@ -159,7 +182,7 @@ def eeprom_program() -> str:
 def test_grbl_eeprom_write_is_streamed_alone(controller):
     program = eeprom_program()
     cfg = dataclasses.replace(GRBL, stream_alone=load_profile("grbl-gantry").dialect.stream_alone)
-    stream_to(controller, cfg, program)
+    stream_to(controller, cfg, program, machine="grbl-gantry")
     assert controller.received == code_lines(program) and controller.lost == 0
 
 
@@ -169,7 +192,7 @@ def test_grbl_eeprom_write_loses_lines_when_streamed_in_a_burst(controller):
     program = eeprom_program()
     cfg = dataclasses.replace(GRBL, stream_alone=(), timeout_s=1.0)
     with pytest.raises(StreamError, match="no answer"):
-        stream_to(controller, cfg, program)
+        stream_to(controller, cfg, program, machine="grbl-gantry")
     assert controller.lost > 0
 
 
@@ -186,7 +209,7 @@ def test_marlin_skipping_the_vacuum_code_stops_the_job(controller):
     first_on = next(i for i, c in enumerate(lines) if c.startswith("M106"))
     with pytest.raises(StreamError, match="does not know") as exc:
         stream_to(controller, MARLIN, program)
-    assert "(move 1)" in str(exc.value) and "0 of 2 moves completed" in str(exc.value)
+    assert exc.value.move == 1 and exc.value.moves_done == 0  # type: ignore[attr-defined]
     # stopped at the skipped code: at most the in-flight window beyond it was sent
     assert len(controller.received) <= first_on + MARLIN.max_in_flight
 
@@ -280,18 +303,11 @@ def test_grbl_error_anywhere_names_its_line(grbl_program, k):
 
 
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
-def test_progress_lines_count_whole_moves(controller, grbl_program):
-    seen: list[str] = []
-    port = serial.Serial(controller.path, 115200, timeout=0.05)
-    try:
-        out = prepare(grbl_program)
-        Streamer(port, GRBL, progress=seen.append, progress_s=0.0).stream(out)
-    finally:
-        port.close()
-    done = [int(m.split(" of ")[0]) for m in seen]
-    assert done == sorted(set(done)) and done[-1] == out.n_moves  # each move reported once, in order
-    assert all(m.split(" of ")[1].startswith(f"{out.n_moves} moves acknowledged") for m in seen)
-
+def test_progress_counts_whole_moves(controller, grbl_program):
+    seen: list[int] = []
+    res = stream_to(controller, GRBL, grbl_program, progress=lambda done, n, acked, lines: seen.append(done))
+    n_moves = prepare(grbl_program).n_moves
+    assert seen == sorted(seen) and seen[-1] == n_moves == res.moves_done  # moves placed, in order
 
 
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)

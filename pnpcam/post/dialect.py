@@ -61,6 +61,41 @@ class VacuumConfirm:
 
 
 @dataclass(frozen=True)
+class Link:
+    """How the firmware talks over the serial link (the dialect's ``[link]`` table).
+
+    Answer patterns are prefixes of a controller line (case-sensitive, as the firmware prints
+    them); :func:`pnpcam.stream.answers.classify` turns a line into an answer kind with them.
+
+    Attributes:
+        ok, error, alarm, reset, resend, busy, halt, unknown_command: answer prefixes.
+        sync: first words of lines the firmware answers only after every earlier motion has
+            run (GRBL M8/M9/G4 …, Marlin/Klipper M400): their ``ok`` proves execution.
+        feed_hold, cycle_start, status, soft_reset: realtime bytes ("" = the firmware has none).
+        position_kept: alarms after which the machine position is still valid (GRBL ALARM:2).
+        unlock: a line that clears an alarm lock without homing (GRBL ``$X``), "" = none.
+        source: where these facts are documented.
+    """
+
+    ok: tuple[str, ...] = ("ok",)
+    error: tuple[str, ...] = ("error:", "Error:")
+    alarm: tuple[str, ...] = ()
+    reset: tuple[str, ...] = ()
+    resend: tuple[str, ...] = ()
+    busy: tuple[str, ...] = ()
+    halt: tuple[str, ...] = ("!!",)
+    unknown_command: tuple[str, ...] = ()
+    sync: tuple[str, ...] = ()
+    feed_hold: str = ""
+    cycle_start: str = ""
+    status: str = ""
+    soft_reset: str = ""
+    position_kept: tuple[str, ...] = ()
+    unlock: str = ""
+    source: str = ""
+
+
+@dataclass(frozen=True)
 class Dialect:
     """A firmware's G-code dialect (see module doc)."""
 
@@ -91,6 +126,8 @@ class Dialect:
     messages: tuple[tuple[str, str], ...] = ()
     #: waiting for a vacuum sensor after "vacuum on", if the firmware can (``[vacuum_confirm]``)
     confirm: VacuumConfirm | None = None
+    #: how the firmware answers on the serial link (``[link]``)
+    link: Link = Link()
 
 
 def _lines(t: Table, k: str) -> tuple[tuple[str, ...], ...]:
@@ -139,6 +176,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
                 raise vc.fail("on_fail", f"{line!r}: the only substitution here is $move (the move number)")
         confirm = VacuumConfirm(wait, on_fail, cparams, vc.str_("source"))
         vc.done()
+    link = _link(top.sub("link"))
     dialect = Dialect(
         name=d.str_("name"),
         firmware=d.str_("firmware"),
@@ -165,12 +203,43 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         path=where,
         messages=messages,
         confirm=confirm,
+        link=link,
     )
     for t in (d, fmt, prog, dwell, wo):
         t.done()
     top.done()
     _check_accepted(dialect)
     return dialect
+
+
+_REALTIME = {"": "", "!": "!", "~": "~", "?": "?", "ctrl-x": "\x18"}
+
+
+def _link(t: Table) -> Link:
+    """``[link]``: answer prefixes, sync codes and realtime bytes; defaults where absent."""
+    base = Link()
+
+    def prefixes(k: str, default: tuple[str, ...]) -> tuple[str, ...]:
+        return t.str_list(k, list(default))
+
+    def rt(k: str) -> str:
+        return _REALTIME[t.str_(k, "", choices=tuple(_REALTIME))]
+
+    if t.data:
+        t.str_("source")  # required when the table is there: where the behaviour is documented
+    link = Link(
+        ok=prefixes("ok", base.ok), error=prefixes("error", base.error), alarm=prefixes("alarm", base.alarm),
+        reset=prefixes("reset", base.reset), resend=prefixes("resend", base.resend),
+        busy=prefixes("busy", base.busy), halt=prefixes("halt", base.halt),
+        unknown_command=prefixes("unknown_command", base.unknown_command),
+        sync=tuple(w.upper() for w in t.str_list("sync", [])),
+        feed_hold=rt("feed_hold"), cycle_start=rt("cycle_start"), status=rt("status"),
+        soft_reset=rt("soft_reset"), position_kept=t.str_list("position_kept", []),
+        unlock=t.str_("unlock", ""),
+        source=t.str_("source", ""),
+    )
+    t.done()
+    return link
 
 
 _ANSWER = re.compile(r"^[A-Za-z!]+:\d+$")

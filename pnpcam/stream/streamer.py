@@ -1,31 +1,37 @@
-"""The serial streamer: flow control by the controller's own protocol.
+"""The serial streamer: the firmware's own flow control, execution tracking, safe stops.
 
-* **char-count** (GRBL, per the GRBL wiki "Interface" page): keep the bytes of sent but not
-  yet acknowledged lines within the controller's receive buffer (``serial.rx_buffer_bytes``,
-  127 usable of GRBL's 128); each ``ok`` or ``error:N`` acknowledges the oldest line.
-  ``error:N`` stops the job with a feed hold (``!``); ``ALARM:N`` stops it; a ``Grbl …`` banner
-  mid-job means the controller reset.
-* **ok-per-line** (Marlin, Klipper): at most ``serial.max_in_flight`` lines unacknowledged.
-  With ``serial.checksums`` every line is sent as ``N<n> <code>*<xor>`` after ``M110 N0``
-  and a ``Resend: N`` (Marlin's answer to a garbled line) rewinds to line N;
-  ``echo:busy: processing`` keeps the link alive; ``Error:`` without a resend, or Klipper's
-  ``!!``, stops the job.
+Flow control (the send *window*, :mod:`pnpcam.stream.window`):
 
-**Check mode** (GRBL only, :meth:`Streamer.check`): ``$C`` switches GRBL's parser to "check
-G-code" mode — every line is parsed and executed as usual but no axis moves, dwells are
-skipped, spindle and coolant stay off (GRBL wiki, "Commands": ``$C``); the program is streamed
-with character counting, then a second ``$C`` leaves the mode, which soft-resets the
-controller (``[MSG:Disabled]``, ``ok``, then the ``Grbl …`` banner; grbl/system.c).  Any
-``error:N`` is the firmware's own verdict on that line.
+* **char-count** (GRBL, GRBL wiki "Interface"): the bytes of sent but unacknowledged lines stay
+  within the controller's receive buffer (``serial.rx_buffer_bytes`` − 1);
+* **ok-per-line** (Marlin, Klipper): at most ``serial.max_in_flight`` unacknowledged lines;
+  with ``serial.checksums`` every line goes as ``N<n> <code>*<xor>`` after ``M110 N0`` and a
+  ``Resend: N`` for the first unacknowledged line rewinds to it.
 
-**Handshake**: before the program, a line the controller must answer with ``ok`` (GRBL: an
-empty line; Marlin: ``M110 N0``) is repeated every second until it does — boards that reset
-when the port opens drop what arrives during boot — and extra answers are read off.
+On top of the window, **barriers** (:mod:`pnpcam.stream.facts`): a line that changes the
+direction of motion, switches the vacuum, dwells or syncs is sent only when every earlier line
+is acknowledged, so whatever is in the controller's buffers when a line is rejected is safe to
+run without it.
 
-A job that stops reports the last move whose lines were all acknowledged, so it can be resumed
-with ``--from-move`` at the next move boundary (a safe point).  The port is any object with
-``write(bytes)``, ``readline() -> bytes`` (with a timeout) and ``reset_input_buffer()``: a
-``serial.Serial`` in the CLI, a pseudo-terminal in the tests.
+**Executed, not acknowledged.**  An ``ok`` means a line entered the controller's planner.  The
+streamer counts a line *executed* when the firmware proves it: the ``ok`` of a sync line
+(GRBL M8/M9/G4, Marlin/Klipper M400 — the dialect's ``link.sync``), or a GRBL status report
+(``?`` → ``<Idle|…|Bf:15,…>``) with the planner empty.  From the executed line it knows the
+move, whether a part is held and where the tip is, and it journals that
+(:mod:`pnpcam.stream.journal`) before and after every vacuum switch.
+
+**Every stop ends the same way** (:meth:`Streamer._stop`): stop sending; where the link still
+works, feed hold (GRBL ``!``); drain (cycle start, wait until every accepted line ran — nothing
+is left in the planner for a later cycle start); if a part is held, set it down with lines
+pnpcam generates and proves safe (:mod:`pnpcam.stream.recovery`); journal; raise
+:class:`~pnpcam.errors.StreamStopped` with the data the CLI reports.  A second Ctrl-C during
+this holds the machine at once and stops.
+
+The port is any object with ``write(bytes)``, ``readline() -> bytes`` (with a timeout) and
+``reset_input_buffer()``: a ``serial.Serial`` in the CLI, a pseudo-terminal in the tests.  The
+clock is injected.  Port failures (``OSError`` and pyserial's ``SerialException``, an
+``OSError`` subclass… or not: anything the port raises that is an ``OSError`` or has "Serial"
+in its class name) are the ``port-lost`` stop.
 """
 
 from __future__ import annotations
@@ -33,11 +39,17 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
-from pnpcam.errors import StreamError
-from pnpcam.stream.prepare import Outgoing, numbered
+from pnpcam.errors import StreamError, StreamStopped
+from pnpcam.post.dialect import Link
+from pnpcam.program_text import numbered
+from pnpcam.stream.answers import Answer, Kind, Status, classify, parse_status
+from pnpcam.stream.facts import HOME, MOTION, VAC_OFF, VAC_ON, Facts
+from pnpcam.stream.journal import Ended, HeldPart, Journal
+from pnpcam.stream.prepare import Outgoing
+from pnpcam.stream.state import State, transition
 
 
 class Port(Protocol):
@@ -46,6 +58,20 @@ class Port(Protocol):
     def readline(self) -> bytes: ...
 
     def reset_input_buffer(self) -> None: ...
+
+
+class Clock(Protocol):
+    def monotonic(self) -> float: ...
+
+    def sleep(self, s: float) -> None: ...
+
+
+class SystemClock:
+    def monotonic(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, s: float) -> None:
+        time.sleep(s)
 
 
 @dataclass(frozen=True)
@@ -59,8 +85,10 @@ class StreamConfig:
         checksums: send line numbers and checksums (ok-per-line, Marlin).
         timeout_s: longest silence while lines are outstanding before giving up.
         startup_wait_s: wait after opening the port (boards reset on DTR) before streaming.
-        messages: documented meanings of controller answers (the dialect's ``[messages]``),
-            added to the report when the job stops on one of them.
+        messages: documented meanings of controller answers (the dialect's ``[messages]``).
+        stream_alone: first words of lines sent alone (GRBL EEPROM writes).
+        link: the dialect's answer patterns, sync codes and realtime bytes.
+        status_s: period of status queries (GRBL ``?``) while streaming.
     """
 
     protocol: str
@@ -70,299 +98,810 @@ class StreamConfig:
     timeout_s: float = 60.0
     startup_wait_s: float = 2.0
     messages: tuple[tuple[str, str], ...] = ()
-    stream_alone: tuple[str, ...] = ()  # char-count: first words of lines sent alone (EEPROM writes)
+    stream_alone: tuple[str, ...] = ()
+    link: Link = field(default_factory=Link)
+    status_s: float = 0.25
 
 
 @dataclass(frozen=True)
 class StreamResult:
-    """What was streamed: lines acknowledged, moves completed, wall time."""
+    """What was streamed: lines acknowledged, moves completed, wall time, and the average
+    receive-buffer fill in bytes while lines were outstanding (char-count)."""
 
     lines_acked: int
     moves_done: int
     elapsed_s: float
+    mean_fill_bytes: float = 0.0
 
 
 Log = Callable[[str], None]
+#: ``recover(executed_lines, tip_xy_mm, held) -> (lines, "placed"|"returned") or None``
+Recover = Callable[[tuple[str, ...], tuple[float, float], HeldPart], tuple[tuple[str, ...], str] | None]
+#: progress callback: (moves_done, n_moves, lines_acked, n_lines)
+ProgressFn = Callable[[int, int, int, int], None]
 
 
 def _nolog(_: str) -> None:
     return None
 
 
-class Streamer:
-    """Streams :class:`Outgoing` lines to a :class:`Port` (see module doc)."""
+def _noprogress(_a: int, _b: int, _c: int, _d: int) -> None:
+    return None
 
-    def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: Log = _nolog,
-                 progress_s: float = 30.0) -> None:
+
+class _Stop(Exception):
+    def __init__(self, reason: str, idx: int, detail: str) -> None:
+        super().__init__(detail)
+        self.reason, self.idx, self.detail = reason, idx, detail
+
+
+def _port_error(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) or "Serial" in type(exc).__name__
+
+
+@dataclass
+class Job:
+    """A run: the lines, their facts, and what the journal needs.
+
+    Attributes:
+        out, facts: the lines to send and what each does.
+        cells: move (1-based) -> (pick, place) cells, from the boundary comments.
+        journal: the journal at the start of the run (identity, counters).
+        write_journal: persists a journal (the CLI passes :func:`journal.write_journal` bound to the path).
+        moves_before: moves already done before this run's first line (resume).
+        recover: sets a held part down (generated and verified lines), or None when it cannot.
+        may_unlock: a controller found in alarm may be unlocked (``link.unlock``) without homing.
+    """
+
+    out: Outgoing
+    facts: Facts
+    cells: dict[int, tuple[tuple[int, int, int], tuple[int, int, int]]]
+    journal: Journal
+    write_journal: Callable[[Journal], None]
+    moves_before: int = 0
+    recover: Recover | None = None
+    may_unlock: bool = False  # an alarm lock may be cleared without homing (position kept)
+
+
+class Streamer:
+    """Streams a :class:`Job` to a :class:`Port` (see module doc)."""
+
+    def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
+                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0) -> None:
         if cfg.protocol not in ("char-count", "ok-per-line"):
             raise StreamError(f"unknown serial protocol {cfg.protocol!r}")
         self.port = port
         self.cfg = cfg
+        self.link = cfg.link
         self.log = log
-        self.progress = progress  # "move K of M acknowledged …", at most every progress_s
-        self.progress_s = progress_s
-        self._last_report = 0.0
-        self._last_move = 0
-        self._t0 = time.monotonic()
-        self._in_flight = 0  # lines sent but unanswered when char-count streaming stopped
-        self._checking = False  # in GRBL check mode ($C): nothing moves, no feed hold needed
+        self.progress = progress
+        self.clock = clock or SystemClock()
+        self.interrupts = interrupts  # how many times the operator pressed Ctrl-C
+        self.state = State.HANDSHAKE
+        self.reset_seen = False  # the controller announced a (re)start during the handshake
+        self.status: Status | None = None
+        self._in_flight = 0  # check mode: lines unanswered when it stopped
+        # per run (reset by stream())
+        self.pending: deque[tuple[int, int]] = deque()  # (index, bytes) sent, not yet answered
+        self.sent = self.acked = 0
+        self.exec_idx = -1  # last line known executed
+        self.rejected: set[int] = set()
+        self._skip_oks = 0
+        self._resend_at: int | None = None
+        self._expect_resend: tuple[int, str] | None = None
+        self._wco: tuple[float, float, float] | None = None
+        self._planner_max = 0
+        self._last_journal = 0.0
+        self._off_prefix: list[int] = [0]
+        self._fill_sum = 0.0
+        self._fill_n = 0
 
-    # -- helpers ----------------------------------------------------------------------
+    # -- state and journal -------------------------------------------------------------
+    def _to(self, new: State) -> None:
+        old = self.state
+        self.state = transition(old, new)
+        self.log(f"[{old.value} -> {new.value}]")
+
+    def _journal(self, **kw: object) -> None:
+        j = self.job.journal.with_(**kw)
+        self.job.journal = j
+        self.job.write_journal(j)
+
+    # -- I/O ---------------------------------------------------------------------------
+    def _write(self, data: bytes) -> None:
+        try:
+            self.port.write(data)
+        except Exception as exc:
+            if _port_error(exc):
+                raise _Stop("port-lost", self._concern(), f"the serial port failed ({exc})") from exc
+            raise
+
     def _send(self, line: str) -> None:
-        self.port.write((line + "\n").encode("ascii"))
+        self._write((line + "\n").encode("ascii"))
+
+    def _rt(self, byte: str) -> None:
+        if byte:
+            self._write(byte.encode("latin-1"))
 
     def _read(self) -> str:
-        raw = self.port.readline()
-        return raw.decode("ascii", "replace").strip()
-
-    def _report(self, out: Outgoing, acked: int) -> None:
-        """A progress line when a move completed and ``progress_s`` passed since the last one."""
-        now = time.monotonic()
-        if now - self._last_report < self.progress_s:
-            return
-        done = self._moves_done(out, acked)
-        if done == self._last_move or out.n_moves == 0:
-            return
-        self._last_report, self._last_move = now, done
-        self.progress(f"{done} of {out.n_moves} moves acknowledged ({100 * done / out.n_moves:.0f} %), "
-                      f"{acked} of {len(out.text)} lines, {now - self._t0:.0f} s")
-
-    def _moves_done(self, out: Outgoing, acked: int) -> int:
-        """Moves whose every line is acknowledged (acked = count of leading lines)."""
-        if acked >= len(out.text):
-            return out.n_moves
-        m = out.move[acked]  # the move of the first unacknowledged line
-        return max(0, m - 1)
-
-    def _alone(self, line: str) -> bool:
-        """Whether ``line`` must be streamed alone (its first word is in ``stream_alone``)."""
-        word = line.split(" ", 1)[0].upper()
-        return any(word == w or (w == "$" and word.startswith("$")) for w in self.cfg.stream_alone)
+        try:
+            raw = self.port.readline()
+        except Exception as exc:
+            if _port_error(exc):
+                raise _Stop("port-lost", self._concern(), f"the serial port failed ({exc})") from exc
+            raise
+        return raw.decode("latin-1").strip()
 
     def _why(self, answer: str) -> str:
-        """``answer`` with its documented meaning, if the dialect has one."""
         meaning = dict(self.cfg.messages).get(answer.strip(), "")
         return f"{answer} ({meaning})" if meaning else answer
 
-    def _fail(self, out: Outgoing, idx: int, acked: int, why: str) -> StreamError:
-        line = out.file_line[idx] if idx < len(out.file_line) else out.file_line[-1]
-        move = out.move[idx] if idx < len(out.move) else out.n_moves
-        done = self._moves_done(out, acked)
-        return StreamError(
-            f"line {line} (move {move}): {why}; {done} of {out.n_moves} moves completed — after fixing the "
-            f"cause, resume with --from-move {done + 1}"
-        )
-
     def wake(self) -> None:
-        """Let the controller start, drop its start-up chatter (and, for GRBL, handshake)."""
+        """Let the controller start and drop its start-up chatter, noting a reset banner."""
         if self.cfg.startup_wait_s > 0:
-            time.sleep(self.cfg.startup_wait_s)
+            self.clock.sleep(self.cfg.startup_wait_s)
         self.port.reset_input_buffer()
 
-    # -- protocols --------------------------------------------------------------------
-    def stream(self, out: Outgoing) -> StreamResult:
-        t0 = self._t0 = time.monotonic()
-        self.wake()
-        if self.cfg.protocol == "char-count":
-            self._hello(out, "")  # GRBL answers an empty line with ok ("for syncing", protocol.c)
-            acked = self._char_count(out)
-        else:
-            acked = self._ok_per_line(out)
-        return StreamResult(acked, self._moves_done(out, acked), time.monotonic() - t0)
+    # -- tracking ----------------------------------------------------------------------
+    def _concern(self) -> int:
+        """Index of the line a stop concerns: the oldest unacknowledged one, else the last."""
+        if self.pending:
+            return self.pending[0][0]
+        n = len(self.job.out.text) if hasattr(self, "job") else 0
+        return min(self.acked, n - 1) if n else 0
 
-    def check(self, out: Outgoing) -> StreamResult:
-        """Run ``out`` through GRBL's check mode (``$C``): no motion; every line parsed by the
-        firmware.  StreamError at the first line it rejects; the mode is left either way."""
-        if self.cfg.protocol != "char-count":
-            raise StreamError("check mode is GRBL's $C; this machine's protocol "
-                              f"({self.cfg.protocol}) has none — use pnpcam verify")
-        t0 = time.monotonic()
-        # "$" system commands (homing "$H") are not G-code, and GRBL refuses them in check mode
-        keep = [n for n, t in enumerate(out.text) if not t.startswith("$")]
-        for n in sorted(set(range(len(out.text))) - set(keep)):
-            self.log(f"check mode skips line {out.file_line[n]} ({out.text[n]}): a system command, not G-code")
-        out = Outgoing(tuple(out.text[n] for n in keep), tuple(out.file_line[n] for n in keep),
-                       tuple(out.move[n] for n in keep), out.n_moves)
-        self.wake()
-        self._hello(out, "")
-        self._toggle_check(out, "[MSG:Enabled]")
-        self._in_flight = 0
-        self._checking = True
+    def _mark_executed(self, idx: int) -> None:
+        """Every line up to ``idx`` is known executed."""
+        if idx <= self.exec_idx:
+            return
+        before = (self._held_part(), self._moves_done())
+        self.exec_idx = idx
+        if (self._held_part(), self._moves_done()) != before or self.clock.monotonic() - self._last_journal > 2.0:
+            self._journal_now()
+
+    def _moves_done(self) -> int:
+        """Moves whose vacuum-off has run (this run's), plus those done before it."""
+        return self.job.moves_before + self._offs_upto(self.exec_idx)
+
+    def _offs_upto(self, idx: int) -> int:
+        return self._off_prefix[idx + 1] if idx >= 0 else 0
+
+    def _tip(self) -> tuple[float, float, float] | None:
+        st = self.status
+        if st is not None:
+            if st.wpos_mm is not None:
+                return st.wpos_mm
+            if st.mpos_mm is not None and self._wco is not None:
+                m, w = st.mpos_mm, self._wco
+                return (m[0] - w[0], m[1] - w[1], m[2] - w[2])
+        if self.exec_idx >= 0:
+            p = self.job.facts.pos_mm[self.exec_idx]
+            if not any(v != v for v in p):
+                return (float(p[0]), float(p[1]), float(p[2]))
+        return None
+
+    def _held_part(self, certain: bool = True) -> HeldPart | None:
+        """The part held after the executed line (None if none)."""
+        if self.exec_idx < 0 or not self.job.facts.held[self.exec_idx]:
+            return None
+        return self._part_of(self.job.out.move[self.exec_idx], certain)
+
+    def _part_of(self, move: int, certain: bool) -> HeldPart | None:
+        cells = self.job.cells.get(move)
+        if cells is None:
+            return None
+        return HeldPart(move, cells[0], cells[1], certain)
+
+    def _journal_now(self, **kw: object) -> None:
+        out = self.job.out
+        line = out.file_line[self.exec_idx] if self.exec_idx >= 0 else 0
+        held = self._held_part()
+        fields: dict[str, object] = dict(
+            executed_line=line, moves_done=self._moves_done(),
+            vacuum="on" if held is not None else ("off" if self.exec_idx >= 0 else self.job.journal.vacuum),
+            held_part=held, tip_mm=self._tip(), state="streaming")
+        fields.update(kw)
+        self._journal(**fields)
+        self._last_journal = self.clock.monotonic()
+
+    def _journal_before_vacuum(self, idx: int) -> None:
+        """Write-ahead: before a vacuum line is sent, the part's whereabouts become uncertain."""
+        move = self.job.out.move[idx]
+        part = self._part_of(move, certain=False)
+        self._journal(held_part=part, vacuum="unknown", executed_line=self.job.out.file_line[max(self.exec_idx, 0)]
+                      if self.exec_idx >= 0 else 0, moves_done=self._moves_done(), tip_mm=self._tip())
+
+    def _on_status(self, text: str) -> None:
+        st = parse_status(text)
+        if st is None:
+            return
+        self.status = st
+        if st.wco_mm is not None:
+            self._wco = st.wco_mm
+        if st.planner_free is not None:
+            self._planner_max = max(self._planner_max, st.planner_free)
+        if (st.state == "Idle" and not self.pending and self.acked > 0
+                and (st.planner_free is None or st.planner_free >= self._planner_max)):
+            self._mark_executed(self.acked - 1)
+
+    # -- the run -----------------------------------------------------------------------
+    def stream(self, job: Job) -> StreamResult:
+        """Stream ``job``; StreamStopped (after the safe-stop procedure) if it cannot finish."""
+        self.job = job
+        out, f = job.out, job.facts
+        n = len(out.text)
+        self.pending = deque()
+        self.sent = self.acked = 0
+        self.exec_idx = -1
+        self.rejected = set()
+        self._skip_oks = 0
+        self._resend_at = None
+        self._expect_resend = None
+        self._wco = None
+        self._planner_max = 0
+        self._last_journal = self.clock.monotonic()
+        offs = [0]
+        for i, k in enumerate(f.kind):  # releases: a vacuum-off with a part held before it
+            offs.append(offs[-1] + (k == VAC_OFF and i > 0 and f.held[i - 1]))
+        self._off_prefix = offs
+        self._fill_sum = 0.0
+        self._fill_n = 0
+        t0 = self.clock.monotonic()
         try:
-            acked = self._char_count(out)
-        except StreamError as exc:
-            self._checking = False
-            try:
-                self._leave_check(out)
-            except StreamError as exc2:
-                raise StreamError(f"{exc}; leaving check mode failed too ({exc2}): reset the controller") from exc
-            raise
-        self._checking = False
-        self._leave_check(out)
-        return StreamResult(acked, self._moves_done(out, acked), time.monotonic() - t0)
+            self.wake()
+            self._handshake()
+            self._to(State.STREAMING)
+            self._journal_now(runs=job.journal.runs)
+            self._loop(n)
+            self._await_executed()
+            self._to(State.DONE)
+            self._journal_now(state="done", ended=None)
+        except _Stop as s:
+            self._stop(s)
+        mean = self._fill_sum / self._fill_n if self._fill_n else 0.0
+        return StreamResult(self.acked, self._moves_done(), self.clock.monotonic() - t0, mean)
 
-    def _leave_check(self, out: Outgoing) -> None:
-        # lines still in GRBL's buffer after a rejected one are answered before the $C
-        self._toggle_check(out, "[MSG:Disabled]", skip=self._in_flight)
-        self._await(out, lambda r: r.startswith("Grbl "))  # leaving $C soft-resets
+    def _handshake(self) -> None:
+        if self.cfg.protocol == "char-count":
+            self._hello("")  # GRBL answers an empty line with ok ("for syncing", protocol.c)
+        elif self.cfg.checksums:
+            self._hello("M110 N0")
+        if self.link.status:
+            self.status = self._query_status()
+            if self.status is not None and self.status.state == "Alarm":
+                self._clear_alarm()
 
-    def _toggle_check(self, out: Outgoing, expect: str, skip: int = 0) -> None:
-        self._send("$C")
-        seen = False
-        while True:
-            resp = self._next(out, 0)
-            if skip and (resp == "ok" or resp.startswith("error:")):
-                skip -= 1
-            elif resp == expect:
-                seen = True
-            elif resp == "ok" and seen:
-                return
-            elif resp.startswith(("error:", "ALARM:")) or resp == "ok":
-                raise StreamError(f"the controller refused $C ({self._why(resp)}): check mode needs it idle — "
-                                  "clear an alarm with $X or home it first")
-            else:
-                self.log(resp)
+    def _clear_alarm(self) -> None:
+        """The controller is locked in alarm: homing in the lines clears it; else unlock when
+        the position is kept; else refuse (nothing moves)."""
+        f = self.job.facts
+        first_motion = next((i for i, k in enumerate(f.kind) if k == MOTION), len(f.kind))
+        if HOME in f.kind[:first_motion]:
+            return  # the preamble homes: that clears the lock and the position
+        if self.job.may_unlock and self.link.unlock:
+            self.log(f"the controller is in alarm and the position is kept: {self.link.unlock}")
+            self._send(self.link.unlock)
+            self._await_ok(self.link.unlock)
+            return
+        raise _Stop("refused", 0, "the controller is in alarm and its position may be lost, and this program "
+                    "does not home: home the machine and set the work offset by hand")
 
-    def _await(self, out: Outgoing, done: Callable[[str], bool]) -> None:
-        while not done(self._next(out, 0)):
-            pass
+    def _loop(self, n: int) -> None:
+        last_status = self.clock.monotonic()
+        while self.acked < n:
+            if self.interrupts():
+                raise _Stop("interrupt", self._concern(), "interrupted (Ctrl-C)")
+            self._fill(n)
+            if self.link.status and self.clock.monotonic() - last_status >= self.cfg.status_s:
+                self._rt(self.link.status)
+                last_status = self.clock.monotonic()
+            a = self._next()
+            if a is None:
+                continue
+            self._handle(a)
+            self.progress(self._moves_done(), self.job.journal.n_moves, self.acked, n)
 
-    def _char_count(self, out: Outgoing) -> int:
+    def _fill(self, n: int) -> None:
+        out, f = self.job.out, self.job.facts
         cap = self.cfg.rx_buffer_bytes - 1
-        pending: deque[tuple[int, int]] = deque()  # (index, bytes)
-        used = 0
-        i = acked = 0
-        n = len(out.text)
-        alone = self._alone
-        holding = False  # a line that must be alone is outstanding: send nothing more
-        while acked < n:
-            while i < n and not holding:
-                size = len(out.text[i]) + 1
+        while self.sent < n:
+            i = self.sent
+            if self.pending and (f.barrier[i] or self._alone(out.text[i]) or self._alone(out.text[self.pending[-1][0]])):
+                break
+            text = numbered(i + 1, out.text[i]) if self.cfg.checksums else out.text[i]
+            size = len(text) + 1
+            if self.cfg.protocol == "char-count":
                 if size > cap:
-                    raise self._fail(out, i, acked, f"line of {size} bytes exceeds the {cap}-byte receive buffer")
-                if used + size > cap:
+                    raise _Stop("refused", i, f"a line of {size} bytes exceeds the {cap}-byte receive buffer")
+                if sum(s for _, s in self.pending) + size > cap:
                     break
-                if alone(out.text[i]):
-                    if pending:
-                        break  # let every earlier line be answered first
-                    holding = True
-                self._send(out.text[i])
-                pending.append((i, size))
-                used += size
-                i += 1
-            resp = self._next(out, acked)
-            if resp == "ok" or resp.startswith("error:"):
-                if not pending:
-                    self.log(f"unexpected {resp!r} with nothing outstanding")
-                    continue
-                idx, size = pending.popleft()
-                used -= size
-                holding = holding and bool(pending)
-                self._in_flight = len(pending)
-                if resp != "ok":
-                    if not self._checking:
-                        self.port.write(b"!")  # feed hold: stop what is already buffered
-                    raise self._fail(out, idx, acked, f"controller answered {self._why(resp)} to {out.text[idx]!r}")
-                acked += 1
-                self._report(out, acked)
-            elif resp.startswith("ALARM:"):
-                raise self._fail(out, acked, acked, f"controller raised {self._why(resp)}")
-            elif resp.startswith("Grbl "):
-                raise self._fail(out, acked, acked, f"controller reset during the job ({resp!r})")
-            else:
-                self.log(resp)  # status reports <…>, [MSG:…], feedback
-        return acked
+            elif len(self.pending) >= self.cfg.max_in_flight:
+                break
+            if f.kind[i] in (VAC_ON, VAC_OFF):
+                self._journal_before_vacuum(i)
+            self._send(text)
+            self.pending.append((i, size))
+            self.sent += 1
+        if self.pending and self.cfg.protocol == "char-count":
+            self._fill_sum += sum(s for _, s in self.pending)
+            self._fill_n += 1
 
-    def _ok_per_line(self, out: Outgoing) -> int:
-        cks = self.cfg.checksums
-        if cks:
-            self._hello(out, "M110 N0")
-        pending: deque[int] = deque()
-        i = acked = 0
-        n = len(out.text)
-        skip_oks = 0
-        resend_at: int | None = None
-        while acked < n:
-            while i < n and len(pending) < self.cfg.max_in_flight:
-                self._send(numbered(i + 1, out.text[i]) if cks else out.text[i])
-                pending.append(i)
-                i += 1
-            resp = self._next(out, acked)
-            low = resp.lower()
-            if low.startswith("ok"):
-                if skip_oks:
-                    skip_oks -= 1
-                    continue
-                if pending:
-                    pending.popleft()
-                    acked += 1
-                    self._report(out, acked)
-            elif low.startswith(("resend:", "rs ")) and cks:
-                num = int("".join(ch for ch in resp.split(":", 1)[-1] if ch.isdigit()) or 0)
-                if resend_at == num and skip_oks:
-                    continue  # repeated for each rejected in-flight line: already rewound
-                if not (1 <= num <= acked + len(pending) + 1):
-                    raise self._fail(out, acked, acked, f"controller asked to resend unknown line {num}")
-                self.log(f"resend from line {num}")
-                skip_oks += len(pending)  # each rejected in-flight line is still answered "ok"
-                pending.clear()
-                acked = num - 1
-                i = acked
-                resend_at = num
-            elif low.startswith("error:"):
-                if "line" in low or "checksum" in low:
-                    continue  # Marlin follows with "Resend: N"
-                raise self._fail(out, pending[0] if pending else acked, acked, f"controller reported {resp}")
-            elif resp.startswith("!!"):
-                raise self._fail(out, pending[0] if pending else acked, acked, f"controller reported {resp}")
-            elif low.startswith("echo:unknown command"):
-                # Marlin skips a command it was built without and still answers "ok"
-                # (gcode.cpp, STR_UNKNOWN_COMMAND): a skipped vacuum code would drop or keep a part
-                raise self._fail(out, pending[0] if pending else acked, acked,
-                                 f"controller skipped a command it does not know ({resp}); enable it in the "
-                                 f"firmware or pick the machine profile's other vacuum method")
-            else:
-                self.log(resp)  # echo:busy: processing, // info, temperatures
-        return acked
+    def _alone(self, line: str) -> bool:
+        word = line.split(" ", 1)[0].upper()
+        return any(word == w or (w == "$" and word.startswith("$")) for w in self.cfg.stream_alone)
 
-    def _next(self, out: Outgoing, acked: int) -> str:
-        """The next non-empty response; StreamError after ``timeout_s`` of silence."""
-        t = time.monotonic()
+    def _next(self) -> Answer | None:
+        """The next answer, None after a quiet read; _Stop after ``timeout_s`` of silence
+        while lines are outstanding."""
+        t = self.clock.monotonic()
         while True:
-            resp = self._read()
-            if resp:
-                return resp
-            if time.monotonic() - t > self.cfg.timeout_s:
-                raise self._fail(out, acked, acked, f"no answer from the controller for {self.cfg.timeout_s:g} s")
+            text = self._read()
+            if text:
+                self._last_heard = self.clock.monotonic()
+                return classify(text, self.link)
+            if not self.pending:
+                return None
+            if self.clock.monotonic() - t > self.cfg.timeout_s:
+                raise _Stop("timeout", self._concern(),
+                            f"no answer from the controller for {self.cfg.timeout_s:g} s")
+            if self.link.status:
+                return None  # let the loop send its status query
 
-    def _hello(self, out: Outgoing, line: str, retry_s: float = 1.0, quiet_s: float = 1.0) -> None:
-        """Send ``line`` (Marlin ``M110 N0``: reset the line numbers; GRBL: an empty line)
-        until the controller answers ``ok``.
+    def _ack(self) -> int:
+        idx, _ = self.pending.popleft()
+        self.acked = max(self.acked, idx + 1)
+        f = self.job.facts
+        if f.proves[idx] or (f.kind[idx] != MOTION and self.exec_idx == idx - 1):
+            self._mark_executed(idx)
+        return idx
 
-        A board that resets when the port opens (an Arduino-class board) drops what arrives
-        while its bootloader runs, so ``line`` is repeated every ``retry_s`` until the first
-        ``ok``.  Every copy that was heard is answered, so after the first ``ok`` the extra
-        ones are read off (until as many ``ok`` as copies, or ``quiet_s`` of silence) before
-        streaming: none of them may count as the acknowledgement of a program line.
-        """
+    def _handle(self, a: Answer) -> None:
+        k = a.kind
+        if k is Kind.OK:
+            if self._skip_oks:
+                self._skip_oks -= 1
+                return
+            if self._expect_resend is not None:
+                idx, text = self._expect_resend
+                raise _Stop("error", idx, f"controller reported {text!r} without asking to resend the line")
+            if not self.pending:
+                self.log(f"unexpected {a.text!r} with nothing outstanding")
+                return
+            self._ack()
+        elif k is Kind.ERROR:
+            if self.cfg.checksums and self.link.resend and ("line" in a.text.lower() or "checksum" in a.text.lower()):
+                self._expect_resend = (self._concern(), a.text)  # Marlin follows with "Resend: N"
+                return
+            idx = self.pending.popleft()[0] if self.pending else self._concern()
+            self.rejected.add(idx)
+            raise _Stop("error", idx, f"controller answered {self._why(a.text)} to {self.job.out.text[idx]!r}")
+        elif k is Kind.RESEND:
+            self._resend(a)
+        elif k is Kind.ALARM:
+            raise _Stop("alarm", self._concern(), f"controller raised {self._why(a.text)}")
+        elif k is Kind.RESET:
+            raise _Stop("reset", self._concern(), f"the controller reset during the job ({a.text!r})")
+        elif k is Kind.HALT:
+            raise _Stop("halt", self._concern(), f"controller reported {a.text!r}")
+        elif k is Kind.UNKNOWN_COMMAND:
+            raise _Stop("unknown-command", self._concern(),
+                        f"controller skipped a command it does not know ({a.text}); enable it in the "
+                        "firmware or pick the machine profile's other vacuum method")
+        elif k is Kind.GARBLED:
+            raise _Stop("garbled", self._concern(), f"unreadable answer from the controller ({a.text!r}): "
+                        "noise on the line, or the wrong baud rate")
+        elif k is Kind.STATUS:
+            self._on_status(a.text)
+        else:
+            self.log(a.text)
+
+    def _resend(self, a: Answer) -> None:
+        num = a.number
+        self._expect_resend = None
+        if not self.cfg.checksums:
+            raise _Stop("resend-refused", self._concern(),
+                        f"controller asked to resend ({a.text!r}) but lines carry no numbers: a line was lost")
+        if self._skip_oks and num == self._resend_at:
+            return  # repeated for each rejected in-flight line: already rewound
+        if num is None or num != self.acked + 1:
+            raise _Stop("resend-refused", self._concern(),
+                        f"controller asked to resend line {num} but line {self.acked} was the last acknowledged "
+                        f"(a board that rebooted, or noise): refused, so nothing runs twice")
+        self.log(f"resend from line {num}")
+        self._skip_oks = len(self.pending)  # each rejected in-flight line is still answered "ok"
+        self.pending.clear()
+        self.sent = num - 1
+        self._resend_at = num
+
+    def _await_executed(self) -> None:
+        """After the last ack: wait until the controller has run everything (journal done)."""
+        if self.exec_idx >= len(self.job.out.text) - 1:
+            return
+        if self.link.status:
+            self._drain_grbl()
+        else:
+            self._drain_sync()
+
+    # -- the safe stop -----------------------------------------------------------------
+    def _stop(self, s: _Stop) -> None:
+        out = self.job.out
+        link_ok = s.reason not in ("port-lost",)
+        machine_reset = s.reason in ("alarm", "reset", "halt")
+        notes: list[str] = []
+        held_status = ""
+        machine_now = ""
+        held: HeldPart | None = None
+        try:
+            if machine_reset:
+                # the firmware dropped its planner and switched its outputs off: the vacuum is off
+                held = self._held_part() or self._uncertain_part()
+                held_status = "may have fallen" if held is not None else ""
+                machine_now = "reset by the controller itself: motion stopped, vacuum off, planner empty"
+            elif (link_ok and s.reason != "timeout") or (s.reason == "timeout" and self._alive()):
+                if self.state in (State.STREAMING, State.HANDSHAKE) and self.link.feed_hold:
+                    self._rt(self.link.feed_hold)
+                    self._to(State.HOLDING)
+                self._to(State.DRAINING)
+                self._rt(self.link.cycle_start)
+                if self.link.status:
+                    self._drain_grbl()
+                else:
+                    self._drain_sync()
+                held = self._held_part()
+                if held is not None:
+                    held, held_status, machine_now = self._set_down(held, notes)
+                else:
+                    machine_now = "stopped, nothing left to run, vacuum off"
+            else:
+                held = self._held_part() or self._uncertain_part()
+                held_status = ("uncertain" if held is not None and not held.certain
+                               else "held" if held is not None else "")
+                machine_now = ("unknown: the link is gone — the controller may still run the lines it had "
+                               "(each safe to run: pnpcam never leaves an unsafe line in flight)")
+        except _Stop as s2:
+            notes.append(f"then: {s2.detail}")
+            held = self._held_part() or self._uncertain_part()
+            if s2.reason == "interrupt":
+                machine_now = "feed hold (second Ctrl-C): motion stopped where it was"
+                held_status = "held" if held is not None else ""
+            else:
+                held_status = "uncertain" if held is not None else ""
+                machine_now = "unknown after a second fault"
+        if self.state is not State.FAILED:
+            self._to(State.FAILED)
+        idx = min(max(s.idx, 0), len(out.text) - 1) if out.text else 0
+        line = out.file_line[idx] if out.text else 0
+        move = out.move[idx] if out.text else 0
+        kept = any(s.detail.startswith(f"controller raised {p}") for p in self.link.position_kept)
+        position_lost = machine_reset and not (s.reason == "alarm" and kept)
+        detail = s.detail + ("; " + "; ".join(notes) if notes else "")
+        try:
+            self._journal_now(state="stopped", held_part=held if held_status not in ("placed", "returned") else None,
+                              vacuum="off" if machine_reset or held is None or held_status in ("placed", "returned")
+                              else ("on" if held_status == "held" else "unknown"),
+                              position_lost=position_lost or self.job.journal.position_lost,
+                              ended=Ended(s.reason, line, move, detail))
+        except StreamError as exc:
+            notes.append(str(exc))
+        raise StreamStopped(
+            s.reason, detail, line, move, self._moves_done(), self.job.journal.n_moves,
+            None if held is None else (held.move, held.pick, held.place), held_status, machine_now,
+            position_lost, resumable=s.reason != "refused")
+
+    def _uncertain_part(self) -> HeldPart | None:
+        """The part whose vacuum line was sent but not proven executed, if any."""
+        f = self.job.facts
+        for i in range(self.exec_idx + 1, self.sent):
+            if f.kind[i] in (VAC_ON, VAC_OFF):
+                return self._part_of(self.job.out.move[i], certain=False)
+        return None
+
+    def _alive(self) -> bool:
+        """Whether the controller still answers (a status query, or any line within 2 s)."""
+        if self.link.status:
+            self._rt(self.link.status)
+        t = self.clock.monotonic()
+        while self.clock.monotonic() - t < 2.0:
+            text = self._read()
+            if text:
+                a = classify(text, self.link)
+                if a.kind is Kind.STATUS:
+                    self._on_status(a.text)
+                return True
+        return False
+
+    def _drain_grbl(self) -> None:
+        """Poll ``?`` until the controller is Idle with nothing outstanding (GRBL)."""
+        last_heard = self.clock.monotonic()
+        last_q = 0.0
+        while True:
+            if self.interrupts() >= (1 if self.state is State.STREAMING else 2):
+                self._rt(self.link.feed_hold)
+                raise _Stop("interrupt", self._concern(), "interrupted again (Ctrl-C): feed hold, stopped")
+            now = self.clock.monotonic()
+            if now - last_q >= self.cfg.status_s:
+                self._rt(self.link.status)
+                last_q = now
+            text = self._read()
+            if not text:
+                if self.clock.monotonic() - last_heard > self.cfg.timeout_s:
+                    raise _Stop("timeout", self._concern(), "the controller stopped answering while draining")
+                continue
+            last_heard = self.clock.monotonic()
+            a = classify(text, self.link)
+            if a.kind is Kind.STATUS:
+                self._on_status(a.text)
+                st = self.status
+                if st is not None and st.state == "Hold" and st.sub == 0:
+                    continue
+                if st is not None and st.state == "Hold":
+                    self._rt(self.link.cycle_start)
+                if self.exec_idx >= self.acked - 1 and not self.pending:
+                    return
+            elif a.kind is Kind.OK and self.pending:
+                self._ack()
+            elif a.kind is Kind.ERROR and self.pending:
+                self.rejected.add(self.pending.popleft()[0])  # rejected: it never runs
+            elif a.kind in (Kind.ALARM, Kind.RESET):
+                raise _Stop("alarm" if a.kind is Kind.ALARM else "reset", self._concern(),
+                            f"controller reported {self._why(a.text)} while draining")
+            else:
+                self.log(a.text)
+
+    def _drain_sync(self) -> None:
+        """Send the firmware's sync line (M400) and wait for its ok (Marlin, Klipper)."""
+        sync = next((w for w in self.link.sync if w == "M400"), None)
+        if sync is None:
+            return  # nothing proves execution on this link: the lines acknowledged stand
+        self._send(sync)
+        waiting = len(self.pending) + 1
+        last_heard = self.clock.monotonic()
+        while waiting:
+            if self.interrupts() >= 2:
+                raise _Stop("interrupt", self._concern(), "interrupted again (Ctrl-C): stopped")
+            text = self._read()
+            if not text:
+                if self.clock.monotonic() - last_heard > self.cfg.timeout_s:
+                    raise _Stop("timeout", self._concern(), "the controller stopped answering while draining")
+                continue
+            last_heard = self.clock.monotonic()
+            a = classify(text, self.link)
+            if a.kind is Kind.OK:
+                waiting -= 1
+                if self.pending:
+                    self._ack()
+            elif a.kind is Kind.ERROR and self.pending:
+                self.rejected.add(self.pending.popleft()[0])
+            elif a.kind in (Kind.RESET, Kind.HALT):
+                raise _Stop("reset" if a.kind is Kind.RESET else "halt", self._concern(),
+                            f"controller reported {a.text!r} while draining")
+            else:
+                self.log(a.text)
+        self._mark_executed(self.acked - 1)
+
+    def _set_down(self, held: HeldPart, notes: list[str]) -> tuple[HeldPart, str, str]:
+        """Send verified lines that set ``held`` down; (part, status, machine now)."""
+        tip = self._tip()
+        if self.job.recover is None or tip is None:
+            notes.append("the held part cannot be set down automatically (no plan to prove it safe)")
+            return held, "held", "stopped with the part in the gripper, vacuum on"
+        executed = tuple(self.job.out.text[i] for i in range(self.exec_idx + 1)
+                         if i not in self.rejected)
+        rec = self.job.recover(executed, (tip[0], tip[1]), held)
+        if rec is None:
+            notes.append("no proven-safe way to set the held part down was found")
+            return held, "held", "stopped with the part in the gripper, vacuum on"
+        lines, where = rec
+        self._to(State.RECOVERING)
+        self.log(f"setting the held part down at its {'place' if where == 'placed' else 'pick'} cell "
+                 f"({len(lines)} verified lines)")
+        for line in lines:
+            self._send(line)
+            self._await_ok(line)
+        self._to(State.DRAINING)
+        if self.link.status:
+            self._wait_idle()
+        else:
+            self._drain_sync_plain()
+        moves_before = self.job.moves_before
+        if where == "placed":
+            self.job.moves_before = moves_before + 1  # this move's part is where the plan wants it
+        self.job.facts = _with_released(self.job.facts, self.exec_idx)
+        return held, where, (f"stopped, the part of move {held.move} set down at its "
+                             f"{'place' if where == 'placed' else 'pick'} cell {list(held.place if where == 'placed' else held.pick)}, vacuum off")
+
+    def _await_ok(self, line: str) -> None:
+        last = self.clock.monotonic()
+        while True:
+            if self.interrupts() >= 2:
+                self._rt(self.link.feed_hold)
+                raise _Stop("interrupt", self._concern(), "interrupted again (Ctrl-C): feed hold while setting "
+                            "the part down")
+            text = self._read()
+            if not text:
+                if self.clock.monotonic() - last > self.cfg.timeout_s:
+                    raise _Stop("timeout", self._concern(), f"no answer to recovery line {line!r}")
+                continue
+            last = self.clock.monotonic()
+            a = classify(text, self.link)
+            if a.kind is Kind.OK:
+                return
+            if a.kind in (Kind.ERROR, Kind.ALARM, Kind.RESET, Kind.HALT, Kind.GARBLED):
+                raise _Stop("error", self._concern(), f"controller answered {self._why(a.text)} to recovery "
+                            f"line {line!r}")
+            if a.kind is Kind.STATUS:
+                self._on_status(a.text)
+
+    def _wait_idle(self) -> None:
+        last_q = 0.0
+        last = self.clock.monotonic()
+        while True:
+            now = self.clock.monotonic()
+            if now - last_q >= self.cfg.status_s:
+                self._rt(self.link.status)
+                last_q = now
+            text = self._read()
+            if not text:
+                if self.clock.monotonic() - last > self.cfg.timeout_s:
+                    raise _Stop("timeout", self._concern(), "the controller stopped answering")
+                continue
+            last = self.clock.monotonic()
+            a = classify(text, self.link)
+            if a.kind is Kind.STATUS:
+                self.status = parse_status(a.text) or self.status
+                if self.status is not None and self.status.state == "Idle":
+                    return
+            elif a.kind in (Kind.ALARM, Kind.RESET):
+                raise _Stop("reset", self._concern(), f"controller reported {a.text!r} while setting the part down")
+
+    def _drain_sync_plain(self) -> None:
+        sync = next((w for w in self.link.sync if w == "M400"), None)
+        if sync is not None:
+            self._send(sync)
+            self._await_ok(sync)
+
+    # -- handshake helpers -------------------------------------------------------------
+    def _query_status(self) -> Status | None:
+        """One status report (GRBL ``?``), or None if none comes within 2 s."""
+        self._rt(self.link.status)
+        t = self.clock.monotonic()
+        while self.clock.monotonic() - t < 2.0:
+            text = self._read()
+            if not text:
+                continue
+            a = classify(text, self.link)
+            if a.kind is Kind.STATUS:
+                return parse_status(a.text)
+            if a.kind is Kind.RESET:
+                self.reset_seen = True
+            self.log(text)
+        return None
+
+    def _hello(self, line: str, retry_s: float = 1.0, quiet_s: float = 1.0) -> None:
+        """Send ``line`` (Marlin ``M110 N0``; GRBL: an empty line) until the controller answers
+        ``ok``, then read off the answers to the extra copies (see the streaming docs)."""
         sent = oks = 0
-        t0 = last_send = time.monotonic()
+        t0 = last_send = self.clock.monotonic()
         last_heard = t0
         while True:
-            now = time.monotonic()
+            now = self.clock.monotonic()
             if oks == 0:
                 if now - t0 > self.cfg.timeout_s:
-                    raise self._fail(out, 0, 0, f"no answer to {line or 'an empty line'} for {self.cfg.timeout_s:g} s "
-                                                "(wrong port or baud, or the board did not start)")
+                    raise _Stop("timeout", 0, f"no answer to {line or 'an empty line'} for {self.cfg.timeout_s:g} s "
+                                "(wrong port or baud, or the board did not start)")
                 if sent == 0 or now - last_send >= retry_s:
                     self._send(line)
                     sent += 1
                     last_send = now
             elif oks >= sent or now - last_heard >= quiet_s:
                 return
-            resp = self._read()
-            if resp.lower().startswith("ok"):
+            text = self._read()
+            if not text:
+                continue
+            a = classify(text, self.link)
+            if a.kind is Kind.OK:
                 oks += 1
-                last_heard = time.monotonic()
-            elif resp:
-                self.log(resp)  # start-up chatter: "start", "echo:…", the "Grbl 1.1h" banner
+                last_heard = self.clock.monotonic()
+            else:
+                if a.kind is Kind.RESET:
+                    self.reset_seen = True
+                self.log(text)  # start-up chatter: "start", "echo:…", the "Grbl 1.1h" banner
+
+    # -- GRBL check mode ---------------------------------------------------------------
+    def check(self, out: Outgoing) -> StreamResult:
+        """Run ``out`` through GRBL's check mode (``$C``): no motion; every line parsed by the
+        firmware.  StreamError at the first line it rejects; the mode is left either way."""
+        if self.cfg.protocol != "char-count":
+            raise StreamError("check mode is GRBL's $C; this machine's protocol "
+                              f"({self.cfg.protocol}) has none — use pnpcam verify")
+        t0 = self.clock.monotonic()
+        keep = [n for n, t in enumerate(out.text) if not t.startswith("$")]
+        for n in sorted(set(range(len(out.text))) - set(keep)):
+            self.log(f"check mode skips line {out.file_line[n]} ({out.text[n]}): a system command, not G-code")
+        out = Outgoing(tuple(out.text[n] for n in keep), tuple(out.file_line[n] for n in keep),
+                       tuple(out.move[n] for n in keep), out.n_moves)
+        try:
+            self.wake()
+            self._hello("")
+            self._toggle_check("[MSG:Enabled]")
+            self._in_flight = 0
+            try:
+                acked = self._check_lines(out)
+            except StreamError as exc:
+                try:
+                    self._leave_check()
+                except StreamError as exc2:
+                    raise StreamError(f"{exc}; leaving check mode failed too ({exc2}): reset the controller") from exc
+                raise
+            self._leave_check()
+        except _Stop as s:
+            raise StreamError(f"check mode: {s.detail}") from None
+        return StreamResult(acked, out.n_moves if acked == len(out.text) else 0, self.clock.monotonic() - t0)
+
+    def _check_lines(self, out: Outgoing) -> int:
+        cap = self.cfg.rx_buffer_bytes - 1
+        pending: deque[tuple[int, int]] = deque()
+        used = i = acked = 0
+        n = len(out.text)
+        while acked < n:
+            while i < n:
+                size = len(out.text[i]) + 1
+                if used + size > cap:
+                    break
+                self._send(out.text[i])
+                pending.append((i, size))
+                used += size
+                i += 1
+            text = self._read_or_timeout()
+            a = classify(text, self.link)
+            if a.kind in (Kind.OK, Kind.ERROR) and pending:
+                idx, size = pending.popleft()
+                used -= size
+                self._in_flight = len(pending)
+                if a.kind is Kind.ERROR:
+                    raise StreamError(f"line {out.file_line[idx]} (move {out.move[idx]}): controller answered "
+                                      f"{self._why(a.text)} to {out.text[idx]!r}")
+                acked += 1
+            elif a.kind in (Kind.ALARM, Kind.RESET):
+                raise StreamError(f"line {out.file_line[min(acked, n - 1)]}: controller reported {self._why(a.text)}")
+            else:
+                self.log(a.text)
+        return acked
+
+    def _read_or_timeout(self) -> str:
+        t = self.clock.monotonic()
+        while True:
+            text = self._read()
+            if text:
+                return text
+            if self.clock.monotonic() - t > self.cfg.timeout_s:
+                raise _Stop("timeout", 0, f"no answer from the controller for {self.cfg.timeout_s:g} s")
+
+    def _leave_check(self) -> None:
+        self._toggle_check("[MSG:Disabled]", skip=self._in_flight)
+        while classify(self._read_or_timeout(), self.link).kind is not Kind.RESET:
+            pass  # leaving $C soft-resets: wait for the banner
+
+    def _toggle_check(self, expect: str, skip: int = 0) -> None:
+        self._send("$C")
+        seen = False
+        while True:
+            text = self._read_or_timeout()
+            a = classify(text, self.link)
+            if skip and a.kind in (Kind.OK, Kind.ERROR):
+                skip -= 1
+            elif text == expect:
+                seen = True
+            elif a.kind is Kind.OK and seen:
+                return
+            elif a.kind in (Kind.ERROR, Kind.ALARM, Kind.OK):
+                raise StreamError(f"the controller refused $C ({self._why(text)}): check mode needs it idle — "
+                                  "clear an alarm with $X or home it first")
+            else:
+                self.log(text)
+
+
+def _with_released(f: Facts, idx: int) -> Facts:
+    """``f`` with no part held from line ``idx`` on (a recovery set it down)."""
+    held = tuple(h if i < idx else False for i, h in enumerate(f.held))
+    return Facts(f.kind, f.proves, f.pos_mm, held, f.barrier)

@@ -1,0 +1,316 @@
+"""``pnpcam stream``: verified streaming with a journal, safe stops and ``--resume``.
+
+The CLI side of :mod:`pnpcam.stream`: it opens the port (leaving DTR as it is on close, so the
+next open does not reset the board), reads and writes the journal file, installs the Ctrl-C
+handler (first press: stop safely; second: feed hold now) and formats
+:class:`~pnpcam.errors.StreamStopped` into the report a person reads, ending with the one
+command to run next.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import click
+
+from pnpcam.cli import errors_to_exit, main
+from pnpcam.cli_commands import (
+    MAX_SHOWN,
+    _hms,
+    dialects_dir_option,
+    machine_for,
+    machines_dir_option,
+    plan_path_for,
+    read_plan,
+    read_program,
+)
+from pnpcam.errors import StreamError, StreamStopped, VerifyError
+from pnpcam.machine.profile import MachineProfile
+from pnpcam.plan.planner import Plan
+from pnpcam.program_text import move_cells, move_marker
+from pnpcam.stream.journal import (
+    HeldPart,
+    Journal,
+    journal_path,
+    program_hash,
+    read_journal,
+    write_journal,
+)
+from pnpcam.stream.prepare import Outgoing
+
+HELD_CHOICES = ("returned", "placed")
+
+
+def open_port(port: str, baud: int, prof: MachineProfile) -> Any:
+    """Open ``port`` and clear HUPCL, so that closing it leaves DTR asserted: the next open does
+    not pulse DTR, and an Arduino-class board is not reset by a resume (as ``stty -hupcl``)."""
+    import serial
+
+    s = prof.serial
+    try:
+        ser = serial.Serial(port, baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
+                            xonxoff=s.flow_control == "xonxoff")
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
+    try:
+        import termios
+    except ImportError:  # not POSIX: the driver decides
+        return ser
+    try:
+        fd = ser.fileno()
+        attrs = termios.tcgetattr(fd)
+        attrs[2] &= ~termios.HUPCL
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    except (OSError, ValueError, AttributeError, termios.error):
+        pass  # not a tty (e.g. a socket:// URL): nothing to keep
+    return ser
+
+
+def cells_by_move(text: str) -> dict[int, tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """Move (1-based) -> (pick, place) from the program's boundary comments."""
+    out: dict[int, tuple[tuple[int, int, int], tuple[int, int, int]]] = {}
+    for raw in text.splitlines():
+        if "move " in raw:
+            m = move_marker(raw)
+            c = move_cells(raw)
+            if m and c:
+                out[m[0]] = c
+    return out
+
+
+def lift_line(prof: MachineProfile) -> str:
+    from pnpcam.post.emit import fmt_num
+
+    dec = prof.dialect.decimals
+    return (f"G0 Z{fmt_num(prof.clearance_mm - prof.tool_offset_mm[2], dec)}"
+            + (f" F{fmt_num(prof.rapid_feed_mm_min, dec)}" if prof.dialect.rapid_needs_feed else ""))
+
+
+def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: int) -> None:
+    """The resumed lines are proven safe from the world after ``moves_done`` moves."""
+    from pnpcam.stream.recovery import _World, world_after
+    from pnpcam.verify.simulate import verify_program
+
+    s = plan.sequence
+    w = world_after(plan.world_initial(), s.picks, s.places, moves_done)
+    rep = verify_program("\n".join(out.text) + "\n", prof, _World(w, plan.world_final()))
+    if not rep.ok:
+        for v in rep.violations[:MAX_SHOWN]:
+            click.echo(f"  resume: {v}", err=True)
+        raise VerifyError(f"the resumed program from move {moves_done + 1} is not safe on the world after "
+                          f"{moves_done} moves ({len(rep.violations)} violations): not streamed")
+
+
+def make_recover(prof: MachineProfile, plan: Plan, moves_before: int) -> Any:
+    from pnpcam.stream.recovery import plan_recovery, world_after
+
+    s = plan.sequence
+    start = world_after(plan.world_initial(), s.picks, s.places, moves_before)
+
+    def recover(executed: tuple[str, ...], tip_xy: tuple[float, float], held: HeldPart
+                ) -> tuple[tuple[str, ...], str] | None:
+        k = held.move
+        placed = world_after(plan.world_initial(), s.picks, s.places, k)
+        returned = world_after(plan.world_initial(), s.picks, s.places, k - 1)
+        rec = plan_recovery(prof, executed, start, placed, returned, tip_xy, held.pick, held.place)
+        return None if rec is None else (rec.lines, rec.where)
+
+    return recover
+
+
+def next_command(exc: StreamStopped, program: Path, port: str, homes: bool) -> str:
+    """What the operator does next, in one or two sentences ending with the command."""
+    base = f"pnpcam stream {program} --port {port} --resume"
+    if not exc.resumable:
+        return f"fix the cause, then: pnpcam stream {program} --port {port}"
+    rehome = " (it re-homes the machine first)" if exc.position_lost and homes else ""
+    if exc.held is not None and exc.held_status in ("held", "may have fallen", "uncertain"):
+        move, pick, place = exc.held
+        return (f"find the part of move {move}: take it out of the gripper if it is there, put it back at its pick "
+                f"cell {list(pick)} and run `{base} --held-part returned`{rehome}; or put it at its place cell "
+                f"{list(place)} and run `{base} --held-part placed`")
+    if exc.position_lost and not homes:
+        return (f"the position may be lost: home the machine and set the work offset by hand, then run "
+                f"`pnpcam stream {program} --port {port} --from-move {exc.moves_done + 1}`")
+    return f"after fixing the cause, run `{base}`{rehome}"
+
+
+def report_stop(exc: StreamStopped, program: Path, port: str, homes: bool) -> None:
+    click.echo(f"stopped: {exc.reason} at line {exc.line} (move {exc.move}): {exc.detail}", err=True)
+    click.echo(f"  machine now: {exc.machine_now}", err=True)
+    click.echo(f"  moves done: {exc.moves_done} of {exc.n_moves}", err=True)
+    if exc.held is not None:
+        move, pick, place = exc.held
+        status = {"held": "is in the gripper", "may have fallen": "may have fallen (the vacuum went off)",
+                  "uncertain": "may or may not be in the gripper",
+                  "placed": f"was set down at its place cell {list(place)} by pnpcam",
+                  "returned": f"was put back at its pick cell {list(pick)} by pnpcam"}.get(exc.held_status,
+                                                                                      exc.held_status)
+        click.echo(f"  part of move {move} (pick {list(pick)}, place {list(place)}): {status}", err=True)
+    else:
+        click.echo("  no part in the gripper", err=True)
+    if exc.position_lost:
+        click.echo("  the machine position may be lost", err=True)
+    click.echo(f"  next: {next_command(exc, program, port, homes)}", err=True)
+
+
+class _Interrupts:
+    """Counts Ctrl-C presses instead of raising KeyboardInterrupt mid-write."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self) -> int:
+        return self.count
+
+    def handler(self, _sig: int, _frame: FrameType | None) -> None:
+        self.count += 1
+        if self.count == 1:
+            click.echo("\ninterrupt: stopping safely (press Ctrl-C again to feed-hold at once)", err=True)
+
+
+class _ProgressLines:
+    """Plain progress lines, at most every ``every_s`` seconds."""
+
+    def __init__(self, quiet: bool, every_s: float = 30.0) -> None:
+        self.quiet = quiet
+        self.every_s = every_s
+        self.t0 = time.monotonic()
+        self.last = self.t0
+        self.last_done = -1
+
+    def __call__(self, done: int, n_moves: int, acked: int, n_lines: int) -> None:
+        now = time.monotonic()
+        if self.quiet or now - self.last < self.every_s or done == self.last_done or n_moves == 0:
+            return
+        self.last, self.last_done = now, done
+        click.echo(f"  {done} of {n_moves} moves done ({100 * done / n_moves:.0f} %), {acked} of {n_lines} lines "
+                   f"acknowledged, {now - self.t0:.0f} s", err=True)
+
+
+@main.command("stream")
+@click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.option("--port", "-p", required=True, help="Serial device, e.g. /dev/ttyUSB0 or /tmp/printer.")
+@click.option("--machine", "-m", default=None,
+              help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
+@click.option("--baud", type=int, default=None, help="Override the profile's serial.baud.")
+@click.option("--resume", is_flag=True, help="Continue from the journal PROGRAM.stream.json after a stop.")
+@click.option("--held-part", type=click.Choice(HELD_CHOICES), default=None,
+              help="With --resume, after a stop with a part held: where you put it (its pick cell: returned; "
+                   "its place cell: placed).")
+@click.option("--from-move", type=click.IntRange(min=1), default=None,
+              help="Experts: start at this move boundary (the preamble is sent first, then a lift to clearance).")
+@click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
+              help="Give up after this many seconds without an answer.")
+@click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
+              help="Seconds to wait after opening the port (boards reset when it opens).")
+@click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Plan JSON for the safety check (default: PROGRAM's NAME.plan.json).")
+@click.option("--no-verify", is_flag=True, help="Stream without the dry-run check (not recommended).")
+@click.option("--quiet", "-q", is_flag=True, help="Do not echo the controller's messages or progress.")
+@click.option("--check", "check_only", is_flag=True,
+              help="GRBL: run the program through the controller's check mode ($C): every line parsed by "
+                   "the firmware, nothing moves.")
+@click.option("--preflight/--no-preflight", default=True, show_default=True,
+              help="GRBL: before a new job moves, run it through check mode ($C) once.")
+@machines_dir_option
+@dialects_dir_option
+def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, resume: bool,
+               held_part: str | None, from_move: int | None, timeout_s: float, startup_wait_s: float,
+               plan_path: Path | None, no_verify: bool, quiet: bool, check_only: bool, preflight: bool,
+               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
+    """Send PROGRAM to the controller at PORT with the machine's flow control; stop safely and
+    resume exactly once."""
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.stream.facts import facts
+    from pnpcam.stream.prepare import prepare
+    from pnpcam.stream.resume import resume_point
+    from pnpcam.stream.streamer import Job, StreamConfig, Streamer
+    from pnpcam.verify.simulate import verify_program
+
+    with errors_to_exit():
+        if held_part is not None and not resume:
+            raise StreamError("--held-part goes with --resume")
+        if resume and from_move is not None:
+            raise StreamError("give either --resume or --from-move, not both")
+        text = read_program(program)
+        name = machine_for(program, text, machine)
+        prof = load_profile(name, machines_dirs, dialects_dirs)
+        jpath = journal_path(program)
+        sha = program_hash(text)
+        plan: Plan | None = None
+        if not no_verify:
+            plan = read_plan(plan_path or plan_path_for(program),
+                             "give --plan, or --no-verify to skip the safety check")
+        moves_done = 0
+        runs = 1
+        position_lost = False
+        if resume:
+            old = read_journal(jpath)
+            rp = resume_point(old, str(jpath), sha, prof.name, held_part, prof.home_at_start)
+            moves_done, start = rp.moves_done, rp.from_move
+            runs = old.runs + 1
+            position_lost = old.position_lost
+        else:
+            start = from_move or 1
+            moves_done = start - 1
+        if plan is not None and start == 1:
+            rep = verify_program(text, prof, plan)
+            if not rep.ok:
+                for v in rep.violations[:MAX_SHOWN]:
+                    click.echo(str(v), err=True)
+                raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed "
+                                  f"(`pnpcam verify {program} --all-violations` lists them)")
+        out = prepare(text, start, (lift_line(prof),) if start > 1 else ())
+        if plan is not None and start > 1:
+            verify_resume(out, prof, plan, moves_done)
+        s = prof.serial
+        cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
+                           checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
+                           messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
+                           link=prof.dialect.link)
+        echo = (lambda m: None) if quiet else (lambda m: click.echo(f"  controller: {m}", err=True))
+        interrupts = _Interrupts()
+        journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
+                          moves_done=moves_done, runs=runs, position_lost=position_lost)
+        job = Job(out=out, facts=facts(out, prof), cells=cells_by_move(text), journal=journal,
+                  write_journal=lambda j: write_journal(jpath, j), moves_before=moves_done,
+                  recover=None if plan is None else make_recover(prof, plan, moves_done),
+                  may_unlock=not position_lost)
+        ser = open_port(port, baud or s.baud, prof)
+        old_handler = signal.getsignal(signal.SIGINT)
+        try:
+            signal.signal(signal.SIGINT, interrupts.handler)
+            streamer = Streamer(ser, cfg, echo, _ProgressLines(quiet), interrupts=interrupts)
+            if check_only:
+                click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check mode "
+                           f"at {port} (nothing moves)")
+                res = streamer.check(out)
+                click.echo(f"checked: the controller accepted all {res.lines_acked} lines, {_hms(res.elapsed_s)}")
+                return
+            if preflight and s.protocol == "char-count" and start == 1 and not resume:
+                click.echo(f"pre-flight: {len(out.text)} lines through the controller's check mode (nothing moves)")
+                res = streamer.check(out)
+                click.echo(f"pre-flight: accepted, {res.elapsed_s:.1f} s")
+                streamer = Streamer(ser, dataclasses.replace(cfg, startup_wait_s=0.0), echo,
+                                    _ProgressLines(quiet), interrupts=interrupts)
+            click.echo(f"streaming {len(out.text)} lines (moves {start}..{out.n_moves}) to {port} "
+                       f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
+            try:
+                res = streamer.stream(job)
+            except StreamStopped as exc:
+                report_stop(exc, program, port, prof.home_at_start)
+                sys.exit(9)
+        finally:
+            signal.signal(signal.SIGINT, old_handler)
+            with contextlib.suppress(OSError):
+                ser.close()
+        click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "
+                   f"{_hms(res.elapsed_s)}")
