@@ -256,7 +256,7 @@ def unreported(profile: MachineProfile) -> Unreported:
 
 _SETTING = re.compile(r"^\$(\d+)\s*=\s*([-+]?\d*\.?\d+)\s*(?:\(.*\))?$")
 _BRACKET = re.compile(r"^\[([A-Z0-9.]+):(.*)\]$")
-_NUM = r"[-+]?\d*\.?\d+"
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)"
 
 
 def _lines(text: str) -> list[tuple[int, str]]:
@@ -451,8 +451,8 @@ def parse_marlin(m503_text: str, m211_text: str = "") -> MarlinSettings:
         if m is None:
             continue
         words = {a: float(v) for a, v in _MWORD.findall(m.group(2).upper())}
-        if "T" in words and m.group(1) != "M204":
-            continue  # per-extruder line (DISTINCT_E_FACTORS)
+        if "T" in words and set(words) <= {"T", "E"}:
+            continue  # per-extruder line "M203 T1 E40.00" (DISTINCT_E_FACTORS)
         commands.setdefault(m.group(1), {}).update(words)
     soft = parse_m211(m211_text) if m211_text.strip() else None
     if soft is None:
@@ -465,6 +465,7 @@ def parse_marlin(m503_text: str, m211_text: str = "") -> MarlinSettings:
 _NON_TARGET = {"G4", "G10", "G28", "G30", "G92", "G28.1", "G30.1", "G92.1", "G43.1"}
 _REFUSED = {"G2": "arc", "G3": "arc", "G91": "incremental distance", "G53": "machine-coordinate move",
             "G91.1": "incremental arc centres"}
+_OWORD = re.compile(r"^O\d+$")
 _WCS_P = {1: "G54", 2: "G55", 3: "G56", 4: "G57", 5: "G58", 6: "G59"}
 
 
@@ -475,8 +476,8 @@ def _code(a: str, v: float) -> str:
 def program_extent(text: str) -> ProgramExtent:
     """The commanded work-coordinate extent of a pnpcam program (absolute G0/G1 in mm or inch).
 
-    Lines starting with ``$`` (GRBL system commands), comments and extended commands
-    (``SET_PIN …``) are skipped, and so are the axis words of G4/G10/G28/G30/G92 lines
+    Lines starting with ``$`` (GRBL system commands), ``G28``/``G30`` lines (homing or a stored
+    position), LinuxCNC O-word lines, comments and extended commands (``SET_PIN …``) are skipped, and so are the axis words of G4/G10/G28/G30/G92 lines
     (they are not targets).  ``G10 L2 P<n>`` records the offset the program sets itself.
 
     Raises StreamError (naming the line) for what pnpcam cannot bound from the text alone:
@@ -499,6 +500,8 @@ def program_extent(text: str) -> ProgramExtent:
             head = code_text(raw).split(maxsplit=1)
             if head and head[0] in ("G28", "G30"):
                 continue  # homing / return to a stored position: "G28 X Y" names axes, not a target
+            if head and _OWORD.match(head[0]):
+                continue  # LinuxCNC O-word flow control (the vacuum-sensor check): no motion
             try:
                 ln = parse_line(raw, n)
             except VerifyError as exc:
