@@ -571,8 +571,8 @@ def travel_window(travel_mm: float, work_mm: Range) -> Range:
 def check(settings: FirmwareSettings, profile: MachineProfile, extent: ProgramExtent) -> tuple[Finding, ...]:
     """Every pre-flight finding for streaming a program with ``extent`` on ``profile``.
 
-    Fatal findings first, then warnings, each group in the order the rules are listed in
-    ``docs/user-guide.md`` ("Pre-flight against the firmware's settings").
+    Fatal findings first, then warnings (rules: ``docs/user-guide.md``, "Pre-flight against
+    the firmware's settings").  An :class:`Unreported` firmware gives one warning saying so.
     """
     if isinstance(settings, Unreported):
         out = [Finding("settings", "not reported", "a settings report", False, str(settings))]
@@ -629,8 +629,8 @@ def _check_grbl(st: GrblSettings, prof: MachineProfile, ext: ProgramExtent) -> l
             if prof_v > s[n] + EPS_MM:
                 shown = f"{_f(prof_v)} {unit}" + (f" ({_f(prof_v / 60.0)} mm/s × 60)" if base == 110 else "")
                 out.append(Finding(f"${n}", _f(s[n]), f"at least {shown}", True,
-                                   f"the profile's limits.{key} {a} assumes a faster axis than GRBL allows, "
-                                   f"so the timing and settle dwells are wrong; lower limits.{key} in "
+                                   f"the profile assumes a faster {a} axis than GRBL allows, so the planned "
+                                   f"timing does not hold; lower the {a} value of limits.{key} in "
                                    f"{prof.source} to {_f(s[n] / 60.0 if base == 110 else s[n])} or raise ${n}"))
     if prof.dialect.rapid_needs_feed and 110 in s and 111 in s:
         top = max(s[110], s[111])
@@ -730,9 +730,9 @@ def _check_marlin(st: MarlinSettings, prof: MachineProfile, ext: ProgramExtent) 
             fw = words[a] * scale
             if prof_vals[i] > fw + EPS_MM:
                 out.append(Finding(f"{code} {a}", _f(words[a]), f"at least {_f(prof_vals[i])} {unit}", True,
-                                   f"the profile's limits.{key} {a} assumes a faster axis than Marlin "
-                                   f"allows; lower it in {prof.source} to {_f(fw)} or raise it with "
-                                   f"{code} {a}{_f(prof_vals[i])} and M500"))
+                                   f"the profile assumes a faster {a} axis than Marlin allows, so the planned "
+                                   f"timing does not hold; lower the {a} value of limits.{key} in "
+                                   f"{prof.source} to {_f(fw)} or send {code} {a}{_f(prof_vals[i])} and M500"))
     m203 = st.commands.get("M203")
     if prof.dialect.rapid_needs_feed and m203 is not None and all(a in m203 for a in AXES):
         top = max(m203[a] * scale for a in AXES) * 60.0
