@@ -4,6 +4,7 @@ answers written from the firmware's report code, and every rule on good and bad 
 from __future__ import annotations
 
 import dataclasses
+import re
 from functools import cache
 
 import pytest
@@ -476,3 +477,43 @@ def test_fatal_findings_come_first() -> None:
     f = pf.check(grbl({20: 0, 112: 1000.0}, g54=(-400.0, -400.0, -200.0)), profile("grbl-gantry"),
                  extent("grbl-gantry"))
     assert settings_named(f) == [("$112", True), ("G54 Z", True), ("$20", False)]
+
+
+# ---------------------------------------------------------------------------- properties
+
+_TARGET = re.compile(r"^G[01]\b")
+
+
+@cache
+def targets(machine: str) -> tuple[list[float], list[float], list[float]]:
+    """Every X, Y, Z word of the program's G0/G1 lines, read independently of program_extent."""
+    out: tuple[list[float], list[float], list[float]] = ([], [], [])
+    for line in program(machine).splitlines():
+        if _TARGET.match(line):
+            for w in line.split()[1:]:
+                if w[0] in "XYZ":
+                    out["XYZ".index(w[0])].append(float(w[1:]))
+    return out
+
+
+offset = st.floats(-1200.0, 200.0).map(lambda v: round(v, 3))
+
+
+@given(g54=st.tuples(offset, offset, offset), g92z=st.sampled_from([0.0, -20.0, 15.5]),
+       tlo=st.sampled_from([0.0, -3.0, 7.25]))
+def test_travel_findings_match_every_target_in_machine_space(g54: tuple[float, float, float], g92z: float,
+                                                             tlo: float) -> None:
+    """A "G54 a" finding exactly when some G0/G1 target lands outside [-$13a, 0] in machine space."""
+    f = pf.check(grbl(g54=g54, g92=(0.0, 0.0, g92z), tlo=tlo), profile("grbl-gantry"), extent("grbl-gantry"))
+    travel = (800.0, 800.0, 300.0)
+    for i, a in enumerate("XYZ"):
+        shift = g54[i] + (g92z + tlo if a == "Z" else 0.0)
+        outside = any(not (-travel[i] - 1e-6 <= w + shift <= 1e-6) for w in targets("grbl-gantry")[i])
+        assert (f"G54 {a}", True) in settings_named(f) if outside else f"G54 {a}" not in [x.setting for x in f]
+
+
+@given(st.dictionaries(st.integers(0, 132), st.floats(-1e5, 1e5).map(lambda v: round(v, 3)), max_size=30))
+def test_grbl_settings_round_trip(values: dict[int, float]) -> None:
+    """Whatever report_util_float_setting prints ("$n=v.vvv\\r\\n"), parse_grbl_settings reads back."""
+    text = "".join(f"${n}={v:.3f}\r\n" for n, v in values.items()) + "ok\r\n"
+    assert pf.parse_grbl_settings(text) == values
