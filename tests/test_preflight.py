@@ -517,3 +517,15 @@ def test_grbl_settings_round_trip(values: dict[int, float]) -> None:
     """Whatever report_util_float_setting prints ("$n=v.vvv\\r\\n"), parse_grbl_settings reads back."""
     text = "".join(f"${n}={v:.3f}\r\n" for n, v in values.items()) + "ok\r\n"
     assert pf.parse_grbl_settings(text) == values
+
+
+def test_preflight_from_raw_answers() -> None:
+    prof = profile("grbl-gantry")
+    answers = {"$$": GRBL_SETTINGS, "$#": GRBL_OFFSETS.replace("-250.000]", "-200.000]"), "$G": GRBL_MODAL}
+    assert set(answers) == set(pf.queries(prof))
+    f = pf.preflight(prof, program("grbl-gantry"), answers)
+    assert settings_named(f) == [("G54 Z", True)]
+    assert pf.preflight(profile("marlin-xyz"), program("marlin-xyz"), {"M503": MARLIN_M503, "M211": M211_OLD}) == (
+        pf.check(pf.parse_marlin(MARLIN_M503, M211_OLD), profile("marlin-xyz"), extent("marlin-xyz")))
+    f = pf.preflight(profile("klipper-gantry"), program("klipper-gantry"), {})
+    assert settings_named(f) == [("settings", False)]

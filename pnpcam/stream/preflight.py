@@ -32,6 +32,7 @@ limits (``$20=1``) a target outside raises ALARM:2; with them off the axis runs 
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from pnpcam.errors import StreamError, VerifyError
@@ -785,3 +786,26 @@ def _marlin_travel(st: MarlinSettings, ext: ProgramExtent) -> list[Finding]:
                                f"the program moves {a} to {_f(rng[1])}{at}, above the soft endstop{note}: "
                                f"{consequence}; move the part grid (or, for Z, lower motion.clearance_mm) so the job fits"))
     return out
+
+
+# ---------------------------------------------------------------------------- one call
+
+
+def settings_from_answers(profile: MachineProfile, answers: Mapping[str, str]) -> FirmwareSettings:
+    """Parse the controller's answers to :func:`queries` (query -> its answer text, up to and
+    including the ``ok``) for ``profile``'s firmware; :class:`Unreported` where it has none.
+
+    Raises StreamError when an answer cannot be read (naming the query and line).
+    """
+    fam = firmware_family(profile)
+    if fam == "grbl":
+        return grbl_settings(answers.get("$$", ""), answers.get("$#", ""), answers.get("$G", ""))
+    if fam == "marlin":
+        return parse_marlin(answers.get("M503", ""), answers.get("M211", ""))
+    return unreported(profile)
+
+
+def preflight(profile: MachineProfile, program_text: str, answers: Mapping[str, str]) -> tuple[Finding, ...]:
+    """:func:`check` for ``program_text`` from the raw answers: what the streamer calls after
+    sending :func:`queries` (an empty mapping for firmwares without queries)."""
+    return check(settings_from_answers(profile, answers), profile, program_extent(program_text))
