@@ -128,4 +128,4 @@ def main() -> None:
     """Pick-and-place CAM: turn one voxel structure into another on a gantry with a vacuum gripper."""
 
 
-from pnpcam import cli_commands  # noqa: E402,F401  (registers the subcommands)
+from pnpcam import cli_commands, cli_report  # noqa: E402,F401  (register the subcommands)

@@ -1,4 +1,5 @@
-"""Subcommands of ``pnpcam`` (registered on :data:`pnpcam.cli.main`)."""
+"""Subcommands of ``pnpcam`` (registered on :data:`pnpcam.cli.main`; ``report`` is in
+:mod:`pnpcam.cli_report`)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,13 @@ from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 DEFAULT_MACHINE = "grbl-gantry"
 #: violations ``verify`` prints unless --all-violations
 MAX_SHOWN = 50
+
+machines_dir_option = click.option(
+    "--machines-dir", "machines_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+    help="Extra folder of machine profiles (searched before $PNPCAM_MACHINES_DIR and the bundled ones).")
+dialects_dir_option = click.option(
+    "--dialects-dir", "dialects_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+    help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
 
 
 def build_load_options(pitch_mm: float | None, voxels: int | None, fill: bool,
@@ -120,13 +128,22 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
+@click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True,
+              help="Machine profile for the estimated machine time (its part size and stock, as build).")
+@machines_dir_option
+@dialects_dir_option
 @structure_options
-def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: float | None, voxels: int | None,
+def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str,
+                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+                pitch_mm: float | None, voxels: int | None,
                 fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
                 stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
                 max_cells: int | None, quiet: bool) -> None:
-    """Plan SOURCE -> DEST with every strategy and print cost, stages and time side by side."""
+    """Plan SOURCE -> DEST with every strategy and print cost, stages, compute time and the
+    estimated machine time side by side."""
+    from pnpcam.machine.profile import load_profile
     from pnpcam.plan.strategies import GOS_MAX_PAIRS
+    from pnpcam.report.model import machine_time_s
 
     rep = Reporter(quiet)
     names = [x.strip() for x in strategies.split(",") if x.strip()]
@@ -135,16 +152,18 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
         raise click.BadParameter(f"{', '.join(bad) or 'none given'}: choose from {', '.join(STRATEGIES)}",
                                  param_hint="--strategies")
     with errors_to_exit():
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, 10.0)
+        prof = load_profile(machine, machines_dirs, dialects_dirs)
+        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
         loaded = load_pair(source, dest, lo, rep)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(StockSpec(), stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or 10.0)
+        sopts = SceneOptions(align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap,
+                             stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or prof.part_mm)
         scene = make_scene(loaded.source, loaded.destination, sopts)
         rep("computing the GOS lower bound (column flow)")
         bound = lower_bound(scene)
         n_pairs = scene.n_movers + len(scene.stock_initial)
         click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound}")
-        click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} {'time s':>8s}")
+        click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} "
+                   f"{'compute s':>9s}  {'machine time (est.)':>19s}")
         for name in names:
             if name == "gos" and n_pairs > GOS_MAX_PAIRS:
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
@@ -154,8 +173,12 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
             seq = sequence(scene, name, seed)
             dt = time.perf_counter() - t0
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
+            est = machine_time_s(assemble(scene, name, seed, seq, bound), prof)
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
-                       f"{'yes' if seq.feasible else 'NO':>8s} {dt:8.3f}")
+                       f"{'yes' if seq.feasible else 'NO':>8s} {dt:9.3f}  "
+                       f"{_hms(est) if isinstance(est, float) else est:>19s}")
+        click.echo(f"compute s: time to sequence on this computer; machine time: ruckig estimate on "
+                   f"{prof.name}, homing excluded")
 
 
 def dump_json(doc: dict[str, Any]) -> str:
@@ -169,12 +192,6 @@ def dump_json(doc: dict[str, Any]) -> str:
 
 # ------------------------------------------------------------------------------- machines
 
-machines_dir_option = click.option(
-    "--machines-dir", "machines_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
-    help="Extra folder of machine profiles (searched before $PNPCAM_MACHINES_DIR and the bundled ones).")
-dialects_dir_option = click.option(
-    "--dialects-dir", "dialects_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
-    help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
 
 
 @main.group("machines", invoke_without_command=True)
@@ -232,11 +249,13 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the job's HTML report here (as `pnpcam report`).")
 @machines_dir_option
 @dialects_dir_option
 @structure_options
 def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
-              no_verify: bool, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+              no_verify: bool, report_path: Path | None, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
               pitch_mm: float | None, voxels: int | None, fill_overhangs: bool, no_align: bool,
               z_max: int | None, stock_side: str | None, stock_gap: int | None, stock_row: int | None,
               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
@@ -276,13 +295,18 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         plan_path = plan_path_for(output)
         write_atomic(plan_path, dump_json(plan_to_dict(p)))
         write_atomic(output, job.program.text)
+        if report_path is not None:
+            from pnpcam.cli_report import report_text
+
+            rep("writing the report")
+            write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report))
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
         click.echo(f"machine {prof.name} ({prof.dialect.firmware}): {job.program.n_lines} G-code lines, "
                    f"estimated machine time {_hms(job.timing.total_s)}")
         if report is not None:
             click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel")
-        click.echo(f"wrote {output} and {plan_path}")
+        click.echo(f"wrote {output} and {plan_path}" + (f" and {report_path}" if report_path else ""))
 
 
 
