@@ -10,7 +10,15 @@ from typing import Any
 
 import click
 
-from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
+from pnpcam.cli import (
+    Reporter,
+    dialects_dir_option,
+    errors_to_exit,
+    machines_dir_option,
+    main,
+    structure_options,
+    write_atomic,
+)
 from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
 from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
@@ -24,13 +32,6 @@ from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 DEFAULT_MACHINE = "grbl-gantry"
 #: violations ``verify`` prints unless --all-violations
 MAX_SHOWN = 50
-
-machines_dir_option = click.option(
-    "--machines-dir", "machines_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
-    help="Extra folder of machine profiles (searched before $PNPCAM_MACHINES_DIR and the bundled ones).")
-dialects_dir_option = click.option(
-    "--dialects-dir", "dialects_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
-    help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
 
 
 def build_load_options(pitch_mm: float | None, voxels: int | None, fill: bool,

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import click
 
-from pnpcam.cli import errors_to_exit, main, write_atomic
-from pnpcam.cli_commands import dialects_dir_option, machines_dir_option
+from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main, write_atomic
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import Timing

@@ -100,3 +100,68 @@ def test_every_strategy_draws(strategy):
     assert len(ps) == 3 and sum(count(p, RED) for p in ps[:-1]) == pl.n_moves
     arr = np.asarray(sheet(pl, max_panels=3, cell_px=2))
     assert ((arr == np.array(RED)).all(axis=2)).any() and ((arr == np.array(GREY)).all(axis=2)).any()
+
+
+def overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+@pytest.mark.parametrize("cell_px", [1.0, 2.0, 3.0, 6.0, 13.0, 40.0])
+def test_no_text_overlaps_at_any_cell_size(cell_px):
+    from PIL import ImageFont
+
+    from pnpcam.render.stages import layout
+
+    font = ImageFont.load_default()
+    for pl in (sample_plan("los"), sample_plan("gss"), tiny_job("grbl-gantry").plan):
+        ps = panels(pl, 12)
+        lay = layout(pl, ps, font, cell_px)
+        w, h = lay.size
+        texts = lay.text_boxes()
+        boxes = texts + list(lay.views) + [g for g in lay.gauges if g[2] > g[0]]
+        for i, a in enumerate(boxes):
+            assert 0 <= a[0] <= a[2] <= w and 0 <= a[1] <= a[3] <= h, (cell_px, a, lay.size)
+            for b in boxes[i + 1:]:
+                assert not overlap(a, b), (cell_px, a, b)
+        assert [lb for _, _, lb in lay.legend][:3] == ["picked in these stages", "moves later", "in place"]
+        img = sheet(pl, 12, cell_px)
+        assert img.size == lay.size
+
+
+def test_the_legend_is_in_the_picture():
+    from pnpcam.render.stages import LEGEND
+
+    img = sheet(sample_plan("los"), max_panels=4, cell_px=4)
+    arr = np.asarray(img)
+    band = arr[:30]  # the legend strip on top: a swatch of every colour
+    for colour, _ in LEGEND:
+        assert (band == np.array(colour)).all(axis=2).sum() >= 25, colour
+
+
+def test_stock_is_a_gauge_not_a_field_of_parts():
+    """A job with far more stock than structure: the views are sized to the structures alone."""
+    from PIL import ImageFont
+
+    from pnpcam.plan.stock import StockSpec
+    from pnpcam.render.isometric import extent_px
+    from pnpcam.render.stages import layout, stock_mask
+    from pnpcam.voxel.grid import VoxelGrid
+
+    block = np.ones((8, 8, 6), bool)
+    small = np.zeros((8, 8, 6), bool)
+    small[2:5, 2:5, :3] = True
+    pl = plan(make_scene(VoxelGrid(block, 10.0, "block"), VoxelGrid(small, 10.0, "small"),
+                         SceneOptions(align=False, stock=StockSpec(row_cells=40))), "los")
+    assert len(pl.stock_final) > 2 * len(pl.destination)  # most of the parts go to the stock
+    stock = stock_mask(pl)
+    build = np.argwhere((pl.world_initial() | pl.world_final()) & ~stock)
+    e = extent_px(build, 6.0)
+    lay = layout(pl, panels(pl, 6), ImageFont.load_default(), 6.0)
+    vw = lay.views[0][2] - lay.views[0][0]
+    assert vw == int(np.ceil(e[2] - e[0])) + 1
+    full = extent_px(np.argwhere(pl.world_initial() | pl.world_final()), 6.0)
+    assert full[2] - full[0] > vw  # drawing the stock as parts would have been wider
+    img = np.asarray(sheet(pl, 6, 6.0))
+    g = lay.gauges[-1]
+    row = img[(g[1] + g[3]) // 2, g[0]:g[2]]
+    assert (row == np.array(BLUE)).all(axis=1).mean() > 0.99  # the finished job: the stock is full
