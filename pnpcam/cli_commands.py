@@ -418,27 +418,43 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
 
 @main.command("preview")
 @click.argument("plan_file", metavar="PLAN", type=click.Path(dir_okay=False, exists=True, path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="PNG to write.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="PNG of the stage sheet to write.")
+@click.option("--gif", "gif_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also (or instead) write the whole job as an animated GIF.")
+@click.option("--frames", "n_frames", type=click.IntRange(min=2, max=400), default=40, show_default=True,
+              help="Frames of the GIF (0.1 s each, the last held 1.5 s).")
 @click.option("--max-panels", type=click.IntRange(min=2, max=64), default=12, show_default=True,
               help="Pictures on the sheet, the finished structure included.")
 @click.option("--cell-px", type=click.FloatRange(min=1.0, max=40.0), default=6.0, show_default=True,
               help="Size of one part in pixels.")
-def preview_cmd(plan_file: Path, output: Path, max_panels: int, cell_px: float) -> None:
+def preview_cmd(plan_file: Path, output: Path | None, gif_path: Path | None, n_frames: int, max_panels: int,
+                cell_px: float) -> None:
     """Draw PLAN (a plan JSON, or a program with its NAME.plan.json beside it) stage by stage,
     as in the paper's Fig. 10: red = picked in these stages, green = moves later, grey = in place,
-    blue = stock."""
+    blue = stock (a gauge under each panel); with --gif, the whole job as an animation."""
     import io
 
     from pnpcam.render.stages import sheet
 
+    if output is None and gif_path is None:
+        raise click.UsageError("give -o STAGES.png, --gif JOB.gif, or both")
     with errors_to_exit():
         pp = plan_file if plan_file.name.endswith(".json") else plan_path_for(plan_file)
-        img = sheet(read_plan(pp, "give the plan JSON"), max_panels, cell_px)
-        buf = io.BytesIO()
-        img.save(buf, format="PNG")
-        write_atomic(output, buf.getvalue())
-        click.echo(f"wrote {output} ({img.width}×{img.height})")
+        p = read_plan(pp, "give the plan JSON")
+        if output is not None:
+            img = sheet(p, max_panels, cell_px)
+            buf = io.BytesIO()
+            img.save(buf, format="PNG")
+            write_atomic(output, buf.getvalue())
+            click.echo(f"wrote {output} ({img.width}×{img.height})")
+        if gif_path is not None:
+            from pnpcam.render.animation import Animation, frame_moves, gif
+
+            anim = Animation(n_frames=n_frames)
+            write_atomic(gif_path, gif(p, anim))
+            n = len(frame_moves(p.n_moves, n_frames))
+            click.echo(f"wrote {gif_path} ({n} frames, {((n - 1) * anim.frame_ms + anim.hold_ms) / 1000:.1f} s)")
 
 
 @main.command("stream")

@@ -165,3 +165,35 @@ def test_stock_is_a_gauge_not_a_field_of_parts():
     g = lay.gauges[-1]
     row = img[(g[1] + g[3]) // 2, g[0]:g[2]]
     assert (row == np.array(BLUE)).all(axis=1).mean() > 0.99  # the finished job: the stock is full
+
+
+def test_gif_has_the_frames_and_size_of_the_animation(tmp_path: Path):
+    import json
+
+    from PIL import Image
+
+    from pnpcam.plan.planner import plan_to_dict
+    from pnpcam.render.animation import Animation, frame_moves, frames
+
+    pl = sample_plan("los")
+    pf = tmp_path / "p.plan.json"
+    pf.write_text(json.dumps(plan_to_dict(pl)))
+    g = tmp_path / "job.gif"
+    r = CliRunner().invoke(main, ["preview", str(pf), "--gif", str(g), "--frames", "24"])
+    assert r.exit_code == 0, r.output
+    assert "24 frames, 3.8 s" in r.output
+    expect = frames(pl, Animation(n_frames=24))
+    with Image.open(g) as im:
+        assert im.n_frames == 24 and im.size == expect[0].size and 300 <= im.size[0] <= 520
+        durations = []
+        for f in range(im.n_frames):
+            im.seek(f)
+            durations.append(im.info["duration"])
+    assert durations == [100] * 23 + [1500]
+    # first frame: nothing placed yet (no red); last: the finished structure, nothing green
+    first, last = (np.asarray(x) for x in (expect[0], expect[-1]))
+    assert not (first == np.array(RED)).all(axis=2)[40:].any()
+    assert (first == np.array(GREEN)).all(axis=2).sum() > (last == np.array(GREEN)).all(axis=2)[40:].sum()
+    assert frame_moves(pl.n_moves, 24)[-1] == pl.n_moves and frame_moves(3, 40) == [0, 1, 2, 3]
+    r = CliRunner().invoke(main, ["preview", str(pf)])
+    assert r.exit_code == 2 and "--gif" in r.output

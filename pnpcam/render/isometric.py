@@ -73,10 +73,12 @@ def draw_cells(img: PILImage.Image, cells: npt.NDArray[np.int64], colours: npt.N
     if len(cells) == 0:
         return
     draw = image_draw.Draw(img)
-    order = np.lexsort((cells[:, 2], cells[:, 0] + cells[:, 1]))  # back to front, bottom up
-    cells, colours = cells[order], colours[order]
-    uv = _project(_faces(cells), cell_px) + np.asarray(offset_px)
     vis = _exposed(cells)
+    surface = vis.any(axis=1)  # cells with no face showing draw nothing: skip them
+    cells, colours, vis = cells[surface], colours[surface], vis[surface]
+    order = np.lexsort((cells[:, 2], cells[:, 0] + cells[:, 1]))  # back to front, bottom up
+    cells, colours, vis = cells[order], colours[order], vis[order]
+    uv = _project(_faces(cells), cell_px) + np.asarray(offset_px)
     for n in range(len(cells)):
         for f in range(3):
             if vis[n, f]:
