@@ -6,7 +6,8 @@
 docs/img/wall-to-pyramid.png: three isometric views — the source (wall), the aligned
 classification (movers green, voids yellow, kept parts grey, as in the paper's Fig. 2) and the
 destination (pyramid).  docs/img/wall-to-pyramid-stages.png: the LOS plan stage by stage
-(`pnpcam preview`, as in the paper's Fig. 10).
+(`pnpcam preview`, as in the paper's Fig. 10).  docs/img/wall-to-pyramid.gif: the same plan
+as an animation (`pnpcam preview --gif`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ sys.path.insert(0, str(ROOT))
 
 from pnpcam.plan.planner import plan  # noqa: E402
 from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
+from pnpcam.render.animation import gif  # noqa: E402
 from pnpcam.render.isometric import draw_cells, extent_px, pillow  # noqa: E402
 from pnpcam.render.stages import sheet  # noqa: E402
 from pnpcam.resources import sample_path  # noqa: E402
@@ -56,8 +58,10 @@ def main() -> None:
     out = ROOT / "docs" / "img"
     out.mkdir(parents=True, exist_ok=True)
     img.save(out / "wall-to-pyramid.png")
-    stages = sheet(plan(sc, "los"), max_panels=8, cell_px=5.0)
+    los = plan(sc, "los")
+    stages = sheet(los, max_panels=8, cell_px=5.0)
     stages.save(out / "wall-to-pyramid-stages.png")
+    (out / "wall-to-pyramid.gif").write_bytes(gif(los))
     print(f"wrote {out / 'wall-to-pyramid.png'} {img.size} and {out / 'wall-to-pyramid-stages.png'} {stages.size}")
 
 

@@ -63,7 +63,7 @@ def summary(title: str, p: Plan, prof: MachineProfile, tm: Timing, rep: Report |
     if rep is None:
         verdict, ok = "not verified", None
     elif rep.ok:
-        verdict, ok = f"safe: {rep.picks} picks, {rep.places} places, every motion checks out", True
+        verdict, ok = f"safe: {rep.picks:,} picks, {rep.places:,} places, every motion checks out", True
     else:
         first = str(rep.violations[0])
         verdict, ok = f"FAILED: {len(rep.violations)} violations (first: {first})", False

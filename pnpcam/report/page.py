@@ -69,7 +69,7 @@ table.summary{border-collapse:collapse;margin:8px 0 16px}
 table.summary th{text-align:left;padding:3px 14px 3px 0;font-weight:600;white-space:nowrap;vertical-align:top}
 table.summary td{padding:3px 0}
 .ok{color:#17702c;font-weight:600}.bad{color:#b3261e;font-weight:600}
-#view{width:100%;height:620px;background:#fff;border:1px solid #ddd}
+#view{width:100%;height:560px;background:#fff;border:1px solid #ddd}
 .controls{display:flex;gap:10px;align-items:center;margin:8px 0}
 .controls input[type=range]{flex:1}
 #move-label{font-variant-numeric:tabular-nums;min-height:1.4em;margin:4px 0 10px}

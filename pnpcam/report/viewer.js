@@ -132,7 +132,7 @@
   for (i = 2; i < path.length; i += 3) if (path[i] > zTop) zTop = path[i];
   var layout = {
     margin: {l: 0, r: 0, t: 0, b: 0}, showlegend: false, uirevision: "keep", paper_bgcolor: "white",
-    scene: {aspectmode: "data", camera: {eye: {x: 1.5, y: -1.6, z: 1.1}},
+    scene: {aspectmode: "data", camera: {eye: {x: 1.15, y: -1.3, z: 0.75}},
             xaxis: {title: {text: "x (cells)"}, range: [0, NX]}, yaxis: {title: {text: "y (cells)"}, range: [0, NY]},
             zaxis: {title: {text: "z (cells)"}, range: [0, Math.max(NZ, zTop / S) + 0.5]}}
   };
