@@ -23,6 +23,7 @@ def test_wheel_contains_data_and_installed_layout_finds_it(tmp_path: Path):
     for d in ("grbl", "marlin", "linuxcnc", "klipper"):
         assert f"pnpcam/_data/postprocessors/{d}.toml" in names
     assert "pnpcam/_data/samples/wall.stl" in names
+    assert "pnpcam/report/viewer.js" in names  # the report page inlines it
     site = tmp_path / "site"
     zipfile.ZipFile(whl).extractall(site)
     env = {**os.environ, "PYTHONPATH": str(site)}
