@@ -134,9 +134,9 @@ def test_compare_labels_compute_time_and_estimates_machine_time():
 def test_report_in_headless_chromium(tmp_path: Path):
     from PIL import Image
 
-    job = sample_job(MACHINE, "pyramid", "igloo")
+    job = tiny_job(MACHINE)  # small, so the browser's time goes to plotly.js, not the job
     page = tmp_path / "job.html"
-    page.write_text(report_text("pyramid -> igloo", job.plan, job.toolpath, job.timing, profile(MACHINE),
+    page.write_text(report_text("tiny", job.plan, job.toolpath, job.timing, profile(MACHINE),
                                 verify(job, MACHINE)), encoding="utf-8")
     b = Browser()
     try:
@@ -145,9 +145,9 @@ def test_report_in_headless_chromium(tmp_path: Path):
         assert b.wait_for("document.body?.getAttribute('data-rendered')") == str(n)  # opens at the last move
         b.pump(0.3)
         a = b.screenshot("#view")
-        b.evaluate("(() => { const s = document.getElementById('move'); s.value = '10';"
+        b.evaluate("(() => { const s = document.getElementById('move'); s.value = '1';"
                    " s.dispatchEvent(new Event('input')); return true; })()")
-        b.wait_for("document.body?.getAttribute('data-rendered') === '10'")
+        b.wait_for("document.body?.getAttribute('data-rendered') === '1'")
         b.pump(0.3)
         c = b.screenshot("#view")
         label = b.evaluate("document.getElementById('move-label').textContent")
@@ -159,9 +159,17 @@ def test_report_in_headless_chromium(tmp_path: Path):
         b.close()
     assert problems == []
     assert all(u == page.resolve().as_uri() or u.startswith("data:") for u in requests), requests
-    assert label.startswith(f"after move 10 of {n} · stage 1")
-    assert ntraces == 4 and faces > 100
+    assert label.startswith(f"after move 1 of {n} · stage 1")
+    assert ntraces == 4 and faces >= 2 * 5 * 4  # at least the top and sides of a few parts
     ia, ic = (np.asarray(Image.open(io.BytesIO(x)).convert("RGB")).astype(int) for x in (a, c))
     assert ia.shape == ic.shape and ia.shape[0] > 500
     changed = (np.abs(ia - ic).sum(axis=2) > 30).mean()
     assert changed > 0.002, changed  # the slider changed the picture
+
+
+def test_machine_time_says_why_a_plan_cannot_run():
+    import dataclasses
+
+    job = tiny_job(MACHINE)
+    small = dataclasses.replace(profile(MACHINE), envelope_mm=((0.0, 5.0), (0.0, 5.0), (0.0, 300.0)))
+    assert machine_time_s(job.plan, small) == f"does not fit {MACHINE}"

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.errors import PnpcamError
+from pnpcam.errors import ToolpathError
 from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
@@ -32,9 +32,10 @@ def machine_time_s(p: Plan, prof: MachineProfile) -> float | str:
     if not p.sequence.feasible:
         return "no feasible order"
     try:
-        return time_toolpath(toolpath(p, prof), prof.limits, start_position(prof)).total_s
-    except PnpcamError as exc:
-        return "does not fit" if "spans" in str(exc) or "part" in str(exc) else type(exc).__name__
+        tp = toolpath(p, prof)
+    except ToolpathError:  # parts of another size, or the job is larger than the machine
+        return f"does not fit {prof.name}"
+    return time_toolpath(tp, prof.limits, start_position(prof)).total_s
 
 
 @dataclass(frozen=True)
