@@ -151,6 +151,9 @@ def test_report_in_headless_chromium(tmp_path: Path):
         b.pump(0.3)
         c = b.screenshot("#view")
         label = b.evaluate("document.getElementById('move-label').textContent")
+        b.evaluate("document.getElementById('prev').click() || true")  # the ◀ button: one move back
+        b.wait_for("document.body?.getAttribute('data-rendered') === '0'")
+        label0 = b.evaluate("document.getElementById('move-label').textContent")
         problems = [p for p in b.console_problems() if not p.startswith("log warning: Canvas2D")]
         requests = b.requests()
         ntraces = b.evaluate("document.getElementById('view').data.length")
@@ -160,6 +163,7 @@ def test_report_in_headless_chromium(tmp_path: Path):
     assert problems == []
     assert all(u == page.resolve().as_uri() or u.startswith("data:") for u in requests), requests
     assert label.startswith(f"after move 1 of {n} · stage 1")
+    assert label0.startswith(f"before move 1 of {n}")
     assert ntraces == 4 and faces >= 2 * 5 * 4  # at least the top and sides of a few parts
     ia, ic = (np.asarray(Image.open(io.BytesIO(x)).convert("RGB")).astype(int) for x in (a, c))
     assert ia.shape == ic.shape and ia.shape[0] > 500
