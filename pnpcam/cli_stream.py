@@ -20,17 +20,8 @@ from typing import Any
 
 import click
 
-from pnpcam.cli import errors_to_exit, main
-from pnpcam.cli_commands import (
-    MAX_SHOWN,
-    _hms,
-    dialects_dir_option,
-    machine_for,
-    machines_dir_option,
-    plan_path_for,
-    read_plan,
-    read_program,
-)
+from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main
+from pnpcam.cli_commands import MAX_SHOWN, _hms, machine_for, plan_path_for, read_plan, read_program
 from pnpcam.errors import StreamError, StreamStopped, VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan

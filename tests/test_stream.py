@@ -25,6 +25,7 @@ from pnpcam.stream.journal import Journal, program_hash
 from pnpcam.stream.prepare import checksum, numbered, prepare, strip_comment
 from pnpcam.stream.streamer import Job, StreamConfig, Streamer
 
+
 def cfg_for(machine: str, **kw) -> StreamConfig:
     prof = load_profile(machine)
     s = prof.serial
