@@ -52,3 +52,8 @@ class StreamError(PnpcamError):
 
 class RenderError(PnpcamError):
     """A picture cannot be drawn (e.g. Pillow, the ``preview`` extra, is not installed)."""
+
+
+class OutputError(PnpcamError):
+    """An output file (plan, program, picture) cannot be written: missing folder, permissions,
+    full disk.  Not the input's fault, so it has its own exit code."""
