@@ -8,14 +8,16 @@ file cannot be written.
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import click
 
@@ -35,6 +37,7 @@ from pnpcam.errors import (
     VerifyError,
     VoxelizeError,
 )
+from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
 EXIT_CODES: dict[type[PnpcamError], int] = {
     InputError: 3,
@@ -118,13 +121,42 @@ class Reporter:
             click.echo(f"[{time.perf_counter() - self.t0:7.2f} s] {msg}…", err=True)
 
 
+@dataclass(frozen=True)
+class StructureArgs:
+    """The structure options of one command line, as given (see :func:`structure_options`)."""
+
+    pitch_mm: float | None
+    voxels: int | None
+    voxels_each: bool
+    scale: float | None
+    units: str | None
+    fit: str | None
+    fill_overhangs: bool
+    no_align: bool
+    z_max: int | None
+    stock_side: str | None
+    stock_gap: int | None
+    stock_row: int | None
+    stock_layers: int | None
+    max_cells: int | None
+    quiet: bool
+
+
 def structure_options(f: F) -> F:
-    """Options shared by every command that reads two structures."""
+    """Options shared by every command that reads two structures; the command receives them
+    as one ``structure: StructureArgs`` keyword."""
     opts = [
         click.option("--pitch", "pitch_mm", type=float, default=None,
                      help="Rasterization pitch in mm (mesh units). Default: 10, or the machine's part size."),
-        click.option("--voxels", type=int, default=None,
-                     help="Scale each mesh to about N parts (pitch found automatically)."),
+        click.option("--voxels", type=click.IntRange(min=1), default=None,
+                     help="Scale the meshes so the larger has about N parts (one pitch for the pair)."),
+        click.option("--voxels-each", is_flag=True,
+                     help="With --voxels: scale each mesh to N parts on its own (sizes no longer match)."),
+        click.option("--scale", type=float, default=None, help="Multiply mesh coordinates by F first."),
+        click.option("--units", type=click.Choice(["mm", "cm", "m", "in"]), default=None,
+                     help="Units of the mesh files (default mm)."),
+        click.option("--fit", metavar="MACHINE", default=None,
+                     help="Scale the meshes as large as MACHINE's envelope and Z travel allow (says by how much)."),
         click.option("--fill-overhangs", is_flag=True,
                      help="Fill the cells under overhangs so both structures are buildable."),
         click.option("--no-align", is_flag=True, help="Keep the given positions (no alignment search)."),
@@ -135,12 +167,20 @@ def structure_options(f: F) -> F:
         click.option("--stock-gap", type=int, default=None, help="Empty cells between build area and stock."),
         click.option("--stock-row", type=int, default=None, help="Stock cells per row."),
         click.option("--stock-layers", type=int, default=None, help="Stock layers (stack height)."),
-        click.option("--max-cells", type=int, default=None, help="Memory guard on one grid (cells)."),
+        click.option("--max-cells", type=click.IntRange(min=1), default=None,
+                     help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,})."),
         click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
     ]
+    names = [fl.name for fl in fields(StructureArgs)]
+
+    @functools.wraps(f)
+    def inner(*args: Any, **kw: Any) -> Any:
+        sa = StructureArgs(**{k: kw.pop(k) for k in names})
+        return f(*args, structure=sa, **kw)
+
     for o in reversed(opts):
-        f = o(f)
-    return f
+        inner = o(inner)
+    return cast(F, inner)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

@@ -9,14 +9,20 @@ from typing import Any
 
 import click
 
-from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
-from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
-from pnpcam.pipeline import Loaded, LoadOptions, load_pair
+from pnpcam.cli import (
+    Reporter,
+    StructureArgs,
+    errors_to_exit,
+    main,
+    structure_options,
+    write_atomic,
+)
+from pnpcam.errors import InputError, PlanError, PnpcamError, StreamError, VerifyError
+from pnpcam.pipeline import Loaded, LoadOptions, check_plan_size, fit_scene, load_scene, read_pair
 from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
-from pnpcam.plan.scene import Scene, SceneOptions, make_scene
+from pnpcam.plan.scene import Scene, SceneOptions
 from pnpcam.plan.stock import StockSpec
 from pnpcam.plan.strategies import STRATEGIES
-from pnpcam.voxel.io import RasterSpec
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
 #: profile used when neither --machine nor a program header names one
@@ -25,16 +31,67 @@ DEFAULT_MACHINE = "grbl-gantry"
 MAX_SHOWN = 50
 
 
-def build_load_options(pitch_mm: float | None, voxels: int | None, fill: bool,
-                       max_cells: int | None, default_pitch: float) -> LoadOptions:
-    if pitch_mm is not None and voxels is not None:
-        raise InputError("give either --pitch or --voxels, not both")
-    spec = RasterSpec(
-        pitch_mm=None if voxels is not None else (pitch_mm if pitch_mm is not None else default_pitch),
-        voxels=voxels,
-        max_cells=max_cells or MAX_CELLS_DEFAULT,
+def build_load_options(structure: StructureArgs, part_mm: float) -> LoadOptions:
+    """The loading options of a command line; ``part_mm`` is the size of one built part."""
+    from pnpcam.pipeline import UNITS_MM
+
+    scale = UNITS_MM[structure.units or "mm"] * (1.0 if structure.scale is None else structure.scale)
+    return LoadOptions(
+        pitch_mm=structure.pitch_mm,
+        voxels=structure.voxels,
+        voxels_each=structure.voxels_each,
+        scale=scale,
+        fill_overhangs=structure.fill_overhangs,
+        max_cells=MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells,
+        part_mm=part_mm,
     )
-    return LoadOptions(spec, fill)
+
+
+def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_stock: StockSpec,
+                         part_mm: float, rep: Reporter, machines_dirs: tuple[Path, ...] = (),
+                         dialects_dirs: tuple[Path, ...] = ()) -> tuple[Loaded, Scene]:
+    """The one way every command turns its SOURCE, DEST and structure options into a scene:
+    read, repair, scale (``--units``, ``--scale``, ``--voxels``, ``--fit``), guard sizes,
+    rasterize, align.  Raises PnpcamError subclasses; the notes say what was done."""
+    lo = build_load_options(structure, part_mm)
+    sopts = SceneOptions(align=not structure.no_align,
+                         stock=build_stock(base_stock, structure.stock_side, structure.stock_gap,
+                                           structure.stock_row, structure.stock_layers),
+                         z_max=structure.z_max, pitch_mm=part_mm)
+    if structure.fit is None:
+        return load_scene(source, dest, lo, sopts, rep)
+    from pnpcam.errors import ToolpathError
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.toolpath.generate import check_grid_fits
+
+    target = load_profile(structure.fit, machines_dirs, dialects_dirs)
+    if abs(target.part_mm - part_mm) > 1e-9:
+        raise InputError(f"--fit {structure.fit}: that machine handles {target.part_mm:g} mm parts, this job "
+                         f"{part_mm:g} mm (give --part-mm {target.part_mm:g}, or build for that machine)")
+    fit_opts = LoadOptions(scale=lo.scale, fill_overhangs=lo.fill_overhangs, max_cells=lo.max_cells,
+                           part_mm=part_mm)
+    if lo.pitch_mm is not None or lo.voxels is not None:
+        raise InputError(f"--fit {structure.fit} chooses the pitch: leave out --pitch and --voxels")
+
+    def fits(scene: Scene) -> str | None:
+        try:
+            check_grid_fits(target, scene.shape, scene.pitch_mm)
+        except ToolpathError as exc:
+            return str(exc)
+        return None
+
+    (x0, x1), (y0, y1), (_z0, z1) = target.envelope_mm
+    o = target.grid_origin_mm
+    p = target.part_mm
+    z_room = min(target.clearance_mm - target.tool_offset_mm[2], z1) - o[2]
+    cap = (int((x1 - max(o[0], x0)) // p), int((y1 - max(o[1], y0)) // p), int(z_room // p) - 1)
+    rp = read_pair(source, dest, fit_opts, rep)
+    return fit_scene(rp, fit_opts, sopts, cap, fits, target.name, rep)
+
+
+def inputs_doc(loaded: Loaded) -> list[dict[str, Any]]:
+    """The plan JSON's ``inputs``: what was read and how it was scaled and repaired."""
+    return [r.to_dict() for r in loaded.inputs]
 
 
 def build_stock(base: StockSpec, side: str | None, gap: int | None, row: int | None,
@@ -82,20 +139,15 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.option("--pairs/--no-pairs", default=False, help="Print every move.")
 @structure_options
 def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | None,
-             output: Path | None, pairs: bool, pitch_mm: float | None, voxels: int | None,
-             fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
-             stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
-             max_cells: int | None, quiet: bool) -> None:
+             output: Path | None, pairs: bool, structure: StructureArgs) -> None:
     """Plan a pick-and-place sequence turning SOURCE into DEST (files or sample names)."""
-    rep = Reporter(quiet)
+    rep = Reporter(structure.quiet)
     with errors_to_exit():
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, 10.0)
-        loaded = load_pair(source, dest, lo, rep)
-        part = part_mm if part_mm is not None else (lo.raster.pitch_mm or 10.0)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(StockSpec(), stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=part)
-        rep("aligning and classifying")
-        scene = make_scene(loaded.source, loaded.destination, sopts)
+        if part_mm is not None and not (part_mm > 0 and part_mm < float("inf")):
+            raise InputError(f"--part-mm must be a positive number of mm, got {part_mm}")
+        part = part_mm if part_mm is not None else (structure.pitch_mm or 10.0)
+        loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), part, rep)
+        check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         seq = sequence(scene, strategy, seed)
@@ -110,8 +162,20 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
                                                   s.stages.tolist(), s.costs.tolist(), strict=True)):
                 click.echo(f"  {n + 1:5d}  stage {st:4d}  {a} -> {b}  cost {c}")
         if output is not None:
-            write_atomic(output, dump_json(plan_to_dict(p)))
+            write_atomic(output, dump_json(plan_doc(p, loaded)))
             click.echo(f"wrote {output}")
+
+
+def max_entries(structure: StructureArgs) -> int:
+    """Limit on the entries of a planner's dense cost matrix: a quarter of --max-cells."""
+    return max(1, (MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells) // 4)
+
+
+def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
+    """The plan JSON with its ``inputs`` record (files, scale, pitch, repairs)."""
+    doc = plan_to_dict(p)
+    doc["inputs"] = inputs_doc(loaded)
+    return doc
 
 
 @main.command("compare")
@@ -121,25 +185,18 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
 @click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
 @structure_options
-def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: float | None, voxels: int | None,
-                fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
-                stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
-                max_cells: int | None, quiet: bool) -> None:
+def compare_cmd(source: str, dest: str, seed: int, strategies: str, structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST with every strategy and print cost, stages and time side by side."""
     from pnpcam.plan.strategies import GOS_MAX_PAIRS
 
-    rep = Reporter(quiet)
+    rep = Reporter(structure.quiet)
     names = [x.strip() for x in strategies.split(",") if x.strip()]
     bad = [x for x in names if x not in STRATEGIES]
     if bad or not names:
         raise click.BadParameter(f"{', '.join(bad) or 'none given'}: choose from {', '.join(STRATEGIES)}",
                                  param_hint="--strategies")
     with errors_to_exit():
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, 10.0)
-        loaded = load_pair(source, dest, lo, rep)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(StockSpec(), stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or 10.0)
-        scene = make_scene(loaded.source, loaded.destination, sopts)
+        _loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), structure.pitch_mm or 10.0, rep)
         rep("computing the GOS lower bound (column flow)")
         bound = lower_bound(scene)
         n_pairs = scene.n_movers + len(scene.stock_initial)
@@ -148,6 +205,11 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
         for name in names:
             if name == "gos" and n_pairs > GOS_MAX_PAIRS:
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
+                continue
+            try:
+                check_plan_size(scene, name, max_entries(structure))
+            except PlanError as exc:
+                click.echo(f"{name:8s} {'—':>9s}  skipped: {exc}")
                 continue
             rep(f"sequencing with {name}")
             t0 = time.perf_counter()
@@ -237,25 +299,20 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @structure_options
 def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
               no_verify: bool, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
-              pitch_mm: float | None, voxels: int | None, fill_overhangs: bool, no_align: bool,
-              z_max: int | None, stock_side: str | None, stock_gap: int | None, stock_row: int | None,
-              stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
+              structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
     from pnpcam.machine.profile import load_profile
     from pnpcam.toolpath.generate import check_grid_fits
     from pnpcam.verify.simulate import verify_program
 
-    rep = Reporter(quiet)
+    rep = Reporter(structure.quiet)
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
-        loaded = load_pair(source, dest, lo, rep)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=prof.part_mm)
-        rep("aligning and classifying")
-        scene = make_scene(loaded.source, loaded.destination, sopts)
+        loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
+                                             machines_dirs, dialects_dirs)
         check_grid_fits(prof, scene.shape, scene.pitch_mm)
+        check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         p = plan(scene, strategy, seed)
@@ -274,7 +331,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                     f"nothing was written. This is a pnpcam bug: please report it"
                 )
         plan_path = plan_path_for(output)
-        write_atomic(plan_path, dump_json(plan_to_dict(p)))
+        write_atomic(plan_path, dump_json(plan_doc(p, loaded)))
         write_atomic(output, job.program.text)
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
@@ -349,10 +406,8 @@ def _hms(s: float) -> str:
 @structure_options
 def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_path: Path | None,
                source: str | None, dest: str | None,
-               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], pitch_mm: float | None,
-               voxels: int | None, fill_overhangs: bool, no_align: bool, z_max: int | None,
-               stock_side: str | None, stock_gap: int | None, stock_row: int | None,
-               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
+               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+               structure: StructureArgs) -> None:
     """Dry-run PROGRAM on the voxel world: exit 0 when safe, 8 with every violation otherwise."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.verify.simulate import Worlds, verify_program
@@ -366,11 +421,8 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
         if source is not None and dest is not None:
             if plan_path is not None:
                 raise InputError("give either --plan or --source/--dest, not both")
-            lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
-            loaded = load_pair(source, dest, lo, Reporter(quiet))
-            worlds = make_scene(loaded.source, loaded.destination, SceneOptions(
-                align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap, stock_row, stock_layers),
-                z_max=z_max, pitch_mm=prof.part_mm))
+            _loaded, worlds = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm,
+                                                   Reporter(structure.quiet), machines_dirs, dialects_dirs)
         else:
             worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest")
         t0 = time.perf_counter()

@@ -1,19 +1,42 @@
-"""Composition of the pure stages into jobs used by the CLI and the benchmarks.
+"""Composition of the stages into jobs used by the CLI and the benchmarks.
 
-``load_pair`` reads files (resource loading); the stages after it are pure.
+:func:`load_pair` reads files (resource loading) and says what it did; :func:`load_scene`
+adds the size guards and the pure alignment stage.  Every command that reads two structures
+goes through :func:`load_scene`, so they all scale, repair, guard and report alike.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
+
+from pnpcam.errors import InputError, PlanError, VoxelizeError
+from pnpcam.plan.scene import Scene, SceneOptions, make_scene, scene_heights
 from pnpcam.resources import resolve_structure
 from pnpcam.voxel.grid import VoxelGrid
-from pnpcam.voxel.io import RasterSpec, load_structure
+from pnpcam.voxel.io import (
+    MeshData,
+    RasterSpec,
+    check_pitch,
+    mesh_size_mm,
+    read_structure,
+    voxelize,
+)
+from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
 Progress = Callable[[str], None]
+
+#: ``--units``: millimetres per mesh unit
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
+
+#: bytes per entry of LOS's dense cost matrix at its peak (three int64 temporaries and the
+#: float64 copy scipy's linear_sum_assignment makes); GSS keeps one int64 matrix plus one
+#: temporary per step
+_MATRIX_BYTES = {"los": 32, "gss": 16}
 
 
 def _quiet(_: str) -> None:
@@ -25,34 +48,308 @@ class LoadOptions:
     """How to turn two structure arguments into grids.
 
     Attributes:
-        raster: rasterization spec for meshes (pitch or voxel target).
+        pitch_mm: mesh millimetres per cell (after ``scale``); None = ``part_mm``, or the
+            pitch ``voxels`` finds.
+        voxels: target number of parts: by default one pitch for the pair, so that the larger
+            structure (by volume) gets about this many parts and both keep their sizes.
+        voxels_each: with ``voxels``, give each mesh its own pitch (the 0.1 behaviour).
+        scale: factor from mesh units to mm (``--units`` times ``--scale``), applied first.
         fill_overhangs: fill the cells under overhangs of both structures.
+        max_cells: guard on every grid, the alignment search and the scene (cells); a
+            quarter of it bounds the planner's dense cost matrices (entries).
+        part_mm: edge of one built part (the machine's ``grid.part_mm``), mm.
     """
 
-    raster: RasterSpec = field(default_factory=lambda: RasterSpec(pitch_mm=10.0))
+    pitch_mm: float | None = None
+    voxels: int | None = None
+    voxels_each: bool = False
+    scale: float = 1.0
     fill_overhangs: bool = False
+    max_cells: int = MAX_CELLS_DEFAULT
+    part_mm: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.pitch_mm is not None and self.voxels is not None:
+            raise InputError("give either --pitch or --voxels, not both")
+        if self.pitch_mm is not None and not (math.isfinite(self.pitch_mm) and self.pitch_mm > 0):
+            raise InputError(f"--pitch must be a positive number of mm, got {self.pitch_mm}")
+        if self.voxels is not None and self.voxels < 1:
+            raise InputError(f"--voxels must be at least 1, got {self.voxels}")
+        if self.voxels_each and self.voxels is None:
+            raise InputError("--voxels-each needs --voxels N")
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise InputError(f"--scale must be a positive number, got {self.scale}")
+        if self.max_cells < 1:
+            raise InputError(f"--max-cells must be at least 1, got {self.max_cells}")
+        if not (math.isfinite(self.part_mm) and self.part_mm > 0):
+            raise InputError(f"the part size must be a positive number of mm, got {self.part_mm}")
+
+
+@dataclass(frozen=True)
+class InputRecord:
+    """What loading did to one structure (printed, and recorded in the plan JSON).
+
+    Attributes:
+        role: ``"source"`` or ``"destination"``.
+        file: the structure argument as given (a path, or a bundled sample's name).
+        kind: ``"mesh"`` or ``"voxels"``.
+        size_mm: bounding box of the mesh in mm after ``--units``/``--scale``; None for voxels.
+        pitch_mm: mesh mm per cell (for a voxel file: the part size).
+        scale: built size / size in the file (``--units`` × ``--scale`` × part / pitch).
+        parts: occupied cells.
+        repairs: repairs made while loading (merged seams, closed holes, ...).
+    """
+
+    role: str
+    file: str
+    kind: str
+    size_mm: tuple[float, float, float] | None
+    pitch_mm: float
+    scale: float
+    parts: int
+    repairs: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"role": self.role, "file": self.file, "kind": self.kind,
+                "size_mm": None if self.size_mm is None else [round(v, 6) for v in self.size_mm],
+                "pitch_mm": self.pitch_mm, "scale": self.scale, "parts": self.parts,
+                "repairs": list(self.repairs)}
 
 
 @dataclass(frozen=True)
 class Loaded:
-    """Two grids and what loading did to them (notes for the user)."""
+    """Two grids and what loading did to them (notes for the user, records for the plan)."""
 
     source: VoxelGrid
     destination: VoxelGrid
     notes: tuple[str, ...]
+    inputs: tuple[InputRecord, InputRecord]
+
+
+def _fmt3(v: Any) -> str:
+    return " × ".join(f"{float(x):.4g}" for x in v)
+
+
+def _mesh_grids(meshes: dict[str, MeshData], opts: LoadOptions, notes: list[str]) -> dict[str, VoxelGrid]:
+    """Rasterize the meshes by role at the pitch ``opts`` asks for (one pitch for the pair)."""
+    fix = ("use a larger --pitch, --voxels N, or shrink the mesh with --scale/--units")
+    out: dict[str, VoxelGrid] = {}
+    if opts.voxels is not None and len(meshes) == 2 and not opts.voxels_each:
+        big = max(meshes, key=lambda r: (meshes[r].volume, r == "source"))
+        small = "destination" if big == "source" else "source"
+        g = voxelize(meshes[big], RasterSpec(voxels=opts.voxels, max_cells=opts.max_cells))
+        out[big] = g
+        try:
+            check_pitch(meshes[small], g.pitch_mm, opts.max_cells, "use --voxels-each to scale each mesh on its own")
+            out[small] = voxelize(meshes[small], RasterSpec(pitch_mm=g.pitch_mm, max_cells=opts.max_cells))
+        except VoxelizeError as exc:
+            raise VoxelizeError(
+                f"--voxels {opts.voxels} sets one pitch for the pair ({g.pitch_mm:.4g} mm, from the larger "
+                f"{big} {meshes[big].name}), and at it: {exc}. Use --voxels-each to scale each mesh "
+                "on its own (their sizes then no longer match)"
+            ) from exc
+        off = abs(g.count - opts.voxels) / opts.voxels
+        notes.append(f"--voxels {opts.voxels}: one pitch {g.pitch_mm:.4g} mm for the pair, set by the larger "
+                     f"{big} {meshes[big].name} ({g.count} parts, {100 * off:.2f} % from {opts.voxels})"
+                     + ("" if off <= 0.02 else "; the part count is a step function of the pitch and "
+                        "no pitch comes closer for this shape"))
+        return out
+    for role, m in meshes.items():
+        if opts.voxels is not None:
+            g = voxelize(m, RasterSpec(voxels=opts.voxels, max_cells=opts.max_cells))
+            off = abs(g.count - opts.voxels) / opts.voxels
+            notes.append(f"--voxels {opts.voxels}: {role} {m.name} at its own pitch {g.pitch_mm:.4g} mm "
+                         f"({g.count} parts, {100 * off:.2f} % from {opts.voxels})")
+        else:
+            pitch = opts.pitch_mm if opts.pitch_mm is not None else opts.part_mm
+            check_pitch(m, pitch, opts.max_cells, fix)
+            g = voxelize(m, RasterSpec(pitch_mm=pitch, max_cells=opts.max_cells))
+        out[role] = g
+    return out
+
+
+@dataclass(frozen=True)
+class ReadPair:
+    """Both structures as read (meshes repaired and in mm, or voxel grids), before rasterizing."""
+
+    items: tuple[MeshData | VoxelGrid, MeshData | VoxelGrid]
+    args: tuple[str, str]
+
+
+def read_pair(source: str, dest: str, opts: LoadOptions, progress: Progress = _quiet) -> ReadPair:
+    """Read and repair both structures (file names or sample names); no rasterization."""
+    items: list[MeshData | VoxelGrid] = []
+    for role, arg in (("source", source), ("destination", dest)):
+        path = resolve_structure(arg)
+        progress(f"reading {role} {arg}")
+        items.append(read_structure(path, opts.scale, float(opts.pitch_mm or opts.part_mm), opts.max_cells))
+    return ReadPair((items[0], items[1]), (source, dest))
 
 
 def load_pair(source: str, dest: str, opts: LoadOptions, progress: Progress = _quiet) -> Loaded:
-    """Read and rasterize both structures (file names or sample names)."""
-    grids: list[VoxelGrid] = []
+    """Read, repair, scale and rasterize both structures (file names or sample names).
+
+    Raises InputError / VoxelizeError naming the file; every step that changed something is
+    in ``Loaded.notes``.
+    """
+    return rasterize_pair(read_pair(source, dest, opts, progress), opts, progress)
+
+
+def rasterize_pair(rp: ReadPair, opts: LoadOptions, progress: Progress = _quiet) -> Loaded:
+    """Rasterize the meshes of ``rp`` per ``opts`` (pure) and say what was done."""
+    roles = (("source", rp.args[0]), ("destination", rp.args[1]))
+    read = {"source": rp.items[0], "destination": rp.items[1]}
+    meshes = {r: m for r, m in read.items() if isinstance(m, MeshData)}
+    if opts.voxels is not None and not meshes:
+        raise InputError("--voxels applies to meshes; voxel files have their own cells (use --pitch for "
+                         "the part size)")
     notes: list[str] = []
-    for role, arg in (("source", source), ("destination", dest)):
-        path: Path = resolve_structure(arg)
-        progress(f"rasterizing {role} {arg}")
-        g = load_structure(path, opts.raster)
+    progress("rasterizing")
+    grids = _mesh_grids(meshes, opts, notes)
+    out: list[VoxelGrid] = []
+    records: list[InputRecord] = []
+    for role, arg in roles:
+        item = read[role]
+        if isinstance(item, MeshData):
+            g = grids[role]
+            size = mesh_size_mm(item)
+            scale = opts.scale * opts.part_mm / g.pitch_mm
+            zmin = float(item.vertices[:, 2].min())
+            line = (f"{role} {item.name}: mesh {_fmt3(size)} mm"
+                    + (f" (×{opts.scale:g} from the file's units)" if opts.scale != 1.0 else "")
+                    + f", pitch {g.pitch_mm:.4g} mm -> {g.count} parts {list(g.shape)}")
+            if abs(scale - 1.0) > 1e-9:
+                line += (f"; built with {opts.part_mm:g} mm parts it is scaled by {scale:.4g} "
+                         f"({_fmt3(np.asarray(g.shape) * opts.part_mm)} mm)")
+            notes.append(line)
+            notes += [f"{role} {item.name}: repaired: {r}" for r in item.repairs]
+            if abs(zmin) > 1e-9 * max(1.0, float(size.max())):
+                notes.append(f"{role} {item.name}: dropped to the floor (its lowest point was at z {zmin:.4g} mm)")
+            rec = InputRecord(role, arg, "mesh", (float(size[0]), float(size[1]), float(size[2])),
+                              g.pitch_mm, scale, g.count, item.repairs)
+        else:
+            g = item
+            rec = InputRecord(role, arg, "voxels", None, g.pitch_mm, opts.part_mm / g.pitch_mm, g.count, ())
         if opts.fill_overhangs:
+            before = g.count
             g, added = g.with_overhangs_filled()
             if added:
-                notes.append(f"--fill-overhangs added {added} parts under overhangs of {role} {g.name}")
-        grids.append(g)
-    return Loaded(grids[0], grids[1], tuple(notes))
+                ratio = g.count / max(before, 1)
+                notes.append(("warning: " if ratio >= 1.5 else "")
+                             + f"--fill-overhangs added {added} parts under overhangs of {role} {g.name} "
+                             f"({before} -> {g.count} parts, {ratio:.2f}×)")
+                rec = InputRecord(rec.role, rec.file, rec.kind, rec.size_mm, rec.pitch_mm, rec.scale,
+                                  g.count, (*rec.repairs, f"--fill-overhangs added {added} parts"))
+        out.append(g)
+        records.append(rec)
+    return Loaded(out[0], out[1], tuple(notes), (records[0], records[1]))
+
+
+def check_scene_size(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, max_cells: int) -> None:
+    """Refuse, before any array exists, an alignment search or a common grid over ``max_cells``.
+
+    The alignment's FFT works on ``(sx + dx − 1) × (sy + dy − 1) × min(sz, dz)`` cells; the
+    scene is at most the two footprints side by side plus the stock rows.
+    """
+    sx, sy, sz = source.shape
+    dx, dy, dz = dest.shape
+    what = f"{source.name} -> {dest.name}"
+    if sopts.align:
+        fft = (sx + dx - 1) * (sy + dy - 1) * min(sz, dz)
+        if fft > max_cells:
+            raise VoxelizeError(
+                f"{what}: aligning grids of {sx}×{sy}×{sz} and {dx}×{dy}×{dz} cells searches "
+                f"{fft:,} cells, over the limit of {max_cells:,}; use fewer parts (a larger --pitch, "
+                "a smaller --voxels), --no-align, or raise --max-cells"
+            )
+    st = sopts.stock
+    fx, fy = sx + dx, sy + dy
+    n_stock = abs(source.count - dest.count)
+    along_x = st.side in ("+y", "-y")
+    length = st.row_cells or (fx if along_x else fy)
+    rows = -(-n_stock // (length * st.layers)) if n_stock else 0
+    extra = st.gap_cells + rows if n_stock else 0
+    if along_x:
+        nx, ny = max(fx, st.offset_cells + length), fy + extra
+    else:
+        nx, ny = fx + extra, max(fy, st.offset_cells + length)
+    cells = nx * ny * max(sz, dz, st.layers)
+    if cells > max_cells:
+        raise VoxelizeError(
+            f"{what}: the common grid (both structures and {n_stock:,} stock parts) would need up to "
+            f"{nx}×{ny}×{max(sz, dz, st.layers)} = {cells:,} cells, over the limit of {max_cells:,}; "
+            "use fewer parts (a larger --pitch, a smaller --voxels) or raise --max-cells"
+        )
+
+
+def check_plan_size(scene: Scene, strategy: str, max_entries: int) -> None:
+    """Refuse, before planning, a strategy whose dense cost matrix would exceed ``max_entries``.
+
+    LOS and GSS pair the shrinking columns with the growing ones: their matrices have at
+    most ``shrinking × growing`` entries.  (GOS checks its own limit; OPT and RSS keep no
+    dense matrix.)
+    """
+    if strategy not in _MATRIX_BYTES:
+        return
+    h0, hf = scene_heights(scene)
+    rows = int(np.count_nonzero(h0 > hf))
+    cols = int(np.count_nonzero(h0 < hf))
+    if rows * cols > max_entries:
+        gb = rows * cols * _MATRIX_BYTES[strategy] / 1e9
+        raise PlanError(
+            f"strategy {strategy} pairs {rows:,} shrinking with {cols:,} growing columns: cost matrices of "
+            f"up to {rows * cols:,} entries (about {gb:.1f} GB), over the limit of {max_entries:,}; use "
+            "--strategy opt (a column flow, no dense matrix) or rss, fewer parts (a larger --pitch, a "
+            "smaller --voxels), or raise --max-cells"
+        )
+
+
+def load_scene(source: str, dest: str, opts: LoadOptions, sopts: SceneOptions,
+               progress: Progress = _quiet) -> tuple[Loaded, Scene]:
+    """Load both structures and build the scene, with every size guard before allocation."""
+    loaded = load_pair(source, dest, opts, progress)
+    check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
+    progress("aligning and classifying")
+    return loaded, make_scene(loaded.source, loaded.destination, sopts)
+
+
+def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cells: tuple[int, int, int],
+              fits: Callable[[Scene], str | None], machine: str,
+              progress: Progress = _quiet) -> tuple[Loaded, Scene]:
+    """The finest pitch (largest build, within 5 %) at which the job fits a machine.
+
+    ``capacity_cells`` is the machine's room in parts ``(x, y, z)``; ``fits(scene)`` returns
+    None when the scene fits and else the reason.  One pitch for the pair, from
+    ``max(extent / capacity)`` over axes and meshes, raised by 5 % until ``fits`` agrees.
+    """
+    meshes = [m for m in rp.items if isinstance(m, MeshData)]
+    if not meshes:
+        raise InputError(f"--fit {machine} scales meshes; voxel files have their own cells")
+    if opts.pitch_mm is not None or opts.voxels is not None:
+        raise InputError(f"--fit {machine} chooses the pitch: leave out --pitch and --voxels")
+    cap = np.maximum(np.asarray(capacity_cells, dtype=np.float64), 1.0)
+    if (np.asarray(capacity_cells) < 1).any():
+        raise InputError(f"--fit {machine}: the machine has no room for one part ({list(capacity_cells)} parts)")
+    ext = np.max([mesh_size_mm(m) for m in meshes], axis=0)
+    pitch = float(max((ext / cap).max(), 1e-12))
+    why = ""
+    for tries in range(1, 61):
+        o = LoadOptions(pitch_mm=pitch, scale=opts.scale, fill_overhangs=opts.fill_overhangs,
+                        max_cells=opts.max_cells, part_mm=opts.part_mm)
+        try:
+            loaded = rasterize_pair(rp, o)
+            check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
+            scene = make_scene(loaded.source, loaded.destination, sopts)
+        except VoxelizeError as exc:
+            why = str(exc)
+            scene = None
+        if scene is not None:
+            reason = fits(scene)
+            if reason is None:
+                note = (f"--fit {machine}: pitch {pitch:.4g} mm for the pair, the finest (within 5 %) at which "
+                        f"the job ({list(scene.shape)} parts) fits; tried {tries} pitches")
+                progress(f"fitted to {machine}")
+                return Loaded(loaded.source, loaded.destination, (*loaded.notes, note), loaded.inputs), scene
+            why = reason
+        pitch *= 1.05
+    raise VoxelizeError(f"--fit {machine}: no pitch up to {pitch:.4g} mm fits the machine; last reason: {why}")

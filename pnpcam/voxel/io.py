@@ -65,39 +65,86 @@ class RasterSpec:
             raise VoxelizeError(f"--voxels must be at least 1, got {self.voxels}")
 
 
-def read_mesh(path: Path) -> MeshData:
-    """Load and check a mesh file.  Raises InputError naming the file and the problem."""
+def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
+    """Load, repair and check a mesh file; coordinates are multiplied by ``scale`` (to mm).
+
+    Repairs, each reported in ``MeshData.repairs``: vertices merged by position alone (seams
+    of UV maps and normals split a closed surface), degenerate triangles dropped, small holes
+    closed (``trimesh.repair.fill_holes``), winding made consistent, inside-out normals
+    flipped.  Raises InputError naming the file and the problem: unreadable file, NaN or
+    infinite coordinates, edges shared by more than two triangles (non-manifold), loose
+    triangles (a soup), holes too big to close.
+    """
     import trimesh  # imported lazily: it is slow to import and unused for voxel files
 
     name = path.name
+    kind = path.suffix.lower().lstrip(".").upper()
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=True)
+        loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many unrelated types for bad files
-        raise InputError(f"{path}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
+        raise InputError(
+            f"{path}: not a valid {kind} file ({type(exc).__name__}: {exc}); "
+            "export it again from the modelling program"
+        ) from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise InputError(f"{path}: contains no triangles")
     mesh = loaded
+    bad = ~np.isfinite(np.asarray(mesh.vertices, dtype=np.float64)).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{path}: {int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex "
+            f"{first}); repair the mesh in a mesh editor"
+        )
+    if not (math.isfinite(scale) and scale > 0):
+        raise InputError(f"--scale must be a positive number, got {scale}")
     repairs: list[str] = []
-    if not mesh.is_watertight:
-        open_before = _open_edges(mesh)
-        mesh.merge_vertices()
-        trimesh.repair.fill_holes(mesh)
-        if not mesh.is_watertight:
+    if scale != 1.0:
+        mesh.apply_scale(scale)
+    mesh.merge_vertices()  # by position where no UVs/normals differ (every STL), silently
+    nv = len(mesh.vertices)
+    open_before = _edge_counts(mesh)[0]
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)  # and across UV/normal seams
+    nf = len(mesh.faces)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0:
+        raise InputError(f"{path}: every triangle is degenerate (zero area)")
+    if len(mesh.vertices) < nv and open_before:
+        repairs.append(f"merged {nv - len(mesh.vertices)} vertices split along UV/normal seams "
+                       f"({open_before} open edges before)")
+    if len(mesh.faces) < nf:
+        repairs.append(f"dropped {nf - len(mesh.faces)} degenerate (zero-area) triangles")
+    open_edges, shared = _edge_counts(mesh)
+    if shared:
+        raise InputError(
+            f"{path}: {shared} edges are shared by more than two triangles (non-manifold: bodies "
+            "touching along an edge, or duplicated faces); separate the bodies or remove the "
+            "duplicates in a mesh editor"
+        )
+    if open_edges:
+        lonely = _loose_faces(mesh)
+        if lonely > 0.5 * len(mesh.faces):
             raise InputError(
-                f"{path}: the mesh is not closed ({_open_edges(mesh)} open edges after repair); "
-                "close the holes in a mesh editor so inside and outside are defined"
+                f"{path}: {lonely} of {len(mesh.faces)} triangles share no edge with another (loose "
+                "triangles, a 'triangle soup'); it has no inside: export a closed, connected surface"
             )
-        repairs.append(f"closed {open_before} open edges")
+        trimesh.repair.fill_holes(mesh)
+        left, shared = _edge_counts(mesh)
+        if left or shared:
+            raise InputError(
+                f"{path}: the mesh is not closed: {left} open edges remain after closing small "
+                "holes; close the holes in a mesh editor so inside and outside are defined"
+            )
+        repairs.append(f"closed holes ({open_edges} open edges)")
     if not mesh.is_winding_consistent:
         trimesh.repair.fix_winding(mesh)
         repairs.append("made triangle winding consistent")
     if mesh.volume < 0:
         mesh.invert()
         repairs.append("flipped inside-out normals")
-    if not np.isfinite(mesh.vertices).all():
-        raise InputError(f"{path}: vertices contain NaN or infinite coordinates")
     vol = float(mesh.volume)
-    if vol <= 0:
+    if not (vol > 0):
         raise InputError(f"{path}: the mesh encloses no volume")
     return MeshData(
         np.asarray(mesh.vertices, dtype=np.float64).copy(),
@@ -108,13 +155,49 @@ def read_mesh(path: Path) -> MeshData:
     )
 
 
-def _open_edges(mesh: object) -> int:
+def _edge_counts(mesh: object) -> tuple[int, int]:
+    """``(open edges, edges shared by more than two faces)`` of a trimesh mesh."""
     import trimesh
 
     assert isinstance(mesh, trimesh.Trimesh)
-    edges = mesh.edges_sorted
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    return int((counts == 1).sum())
+    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    return int((counts == 1).sum()), int((counts > 2).sum())
+
+
+def _loose_faces(mesh: object) -> int:
+    """Triangles that share no edge with any other triangle."""
+    import trimesh
+
+    assert isinstance(mesh, trimesh.Trimesh)
+    _, inv, counts = np.unique(mesh.edges_sorted, axis=0, return_inverse=True, return_counts=True)
+    per_face = counts[np.asarray(inv).reshape(-1)].reshape(-1, 3)
+    return int((per_face == 1).all(axis=1).sum())
+
+
+def mesh_size_mm(mesh: MeshData) -> npt.NDArray[np.float64]:
+    """Bounding-box extent of ``mesh``, ``float64 (3,)`` mm."""
+    ext: npt.NDArray[np.float64] = mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)
+    return ext
+
+
+def check_pitch(mesh: MeshData, pitch: float, max_cells: int, fix: str) -> None:
+    """Refuse, before any array exists, a pitch whose grid would exceed ``max_cells``.
+
+    The estimate is done in floating point, so absurd pitches (1e-300) give a sentence, not
+    an overflow.  ``fix`` names the option(s) that help, for the message.
+    """
+    if not (math.isfinite(pitch) and pitch > 0):
+        raise VoxelizeError(f"{mesh.name}: the pitch must be a positive number of mm, got {pitch}")
+    ext = mesh_size_mm(mesh)
+    with np.errstate(over="ignore"):
+        n = np.maximum(1.0, np.asarray(ext, dtype=np.float64) / pitch + 1.0)
+        cells = float(n[0] * n[1] * n[2])  # inf for absurd pitches: still refused below
+    if cells > max_cells:
+        size = " × ".join(f"{float(e):.4g}" for e in ext)
+        raise VoxelizeError(
+            f"{mesh.name}: the mesh is {size} mm; at pitch {pitch:.4g} mm its grid would need about "
+            f"{cells:.3g} cells (limit {max_cells:,}); {fix}"
+        )
 
 
 def voxelize(mesh: MeshData, spec: RasterSpec) -> VoxelGrid:
@@ -126,6 +209,8 @@ def voxelize(mesh: MeshData, spec: RasterSpec) -> VoxelGrid:
     box a product of three integers), keeping the grid whose count is closest to N.
     """
     if spec.pitch_mm is not None:
+        check_pitch(mesh, spec.pitch_mm, spec.max_cells,
+                    "use a larger --pitch, --voxels N, or shrink the mesh with --scale/--units")
         return _grid(mesh, spec.pitch_mm, spec.max_cells)
     target = int(spec.voxels or 0)
     extent = mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)
@@ -211,64 +296,114 @@ def _grid(mesh: MeshData, pitch: float, max_cells: int, allow_empty: bool = Fals
     if not occ.any():
         if allow_empty:
             return g
+        size = " × ".join(f"{float(e):.4g}" for e in mesh_size_mm(mesh))
         raise VoxelizeError(
-            f"{mesh.name}: no cell centre falls inside the mesh at pitch {pitch:g}; use a smaller --pitch"
+            f"{mesh.name}: the mesh is {size} mm; at pitch {pitch:.4g} mm no cell centre falls inside "
+            "it; use --voxels N, a smaller --pitch, or --units/--scale if it is not in mm"
         )
     return g.cropped()
 
 
-def read_voxels(path: Path, pitch_mm: float) -> VoxelGrid:
+def read_voxels(path: Path, pitch_mm: float, max_cells: int = MAX_CELLS_DEFAULT) -> VoxelGrid:
     """Load a voxel file (``.npy``, ``.binvox`` or ``.vox``) as a grid of ``pitch_mm`` parts.
 
     ``.npy`` must hold a 3-D array of bools or integers (non-zero = occupied), axes
-    ``(x, y, z)`` with z up.  The structure is cropped and dropped onto the floor.
+    ``(x, y, z)`` with z up.  The structure is cropped and dropped onto the floor.  The grid
+    size is read from the file's header and checked against ``max_cells`` before the cells
+    are read.
     """
     suffix = path.suffix.lower()
+
+    def guard(shape: tuple[int, ...]) -> None:
+        cells = math.prod(int(n) for n in shape)
+        if cells > max_cells:
+            raise VoxelizeError(
+                f"{path}: the voxel grid is {' × '.join(str(int(n)) for n in shape)} = {cells:,} cells, "
+                f"over the limit of {max_cells:,}; raise --max-cells if the memory is there "
+                "(about 6 bytes per cell), or downsample the file"
+            )
+
     try:
         if suffix == ".npy":
-            arr = np.load(path, allow_pickle=False)
+            arr = np.load(path, mmap_mode="r", allow_pickle=False)
             if arr.ndim != 3 or not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool):
                 raise InputError(
                     f"{path}: .npy must hold a 3-D bool or integer array (x, y, z), "
                     f"got {arr.dtype} {arr.shape}"
                 )
-            occ = arr != 0
+            guard(arr.shape)
+            occ = np.asarray(arr) != 0
+            del arr
         elif suffix == ".binvox":
             from trimesh.exchange.binvox import load_binvox
 
+            guard(_binvox_dims(path))
             with path.open("rb") as fh:
                 vg = load_binvox(fh)
             occ = np.asarray(vg.matrix, dtype=bool)
         elif suffix == ".vox":
-            occ = parse_vox(path.read_bytes(), str(path))
+            occ = parse_vox(path.read_bytes(), str(path), max_cells)
         else:
             raise InputError(f"{path}: unknown voxel file type {suffix!r}")
-    except InputError:
+    except (InputError, VoxelizeError):
         raise
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, IndexError, TypeError) as exc:
         raise InputError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from exc
+    if occ.ndim != 3:
+        raise InputError(f"{path}: the voxel grid must be 3-D, got shape {occ.shape}")
     if not occ.any():
         raise InputError(f"{path}: the voxel file has no occupied cell")
     return VoxelGrid(occ, pitch_mm, path.name).cropped()
+
+
+def _binvox_dims(path: Path) -> tuple[int, int, int]:
+    """The ``dim`` line of a ``.binvox`` header (read without the data)."""
+    with path.open("rb") as fh:
+        head = fh.read(1024)
+    if not head.startswith(b"#binvox"):
+        raise InputError(f"{path}: not a binvox file (missing '#binvox' header)")
+    for line in head.split(b"\n")[1:]:
+        parts = line.split()
+        if parts[:1] == [b"dim"] and len(parts) == 4:
+            try:
+                d = tuple(int(x) for x in parts[1:])
+            except ValueError:
+                break
+            if min(d) <= 0:
+                break
+            return (d[0], d[1], d[2])
+        if parts[:1] == [b"data"]:
+            break
+    raise InputError(f"{path}: the binvox header has no valid 'dim D H W' line")
 
 
 def is_voxel_file(path: Path) -> bool:
     return path.suffix.lower() in VOXEL_SUFFIXES
 
 
-def load_structure(path: Path, spec: RasterSpec) -> VoxelGrid:
-    """Read ``path`` (mesh or voxel file) into a grid.  Raises InputError / VoxelizeError."""
+def read_structure(path: Path, scale: float = 1.0, voxel_pitch_mm: float = 10.0,
+                   max_cells: int = MAX_CELLS_DEFAULT) -> MeshData | VoxelGrid:
+    """Read ``path``: a mesh (coordinates × ``scale``, to mm) or a voxel file (cells of
+    ``voxel_pitch_mm``).  Raises InputError / VoxelizeError naming the file."""
     if not path.exists():
         raise InputError(f"{path}: no such file (and not a sample name)")
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a mesh or voxel file")
     if is_voxel_file(path):
-        if spec.voxels is not None:
-            raise InputError(f"{path}: --voxels applies to meshes; a voxel file has its own cells")
-        return read_voxels(path, float(spec.pitch_mm or 0))
+        return read_voxels(path, voxel_pitch_mm, max_cells)
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(
             f"{path}: unsupported file type {path.suffix!r}; use one of "
             + ", ".join(MESH_SUFFIXES + VOXEL_SUFFIXES)
         )
-    return voxelize(read_mesh(path), spec)
+    return read_mesh(path, scale)
+
+
+def load_structure(path: Path, spec: RasterSpec) -> VoxelGrid:
+    """Read ``path`` (mesh or voxel file) into a grid.  Raises InputError / VoxelizeError."""
+    if is_voxel_file(path) and spec.voxels is not None:
+        raise InputError(f"{path}: --voxels applies to meshes; a voxel file has its own cells")
+    item = read_structure(path, 1.0, float(spec.pitch_mm or 0), spec.max_cells)
+    if isinstance(item, VoxelGrid):
+        return item
+    return voxelize(item, spec)

@@ -15,15 +15,16 @@ import struct
 
 import numpy as np
 
-from pnpcam.errors import InputError
+from pnpcam.errors import InputError, VoxelizeError
 from pnpcam.voxel.grid import BoolGrid
 
 
-def parse_vox(data: bytes, name: str = "file.vox") -> BoolGrid:
+def parse_vox(data: bytes, name: str = "file.vox", max_cells: int | None = None) -> BoolGrid:
     """Occupancy ``bool (x, y, z)`` of the single model in a ``.vox`` file's bytes.
 
     Raises InputError on a bad magic, truncated chunks, out-of-range voxels, or a file with
-    several models (pnpcam cannot tell how their scene transforms combine them).
+    several models (pnpcam cannot tell how their scene transforms combine them); raises
+    VoxelizeError, before allocating, when a SIZE exceeds ``max_cells`` cells.
     """
     if len(data) < 8 or data[:4] != b"VOX ":
         raise InputError(f"{name}: not a MagicaVoxel file (missing 'VOX ' magic)")
@@ -48,6 +49,11 @@ def parse_vox(data: bytes, name: str = "file.vox") -> BoolGrid:
             sx, sy, sz = struct.unpack_from("<iii", data, body)
             if min(sx, sy, sz) <= 0 or max(sx, sy, sz) > 2048:
                 raise InputError(f"{name}: SIZE {sx}×{sy}×{sz} at byte {pos} is out of range")
+            if max_cells is not None and sx * sy * sz > max_cells:
+                raise VoxelizeError(
+                    f"{name}: SIZE {sx}×{sy}×{sz} = {sx * sy * sz:,} cells is over the limit of "
+                    f"{max_cells:,}; raise --max-cells if the memory is there"
+                )
             sizes.append((sx, sy, sz))
         elif cid == b"XYZI":
             if not sizes or len(sizes) != len(models) + 1:
