@@ -356,8 +356,11 @@ def read_program(program: Path) -> str:
         raise InputError(f"{program}: cannot be read ({exc})") from exc
 
 
-def read_plan(path: Path, what_to_do: str) -> Plan:
-    """The plan in ``path`` (``pnpcam.plan/1`` JSON), or an InputError/PlanError naming it."""
+def read_plan(path: Path, what_to_do: str, prof: Any = None) -> Plan:
+    """The plan in ``path`` (``pnpcam.plan/1`` JSON), or an InputError/PlanError naming it.
+
+    With a machine profile ``prof``, the plan's parts must be the machine's ``grid.part_mm``.
+    """
     from pnpcam.plan.planner import plan_from_dict
 
     try:
@@ -367,7 +370,14 @@ def read_plan(path: Path, what_to_do: str) -> Plan:
                          f"{what_to_do}") from exc
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: cannot read the plan ({exc}); {what_to_do}") from exc
-    return plan_from_dict(doc, str(path))
+    p = plan_from_dict(doc, str(path))
+    if prof is not None and abs(p.pitch_mm - prof.part_mm) > 1e-9 * max(1.0, prof.part_mm):
+        raise PlanError(
+            f"{path}: key 'pitch_mm' is {p.pitch_mm:g} mm but machine {prof.name} handles {prof.part_mm:g} mm "
+            f"parts ({prof.source}: grid.part_mm); rebuild the plan with `pnpcam build SOURCE DEST "
+            f"--machine {prof.name}`"
+        )
+    return p
 
 
 def machine_for(program: Path, text: str, machine: str | None) -> str:
@@ -424,7 +434,7 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
             _loaded, worlds = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm,
                                                    Reporter(structure.quiet), machines_dirs, dialects_dirs)
         else:
-            worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest")
+            worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest", prof)
         t0 = time.perf_counter()
         rep = verify_program(text, prof, worlds)
         dt = time.perf_counter() - t0
@@ -506,7 +516,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         prof = load_profile(machine_for(program, text, machine), machines_dirs, dialects_dirs)
         if not no_verify:
             rep = verify_program(text, prof, read_plan(plan_path or plan_path_for(program),
-                                                       "give --plan, or --no-verify to skip the safety check"))
+                                                       "give --plan, or --no-verify to skip the safety check", prof))
             if not rep.ok:
                 for v in rep.violations[:MAX_SHOWN]:
                     click.echo(str(v), err=True)

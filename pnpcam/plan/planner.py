@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -171,12 +172,23 @@ def _cell_array(doc: dict[str, Any], key: str, where: str) -> IntArray:
     if not isinstance(raw, list):
         raise PlanError(f"{where}: key {key!r} must be a list of [i, j, k] cells")
     try:
-        a = np.asarray(raw, dtype=np.int64).reshape(-1, 3)
+        a = _int_cells(raw)
     except (ValueError, TypeError) as exc:
         raise PlanError(f"{where}: key {key!r} must hold integer [i, j, k] cells ({exc})") from exc
     if len(a) != len(raw):
         raise PlanError(f"{where}: key {key!r} must hold integer [i, j, k] cells")
     return a
+
+
+def _int_cells(raw: Any) -> IntArray:
+    """``int64 (n, 3)`` from JSON lists of integers; a non-integer (1.5, 2.0, true) is refused,
+    not truncated.  Raises ValueError."""
+    a = np.asarray(raw)
+    if a.size and a.dtype.kind != "i":
+        flat = a.reshape(-1)
+        odd = [x for x in flat.tolist() if not (isinstance(x, int) and not isinstance(x, bool))]
+        raise ValueError(f"cells must be integers, got {odd[0]!r}")
+    return a.astype(np.int64).reshape(-1, 3)
 
 
 def plan_from_dict(doc: Any, where: str = "plan") -> Plan:
@@ -200,6 +212,8 @@ def plan_from_dict(doc: Any, where: str = "plan") -> Plan:
         raise PlanError(f"{where}: missing key {exc.args[0]!r}") from exc
     except (TypeError, ValueError) as exc:
         raise PlanError(f"{where}: a scalar key has the wrong type ({exc})") from exc
+    if not (math.isfinite(pitch) and pitch > 0):
+        raise PlanError(f"{where}: key 'pitch_mm' must be a positive number of mm, got {doc['pitch_mm']!r}")
     if not isinstance(moves, list):
         raise PlanError(f"{where}: key 'moves' must be a list")
     src = _cell_array(doc, "source", where)
@@ -207,8 +221,8 @@ def plan_from_dict(doc: Any, where: str = "plan") -> Plan:
     s0 = _cell_array(doc, "stock_initial", where)
     s1 = _cell_array(doc, "stock_final", where)
     try:
-        picks = np.asarray([m["pick"] for m in moves], dtype=np.int64).reshape(-1, 3)
-        places = np.asarray([m["place"] for m in moves], dtype=np.int64).reshape(-1, 3)
+        picks = _int_cells([m["pick"] for m in moves])
+        places = _int_cells([m["place"] for m in moves])
         stages = np.asarray([m.get("stage", n + 1) for n, m in enumerate(moves)], dtype=np.int64)
     except (KeyError, TypeError, ValueError) as exc:
         raise PlanError(f"{where}: every move needs integer 'pick' and 'place' [i, j, k] ({exc})") from exc

@@ -87,7 +87,8 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
             "export it again from the modelling program"
         ) from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise InputError(f"{path}: contains no triangles")
+        raise InputError(f"{path}: not a valid {kind} file, or an empty one: no triangles could be read; "
+                         "export it again from the modelling program")
     mesh = loaded
     bad = ~np.isfinite(np.asarray(mesh.vertices, dtype=np.float64)).all(axis=1)
     if bad.any():
