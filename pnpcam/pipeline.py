@@ -135,24 +135,31 @@ def _mesh_grids(meshes: dict[str, MeshData], opts: LoadOptions, notes: list[str]
     fix = ("use a larger --pitch, --voxels N, or shrink the mesh with --scale/--units")
     out: dict[str, VoxelGrid] = {}
     if opts.voxels is not None and len(meshes) == 2 and not opts.voxels_each:
-        big = max(meshes, key=lambda r: (meshes[r].volume, r == "source"))
-        small = "destination" if big == "source" else "source"
-        g = voxelize(meshes[big], RasterSpec(voxels=opts.voxels, max_cells=opts.max_cells))
-        out[big] = g
-        try:
-            check_pitch(meshes[small], g.pitch_mm, opts.max_cells, "use --voxels-each to scale each mesh on its own")
-            out[small] = voxelize(meshes[small], RasterSpec(pitch_mm=g.pitch_mm, max_cells=opts.max_cells))
-        except VoxelizeError as exc:
-            raise VoxelizeError(
-                f"--voxels {opts.voxels} sets one pitch for the pair ({g.pitch_mm:.4g} mm, from the larger "
-                f"{big} {meshes[big].name}), and at it: {exc}. Use --voxels-each to scale each mesh "
-                "on its own (their sizes then no longer match)"
-            ) from exc
-        off = abs(g.count - opts.voxels) / opts.voxels
-        notes.append(f"--voxels {opts.voxels}: one pitch {g.pitch_mm:.4g} mm for the pair, set by the larger "
-                     f"{big} {meshes[big].name} ({g.count} parts, {100 * off:.2f} % from {opts.voxels})"
-                     + ("" if off <= 0.02 else "; the part count is a step function of the pitch and "
-                        "no pitch comes closer for this shape"))
+        # N parts for the structure with more parts at the common pitch: start from the larger
+        # volume; if the other one comes out with more parts, let it set the pitch instead
+        ref = max(meshes, key=lambda r: (meshes[r].volume, r == "source"))
+        for _ in range(2):
+            other = "destination" if ref == "source" else "source"
+            g = voxelize(meshes[ref], RasterSpec(voxels=opts.voxels, max_cells=opts.max_cells))
+            try:
+                check_pitch(meshes[other], g.pitch_mm, opts.max_cells, "use --voxels-each")
+                h = voxelize(meshes[other], RasterSpec(pitch_mm=g.pitch_mm, max_cells=opts.max_cells))
+            except VoxelizeError as exc:
+                raise VoxelizeError(
+                    f"--voxels {opts.voxels} sets one pitch for the pair ({g.pitch_mm:.4g} mm, from "
+                    f"{ref} {meshes[ref].name}), and at it: {exc}. Use --voxels-each to scale each mesh "
+                    "on its own (their sizes then no longer match)"
+                ) from exc
+            out[ref], out[other] = g, h
+            if h.count <= g.count:
+                break
+            ref = other
+        most = max(out.values(), key=lambda x: x.count)
+        off = abs(most.count - opts.voxels) / opts.voxels
+        notes.append(f"--voxels {opts.voxels}: one pitch {g.pitch_mm:.4g} mm for the pair; the larger, "
+                     f"{most.name}, has {most.count} parts ({100 * off:.2f} % from {opts.voxels})"
+                     + ("" if off <= 0.02 else "; the part count is a step function of the pitch and no "
+                        "pitch comes closer for these shapes (--voxels-each scales each on its own)"))
         return out
     for role, m in meshes.items():
         if opts.voxels is not None:
@@ -251,35 +258,94 @@ def check_scene_size(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, ma
     The alignment's FFT works on ``(sx + dx − 1) × (sy + dy − 1) × min(sz, dz)`` cells; the
     scene is at most the two footprints side by side plus the stock rows.
     """
-    sx, sy, sz = source.shape
-    dx, dy, dz = dest.shape
-    what = f"{source.name} -> {dest.name}"
+    check_scene_dims(f"{source.name} -> {dest.name}", source.shape, dest.shape, source.count, dest.count,
+                     sopts, max_cells, "")
+
+
+def check_scene_dims(what: str, s_shape: tuple[float, float, float], d_shape: tuple[float, float, float],
+                     n_src: float, n_dst: float, sopts: SceneOptions, limit: int, about: str,
+                     slack: float = 1.0) -> None:
+    """:func:`check_scene_size` on (possibly estimated, float) shapes and counts.
+
+    ``about`` is ``""`` for exact figures or ``"about "`` for estimates made before
+    rasterizing; those are refused only beyond ``slack × limit`` (the exact check follows).
+    """
+    sx, sy, sz = (float(v) for v in s_shape)
+    dx, dy, dz = (float(v) for v in d_shape)
+    lim = f"{limit:,}"
+
+    def dims(*v: float) -> str:
+        return "×".join(f"{x:.0f}" for x in v)
+
     if sopts.align:
         fft = (sx + dx - 1) * (sy + dy - 1) * min(sz, dz)
-        if fft > max_cells:
+        if fft > slack * limit:
             raise VoxelizeError(
-                f"{what}: aligning grids of {sx}×{sy}×{sz} and {dx}×{dy}×{dz} cells searches "
-                f"{fft:,} cells, over the limit of {max_cells:,}; use fewer parts (a larger --pitch, "
+                f"{what}: aligning grids of {about}{dims(sx, sy, sz)} and {dims(dx, dy, dz)} cells searches "
+                f"{about}{fft:,.0f} cells, over the limit of {lim}; use fewer parts (a larger --pitch, "
                 "a smaller --voxels), --no-align, or raise --max-cells"
             )
     st = sopts.stock
     fx, fy = sx + dx, sy + dy
-    n_stock = abs(source.count - dest.count)
+    n_stock = abs(n_src - n_dst)
     along_x = st.side in ("+y", "-y")
-    length = st.row_cells or (fx if along_x else fy)
-    rows = -(-n_stock // (length * st.layers)) if n_stock else 0
-    extra = st.gap_cells + rows if n_stock else 0
+    length = float(st.row_cells or (fx if along_x else fy))
+    rows = math.ceil(n_stock / (length * st.layers)) if n_stock >= 1 else 0
+    extra = st.gap_cells + rows if rows else 0
     if along_x:
         nx, ny = max(fx, st.offset_cells + length), fy + extra
     else:
         nx, ny = fx + extra, max(fy, st.offset_cells + length)
-    cells = nx * ny * max(sz, dz, st.layers)
-    if cells > max_cells:
+    nz = max(sz, dz, float(st.layers))
+    cells = nx * ny * nz
+    if cells > slack * limit:
         raise VoxelizeError(
-            f"{what}: the common grid (both structures and {n_stock:,} stock parts) would need up to "
-            f"{nx}×{ny}×{max(sz, dz, st.layers)} = {cells:,} cells, over the limit of {max_cells:,}; "
+            f"{what}: the common grid (both structures and {about}{n_stock:,.0f} stock parts) would need up to "
+            f"{about}{dims(nx, ny, nz)} = {cells:,.0f} cells, over the limit of {lim}; "
             "use fewer parts (a larger --pitch, a smaller --voxels) or raise --max-cells"
         )
+
+
+#: slack of the estimates made before rasterizing (the exact check follows it)
+_ESTIMATE_SLACK = 1.25
+
+
+def precheck_pair(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions) -> None:
+    """Estimate every grid, the alignment search and the scene from the meshes' sizes and
+    volumes, and refuse (with ``_ESTIMATE_SLACK``) before rasterizing anything.
+
+    The pitch of ``--voxels N`` is estimated as ``(volume / N)^(1/3)``; a grid as
+    ``extent / pitch`` cells per axis and ``volume / pitch³`` parts.
+    """
+    meshes = {i: m for i, m in enumerate(rp.items) if isinstance(m, MeshData)}
+    pitch: dict[int, float] = {}
+    if opts.voxels is not None:
+        if len(meshes) == 2 and not opts.voxels_each:
+            big = max(meshes.values(), key=lambda m: m.volume)
+            pitch = dict.fromkeys(meshes, (big.volume / opts.voxels) ** (1 / 3))
+        else:
+            pitch = {i: (m.volume / opts.voxels) ** (1 / 3) for i, m in meshes.items()}
+    else:
+        pitch = dict.fromkeys(meshes, opts.pitch_mm if opts.pitch_mm is not None else opts.part_mm)
+    shapes: list[tuple[float, float, float]] = []
+    counts: list[float] = []
+    for i, item in enumerate(rp.items):
+        if isinstance(item, MeshData):
+            p = np.float64(pitch[i])
+            if not (np.isfinite(p) and p > 0):
+                return  # the per-mesh guard names a bad pitch exactly
+            with np.errstate(over="ignore", divide="ignore"):
+                e = np.maximum(mesh_size_mm(item) / p, 1.0)
+                shapes.append((float(e[0]), float(e[1]), float(e[2])))
+                counts.append(float(np.float64(item.volume) / p / p / p))
+            if shapes[-1][0] * shapes[-1][1] * shapes[-1][2] > _ESTIMATE_SLACK * opts.max_cells:
+                return  # the per-mesh guard names this one exactly (check_pitch / voxelize)
+        else:
+            shapes.append(tuple(float(v) for v in item.shape))  # type: ignore[arg-type]
+            counts.append(float(item.count))
+    names = [getattr(x, "name", "") for x in rp.items]
+    check_scene_dims(f"{names[0]} -> {names[1]}", shapes[0], shapes[1], counts[0], counts[1], sopts,
+                     opts.max_cells, "about ", _ESTIMATE_SLACK)
 
 
 def check_plan_size(scene: Scene, strategy: str, max_entries: int) -> None:
@@ -307,7 +373,9 @@ def check_plan_size(scene: Scene, strategy: str, max_entries: int) -> None:
 def load_scene(source: str, dest: str, opts: LoadOptions, sopts: SceneOptions,
                progress: Progress = _quiet) -> tuple[Loaded, Scene]:
     """Load both structures and build the scene, with every size guard before allocation."""
-    loaded = load_pair(source, dest, opts, progress)
+    rp = read_pair(source, dest, opts, progress)
+    precheck_pair(rp, opts, sopts)
+    loaded = rasterize_pair(rp, opts, progress)
     check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
     progress("aligning and classifying")
     return loaded, make_scene(loaded.source, loaded.destination, sopts)
@@ -337,6 +405,7 @@ def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cel
         o = LoadOptions(pitch_mm=pitch, scale=opts.scale, fill_overhangs=opts.fill_overhangs,
                         max_cells=opts.max_cells, part_mm=opts.part_mm)
         try:
+            precheck_pair(rp, o, sopts)
             loaded = rasterize_pair(rp, o)
             check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
             scene = make_scene(loaded.source, loaded.destination, sopts)

@@ -215,6 +215,13 @@ def voxelize(mesh: MeshData, spec: RasterSpec) -> VoxelGrid:
         return _grid(mesh, spec.pitch_mm, spec.max_cells)
     target = int(spec.voxels or 0)
     extent = mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)
+    fill = mesh.volume / max(float(np.prod(extent)), 1e-300)  # share of the bounding box inside
+    if target / max(fill, 1e-12) > spec.max_cells:  # refuse before the search allocates anything
+        raise VoxelizeError(
+            f"{mesh.name}: --voxels {target:,} needs a grid of about {target / max(fill, 1e-12):,.0f} cells "
+            f"(the mesh fills {100 * fill:.3g} % of its bounding box), over the limit of "
+            f"{spec.max_cells:,}; ask for fewer voxels or raise --max-cells"
+        )
     tried: dict[tuple[float, tuple[float, float, float]], VoxelGrid] = {}
 
     def at(pitch: float, phase: tuple[float, float, float]) -> VoxelGrid:
