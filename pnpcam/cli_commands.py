@@ -17,7 +17,14 @@ from pnpcam.cli import (
     structure_options,
     write_atomic,
 )
-from pnpcam.errors import InputError, PlanError, PnpcamError, StreamError, VerifyError
+from pnpcam.errors import (
+    InputError,
+    PlanError,
+    PnpcamError,
+    StreamError,
+    ToolpathError,
+    VerifyError,
+)
 from pnpcam.pipeline import Loaded, LoadOptions, check_plan_size, fit_scene, load_scene, read_pair
 from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
 from pnpcam.plan.scene import Scene, SceneOptions
@@ -60,7 +67,6 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
                          z_max=structure.z_max, pitch_mm=part_mm)
     if structure.fit is None:
         return load_scene(source, dest, lo, sopts, rep)
-    from pnpcam.errors import ToolpathError
     from pnpcam.machine.profile import load_profile
     from pnpcam.toolpath.generate import check_grid_fits
 
@@ -196,7 +202,9 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, structure: S
         raise click.BadParameter(f"{', '.join(bad) or 'none given'}: choose from {', '.join(STRATEGIES)}",
                                  param_hint="--strategies")
     with errors_to_exit():
-        _loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), structure.pitch_mm or 10.0, rep)
+        loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), structure.pitch_mm or 10.0, rep)
+        for line in loaded.notes:
+            click.echo(line)
         rep("computing the GOS lower bound (column flow)")
         bound = lower_bound(scene)
         n_pairs = scene.n_movers + len(scene.stock_initial)
@@ -311,7 +319,14 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         prof = load_profile(machine, machines_dirs, dialects_dirs)
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
                                              machines_dirs, dialects_dirs)
-        check_grid_fits(prof, scene.shape, scene.pitch_mm)
+        try:
+            check_grid_fits(prof, scene.shape, scene.pitch_mm)
+        except ToolpathError as exc:
+            for line in loaded.notes:  # the scale lines say why the job is this big
+                click.echo(line, err=True)
+            if structure.fit is not None:
+                raise
+            raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: --fit {prof.name}") from exc
         check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
@@ -431,8 +446,10 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
         if source is not None and dest is not None:
             if plan_path is not None:
                 raise InputError("give either --plan or --source/--dest, not both")
-            _loaded, worlds = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm,
-                                                   Reporter(structure.quiet), machines_dirs, dialects_dirs)
+            loaded, worlds = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm,
+                                                  Reporter(structure.quiet), machines_dirs, dialects_dirs)
+            for line in loaded.notes:
+                click.echo(line, err=True)
         else:
             worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest", prof)
         t0 = time.perf_counter()
