@@ -203,8 +203,6 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, structure: S
                                  param_hint="--strategies")
     with errors_to_exit():
         loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), structure.pitch_mm or 10.0, rep)
-        for line in loaded.notes:
-            click.echo(line)
         rep("computing the GOS lower bound (column flow)")
         bound = lower_bound(scene)
         n_pairs = scene.n_movers + len(scene.stock_initial)
@@ -226,6 +224,8 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, structure: S
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
                        f"{'yes' if seq.feasible else 'NO':>8s} {dt:8.3f}")
+        for line in loaded.notes:  # after the table, which scripts read by its rows
+            click.echo(line)
 
 
 def dump_json(doc: dict[str, Any]) -> str:

@@ -74,7 +74,7 @@ def test_corrupt_plan_file_rejected():
 def test_compare_prints_every_strategy_against_the_bound():
     r = run("compare", "pyramid", "igloo", "-q")
     assert r.exit_code == 0, r.output
-    rows = {ln.split()[0]: ln.split() for ln in r.output.splitlines()[2:]}
+    rows = {ln.split()[0]: ln.split() for ln in r.output.splitlines()[2:7]}  # then the loading notes
     assert list(rows) == ["gos", "los", "gss", "rss", "opt"]
     bound = int(r.output.split("lower bound ")[1].split()[0])
     assert int(rows["gos"][1]) == int(rows["opt"][1]) == bound  # both optimal
