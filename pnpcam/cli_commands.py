@@ -56,7 +56,7 @@ def build_load_options(structure: StructureArgs, part_mm: float) -> LoadOptions:
 
 def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_stock: StockSpec,
                          part_mm: float, rep: Reporter, machines_dirs: tuple[Path, ...] = (),
-                         dialects_dirs: tuple[Path, ...] = ()) -> tuple[Loaded, Scene]:
+                         dialects_dirs: tuple[Path, ...] = (), strategy: str | None = None) -> tuple[Loaded, Scene]:
     """The one way every command turns its SOURCE, DEST and structure options into a scene:
     read, repair, scale (``--units``, ``--scale``, ``--voxels``, ``--fit``), guard sizes,
     rasterize, align.  Raises PnpcamError subclasses; the notes say what was done."""
@@ -66,7 +66,7 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
                                            structure.stock_row, structure.stock_layers),
                          z_max=structure.z_max, pitch_mm=part_mm)
     if structure.fit is None:
-        return load_scene(source, dest, lo, sopts, rep)
+        return load_scene(source, dest, lo, sopts, rep, strategy, max_entries(structure))
     from pnpcam.machine.profile import load_profile
     from pnpcam.toolpath.generate import check_grid_fits
 
@@ -152,7 +152,7 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         if part_mm is not None and not (part_mm > 0 and part_mm < float("inf")):
             raise InputError(f"--part-mm must be a positive number of mm, got {part_mm}")
         part = part_mm if part_mm is not None else (structure.pitch_mm or 10.0)
-        loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), part, rep)
+        loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), part, rep, strategy=strategy)
         check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
@@ -318,7 +318,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
-                                             machines_dirs, dialects_dirs)
+                                             machines_dirs, dialects_dirs, strategy)
         try:
             check_grid_fits(prof, scene.shape, scene.pitch_mm)
         except ToolpathError as exc:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pnpcam.errors import InputError, PlanError, VoxelizeError
+from pnpcam.errors import InputError, PlanError, PnpcamError, VoxelizeError
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene, scene_heights
 from pnpcam.resources import resolve_structure
 from pnpcam.voxel.grid import VoxelGrid
@@ -370,11 +370,76 @@ def check_plan_size(scene: Scene, strategy: str, max_entries: int) -> None:
         )
 
 
+#: cells of the coarse trial grid :func:`precheck_plan` rasterizes
+_COARSE_CELLS = 200_000
+
+
+def _estimated_pitches(rp: ReadPair, opts: LoadOptions) -> dict[int, float]:
+    meshes = {i: m for i, m in enumerate(rp.items) if isinstance(m, MeshData)}
+    if opts.voxels is None:
+        return dict.fromkeys(meshes, opts.pitch_mm if opts.pitch_mm is not None else opts.part_mm)
+    if len(meshes) == 2 and not opts.voxels_each:
+        big = max(meshes.values(), key=lambda m: m.volume)
+        return dict.fromkeys(meshes, (big.volume / opts.voxels) ** (1 / 3))
+    return {i: (m.volume / opts.voxels) ** (1 / 3) for i, m in meshes.items()}
+
+
+def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy: str, max_entries: int) -> None:
+    """Refuse LOS/GSS early when a coarse trial shows their cost matrices far over the limit.
+
+    Both meshes are rasterized at a pitch ``k`` times coarser (about ``_COARSE_CELLS`` cells
+    in all), aligned, and the shrinking × growing columns counted; columns scale as
+    ``1 / pitch²``, so the full-size matrix has about ``k⁴`` times the entries.  Refused only
+    beyond twice the limit (the exact :func:`check_plan_size` follows the real scene); a
+    trial that cannot be built (overhangs, voxel files) is skipped.
+    """
+    if strategy not in _MATRIX_BYTES or not all(isinstance(m, MeshData) for m in rp.items):
+        return
+    pitch = _estimated_pitches(rp, opts)
+    cells = 0.0
+    for i, m in enumerate(rp.items):
+        assert isinstance(m, MeshData)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            one = float(np.prod(np.maximum(mesh_size_mm(m) / np.float64(pitch[i]), 1.0)))
+        if not (math.isfinite(one) and one <= _ESTIMATE_SLACK * opts.max_cells):
+            return  # the grid guard names this mesh exactly
+        cells += one
+    if cells <= 4 * _COARSE_CELLS:
+        return
+    k = (cells / _COARSE_CELLS) ** (1 / 3)
+    try:
+        grids = []
+        for i, m in enumerate(rp.items):
+            assert isinstance(m, MeshData)
+            g = voxelize(m, RasterSpec(pitch_mm=pitch[i] * k, max_cells=opts.max_cells))
+            grids.append(g.with_overhangs_filled()[0] if opts.fill_overhangs else g)
+        trial = make_scene(grids[0], grids[1], SceneOptions(align=sopts.align, stock=sopts.stock))
+    except PnpcamError:
+        return
+    h0, hf = scene_heights(trial)
+    est = float(np.count_nonzero(h0 > hf)) * float(np.count_nonzero(h0 < hf)) * k**4
+    if est > 2 * max_entries:
+        gb = est * _MATRIX_BYTES[strategy] / 1e9
+        raise PlanError(
+            f"strategy {strategy} would need cost matrices of about {est:,.0f} entries (about {gb:.1f} GB; "
+            f"estimated from a trial {k:.3g} times coarser), over the limit of {max_entries:,}; use "
+            "--strategy opt (a column flow, no dense matrix) or rss, fewer parts (a larger --pitch, a "
+            "smaller --voxels), or raise --max-cells"
+        )
+
+
 def load_scene(source: str, dest: str, opts: LoadOptions, sopts: SceneOptions,
-               progress: Progress = _quiet) -> tuple[Loaded, Scene]:
-    """Load both structures and build the scene, with every size guard before allocation."""
+               progress: Progress = _quiet, strategy: str | None = None,
+               max_entries: int | None = None) -> tuple[Loaded, Scene]:
+    """Load both structures and build the scene, with every size guard before allocation.
+
+    With ``strategy``, LOS/GSS are also refused early when their cost matrices would be far
+    over ``max_entries`` (default a quarter of ``opts.max_cells``).
+    """
     rp = read_pair(source, dest, opts, progress)
     precheck_pair(rp, opts, sopts)
+    if strategy is not None:
+        precheck_plan(rp, opts, sopts, strategy, max_entries if max_entries is not None else opts.max_cells // 4)
     loaded = rasterize_pair(rp, opts, progress)
     check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
     progress("aligning and classifying")

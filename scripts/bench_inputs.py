@@ -67,8 +67,10 @@ def main() -> None:
     guard_case(".vox SIZE 2048³", ["plan", str(vox), "pyramid", "-q"])
     guard_case(".binvox dim 1000³", ["plan", str(binvox), "pyramid", "-q"])
     guard_case("--pitch 1e-300", ["plan", "wall", "pyramid", "--pitch", "1e-300", "-q"])
-    guard_case("wall -> pyramid --voxels 1,000,000 (planner guard, after the scene)",
+    guard_case("wall -> pyramid --voxels 1,000,000 (LOS matrix, coarse trial)",
                ["plan", "wall", "pyramid", "--voxels", "1000000", "-q"])
+    guard_case("wall -> pyramid --voxels 100,000 (LOS matrix, exact check after the scene)",
+               ["plan", "wall", "pyramid", "--voxels", "100000", "-q"])
 
     from pnpcam.pipeline import LoadOptions, load_pair
 

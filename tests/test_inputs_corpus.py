@@ -293,3 +293,15 @@ def test_plan_file_hygiene(tmp_path: Path):
     plan.write_text(json.dumps(d))
     r = run("verify", str(out))
     assert r.exit_code == 5 and "integers, got 1.5" in r.output
+
+
+def test_planner_precheck_from_a_coarse_trial():
+    from pnpcam.pipeline import precheck_plan, read_pair
+
+    opts = LoadOptions(voxels=300_000)
+    rp = read_pair("wall", "pyramid", opts)
+    # exact figure at this size: 60,517,500 entries; the trial's estimate is within 15 %
+    with pytest.raises(PlanError, match="estimated from a trial"):
+        precheck_plan(rp, opts, SceneOptions(), "los", 20_000_000)
+    precheck_plan(rp, opts, SceneOptions(), "los", 40_000_000)  # under twice the limit: left to the exact check
+    precheck_plan(rp, opts, SceneOptions(), "opt", 1)  # no dense matrix
