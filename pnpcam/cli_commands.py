@@ -317,8 +317,10 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
     rep = Reporter(structure.quiet)
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
+        # no early planner trial here: a job that fits the machine is small, and the envelope
+        # error (checked first) is the one that tells the user what to change
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
-                                             machines_dirs, dialects_dirs, strategy)
+                                             machines_dirs, dialects_dirs)
         try:
             check_grid_fits(prof, scene.shape, scene.pitch_mm)
         except ToolpathError as exc:
