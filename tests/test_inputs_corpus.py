@@ -305,3 +305,19 @@ def test_planner_precheck_from_a_coarse_trial():
         precheck_plan(rp, opts, SceneOptions(), "los", 20_000_000)
     precheck_plan(rp, opts, SceneOptions(), "los", 40_000_000)  # under twice the limit: left to the exact check
     precheck_plan(rp, opts, SceneOptions(), "opt", 1)  # no dense matrix
+
+
+def test_fill_overhangs_warns_when_it_grows_the_job(tmp_path: Path):
+    slab = trimesh.creation.box((100.0, 100.0, 10.0))
+    slab.apply_translation((50.0, 50.0, 55.0))
+    leg = trimesh.creation.box((10.0, 10.0, 50.0))
+    leg.apply_translation((5.0, 5.0, 25.0))
+    table = write(tmp_path, "table.stl", trimesh.util.concatenate([slab, leg]))
+    r = run("plan", str(table), str(table), "-q", "--fill-overhangs", "--strategy", "opt")
+    assert r.exit_code == 0, r.output
+    assert "warning: --fill-overhangs added 495 parts" in r.output and "(105 -> 600 parts, 5.71×)" in r.output
+
+
+def test_build_envelope_error_points_to_fit():
+    r = run("build", "wall", "pyramid", "--pitch", "2", "-q", "-o", "/nonexistent/j.gcode")
+    assert r.exit_code == 7 and "--fit grbl-gantry" in r.output and "scaled by 5" in r.output
