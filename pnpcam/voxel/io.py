@@ -104,11 +104,15 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
         mesh.apply_scale(scale)
     mesh.merge_vertices()  # by position where no UVs/normals differ (every STL), silently
     nv = len(mesh.vertices)
-    open_before = _edge_counts(mesh)[0]
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)  # and across UV/normal seams
+    counts = _edge_counts(mesh)
+    open_before = counts[0]
+    if open_before:
+        mesh.merge_vertices(merge_tex=True, merge_norm=True)  # and across UV/normal seams
     nf = len(mesh.faces)
-    mesh.update_faces(mesh.nondegenerate_faces())
-    mesh.remove_unreferenced_vertices()
+    keep = mesh.nondegenerate_faces()
+    if not keep.all():
+        mesh.update_faces(keep)
+        mesh.remove_unreferenced_vertices()
     if len(mesh.faces) == 0:
         raise InputError(f"{path}: every triangle is degenerate (zero area)")
     if len(mesh.vertices) < nv and open_before:
@@ -116,7 +120,9 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
                        f"({open_before} open edges before)")
     if len(mesh.faces) < nf:
         repairs.append(f"dropped {nf - len(mesh.faces)} degenerate (zero-area) triangles")
-    open_edges, shared = _edge_counts(mesh)
+    if open_before or len(mesh.faces) < nf:
+        counts = _edge_counts(mesh)
+    open_edges, shared = counts
     if shared:
         raise InputError(
             f"{path}: {shared} edges are shared by more than two triangles (non-manifold: bodies "
@@ -156,21 +162,25 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
     )
 
 
-def _edge_counts(mesh: object) -> tuple[int, int]:
-    """``(open edges, edges shared by more than two faces)`` of a trimesh mesh."""
+def _edge_keys(mesh: object) -> npt.NDArray[np.int64]:
+    """One ``int64`` key per face edge (``3 · faces``, face-major), equal for shared edges."""
     import trimesh
 
     assert isinstance(mesh, trimesh.Trimesh)
-    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    e = np.asarray(mesh.edges_sorted, dtype=np.int64)
+    keys: npt.NDArray[np.int64] = e[:, 0] * np.int64(len(mesh.vertices)) + e[:, 1]
+    return keys
+
+
+def _edge_counts(mesh: object) -> tuple[int, int]:
+    """``(open edges, edges shared by more than two faces)`` of a trimesh mesh."""
+    _, counts = np.unique(_edge_keys(mesh), return_counts=True)
     return int((counts == 1).sum()), int((counts > 2).sum())
 
 
 def _loose_faces(mesh: object) -> int:
     """Triangles that share no edge with any other triangle."""
-    import trimesh
-
-    assert isinstance(mesh, trimesh.Trimesh)
-    _, inv, counts = np.unique(mesh.edges_sorted, axis=0, return_inverse=True, return_counts=True)
+    _, inv, counts = np.unique(_edge_keys(mesh), return_inverse=True, return_counts=True)
     per_face = counts[np.asarray(inv).reshape(-1)].reshape(-1, 3)
     return int((per_face == 1).all(axis=1).sum())
 
