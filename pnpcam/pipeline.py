@@ -466,6 +466,8 @@ def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cel
     ext = np.max([mesh_size_mm(m) for m in meshes], axis=0)
     pitch = float(max((ext / cap).max(), 1e-12))
     why = ""
+    first = ""
+    pitch0 = pitch
     for tries in range(1, 61):
         o = LoadOptions(pitch_mm=pitch, scale=opts.scale, fill_overhangs=opts.fill_overhangs,
                         max_cells=opts.max_cells, part_mm=opts.part_mm)
@@ -485,5 +487,7 @@ def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cel
                 progress(f"fitted to {machine}")
                 return Loaded(loaded.source, loaded.destination, (*loaded.notes, note), loaded.inputs), scene
             why = reason
+        first = first or why
         pitch *= 1.05
-    raise VoxelizeError(f"--fit {machine}: no pitch up to {pitch:.4g} mm fits the machine; last reason: {why}")
+    raise VoxelizeError(f"--fit {machine}: no pitch from {pitch0:.4g} to {pitch / 1.05:.4g} mm fits the machine. "
+                        f"At {pitch0:.4g} mm: {first}. At {pitch / 1.05:.4g} mm: {why}")
