@@ -62,3 +62,24 @@ def test_vox_damaged_bytes_refused_cleanly(occ: np.ndarray, cut: int, flip: int,
         assert "d.vox" in str(exc)
         return
     assert out.dtype == bool and out.ndim == 3 and out.size <= 1000
+
+
+@settings(max_examples=150, deadline=None)
+@given(cut=st.integers(0, 200), flips=st.lists(st.tuples(st.integers(0, 127), st.integers(0, 255)), max_size=3))
+def test_npy_damaged_bytes_refused_cleanly(cut: int, flips: list[tuple[int, int]]):
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, np.arange(60).reshape(5, 4, 3) % 3 == 0)
+    raw = bytearray(buf.getvalue())
+    for at, val in flips:
+        raw[at] = val  # the header lives in the first 128 bytes
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "d.npy"
+        f.write_bytes(bytes(raw[: max(0, len(raw) - cut)]))
+        try:
+            g = read_voxels(f, 10.0, 1000)
+        except (InputError, VoxelizeError) as exc:
+            assert "d.npy" in str(exc)
+            return
+    assert g.count > 0

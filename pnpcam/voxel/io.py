@@ -7,6 +7,8 @@ This is resource loading, the one place of the voxel stage that does I/O.  The r
 from __future__ import annotations
 
 import math
+import struct
+import tokenize
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -365,7 +367,8 @@ def read_voxels(path: Path, pitch_mm: float, max_cells: int = MAX_CELLS_DEFAULT)
             raise InputError(f"{path}: unknown voxel file type {suffix!r}")
     except (InputError, VoxelizeError):
         raise
-    except (OSError, ValueError, EOFError, IndexError, TypeError) as exc:
+    except (OSError, ValueError, EOFError, IndexError, TypeError, KeyError, SyntaxError,
+            tokenize.TokenError, struct.error) as exc:  # what numpy's header parser and trimesh raise
         raise InputError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from exc
     if occ.ndim != 3:
         raise InputError(f"{path}: the voxel grid must be 3-D, got shape {occ.shape}")
