@@ -21,6 +21,10 @@ from pnpcam.voxel.grid import VoxelGrid
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT, grid_shape, rasterize
 from pnpcam.voxel.vox_format import parse_vox
 
+#: mesh coordinates beyond this (mm, after --units/--scale) are refused: trimesh merges
+#: vertices on an integer grid of 1e-8, which overflows int64 beyond ~9e10
+MAX_COORD_MM = 1e10
+
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf")
 VOXEL_SUFFIXES = (".npy", ".binvox", ".vox")
 
@@ -104,6 +108,12 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
     repairs: list[str] = []
     if scale != 1.0:
         mesh.apply_scale(scale)
+    reach = float(np.abs(np.asarray(mesh.vertices, dtype=np.float64)).max())
+    if reach > MAX_COORD_MM:
+        raise InputError(
+            f"{path}: coordinates reach {reach:.3g} mm, beyond ±{MAX_COORD_MM:.0e} mm (10,000 km); "
+            "check the file's units (--units, --scale) or re-export it"
+        )
     mesh.merge_vertices()  # by position where no UVs/normals differ (every STL), silently
     nv = len(mesh.vertices)
     counts = _edge_counts(mesh)
