@@ -236,7 +236,12 @@ def rasterize_pair(rp: ReadPair, opts: LoadOptions, progress: Progress = _quiet)
                               g.pitch_mm, scale, g.count, item.repairs)
         else:
             g = item
-            rec = InputRecord(role, arg, "voxels", None, g.pitch_mm, opts.part_mm / g.pitch_mm, g.count, ())
+            scale = opts.part_mm / g.pitch_mm
+            notes.append(f"{role} {g.name}: voxel file, {g.count} parts {list(g.shape)}, cells of {g.pitch_mm:g} mm"
+                         + (f"; built with {opts.part_mm:g} mm parts it is scaled by {scale:.4g}"
+                            if abs(scale - 1.0) > 1e-9 else "")
+                         + ("; --units/--scale apply to meshes only" if opts.scale != 1.0 else ""))
+            rec = InputRecord(role, arg, "voxels", None, g.pitch_mm, scale, g.count, ())
         if opts.fill_overhangs:
             before = g.count
             g, added = g.with_overhangs_filled()
