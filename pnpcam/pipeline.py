@@ -390,7 +390,8 @@ def _estimated_pitches(rp: ReadPair, opts: LoadOptions) -> dict[int, float]:
 
 
 def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy: str, max_entries: int) -> None:
-    """Refuse LOS/GSS early when a coarse trial shows their cost matrices far over the limit.
+    """Refuse LOS/GSS (and GOS) early when a coarse trial shows their cost matrices far over
+    the limit (GOS: its own ``GOS_MAX_PAIRS``).
 
     Both meshes are rasterized at a pitch ``k`` times coarser (about ``_COARSE_CELLS`` cells
     in all), aligned, and the shrinking × growing columns counted; columns scale as
@@ -398,7 +399,7 @@ def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy
     beyond twice the limit (the exact :func:`check_plan_size` follows the real scene); a
     trial that cannot be built (overhangs, voxel files) is skipped.
     """
-    if strategy not in _MATRIX_BYTES or not all(isinstance(m, MeshData) for m in rp.items):
+    if (strategy not in _MATRIX_BYTES and strategy != "gos") or not all(isinstance(m, MeshData) for m in rp.items):
         return
     pitch = _estimated_pitches(rp, opts)
     cells = 0.0
@@ -422,6 +423,17 @@ def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy
     except PnpcamError:
         return
     h0, hf = scene_heights(trial)
+    if strategy == "gos":
+        from pnpcam.plan.strategies import GOS_MAX_PAIRS
+
+        pairs = float(np.maximum(h0 - hf, 0).sum()) * k**3  # parts scale as 1 / pitch³
+        if pairs > 2 * GOS_MAX_PAIRS:
+            raise PlanError(
+                f"GOS would assign about {pairs:,.0f} pairs (estimated from a trial {k:.3g} times coarser): an "
+                f"n² cost matrix of about {8 * pairs**2 / 2**30:,.0f} GiB; the limit is {GOS_MAX_PAIRS:,} pairs — "
+                "use opt (the same cost, by a column flow), los, gss or rss"
+            )
+        return
     est = float(np.count_nonzero(h0 > hf)) * float(np.count_nonzero(h0 < hf)) * k**4
     if est > 2 * max_entries:
         gb = est * _MATRIX_BYTES[strategy] / 1e9

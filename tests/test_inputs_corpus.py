@@ -307,6 +307,8 @@ def test_planner_precheck_from_a_coarse_trial():
         precheck_plan(rp, opts, SceneOptions(), "los", 20_000_000)
     precheck_plan(rp, opts, SceneOptions(), "los", 40_000_000)  # under twice the limit: left to the exact check
     precheck_plan(rp, opts, SceneOptions(), "opt", 1)  # no dense matrix
+    with pytest.raises(PlanError, match="GOS would assign about"):
+        precheck_plan(rp, opts, SceneOptions(), "gos", 1)
 
 
 def test_fill_overhangs_warns_when_it_grows_the_job(tmp_path: Path):
