@@ -147,7 +147,8 @@ def structure_options(f: F) -> F:
     as one ``structure: StructureArgs`` keyword."""
     opts = [
         click.option("--pitch", "pitch_mm", type=float, default=None,
-                     help="Rasterization pitch in mm (mesh units). Default: 10, or the machine's part size."),
+                     help="Rasterization pitch in mm (after --units/--scale). Default: the part size "
+                          "(10 mm, plan's --part-mm, or the machine's), so meshes keep their size."),
         click.option("--voxels", type=click.IntRange(min=1), default=None,
                      help="Scale the meshes so the larger has about N parts (one pitch for the pair)."),
         click.option("--voxels-each", is_flag=True,
