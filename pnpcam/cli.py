@@ -2,19 +2,22 @@
 
 Exit codes: 0 success · 1 unexpected pnpcam error · 2 usage error (click) · 3 unreadable or
 bad input · 4 infeasible transformation · 5 planning / plan file · 6 machine profile or dialect
-· 7 toolpath or timing · 8 verification failed · 9 streaming.
+· 7 toolpath or timing · 8 verification failed · 9 streaming · 10 picture · 11 an output
+file cannot be written.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import click
 
@@ -23,6 +26,7 @@ from pnpcam.errors import (
     DialectError,
     FeasibilityError,
     InputError,
+    OutputError,
     PlanError,
     PnpcamError,
     ProfileError,
@@ -33,6 +37,7 @@ from pnpcam.errors import (
     VerifyError,
     VoxelizeError,
 )
+from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
 EXIT_CODES: dict[type[PnpcamError], int] = {
     InputError: 3,
@@ -46,6 +51,7 @@ EXIT_CODES: dict[type[PnpcamError], int] = {
     VerifyError: 8,
     StreamError: 9,
     RenderError: 10,
+    OutputError: 11,
 }
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -68,13 +74,25 @@ def errors_to_exit() -> Iterator[None]:
 
 
 def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder, then rename."""
+    """Write ``data`` to ``path`` via a temporary file in the same folder, then rename.
+
+    The folder must exist (a typo in ``-o`` must not create directories); the file gets the
+    mode a plain ``open()`` would give (``0o666`` less the umask), not ``mkstemp``'s ``0o600``.
+    Raises OutputError naming the path.
+    """
     path = Path(path)
     raw = data.encode() if isinstance(data, str) else data
+    parent = path.parent
+    if not parent.is_dir():
+        raise OutputError(f"{path}: cannot write: folder {parent} does not exist; create it first "
+                          "or give another -o/--output")
+    if path.is_dir():
+        raise OutputError(f"{path}: cannot write: it is a folder; give a file name")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
         try:
+            if hasattr(os, "fchmod"):  # POSIX; elsewhere mkstemp's mode is the platform's default
+                os.fchmod(fd, 0o666 & ~_umask())
             with os.fdopen(fd, "wb") as fh:
                 fh.write(raw)
             os.replace(tmp, path)
@@ -82,7 +100,14 @@ def write_atomic(path: Path, data: str | bytes) -> None:
             Path(tmp).unlink(missing_ok=True)
             raise
     except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from exc
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from exc
+
+
+def _umask() -> int:
+    """The process umask (read by setting and restoring it: POSIX has no getter)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 class Reporter:
@@ -97,13 +122,43 @@ class Reporter:
             click.echo(f"[{time.perf_counter() - self.t0:7.2f} s] {msg}…", err=True)
 
 
+@dataclass(frozen=True)
+class StructureArgs:
+    """The structure options of one command line, as given (see :func:`structure_options`)."""
+
+    pitch_mm: float | None
+    voxels: int | None
+    voxels_each: bool
+    scale: float | None
+    units: str | None
+    fit: str | None
+    fill_overhangs: bool
+    no_align: bool
+    z_max: int | None
+    stock_side: str | None
+    stock_gap: int | None
+    stock_row: int | None
+    stock_layers: int | None
+    max_cells: int | None
+    quiet: bool
+
+
 def structure_options(f: F) -> F:
-    """Options shared by every command that reads two structures."""
+    """Options shared by every command that reads two structures; the command receives them
+    as one ``structure: StructureArgs`` keyword."""
     opts = [
         click.option("--pitch", "pitch_mm", type=float, default=None,
-                     help="Rasterization pitch in mm (mesh units). Default: 10, or the machine's part size."),
-        click.option("--voxels", type=int, default=None,
-                     help="Scale each mesh to about N parts (pitch found automatically)."),
+                     help="Rasterization pitch in mm (after --units/--scale). Default: the part size "
+                          "(10 mm, plan's --part-mm, or the machine's), so meshes keep their size."),
+        click.option("--voxels", type=click.IntRange(min=1), default=None,
+                     help="Scale the meshes so the larger has about N parts (one pitch for the pair)."),
+        click.option("--voxels-each", is_flag=True,
+                     help="With --voxels: scale each mesh to N parts on its own (sizes no longer match)."),
+        click.option("--scale", type=float, default=None, help="Multiply mesh coordinates by F first."),
+        click.option("--units", type=click.Choice(["mm", "cm", "m", "in"]), default=None,
+                     help="Units of the mesh files (default mm)."),
+        click.option("--fit", metavar="MACHINE", default=None,
+                     help="Scale the meshes as large as MACHINE's envelope and Z travel allow (says by how much)."),
         click.option("--fill-overhangs", is_flag=True,
                      help="Fill the cells under overhangs so both structures are buildable."),
         click.option("--no-align", is_flag=True, help="Keep the given positions (no alignment search)."),
@@ -114,12 +169,20 @@ def structure_options(f: F) -> F:
         click.option("--stock-gap", type=int, default=None, help="Empty cells between build area and stock."),
         click.option("--stock-row", type=int, default=None, help="Stock cells per row."),
         click.option("--stock-layers", type=int, default=None, help="Stock layers (stack height)."),
-        click.option("--max-cells", type=int, default=None, help="Memory guard on one grid (cells)."),
+        click.option("--max-cells", type=click.IntRange(min=1), default=None,
+                     help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,})."),
         click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
     ]
+    names = [fl.name for fl in fields(StructureArgs)]
+
+    @functools.wraps(f)
+    def inner(*args: Any, **kw: Any) -> Any:
+        sa = StructureArgs(**{k: kw.pop(k) for k in names})
+        return f(*args, structure=sa, **kw)
+
     for o in reversed(opts):
-        f = o(f)
-    return f
+        inner = o(inner)
+    return cast(F, inner)
 
 
 machines_dir_option = click.option(

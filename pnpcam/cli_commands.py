@@ -1,5 +1,5 @@
 """Subcommands of ``pnpcam`` (registered on :data:`pnpcam.cli.main`; ``report`` is in
-:mod:`pnpcam.cli_report`)."""
+:mod:`pnpcam.cli_report`, ``stream`` in :mod:`pnpcam.cli_stream`)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import click
 
 from pnpcam.cli import (
     Reporter,
+    StructureArgs,
     dialects_dir_option,
     errors_to_exit,
     machines_dir_option,
@@ -19,13 +20,18 @@ from pnpcam.cli import (
     structure_options,
     write_atomic,
 )
-from pnpcam.errors import InputError, PnpcamError, VerifyError
-from pnpcam.pipeline import Loaded, LoadOptions, load_pair
+from pnpcam.errors import (
+    InputError,
+    PlanError,
+    PnpcamError,
+    ToolpathError,
+    VerifyError,
+)
+from pnpcam.pipeline import Loaded, LoadOptions, check_plan_size, fit_scene, load_scene, read_pair
 from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
-from pnpcam.plan.scene import Scene, SceneOptions, make_scene
+from pnpcam.plan.scene import Scene, SceneOptions
 from pnpcam.plan.stock import StockSpec
 from pnpcam.plan.strategies import STRATEGIES
-from pnpcam.voxel.io import RasterSpec
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
 #: profile used when neither --machine nor a program header names one
@@ -34,16 +40,66 @@ DEFAULT_MACHINE = "grbl-gantry"
 MAX_SHOWN = 50
 
 
-def build_load_options(pitch_mm: float | None, voxels: int | None, fill: bool,
-                       max_cells: int | None, default_pitch: float) -> LoadOptions:
-    if pitch_mm is not None and voxels is not None:
-        raise InputError("give either --pitch or --voxels, not both")
-    spec = RasterSpec(
-        pitch_mm=None if voxels is not None else (pitch_mm if pitch_mm is not None else default_pitch),
-        voxels=voxels,
-        max_cells=max_cells or MAX_CELLS_DEFAULT,
+def build_load_options(structure: StructureArgs, part_mm: float) -> LoadOptions:
+    """The loading options of a command line; ``part_mm`` is the size of one built part."""
+    from pnpcam.pipeline import UNITS_MM
+
+    scale = UNITS_MM[structure.units or "mm"] * (1.0 if structure.scale is None else structure.scale)
+    return LoadOptions(
+        pitch_mm=structure.pitch_mm,
+        voxels=structure.voxels,
+        voxels_each=structure.voxels_each,
+        scale=scale,
+        fill_overhangs=structure.fill_overhangs,
+        max_cells=MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells,
+        part_mm=part_mm,
     )
-    return LoadOptions(spec, fill)
+
+
+def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_stock: StockSpec,
+                         part_mm: float, rep: Reporter, machines_dirs: tuple[Path, ...] = (),
+                         dialects_dirs: tuple[Path, ...] = (), strategy: str | None = None) -> tuple[Loaded, Scene]:
+    """The one way every command turns its SOURCE, DEST and structure options into a scene:
+    read, repair, scale (``--units``, ``--scale``, ``--voxels``, ``--fit``), guard sizes,
+    rasterize, align.  Raises PnpcamError subclasses; the notes say what was done."""
+    lo = build_load_options(structure, part_mm)
+    sopts = SceneOptions(align=not structure.no_align,
+                         stock=build_stock(base_stock, structure.stock_side, structure.stock_gap,
+                                           structure.stock_row, structure.stock_layers),
+                         z_max=structure.z_max, pitch_mm=part_mm)
+    if structure.fit is None:
+        return load_scene(source, dest, lo, sopts, rep, strategy, max_entries(structure))
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.toolpath.generate import check_grid_fits
+
+    target = load_profile(structure.fit, machines_dirs, dialects_dirs)
+    if abs(target.part_mm - part_mm) > 1e-9:
+        raise InputError(f"--fit {structure.fit}: that machine handles {target.part_mm:g} mm parts, this job "
+                         f"{part_mm:g} mm (give --part-mm {target.part_mm:g}, or build for that machine)")
+    fit_opts = LoadOptions(scale=lo.scale, fill_overhangs=lo.fill_overhangs, max_cells=lo.max_cells,
+                           part_mm=part_mm)
+    if lo.pitch_mm is not None or lo.voxels is not None:
+        raise InputError(f"--fit {structure.fit} chooses the pitch: leave out --pitch and --voxels")
+
+    def fits(scene: Scene) -> str | None:
+        try:
+            check_grid_fits(target, scene.shape, scene.pitch_mm)
+        except ToolpathError as exc:
+            return str(exc)
+        return None
+
+    (x0, x1), (y0, y1), (_z0, z1) = target.envelope_mm
+    o = target.grid_origin_mm
+    p = target.part_mm
+    z_room = min(target.clearance_mm - target.tool_offset_mm[2], z1) - o[2]
+    cap = (int((x1 - max(o[0], x0)) // p), int((y1 - max(o[1], y0)) // p), int(z_room // p) - 1)
+    rp = read_pair(source, dest, fit_opts, rep)
+    return fit_scene(rp, fit_opts, sopts, cap, fits, target.name, rep)
+
+
+def inputs_doc(loaded: Loaded) -> list[dict[str, Any]]:
+    """The plan JSON's ``inputs``: what was read and how it was scaled and repaired."""
+    return [r.to_dict() for r in loaded.inputs]
 
 
 def build_stock(base: StockSpec, side: str | None, gap: int | None, row: int | None,
@@ -91,20 +147,15 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.option("--pairs/--no-pairs", default=False, help="Print every move.")
 @structure_options
 def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | None,
-             output: Path | None, pairs: bool, pitch_mm: float | None, voxels: int | None,
-             fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
-             stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
-             max_cells: int | None, quiet: bool) -> None:
+             output: Path | None, pairs: bool, structure: StructureArgs) -> None:
     """Plan a pick-and-place sequence turning SOURCE into DEST (files or sample names)."""
-    rep = Reporter(quiet)
+    rep = Reporter(structure.quiet)
     with errors_to_exit():
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, 10.0)
-        loaded = load_pair(source, dest, lo, rep)
-        part = part_mm if part_mm is not None else (lo.raster.pitch_mm or 10.0)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(StockSpec(), stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=part)
-        rep("aligning and classifying")
-        scene = make_scene(loaded.source, loaded.destination, sopts)
+        if part_mm is not None and not (part_mm > 0 and part_mm < float("inf")):
+            raise InputError(f"--part-mm must be a positive number of mm, got {part_mm}")
+        part = part_mm if part_mm is not None else (structure.pitch_mm or 10.0)
+        loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), part, rep, strategy=strategy)
+        check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         seq = sequence(scene, strategy, seed)
@@ -119,8 +170,20 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
                                                   s.stages.tolist(), s.costs.tolist(), strict=True)):
                 click.echo(f"  {n + 1:5d}  stage {st:4d}  {a} -> {b}  cost {c}")
         if output is not None:
-            write_atomic(output, dump_json(plan_to_dict(p)))
+            write_atomic(output, dump_json(plan_doc(p, loaded)))
             click.echo(f"wrote {output}")
+
+
+def max_entries(structure: StructureArgs) -> int:
+    """Limit on the entries of a planner's dense cost matrix: a quarter of --max-cells."""
+    return max(1, (MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells) // 4)
+
+
+def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
+    """The plan JSON with its ``inputs`` record (files, scale, pitch, repairs)."""
+    doc = plan_to_dict(p)
+    doc["inputs"] = inputs_doc(loaded)
+    return doc
 
 
 @main.command("compare")
@@ -135,18 +198,14 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
 @dialects_dir_option
 @structure_options
 def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str,
-                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
-                pitch_mm: float | None, voxels: int | None,
-                fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
-                stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
-                max_cells: int | None, quiet: bool) -> None:
+                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST with every strategy and print cost, stages, compute time and the
     estimated machine time side by side."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.plan.strategies import GOS_MAX_PAIRS
     from pnpcam.report.model import machine_time_s
 
-    rep = Reporter(quiet)
+    rep = Reporter(structure.quiet)
     names = [x.strip() for x in strategies.split(",") if x.strip()]
     bad = [x for x in names if x not in STRATEGIES]
     if bad or not names:
@@ -154,11 +213,8 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
                                  param_hint="--strategies")
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
-        loaded = load_pair(source, dest, lo, rep)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or prof.part_mm)
-        scene = make_scene(loaded.source, loaded.destination, sopts)
+        loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, structure.pitch_mm or prof.part_mm,
+                                             rep)
         rep("computing the GOS lower bound (column flow)")
         bound = lower_bound(scene)
         n_pairs = scene.n_movers + len(scene.stock_initial)
@@ -168,6 +224,11 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
         for name in names:
             if name == "gos" and n_pairs > GOS_MAX_PAIRS:
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
+                continue
+            try:
+                check_plan_size(scene, name, max_entries(structure))
+            except PlanError as exc:
+                click.echo(f"{name:8s} {'—':>9s}  skipped: {exc}")
                 continue
             rep(f"sequencing with {name}")
             t0 = time.perf_counter()
@@ -180,6 +241,8 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
                        f"{_hms(est) if isinstance(est, float) else est:>19s}")
         click.echo(f"compute s: time to sequence on this computer; machine time: ruckig estimate on "
                    f"{prof.name}, homing excluded")
+        for line in loaded.notes:  # after the table, which scripts read by its rows
+            click.echo(line)
 
 
 def dump_json(doc: dict[str, Any]) -> str:
@@ -192,7 +255,6 @@ def dump_json(doc: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------- machines
-
 
 
 @main.group("machines", invoke_without_command=True)
@@ -257,25 +319,29 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @structure_options
 def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
               no_verify: bool, report_path: Path | None, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
-              pitch_mm: float | None, voxels: int | None, fill_overhangs: bool, no_align: bool,
-              z_max: int | None, stock_side: str | None, stock_gap: int | None, stock_row: int | None,
-              stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
+              structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
     from pnpcam.machine.profile import load_profile
     from pnpcam.toolpath.generate import check_grid_fits
     from pnpcam.verify.simulate import verify_program
 
-    rep = Reporter(quiet)
+    rep = Reporter(structure.quiet)
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
-        loaded = load_pair(source, dest, lo, rep)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=prof.part_mm)
-        rep("aligning and classifying")
-        scene = make_scene(loaded.source, loaded.destination, sopts)
-        check_grid_fits(prof, scene.shape, scene.pitch_mm)
+        # no early planner trial here: a job that fits the machine is small, and the envelope
+        # error (checked first) is the one that tells the user what to change
+        loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
+                                             machines_dirs, dialects_dirs)
+        try:
+            check_grid_fits(prof, scene.shape, scene.pitch_mm)
+        except ToolpathError as exc:
+            for line in loaded.notes:  # the scale lines say why the job is this big
+                click.echo(line, err=True)
+            if structure.fit is not None:
+                raise
+            raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: --fit {prof.name}") from exc
+        check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         p = plan(scene, strategy, seed)
@@ -294,7 +360,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                     f"nothing was written. This is a pnpcam bug: please report it"
                 )
         plan_path = plan_path_for(output)
-        write_atomic(plan_path, dump_json(plan_to_dict(p)))
+        write_atomic(plan_path, dump_json(plan_doc(p, loaded)))
         write_atomic(output, job.program.text)
         if report_path is not None:
             from pnpcam.cli_report import report_text
@@ -324,8 +390,11 @@ def read_program(program: Path) -> str:
         raise InputError(f"{program}: cannot be read ({exc})") from exc
 
 
-def read_plan(path: Path, what_to_do: str) -> Plan:
-    """The plan in ``path`` (``pnpcam.plan/1`` JSON), or an InputError/PlanError naming it."""
+def read_plan(path: Path, what_to_do: str, prof: Any = None) -> Plan:
+    """The plan in ``path`` (``pnpcam.plan/1`` JSON), or an InputError/PlanError naming it.
+
+    With a machine profile ``prof``, the plan's parts must be the machine's ``grid.part_mm``.
+    """
     from pnpcam.plan.planner import plan_from_dict
 
     try:
@@ -335,7 +404,14 @@ def read_plan(path: Path, what_to_do: str) -> Plan:
                          f"{what_to_do}") from exc
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: cannot read the plan ({exc}); {what_to_do}") from exc
-    return plan_from_dict(doc, str(path))
+    p = plan_from_dict(doc, str(path))
+    if prof is not None and abs(p.pitch_mm - prof.part_mm) > 1e-9 * max(1.0, prof.part_mm):
+        raise PlanError(
+            f"{path}: key 'pitch_mm' is {p.pitch_mm:g} mm but machine {prof.name} handles {prof.part_mm:g} mm "
+            f"parts ({prof.source}: grid.part_mm); rebuild the plan with `pnpcam build SOURCE DEST "
+            f"--machine {prof.name}`"
+        )
+    return p
 
 
 def machine_for(program: Path, text: str, machine: str | None) -> str:
@@ -374,10 +450,8 @@ def _hms(s: float) -> str:
 @structure_options
 def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_path: Path | None,
                source: str | None, dest: str | None,
-               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], pitch_mm: float | None,
-               voxels: int | None, fill_overhangs: bool, no_align: bool, z_max: int | None,
-               stock_side: str | None, stock_gap: int | None, stock_row: int | None,
-               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
+               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+               structure: StructureArgs) -> None:
     """Dry-run PROGRAM on the voxel world: exit 0 when safe, 8 with every violation otherwise."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.verify.simulate import Worlds, verify_program
@@ -391,13 +465,12 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
         if source is not None and dest is not None:
             if plan_path is not None:
                 raise InputError("give either --plan or --source/--dest, not both")
-            lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm)
-            loaded = load_pair(source, dest, lo, Reporter(quiet))
-            worlds = make_scene(loaded.source, loaded.destination, SceneOptions(
-                align=not no_align, stock=build_stock(prof.stock, stock_side, stock_gap, stock_row, stock_layers),
-                z_max=z_max, pitch_mm=prof.part_mm))
+            loaded, worlds = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm,
+                                                  Reporter(structure.quiet), machines_dirs, dialects_dirs)
+            for line in loaded.notes:
+                click.echo(line, err=True)
         else:
-            worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest")
+            worlds = read_plan(plan_path or plan_path_for(program), "give --plan, or --source and --dest", prof)
         t0 = time.perf_counter()
         rep = verify_program(text, prof, worlds)
         dt = time.perf_counter() - t0

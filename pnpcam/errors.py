@@ -87,3 +87,6 @@ class StreamStopped(StreamError):
         self.machine_now = machine_now
         self.position_lost = position_lost
         self.resumable = resumable
+class OutputError(PnpcamError):
+    """An output file (plan, program, picture) cannot be written: missing folder, permissions,
+    full disk.  Not the input's fault, so it has its own exit code."""

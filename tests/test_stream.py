@@ -109,7 +109,8 @@ def test_grbl_error_stops_with_line_and_move(controller, grbl_program):
     assert (e.line, e.move) == (out.file_line[199], out.move[199]) and "error:20" in e.detail
     assert "does not support" in e.detail  # the dialect's documented meaning of error:20
     time.sleep(0.1)
-    assert controller.realtime[0] == "!"  # feed hold first, as a realtime character (no newline)
+    rt = [c for c in controller.realtime if c != "?"]
+    assert rt[0] == "!"  # feed hold first, as a realtime character (no newline), then the drain
 
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(alarm_after=50))], indirect=True)
