@@ -111,7 +111,7 @@ def test_report_and_build_report_cli(tmp_path: Path):
     (tmp_path / "lone.gcode").write_text(job.program.text)
     r = CliRunner().invoke(main, ["report", str(tmp_path / "lone.gcode")])
     assert r.exit_code == 3 and "no plan file" in r.output
-    out = tmp_path / "b" / "job.gcode"
+    out = tmp_path / "b.gcode"
     r = CliRunner().invoke(main, ["build", "pyramid", "igloo", "-q", "-o", str(out), "--report", str(tmp_path / "b.html")])
     assert r.exit_code == 0, r.output
     assert payload((tmp_path / "b.html").read_text())["summary"]["verified_ok"] is True
