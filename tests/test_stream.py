@@ -39,7 +39,11 @@ def cfg_for(machine: str, **kw) -> StreamConfig:
 GRBL = cfg_for("grbl-gantry", stream_alone=())
 MARLIN = cfg_for("marlin-xyz", max_in_flight=3, checksums=True)
 KLIPPER = cfg_for("klipper-gantry", max_in_flight=1)
-MACHINE = {id(GRBL): "grbl-gantry", id(MARLIN): "marlin-xyz", id(KLIPPER): "klipper-gantry"}
+
+
+def machine_of(cfg: StreamConfig) -> str:
+    """The profile whose dialect speaks ``cfg``'s link."""
+    return next(m for m in ("grbl-gantry", "marlin-xyz", "klipper-gantry") if load_profile(m).dialect.link == cfg.link)
 
 
 @pytest.fixture
@@ -60,10 +64,12 @@ def make_job(program: str, machine: str, from_move: int = 1, journals: list | No
 
 
 def stream_to(fake: FakeController, cfg: StreamConfig, program: str, from_move: int = 1,
-              machine: str | None = None, journals: list | None = None, **kw):
+              machine: str | None = None, journals: list | None = None, barriers: bool = True, **kw):
     port = serial.Serial(fake.path, 115200, timeout=0.05)
     try:
-        job = make_job(program, machine or MACHINE.get(id(cfg), "grbl-gantry"), from_move, journals)
+        job = make_job(program, machine or machine_of(cfg), from_move, journals)
+        if not barriers:  # controls: what happens without them
+            job.facts = dataclasses.replace(job.facts, barrier=(False,) * len(job.facts.barrier))
         return Streamer(port, cfg, **kw).stream(job)
     finally:
         port.close()
@@ -190,11 +196,12 @@ def test_grbl_eeprom_write_is_streamed_alone(controller):
 
 @pytest.mark.parametrize("controller", [("grbl", Faults(eeprom_s=0.3))], indirect=True)
 def test_grbl_eeprom_write_loses_lines_when_streamed_in_a_burst(controller):
-    """The control: without the rule, the lines behind G10 are lost and the job stalls."""
+    """The control: without the rule (and without barriers), the lines behind G10 are lost and
+    the job stalls."""
     program = eeprom_program()
     cfg = dataclasses.replace(GRBL, stream_alone=(), timeout_s=1.0)
     with pytest.raises(StreamError, match="no answer"):
-        stream_to(controller, cfg, program, machine="grbl-gantry")
+        stream_to(controller, cfg, program, machine="grbl-gantry", barriers=False)
     assert controller.lost > 0
 
 
@@ -222,7 +229,8 @@ def test_klipper_error(controller):
     with pytest.raises(StreamError, match="Unknown command") as exc:
         stream_to(controller, KLIPPER, program)
     assert "line " in str(exc.value)
-    assert controller.received == code_lines(program)[:12]  # nothing sent past the failing line
+    # nothing sent past the failing line; then M400 proves everything accepted has run (the drain)
+    assert controller.received == [*code_lines(program)[:12], "M400"]
 
 
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)

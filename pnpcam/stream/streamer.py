@@ -192,6 +192,7 @@ class Streamer:
         self._wco: tuple[float, float, float] | None = None
         self._planner_max = 0
         self._last_journal = 0.0
+        self._last_heard = 0.0
         self._off_prefix: list[int] = [0]
         self._fill_sum = 0.0
         self._fill_n = 0
@@ -419,6 +420,8 @@ class Streamer:
                 break
             if f.kind[i] in (VAC_ON, VAC_OFF):
                 self._journal_before_vacuum(i)
+            if not self.pending:
+                self._last_heard = self.clock.monotonic()  # silence counts from here
             self._send(text)
             self.pending.append((i, size))
             self.sent += 1
@@ -433,7 +436,6 @@ class Streamer:
     def _next(self) -> Answer | None:
         """The next answer, None after a quiet read; _Stop after ``timeout_s`` of silence
         while lines are outstanding."""
-        t = self.clock.monotonic()
         while True:
             text = self._read()
             if text:
@@ -441,7 +443,7 @@ class Streamer:
                 return classify(text, self.link)
             if not self.pending:
                 return None
-            if self.clock.monotonic() - t > self.cfg.timeout_s:
+            if self.clock.monotonic() - self._last_heard > self.cfg.timeout_s:
                 raise _Stop("timeout", self._concern(),
                             f"no answer from the controller for {self.cfg.timeout_s:g} s")
             if self.link.status:
