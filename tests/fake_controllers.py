@@ -566,7 +566,8 @@ class FakeController(threading.Thread):
             b = self.planner[0]
             here = self._now_mpos()
             self.mpos = here
-            self._log("motion", self._motion_line(b, here), b.n)
+            if here != b.start:
+                self._log("motion", self._motion_line(b, here), b.n)
         self.planner.clear()
         self._elapsed = 0.0
         self._decel = None
@@ -665,13 +666,13 @@ class FakeController(threading.Thread):
         in_motion = self.state in ("Run", "Home") or (self.state == "Hold" and not self._hold_complete)
         homing = self.state == "Home"
         self._stop_motion()
-        self._outputs_off("reset")
         if in_motion:
             self.position_lost = True
             self.state = "Alarm"
             code = 6 if homing else 3
             self._log("alarm", f"ALARM:{code}", 0, "reset")
             self.send(f"ALARM:{code}")
+        self._outputs_off("reset")
         self._log("reset", "soft reset", 0, "reset")
         self._restart(keep_state=True)
 

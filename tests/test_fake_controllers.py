@@ -1,0 +1,363 @@
+"""The fake controllers themselves, driven by a raw pyserial client over the pty: what tests of
+the streamer rely on (ok on entry vs execution, sync points, hold, resets, alarms, reports,
+DTR/HUPCL, Marlin reboots and resends, the executed log)."""
+
+from __future__ import annotations
+
+import contextlib
+import termios
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+import serial
+from fake_controllers import BANNER, Event, FakeController, Faults
+
+REAL = 1.0  # time_scale: machine seconds run in real time (the test ends them with a reset)
+
+
+class Client:
+    """A raw serial client: write text, read answer lines until a condition (with a deadline)."""
+
+    def __init__(self, fake: FakeController) -> None:
+        self.port = serial.Serial(fake.path, 115200, timeout=0.005)
+        self.buf = b""
+        self.seen: list[str] = []
+
+    def send(self, text: str) -> None:
+        self.port.write(text.encode())
+
+    def line(self, timeout_s: float = 3.0) -> str:
+        end = time.monotonic() + timeout_s
+        while b"\n" not in self.buf:
+            if time.monotonic() > end:
+                raise TimeoutError(f"no line within {timeout_s} s; seen {self.seen[-8:]}")
+            self.buf += self.port.read(256)
+        raw, self.buf = self.buf.split(b"\n", 1)
+        text = raw.decode(errors="replace").strip()
+        self.seen.append(text)
+        return text
+
+    def until(self, pred: Callable[[str], bool], timeout_s: float = 3.0) -> list[str]:
+        """Lines up to and including the first for which ``pred`` holds."""
+        out = []
+        while True:
+            out.append(self.line(timeout_s))
+            if pred(out[-1]):
+                return out
+
+    def oks(self, k: int, timeout_s: float = 3.0) -> list[str]:
+        got: list[str] = []
+        while sum(x == "ok" or x.startswith("error:") for x in got) < k:
+            got.append(self.line(timeout_s))
+        return got
+
+    def status(self) -> str:
+        self.send("?")
+        return self.until(lambda x: x.startswith("<"))[-1]
+
+    def wait_status(self, pred: Callable[[str], bool], timeout_s: float = 3.0) -> str:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            s = self.status()
+            if pred(s):
+                return s
+        raise TimeoutError(f"status never matched; last {s}")
+
+    def close(self) -> None:
+        self.port.close()
+
+
+@contextlib.contextmanager
+def grbl(faults: Faults | None = None, **kw: object) -> Iterator[tuple[FakeController, Client]]:
+    fake = FakeController("grbl", faults, **kw)  # type: ignore[arg-type]
+    fake.start()
+    cl = Client(fake)
+    try:
+        cl.send("\n")  # GRBL answers an empty line with ok
+        cl.until(lambda x: x == "ok")
+        yield fake, cl
+    finally:
+        cl.close()
+        fake.close()
+
+
+def motions(fake: FakeController) -> list[Event]:
+    return [e for e in fake.executed if e.kind == "motion"]
+
+
+# -- GRBL: planner, acknowledgement and execution ---------------------------------------
+
+
+def test_grbl_ok_on_entry_execution_lags_and_the_planner_holds_15():
+    with grbl(time_scale=REAL) as (fake, cl):
+        cl.send("".join(f"G0 X{i}\n" for i in range(1, 17)))  # 16 moves, 7.9 s then 1 s each; 108 bytes
+        assert fake.wait(lambda f: len(f.planner) == 15 and len(f.received) == 16)
+        got = cl.oks(15)
+        assert got.count("ok") == 15  # 15 planned and acknowledged; the 16th waits for a free block
+        st = cl.status()
+        assert st.startswith("<Run|") and "|Bf:0,128|" in st
+        assert len(motions(fake)) == 0  # nothing has finished: acknowledged is not executed
+        assert fake.state == "Run"
+        cl.send("\x18")
+        cl.until(lambda x: x == BANNER)
+
+
+def test_grbl_motion_runs_at_the_programmed_rate_and_is_logged_normalised():
+    with grbl(time_scale=0.001) as (fake, cl):
+        cl.send("G1 X10 Y20 Z30 F600\nG91\nG0 X5\nG90\n")
+        cl.oks(4)
+        assert fake.wait(lambda f: len(motions(f)) == 2 and f.state == "Idle")
+        assert [e.line for e in motions(fake)] == ["G1 X10 Y20 Z30 F600", "G0 X15 Y20 Z30"]
+        assert fake.position_mm == (15.0, 20.0, 30.0)
+        st = cl.status()
+        assert st.startswith("<Idle|MPos:-785.000,-780.000,-270.000|")  # MPos = WPos + G54
+        cl.send("G0 X15 Y20 Z30\n")  # zero length: nothing planned, still ok
+        cl.oks(1)
+        assert len(motions(fake)) == 2
+
+
+def test_grbl_sync_commands_answer_after_the_planner_empties():
+    with grbl(time_scale=0.02) as (fake, cl):
+        cl.send("G0 X100 Y10 Z200\nG0 X200 Y10 Z200\nG0 X300 Y10 Z200\nM8\n")
+        got = cl.oks(4)
+        assert got[-1] == "ok" and len(motions(fake)) == 3  # M8's ok came after all three ran
+        on = next(e for e in fake.executed if e.kind == "vacuum_on")
+        assert on.t_s >= motions(fake)[-1].t_s and on.wpos_mm == (300.0, 10.0, 200.0) and fake.vacuum
+        # M8 while the flood output is already on changes nothing and does not synchronise
+        cl.send("G0 X100 Y10 Z200\nM8\n")
+        cl.oks(2)
+        assert [e.kind for e in fake.executed].count("vacuum_on") == 1
+        cl.send("G4 P0.5\n")
+        cl.oks(1)
+        assert fake.executed[-1].kind == "dwell" and fake.executed[-2].kind == "motion"
+        cl.send("G0 X50 Y10 Z200\nM9\nM2\n")
+        got = cl.oks(3)
+        assert got[-2:] == ["[MSG:Pgm End]", "ok"]
+        kinds = [e.kind for e in fake.executed[-3:]]
+        assert kinds == ["motion", "vacuum_off", "other"] and not fake.vacuum
+
+
+def test_grbl_feed_hold_suspends_motion_and_parsing_until_cycle_start():
+    with grbl(time_scale=REAL) as (fake, cl):
+        cl.send("G0 X700 Y700 Z200\n")
+        cl.oks(1)
+        cl.wait_status(lambda s: s.startswith("<Run|"))
+        cl.send("!")
+        st = cl.wait_status(lambda s: s.startswith("<Hold:0|"))  # decelerated (Hold:1) and stopped
+        assert fake.state == "Hold" and "FS:0," in st
+        here = fake.position_mm
+        more = "G0 X10 Y10 Z200\nM9\n"
+        cl.send(more)  # they stay in the RX buffer
+        st = cl.wait_status(lambda s: f"|Bf:14,{128 - len(more)}|" in s)
+        assert st.startswith("<Hold:0|") and len(fake.received) == 1  # not parsed while held
+        assert fake.position_mm == here and len(motions(fake)) == 0
+        cl.send("~")
+        assert cl.oks(1) == ["ok"]  # parsing resumed: the G0 was planned
+        cl.send("\x18")  # a reset while running: ALARM:3
+        got = cl.until(lambda x: x == BANNER)
+        assert "ALARM:3" in got
+
+
+def test_grbl_hold_then_reset_drops_the_planner_and_keeps_the_position():
+    with grbl(time_scale=REAL) as (fake, cl):
+        cl.send("M8\nG0 X700 Y700 Z200\nG0 X10 Y10 Z200\n")
+        cl.oks(3)
+        cl.wait_status(lambda s: s.startswith("<Run|"))
+        cl.send("!")
+        cl.wait_status(lambda s: s.startswith("<Hold:0|"))
+        cl.send("\x18")
+        got = cl.until(lambda x: x == BANNER)
+        assert not any(x.startswith("ALARM") for x in got)  # mc_reset: not in a motion state
+        assert cl.status().startswith("<Idle|") and not fake.planner and not fake.position_lost
+        assert not fake.vacuum
+        kinds = [(e.kind, e.cause) for e in fake.executed]
+        assert kinds[-3:] == [("motion", ""), ("vacuum_off", "reset"), ("reset", "reset")]
+
+
+def test_grbl_reset_while_moving_raises_alarm3_drops_planner_and_vacuum():
+    with grbl(time_scale=REAL) as (fake, cl):
+        cl.send("M8\nG0 X700 Y10 Z200\nG0 X10 Y700 Z200\n")
+        cl.oks(3)
+        cl.wait_status(lambda s: s.startswith("<Run|") and "MPos:-800.000" not in s)
+        cl.send("\x18")
+        got = cl.until(lambda x: x == BANNER)
+        assert got[0] == "ALARM:3"
+        assert cl.line() == "[MSG:'$H'|'$X' to unlock]"
+        assert fake.state == "Alarm" and fake.position_lost and not fake.vacuum and not fake.planner
+        part = motions(fake)[-1]
+        assert part.line.startswith("G0 X") and part.wpos_mm[0] < 800 and part.wpos_mm[0] > 700
+        assert [e.kind for e in fake.executed[-4:]] == ["motion", "alarm", "vacuum_off", "reset"]
+        assert fake.executed[-2].cause == "reset"
+        # Alarm: G-code is locked, $X unlocks, $H homes
+        cl.send("G0 X1\n")
+        assert cl.oks(1) == ["error:9"]
+        cl.send("$X\n")
+        assert cl.oks(1) == ["[MSG:Caution: Unlocked]", "ok"]
+        assert cl.status().startswith("<Idle|")
+
+
+def test_grbl_locked_after_power_up_homes():
+    with grbl(time_scale=0.001, locked=True) as (fake, cl):
+        assert cl.status().startswith("<Alarm|")
+        cl.send("G0 X10\n$H\n")
+        assert cl.oks(2) == ["error:9", "ok"]
+        assert fake.executed[-1].kind == "home" and not fake.position_lost
+        assert cl.status().startswith("<Idle|MPos:0.000,0.000,0.000|")
+
+
+def test_grbl_reports():
+    with grbl(settings={10: 2}) as (_fake, cl):  # $10=2: WPos and buffer state
+        first, second = cl.status(), cl.status()
+        assert first == "<Idle|WPos:800.000,800.000,300.000|Bf:15,128|FS:0,0|WCO:-800.000,-800.000,-300.000>"
+        assert second == "<Idle|WPos:800.000,800.000,300.000|Bf:15,128|FS:0,0|Ov:100,100,100>"
+        reports = [cl.status() for _ in range(10)]
+        assert sum("WCO:" in r for r in reports) == 1  # every 10th report when idle
+        cl.send("$$\n")
+        got = cl.until(lambda x: x == "ok")
+        assert got[0] == "$0=10" and "$10=2" in got and "$22=1" in got and "$20=1" in got
+        assert "$110=6000.000" in got and "$122=200.000" in got and got[-2] == "$132=300.000"
+        cl.send("G10 L2 P1 X-700 Y-700 Z-290\n$#\n")
+        got = cl.until(lambda x: x == "ok" and len(cl.seen) > 2 and cl.seen[-2].startswith("[PRB"))
+        assert "[G54:-700.000,-700.000,-290.000]" in got and "[G28:0.000,0.000,0.000]" in got
+        assert got[-4:] == ["[G92:0.000,0.000,0.000]", "[TLO:0.000]", "[PRB:0.000,0.000,0.000:0]", "ok"]
+        cl.send("G10 L20 P1 X0 Y0 Z0\nM8\nG1 F600\n$G\n")
+        got = cl.until(lambda x: x.startswith("[GC:"))
+        assert got[-1] == "[GC:G1 G54 G17 G21 G90 G94 M5 M8 T0 F600 S0]"
+        assert cl.status().startswith("<Idle|WPos:0.000,0.000,0.000|")
+        cl.send("G2 X1\nQ5\n")
+        assert cl.oks(2) == ["error:20", "error:20"]
+
+
+def test_grbl_soft_limit_alarm2_holds_then_resets_keeping_the_position():
+    with grbl(time_scale=0.01) as (fake, cl):
+        cl.send("M8\nG0 X100 Y100 Z200\nG0 X100 Y100 Z310\nG0 X1\n")  # Z310 = machine +10: outside
+        got = cl.until(lambda x: x == "[MSG:Reset to continue]")
+        assert got[-2:] == ["ALARM:2", "[MSG:Reset to continue]"] and got.count("ok") == 2
+        assert not fake.vacuum and not fake.position_lost and fake.state == "Alarm"
+        assert cl.status().startswith("<Alarm|")
+        cl.send("\x18")
+        cl.until(lambda x: x == BANNER)
+        assert cl.line() == "[MSG:'$H'|'$X' to unlock]"
+        assert not fake.position_lost
+        assert [e.kind for e in fake.executed if e.kind != "motion"][-3:] == ["alarm", "vacuum_off", "reset"]
+
+
+def test_grbl_hard_limit_fault_and_brown_out():
+    with grbl(Faults(alarm_at=3), time_scale=0.01) as (fake, cl):
+        cl.send("M8\nG0 X700 Y10 Z200\nG0 X10 Y10 Z200\n")
+        got = cl.until(lambda x: x == "[MSG:Reset to continue]")
+        assert got[-2] == "ALARM:1" and fake.position_lost and not fake.vacuum
+        assert [e.kind for e in fake.executed][-3:] == ["motion", "alarm", "vacuum_off"]
+        assert motions(fake)[-1].line == "G0 X700 Y10 Z200"  # line 2 ran, line 3 hit the switch
+        cl.send("G0 X1\n")
+        cl.send("?")
+        assert cl.until(lambda x: x.startswith("<"))[-1].startswith("<Alarm|")  # blocked but reporting
+        assert len(fake.received) == 3  # the locked-up main loop takes no line
+    with grbl(Faults(reset_at=3), time_scale=0.01) as (fake, cl):
+        cl.send("M8\nG0 X700 Y10 Z200\nG0 X10 Y10 Z200\n")
+        got = cl.until(lambda x: x == BANNER)
+        assert "ALARM:3" not in got and cl.line() == "[MSG:'$H'|'$X' to unlock]"
+        assert fake.position_mm == (700.0, 10.0, 200.0) and fake.position_lost and not fake.vacuum
+        assert cl.status().startswith("<Alarm|MPos:0.000,0.000,0.000|")  # it believes it is at 0,0,0
+        assert fake.executed[-1] == Event("reset", "power-up", (700.0, 10.0, 200.0), False,
+                                          fake.executed[-1].t_s, 0, "brown-out")
+
+
+def test_grbl_answer_faults():
+    with grbl(Faults(error_at=2, garbage_at=3, error_code=24)) as (fake, cl):
+        cl.send("G21\nG0 X10 Y10 Z10\nG0 X20 Y10 Z10\nG4 P0\n")
+        assert cl.line() == "ok" and cl.line() == "error:24"
+        raw = cl.buf
+        while raw.count(b"\n") < 2:
+            raw += cl.port.read(64)
+        assert raw.startswith(b"o\xfek\r\nok\r\n")
+        assert [e.line for e in motions(fake)] == ["G0 X20 Y10 Z10"]  # the rejected line never ran
+    with grbl(Faults(silent_after=1), time_scale=0.001) as (fake, cl):
+        cl.send("G21\nG0 X10 Y10 Z10\nG0 X20 Y10 Z10\n")
+        assert cl.line() == "ok"
+        assert fake.wait(lambda f: len(motions(f)) == 2)  # executes, answers nothing
+        cl.send("?")
+        with pytest.raises(TimeoutError):
+            cl.line(0.2)
+    seen: list[tuple[int, str]] = []
+    with grbl(Faults(on_execute=lambda n, line: seen.append((n, line))), time_scale=0.001) as (fake, cl):
+        cl.send("G21\nG0 X10 Y10 Z10\nM8\n")
+        cl.oks(3)
+        assert seen == [(1, "G21"), (2, "G0 X10 Y10 Z10"), (3, "M8")]
+
+
+def test_grbl_port_loss():
+    with grbl(Faults(port_loss_at=2), time_scale=0.001) as (fake, cl):
+        cl.send("G21\nG0 X10 Y10 Z10\n")
+        assert fake.wait(lambda f: f.port_lost)
+        with pytest.raises(serial.SerialException):
+            for _ in range(50):
+                cl.port.read(10)
+                cl.port.write(b"?")
+        assert fake.wait(lambda f: len(motions(f)) == 1)  # the board keeps running what it has
+
+
+def test_grbl_rx_buffer_overflow_is_recorded():
+    with grbl(time_scale=REAL) as (fake, cl):
+        cl.send("".join(f"G0 X{i} Y1 Z1\n" for i in range(1, 40)))  # planner full, RX overflows
+        assert fake.wait(lambda f: f.overflow)
+        assert fake.max_buffered_bytes == 127
+        cl.send("\x18")
+        cl.until(lambda x: x == BANNER)
+
+
+# -- DTR and HUPCL ------------------------------------------------------------------------
+
+
+def set_hupcl(port: serial.Serial, on: bool) -> None:
+    a = termios.tcgetattr(port.fd)
+    a[2] = a[2] | termios.HUPCL if on else a[2] & ~termios.HUPCL
+    termios.tcsetattr(port.fd, termios.TCSANOW, a)
+
+
+def test_dtr_reset_on_open_and_hupcl_on_close():
+    fake = FakeController("grbl", Faults(boot_s=0.05), reset_on_open=True, time_scale=REAL)
+    fake.start()
+    try:
+        cl = Client(fake)
+        cl.until(lambda x: x == BANNER)  # the first open resets the board (DTR asserted)
+        assert cl.line() == "[MSG:'$H'|'$X' to unlock]" and fake.executed[-1].cause == "dtr"
+        cl.send("$X\nM8\nG0 X700 Y700 Z200\n")
+        cl.oks(3)
+        cl.close()  # pyserial leaves HUPCL as it was: set, like a real serial port's default
+        assert fake.wait(lambda f: not f.attached) and fake.hupcl_at_close == [True]
+        assert fake.vacuum and fake.state == "Run"  # closing does not reset: DTR just dropped
+        cl = Client(fake)
+        cl.until(lambda x: x == BANNER)  # DTR asserted again: reset
+        assert not fake.vacuum and fake.position_lost and fake.executed[-1].cause == "dtr"
+        assert fake.executed[-2].kind == "vacuum_off" and fake.executed[-3].kind == "motion"
+        # a sender that clears HUPCL keeps DTR asserted across the close: no reset at reopen
+        cl.send("$X\nM8\nG0 X700 Y700 Z100\n")
+        cl.oks(3)
+        set_hupcl(cl.port, False)
+        cl.close()
+        assert fake.wait(lambda f: not f.attached) and fake.hupcl_at_close[-1] is False
+        n = len(fake.executed)
+        cl = Client(fake)
+        assert "Run|" in cl.status() or "Idle|" in cl.status()  # answers at once: it never rebooted
+        assert fake.vacuum and fake.opens == 3 and all(e.kind != "reset" for e in fake.executed[n:])
+        cl.send("\x18")
+        cl.until(lambda x: x == BANNER)
+        cl.close()
+    finally:
+        fake.close()
+
+
+def test_board_runs_on_while_no_host_is_attached():
+    fake = FakeController("grbl", time_scale=0.01)
+    fake.start()
+    try:
+        cl = Client(fake)
+        cl.send("G0 X100 Y100 Z200\nG0 X200 Y100 Z200\nM8\n")
+        cl.close()  # the bytes already sent are in the controller's RX buffer
+        assert fake.wait(lambda f: f.vacuum and f.state == "Idle")
+        assert [e.kind for e in fake.executed] == ["motion", "motion", "vacuum_on"]
+        assert not fake.reset_on_open and fake.opens == 1
+    finally:
+        fake.close()
