@@ -140,6 +140,7 @@ class _Block:
     real_s: float
     accel_mm_s2: float
     started: bool = False
+    action: tuple[str, Callable[[], object] | None] | None = None  # Klipper SET_PIN / G4 in the queue
 
 
 class _Abort(Exception):
@@ -182,12 +183,18 @@ class FakeController(threading.Thread):
         locked: start as after power-up with homing enabled (GRBL Alarm, Marlin unhomed);
             by default the board starts homed and idle, as the operator left it.
         vacuum_output: GRBL output driving the vacuum: ``coolant`` (M8/M9) or ``spindle``.
+        travel_mm: Marlin soft endstops / Klipper position_max (min 0), mm.
+        marlin_flush_rx: Marlin's gcode_line_error() drops what is in the serial RX buffer
+            (true to the source; lines already sent behind a bad one then get no answer at
+            all).  Off by default: each line behind a bad one is refused on its own with
+            Error/Resend/ok, as when they arrive after the flush.
     """
 
     def __init__(self, kind: str, faults: Faults | None = None, line_delay_s: float = 0.0, *,
                  time_scale: float = 0.00005, min_block_s: float = 0.0,
                  settings: dict[int, float] | None = None, g54_mm: Vec = (-800.0, -800.0, -300.0),
-                 reset_on_open: bool = False, locked: bool = False, vacuum_output: str = "coolant") -> None:
+                 reset_on_open: bool = False, locked: bool = False, vacuum_output: str = "coolant",
+                 travel_mm: Vec | None = None, marlin_flush_rx: bool = False) -> None:
         super().__init__(daemon=True)
         if kind not in PLANNER_BLOCKS:
             raise ValueError(f"unknown controller kind {kind!r}")
@@ -198,6 +205,7 @@ class FakeController(threading.Thread):
         self.min_block_s = min_block_s
         self.settings = {**GRBL_SETTINGS, **(settings or {})}
         self.reset_on_open = reset_on_open
+        self.marlin_flush_rx = marlin_flush_rx
         self.vacuum_output = vacuum_output
         self.master, slave = os.openpty()
         tty.setraw(slave)  # a serial line: no echo, no line editing (pyserial does the same)
@@ -237,7 +245,17 @@ class FakeController(threading.Thread):
         self.position_lost = False
         self.mpos: Vec = (0.0, 0.0, 0.0)  # physical machine position
         self._bo: Vec = (0.0, 0.0, 0.0)  # physical minus the controller's belief
-        self.g54: Vec = g54_mm
+        self.g54: Vec = g54_mm if kind == "grbl" else (0.0, 0.0, 0.0)
+        self.travel_mm: Vec = travel_mm or {"grbl": (800.0, 800.0, 300.0), "marlin": (700.0, 700.0, 300.0),
+                                            "klipper": (600.0, 700.0, 300.0)}[kind]
+        self.soft_endstops = True  # Marlin M211
+        self._queue: deque[tuple[int, str]] = deque()  # Marlin's command ring (BUFSIZE 4)
+        self._killed = False
+        self._busy_at = 0.0
+        self.last_line = 0  # Marlin: last accepted line number
+        self.oks = 0
+        self._homed = set() if locked else set("XYZ")
+        self._boot_cause = "power-up"
         self.g92: Vec = (0.0, 0.0, 0.0)
         self.coolant = False
         self.spindle = 0  # 0 off, 3 cw, 4 ccw
@@ -252,7 +270,7 @@ class FakeController(threading.Thread):
         self._gc_init()
         if kind == "grbl" and locked and self.settings[22]:
             self.state = "Alarm"
-            self.position_lost = True
+        self.position_lost = locked
         self._main: Gen = self._new_main()
         if self.faults.boot_s:
             self._boot_until = time.monotonic() + self.faults.boot_s
@@ -342,9 +360,10 @@ class FakeController(threading.Thread):
             self.send(BANNER)
             if self.state == "Alarm":
                 self.send("[MSG:'$H'|'$X' to unlock]")  # protocol.c MESSAGE_ALARM_LOCK
-        elif self.kind == "marlin":
+        elif self.kind == "marlin":  # MarlinCore.cpp setup(): "start", then the reset cause
             self.send("start")
-            self.send("echo: External Reset" if self.opens else "echo: Power-Up")
+            self.send("echo:" + {"dtr": " External Reset", "brown-out": " Brown out Reset",
+                                 "reboot": " Watchdog Reset"}.get(self._boot_cause, " PowerUp"))
         else:
             self.send("// Klipper state: Ready")
 
@@ -359,7 +378,7 @@ class FakeController(threading.Thread):
     def _motion_line(self, b: _Block, end: Vec) -> str:
         w = _sub(end, self._wco())
         head = "G0" if b.rapid else "G1"
-        tail = "" if b.rapid else f" F{_fmt(b.feed_mm_min)}"
+        tail = "" if b.rapid and self.kind == "grbl" else f" F{_fmt(b.feed_mm_min)}"
         return f"{head} X{_fmt(w[0])} Y{_fmt(w[1])} Z{_fmt(w[2])}{tail}"
 
     # -- the loop --------------------------------------------------------------------
@@ -479,7 +498,9 @@ class FakeController(threading.Thread):
         epoch = self._epoch
         if f.on_execute is not None and n:
             f.on_execute(n, line)
-        if n and n == f.alarm_at and self.kind == "grbl":
+        if n and self.kind == "klipper" and n in (f.reset_at, f.reboot_at):
+            self._klipper_shutdown(n)
+        elif n and n == f.alarm_at and self.kind == "grbl":
             self._hard_limit(n)
         elif n and n == f.reset_at:
             self._power_up("brown-out")
@@ -558,7 +579,16 @@ class FakeController(threading.Thread):
         b = self.planner.popleft()
         self.mpos = b.target
         self._elapsed = 0.0
-        self._log("motion", self._motion_line(b, b.target), b.n)
+        if b.action is None:
+            self._log("motion", self._motion_line(b, b.target), b.n)
+            return
+        code, act = b.action
+        if act is None:
+            self._log("dwell", code, b.n)
+        else:
+            before = self.vacuum
+            act()
+            self._log_output(b.n, code, before)
 
     def _stop_motion(self) -> None:
         """Kill the steppers where they are: the running block is logged as a partial move."""
@@ -703,6 +733,8 @@ class FakeController(threading.Thread):
         self._outputs_off(cause)
         self._log("reset", "power-up", 0, cause)
         self.position_lost = True
+        self._boot_cause = cause
+        self._homed = set()
         self._bo = self.mpos  # the controller now believes it is at machine 0,0,0
         if self.kind != "grbl":
             self._marlin_reset()
@@ -1055,86 +1087,382 @@ class FakeController(threading.Thread):
         self._main = self._critical_loop()
         raise _Abort
 
-    # -- Marlin / Klipper: placeholders until the planner model lands ------------------------
+    # -- Marlin 2 (gcode/queue.cpp, gcode.cpp, planner.cpp) ------------------------------------
+    #
+    # get_serial_commands() moves lines from the serial buffer into a 4-command ring (BUFSIZE)
+    # while it has room, checking N…*checksum on the way (a bad line: "Error:…Last Line: N",
+    # the serial RX flushed, "Resend: N+1", "ok"); the main loop processes one command at a
+    # time and answers "ok" when it is done: G0/G1 are done once in the planner (15 of 16 ring
+    # slots usable), waiting for a free block when it is full; G4 and M400 synchronise
+    # (planner.synchronize()); M106/M107 set the fan at once, not in step with motion; while a
+    # command blocks, the host keepalive sends "echo:busy: processing" every 2 s (scaled).
+    # M114 reports the *planned* position (report_current_position_projected).  Serial input
+    # is only read between commands.
+
+    STEPS_PER_MM = (80.0, 80.0, 400.0)
+    MAX_FEED_MM_S = (150.0, 150.0, 20.0)  # M203, machines/marlin-xyz.toml
+    MAX_ACCEL_MM_S2 = (1000.0, 1000.0, 100.0)  # M201
+
     def _marlin_reset(self) -> None:
         self.last_line = 0
-
-    last_line = 0
-    oks = 0
+        self._queue.clear()
+        self._killed = False
 
     def _marlin_main(self) -> Gen:
         while True:
-            line = self._take_line()
-            if line is None:
+            if self._killed:
                 yield
                 continue
+            while len(self._queue) < 4:  # BUFSIZE
+                line = self._take_line()
+                if line is None:
+                    break
+                self._marlin_take(line)
+            if not self._queue:
+                yield
+                continue
+            n, code = self._queue.popleft()
             if self.delay:
                 yield from self._wait_s(self.delay)
-            self._marlin(line)
+            status = yield from self._marlin_cmd(n, code)
+            if status is not None:
+                self._ok(n)
+
+    def _ok(self, n: int) -> None:
+        f = self.faults
+        if n and f.silent_after is not None and n > f.silent_after:
+            self._silent = True
+        self.oks += 1
+        if f.busy_every and self.oks % f.busy_every == 0:
+            self.send("echo:busy: processing")
+        self._answer(n, "ok")
+
+    def _line_error(self, msg: str, resend: bool = True) -> None:
+        self.send(f"Error:{msg}, Last Line: {self.last_line}")
+        if not resend:
+            return
+        if self.marlin_flush_rx:  # gcode_line_error(): what is in the RX buffer is dropped
+            self.lost += self._rx.count(b"\n")
+            self._rx.clear()
+        self.send(f"Resend: {self.last_line + 1}")
+        self.send("ok")
+
+    def _marlin_take(self, line: str) -> None:
+        """One serial line into the command ring, with Marlin's line-number checks."""
+        f = self.faults
+        line = line.strip()
+        if not line:
+            return
+        self.raw.append(line)
+        if line.startswith("N"):
+            if len(self.raw) in f.corrupt:  # noise on the wire
+                line = line.replace("X", "Y", 1) if "X" in line else line[:-1] + "0"
+            body, star, cs = line.partition("*")
+            m = re.match(r"N(-?\d+)\s*(.*)", body)
+            num = int(m.group(1)) if m else -1
+            code = (m.group(2) if m else body).strip()
+            if num != self.last_line + 1 and "M110" not in code:
+                self._line_error("Line Number is not Last Line Number+1")
+                return
+            if not star:
+                self._line_error("No Checksum with line number")
+                return
+            xor = 0
+            for b in body.encode():
+                xor ^= b
+            if not cs.strip().isdigit() or int(cs) != xor:
+                self._line_error("checksum mismatch")
+                return
+            nxt = len(self.received) + 1
+            if f.bogus_resend_at == nxt and "M110" not in code:
+                # a confused line counter: asks again for a line it already acknowledged
+                k = max(1, num - 4)
+                self.last_line = k - 1
+                self._line_error("Line Number is not Last Line Number+1")
+                return
+            if f.error_no_resend_at == nxt and "M110" not in code:
+                self._line_error("Line Number is not Last Line Number+1", resend=False)
+                return
+            self.last_line = num
+        else:
+            code = line
+        code = code.split(";", 1)[0].strip()
+        if not code:
+            return
+        if code.upper().startswith("M110"):
+            self._queue.append((0, code))
+            return
+        self.received.append(code)
+        n = len(self.received)
+        if f.port_loss_at == n:
+            self._lose_port()
+        self._queue.append((n, code))
+
+    def _busy(self) -> None:
+        now = time.monotonic()
+        if now - self._busy_at >= max(0.02, 2.0 * self.time_scale):
+            self._busy_at = now
+            self.send("echo:busy: processing")
+
+    def _planner_sync(self) -> Gen:
+        self._busy_at = time.monotonic()
+        self._auto_cycle_start()
+        while self.planner or self.state == "Run":
+            self._busy()
+            yield
+
+    def _words(self, code: str) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for letter, num in re.findall(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?", code.upper()[len(code.split()[0]):]):
+            out[letter] = float(num) if num else math.nan
+        return out
+
+    def _marlin_cmd(self, n: int, code: str) -> Generator[None, None, str | None]:
+        f = self.faults
+        word = code.split()[0].upper()
+        w = self._words(code)
+        if word == "M110":
+            if "N" in w and not math.isnan(w["N"]):
+                self.last_line = int(w["N"])
+            return "ok"
+        if f.kill_at == n:
+            self.send("Error:Printer halted. kill() called!")
+            self._stop_motion()
+            self._killed = True
+            self.state = "Killed"
+            self._log("alarm", "kill()", n, "kill")
+            return None
+        if word in f.unknown:
+            # gcode.cpp: SERIAL_ECHO_MSG(STR_UNKNOWN_COMMAND, command, "\""), then "ok"
+            self.send(f'echo:Unknown command: "{code}"')
+            return "ok"
+        if word in ("G0", "G1"):
+            yield from self._marlin_move(n, word, w)
+            return "ok"
+        self._begin(n, code)
+        if word == "G4":
+            yield from self._planner_sync()
+            ms = w.get("P", 0.0) if "S" not in w else w["S"] * 1000.0
+            end = time.monotonic() + max(self.min_block_s, ms / 1000.0 * self.time_scale)
+            while time.monotonic() < end:
+                self._wake_at = end
+                self._busy()
+                yield
+            self._log("dwell", code, n)
+        elif word == "M400":
+            yield from self._planner_sync()
+        elif word in ("M106", "M107"):
+            fan = int(w.get("P", 0) or 0)
+            before = self.vacuum
+            if fan == 0:
+                self.fan = 0 if word == "M107" else int(w.get("S", 255) if not math.isnan(w.get("S", 255)) else 255)
+            self._log_output(n, code, before)
+        elif word in ("G90", "G91"):
+            self.absolute = word == "G90"
+        elif word == "G92":
+            cur = list(self._gc_pos)
+            for i, a in enumerate("XYZ"):
+                if a in w:
+                    cur[i] = w[a]
+            self._bo = _sub(self._plan_end(), (cur[0], cur[1], cur[2]))
+            self._gc_pos = (cur[0], cur[1], cur[2])
+        elif word == "G28":
+            yield from self._planner_sync()
+            axes = [a for a in "XYZ" if a in w] or list("XYZ")
+            yield from self._wait_s(max(self.min_block_s, 20.0 * self.time_scale))
+            phys, belief = list(self.mpos), list(self._gc_pos)
+            for i, a in enumerate("XYZ"):
+                if a in axes:
+                    phys[i] = belief[i] = 0.0
+            self.mpos = (phys[0], phys[1], phys[2])
+            self._gc_pos = (belief[0], belief[1], belief[2])
+            self._bo = _sub(self.mpos, self._gc_pos)
+            self._homed |= set(axes)
+            self.position_lost = self._homed != set("XYZ")
+            self._log("home", code, n)
+        elif word == "M114":
+            p = self._gc_pos
+            cnt = " ".join(f"{a}:{round(p[i] * self.STEPS_PER_MM[i])}" for i, a in enumerate("XYZ"))
+            self.send(f"X:{p[0]:.2f} Y:{p[1]:.2f} Z:{p[2]:.2f} E:0.00 Count {cnt}")
+        elif word == "M211":
+            if "S" in w:
+                self.soft_endstops = bool(w["S"])
+            lo, hi = (0.0, 0.0, 0.0), self.travel_mm
+            self.send(f"echo:Soft endstops: {'On' if self.soft_endstops else 'Off'}   "
+                      f"Min:  X{lo[0]:.2f} Y{lo[1]:.2f} Z{lo[2]:.2f}   Max:  X{hi[0]:.2f} Y{hi[1]:.2f} Z{hi[2]:.2f}")
+        elif word == "M503":
+            for text in self._m503():
+                self.send(text)
+        elif word in ("G21", "M82", "M83", "M84", "M117", "M118", "G17", "M105"):
+            pass
+        else:
+            self.send(f'echo:Unknown command: "{code}"')
+        return "ok"
+
+    def _m503(self) -> list[str]:
+        s, v, a = self.STEPS_PER_MM, self.MAX_FEED_MM_S, self.MAX_ACCEL_MM_S2
+        return ["echo:; Linear Units:", "echo:  G21 ; (mm)",
+                "echo:; Steps per unit:", f"echo:  M92 X{s[0]:.2f} Y{s[1]:.2f} Z{s[2]:.2f}",
+                "echo:; Max feedrates (units/s):", f"echo:  M203 X{v[0]:.2f} Y{v[1]:.2f} Z{v[2]:.2f}",
+                "echo:; Max Acceleration (units/s2):", f"echo:  M201 X{a[0]:.2f} Y{a[1]:.2f} Z{a[2]:.2f}",
+                "echo:; Acceleration (units/s2) (P<print-accel> R<retract-accel> T<travel-accel>):",
+                "echo:  M204 P1000.00 R1000.00 T1000.00",
+                "echo:; Advanced (B<min_segment_time_us> S<min_feedrate> T<min_travel_feedrate> J<junc_dev>):",
+                "echo:  M205 B20000.00 S0.00 T0.00 J0.01",
+                "echo:; Home offset:", "echo:  M206 X0.00 Y0.00 Z0.00",
+                "echo:; Soft endstops:", f"echo:  M211 S{int(self.soft_endstops)}"]
+
+    def _plan_end(self) -> Vec:
+        return self.planner[-1].target if self.planner else self.mpos
+
+    def _marlin_move(self, n: int, word: str, w: dict[str, float]) -> Gen:
+        if "F" in w:
+            self.feed_mm_min = w["F"]
+        tgt = list(self._gc_pos)
+        for i, a in enumerate("XYZ"):
+            if a in w:
+                tgt[i] = w[a] if self.absolute else tgt[i] + w[a]
+                if self.soft_endstops:  # apply_motion_limits(): clamped, silently
+                    tgt[i] = min(max(tgt[i], 0.0), self.travel_mm[i])
+        target: Vec = (tgt[0], tgt[1], tgt[2])
+        if target == self._gc_pos:
+            self._begin(n, word)
+            return
+        self._busy_at = time.monotonic()
+        limit = PLANNER_BLOCKS[self.kind]
+        while len(self.planner) >= limit:  # planner.buffer_line() waits for a free block
+            self._auto_cycle_start()
+            self._busy()
+            yield
+        feed = self.feed_mm_min if self.feed_mm_min > 0 else 1500.0
+        d = _sub(target, self._gc_pos)
+        length = math.sqrt(sum(c * c for c in d))
+        for i, c in enumerate(d):
+            if c:
+                feed = min(feed, self.MAX_FEED_MM_S[i] * 60.0 * length / abs(c))
+        b = self._block(n, word == "G0", _add(target, self._bo), feed)
+        self.planner.append(b)
+        self._gc_pos = target
+        self._auto_cycle_start()
+
+    # -- Klipper (klippy/gcode.py, toolhead.py) ------------------------------------------------
+    #
+    # Each command is handled in order and answered "ok" when handled; an error is "!! msg"
+    # followed by "ok" (gcode.py acks a tty command after its error).  Moves go to the
+    # lookahead queue; the gcode thread pauses while more than 2 s of motion is buffered
+    # (toolhead BUFFER_TIME_HIGH).  G4 and SET_PIN are queued in step with motion (toolhead
+    # dwell, output_pin lookahead callback); M400 waits for the moves; G28 homes.  A reset
+    # (reset_at / reboot_at) is an MCU shutdown: "!! Lost communication with MCU 'mcu'", then
+    # "!! Printer is not ready" until FIRMWARE_RESTART.
 
     def _klipper_main(self) -> Gen:
         while True:
             line = self._take_line()
             if line is None:
+                self._auto_cycle_start()
                 yield
+                continue
+            code = line.split(";", 1)[0].strip()
+            if not code:
                 continue
             if self.delay:
                 yield from self._wait_s(self.delay)
-            self._klipper(line)
+            self.received.append(code)
+            n = len(self.received)
+            f = self.faults
+            if f.port_loss_at == n:
+                self._lose_port()
+            if f.silent_after is not None and n > f.silent_after:
+                self._silent = True
+            if f.error_at == n:
+                self.send(f'!! Unknown command:"{code.split()[0]}"')
+                self._answer(n, "ok")
+                continue
+            err = yield from self._klipper_cmd(n, code)
+            if err:
+                self.send(f"!! {err}")
+            self._answer(n, "ok")
 
-    def _marlin(self, line: str) -> None:
-        f = self.faults
-        if not line:
-            return
-        self.raw.append(line)
-        if line.startswith("N"):
-            idx = len(self.raw)
-            if idx in f.corrupt:
-                line = line.replace("X", "Y", 1) if "X" in line else line[:-1] + "0"
-            body, _, cs = line.partition("*")
-            num = int(body.split()[0][1:])
-            code = body.split(" ", 1)[1] if " " in body else ""
-            xor = 0
-            for b in body.encode():
-                xor ^= b
-            if not cs or int(cs) != xor:
-                self._resend("Error:checksum mismatch, Last Line: ")
-                return
-            if num != self.last_line + 1:
-                self._resend("Error:Line Number is not Last Line Number+1, Last Line: ")
-                return
-            self.last_line = num
+    def _klipper_cmd(self, n: int, code: str) -> Generator[None, None, str | None]:
+        word = code.split()[0].upper()
+        if self.state == "Shutdown":
+            if word == "FIRMWARE_RESTART":
+                self.state = "Idle"
+                self.send("// Klipper state: Ready")
+                return None
+            return "Printer is not ready"
+        w = self._words(code) if word[:1] in "GM" else {}
+        if word in ("G0", "G1"):
+            if "F" in w:
+                self.feed_mm_min = w["F"]
+            tgt = list(self._gc_pos)
+            for i, a in enumerate("XYZ"):
+                if a in w:
+                    tgt[i] = w[a] if self.absolute else tgt[i] + w[a]
+            if any(not (0.0 <= tgt[i] <= self.travel_mm[i]) for i in range(3)):
+                return f"Move out of range: {tgt[0]:.3f} {tgt[1]:.3f} {tgt[2]:.3f} [0.000]"
+            while self._buffered_s() > 2.0 * self.time_scale:  # BUFFER_TIME_HIGH
+                self._auto_cycle_start()
+                yield
+            target: Vec = (tgt[0], tgt[1], tgt[2])
+            if target != self._gc_pos:
+                self.planner.append(self._block(n, word == "G0", _add(target, self._bo),
+                                                self.feed_mm_min or 1500.0))
+                self._gc_pos = target
+            return None
+        if word == "SET_PIN":
+            m = re.search(r"VALUE=([-+]?\d*\.?\d+)", code.upper())
+            if not m:
+                return "Error on 'SET_PIN': missing VALUE"
+            value = float(m.group(1))
+            self._queue_action(n, code, lambda: setattr(self, "fan", int(value > 0)))
+            return None
+        if word == "G4":
+            ms = w.get("P", 0.0)
+            self._queue_action(n, code, None, max(self.min_block_s, ms / 1000.0 * self.time_scale))
+            return None
+        self._begin(n, code)
+        if word == "M400":
+            yield from self._planner_sync()
+        elif word == "G28":
+            yield from self._planner_sync()
+            axes = [a for a in "XYZ" if a in w] or list("XYZ")
+            yield from self._wait_s(max(self.min_block_s, 20.0 * self.time_scale))
+            phys, belief = list(self.mpos), list(self._gc_pos)
+            for i, a in enumerate("XYZ"):
+                if a in axes:
+                    phys[i] = belief[i] = 0.0
+            self.mpos = (phys[0], phys[1], phys[2])
+            self._gc_pos = (belief[0], belief[1], belief[2])
+            self._bo = _sub(self.mpos, self._gc_pos)
+            self._homed |= set(axes)
+            self.position_lost = self._homed != set("XYZ")
+            self._log("home", code, n)
+        elif word in ("G90", "G91"):
+            self.absolute = word == "G90"
+        elif word == "M114":
+            p = self._gc_pos
+            self.send(f"X:{p[0]:.3f} Y:{p[1]:.3f} Z:{p[2]:.3f} E:0.000")
+        elif word in ("G21", "M82", "M83", "M84", "M117", "M118"):
+            pass
         else:
-            code = line
-        if code.startswith("M110"):
-            self.last_line = int(code.split("N")[1]) if "N" in code else 0
-            self.send("ok")
-            return
-        self.received.append(code)
-        n = len(self.received)
-        if f.silent_after is not None and n > f.silent_after:
-            return
-        if f.kill_at == n:
-            self.send("Error:Printer halted. kill() called!")
-            return
-        if code.split(" ", 1)[0] in f.unknown:
-            self.send(f'echo:Unknown command: "{code}"')
-        self.oks += 1
-        if f.busy_every and self.oks % f.busy_every == 0:
-            self.send("echo:busy: processing")
-        self.send("ok")
+            self.send(f'// Unknown command:"{word}"')
+        return None
 
-    def _resend(self, msg: str) -> None:
-        self.send(f"{msg}{self.last_line}")
-        self.send(f"Resend: {self.last_line + 1}")
-        self.send("ok")
+    def _klipper_shutdown(self, n: int) -> None:
+        self._stop_motion()
+        self._outputs_off("reset")
+        self._log("reset", "mcu shutdown", n, "reset")
+        self.position_lost = True
+        self._homed = set()
+        self.state = "Shutdown"
+        self.send("!! Lost communication with MCU 'mcu'")
 
-    def _klipper(self, line: str) -> None:
-        if not line:
-            return
-        self.received.append(line)
-        n = len(self.received)
-        if self.faults.error_at == n:
-            self.send(f'!! Unknown command:"{line.split()[0]}"')
-            return
-        self.send("ok")
+    def _buffered_s(self) -> float:
+        return sum(b.real_s for b in self.planner) - self._elapsed
+
+    def _queue_action(self, n: int, code: str, act: Callable[[], object] | None, real_s: float = 0.0) -> None:
+        """A zero-distance planner entry run in step with motion (Klipper SET_PIN, G4)."""
+        here = self._plan_end()
+        b = _Block(n, False, here, here, 0.0, real_s, 1000.0, action=(code, act))
+        self.planner.append(b)
