@@ -56,7 +56,9 @@ Vec = tuple[float, float, float]
 Gen = Generator[None, None, None]
 
 BANNER = "Grbl 1.1h ['$' for help]"
-PLANNER_BLOCKS = {"grbl": 15, "marlin": 16, "klipper": 64}  # grbl: BLOCK_BUFFER_SIZE-1
+# usable planner blocks: GRBL and Marlin keep one slot of their 16-block ring empty (planner.h
+# is_full(): tail == next(head)); Klipper's lookahead is bounded by buffered time instead
+PLANNER_BLOCKS = {"grbl": 15, "marlin": 15, "klipper": 10_000}
 RX_BYTES = 128  # GRBL RX_BUFFER_SIZE: a ring of 128 holds 127 bytes
 
 # machines/grbl-gantry.toml's comments; the rest GRBL 1.1 defaults.h (generic)
@@ -528,12 +530,15 @@ class FakeController(threading.Thread):
         start = self.planner[-1].target if self.planner else self.mpos
         d = _sub(target, start)
         length = math.sqrt(sum(c * c for c in d))
-        rate = feed if not rapid else math.inf
+        grbl = self.kind == "grbl"
+        rate = feed if not (rapid and grbl) else math.inf  # Marlin/Klipper: G0 runs at F too
         acc = math.inf
         for i, c in enumerate(d):
             if c:
-                rate = min(rate, self.settings[110 + i] * length / abs(c))
-                acc = min(acc, self.settings[120 + i] * length / abs(c))
+                vmax, amax = ((self.settings[110 + i], self.settings[120 + i]) if grbl else
+                              (self.MAX_FEED_MM_S[i] * 60.0, self.MAX_ACCEL_MM_S2[i]))
+                rate = min(rate, vmax * length / abs(c))
+                acc = min(acc, amax * length / abs(c))
         dur = length / (rate / 60.0) if rate > 0 else 0.0
         return _Block(n, rapid, start, target, rate, max(self.min_block_s, dur * self.time_scale),
                       acc if math.isfinite(acc) else 1000.0)

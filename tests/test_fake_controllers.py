@@ -361,3 +361,146 @@ def test_board_runs_on_while_no_host_is_attached():
         assert not fake.reset_on_open and fake.opens == 1
     finally:
         fake.close()
+
+
+# -- Marlin 2 -------------------------------------------------------------------------------
+
+
+def nline(n: int, code: str) -> str:
+    body = f"N{n} {code}"
+    cs = 0
+    for b in body.encode():
+        cs ^= b
+    return f"{body}*{cs}\n"
+
+
+@contextlib.contextmanager
+def board(kind: str, faults: Faults | None = None, **kw: object) -> Iterator[tuple[FakeController, Client]]:
+    fake = FakeController(kind, faults, **kw)  # type: ignore[arg-type]
+    fake.start()
+    cl = Client(fake)
+    try:
+        yield fake, cl
+    finally:
+        cl.close()
+        fake.close()
+
+
+def test_marlin_ok_when_planned_m400_waits_with_busy_and_fan_is_not_synchronised():
+    with board("marlin", time_scale=0.05) as (fake, cl):
+        cl.send("M110 N0\n")
+        assert cl.oks(1) == ["ok"]
+        cl.send(nline(1, "G0 X100 Y100 Z200 F9000") + nline(2, "M106 P0 S255"))
+        cl.oks(2)
+        assert fake.vacuum and len(motions(fake)) == 0  # the fan came on before the move ran
+        cl.send(nline(3, "M400"))
+        got = cl.oks(1)
+        assert "echo:busy: processing" in got and len(motions(fake)) == 1  # M400: after the motion
+        assert motions(fake)[0].line == "G0 X100 Y100 Z200 F1469.694"  # Z capped at M203 Z20 mm/s
+        on = next(e for e in fake.executed if e.kind == "vacuum_on")
+        assert on.t_s < motions(fake)[0].t_s and on.wpos_mm == (0.0, 0.0, 0.0)
+        cl.send(nline(4, "G4 P100") + nline(5, "M114"))
+        got = cl.oks(2)
+        assert fake.executed[-1].kind == "dwell"
+        assert "X:100.00 Y:100.00 Z:200.00 E:0.00 Count X:8000 Y:8000 Z:80000" in got
+
+
+def test_marlin_planner_and_command_ring_fill_then_ok_waits():
+    with board("marlin", time_scale=REAL) as (fake, cl):
+        cl.send("".join(nline(i, f"G1 X{10 * i} F600") for i in range(1, 21)))  # 20 moves of 1 s
+        assert fake.wait(lambda f: len(f.planner) == 15 and len(f._queue) == 3)
+        got = cl.oks(15)
+        assert got.count("ok") == 15 and len(fake.received) == 19  # 15 planned, 1 waiting, 3 queued
+        assert not motions(fake)
+        fake.power_cycle()
+        assert cl.until(lambda x: x == "start")
+
+
+def test_marlin_resend_for_a_bad_checksum_and_the_rx_flush():
+    with board("marlin") as (fake, cl):
+        cl.send(nline(1, "G90") + "N2 G0 X1*0\n")
+        got = cl.until(lambda x: x.startswith("Resend:"))
+        assert got[-2:] == ["Error:checksum mismatch, Last Line: 1", "Resend: 2"] and cl.line() == "ok"
+        cl.send(nline(3, "G0 X2"))  # skipped a number
+        got = cl.until(lambda x: x.startswith("Resend:"))
+        assert got[-2:] == ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2"]
+    with board("marlin", marlin_flush_rx=True) as (fake, cl):
+        cl.send(nline(1, "G90") + "N2 G0 X1*0\n" + nline(3, "G0 X2") + nline(4, "G0 X3"))
+        cl.until(lambda x: x.startswith("Resend:"))
+        assert cl.line() == "ok"
+        assert fake.wait(lambda f: f.lost == 2) and fake.received == ["G90"]
+        assert fake.sent.count("ok") == 2  # G90's and the resend's: lines 3 and 4 were flushed
+
+
+def test_marlin_reboot_bogus_resend_and_error_without_resend():
+    with board("marlin", Faults(reboot_at=3), time_scale=0.01) as (fake, cl):
+        cl.send(nline(1, "M106 P0") + nline(2, "G0 X100 F6000"))
+        cl.oks(2)
+        cl.send(nline(3, "G0 X200 F6000"))
+        got = cl.until(lambda x: x == "start")
+        assert cl.line() == "echo: Watchdog Reset"
+        assert not fake.vacuum and fake.position_lost and fake.last_line == 0
+        assert [e.kind for e in fake.executed][-2:] == ["vacuum_off", "reset"]
+        cl.send(nline(4, "G0 X300"))  # the host goes on numbering: Marlin wants line 1
+        got = cl.until(lambda x: x.startswith("Resend:"))
+        assert got[-1] == "Resend: 1"
+    with board("marlin", Faults(bogus_resend_at=6)) as (fake, cl):
+        cl.send("".join(nline(i, f"G0 X{i}") for i in range(1, 6)))
+        cl.oks(5)
+        cl.send(nline(6, "G0 X6"))
+        got = cl.until(lambda x: x.startswith("Resend:"))
+        assert got[-1] == "Resend: 2" and fake.received == [f"G0 X{i}" for i in range(1, 6)]
+    with board("marlin", Faults(error_no_resend_at=2)) as (fake, cl):
+        cl.send(nline(1, "G90") + nline(2, "G0 X1"))
+        got = cl.oks(1)
+        assert got[0].startswith("Error:Line Number") and fake.received == ["G90"]
+        with pytest.raises(TimeoutError):
+            cl.line(0.2)  # no Resend, no ok
+
+
+def test_marlin_reports_m503_m211_and_clamping_soft_endstops():
+    with board("marlin") as (fake, cl):
+        cl.send("M503\n")
+        got = cl.until(lambda x: x == "ok")
+        assert "echo:  M92 X80.00 Y80.00 Z400.00" in got and "echo:  M203 X150.00 Y150.00 Z20.00" in got
+        assert "echo:  M201 X1000.00 Y1000.00 Z100.00" in got and "echo:  M206 X0.00 Y0.00 Z0.00" in got
+        assert "echo:  M211 S1" in got and any(x.startswith("echo:  M204 P") for x in got)
+        cl.send("M211\n")
+        assert cl.oks(1)[0] == ("echo:Soft endstops: On   Min:  X0.00 Y0.00 Z0.00   "
+                                "Max:  X700.00 Y700.00 Z300.00")
+        cl.send("G0 X800 Y-5 Z10\nM400\n")  # clamped to the soft endstops, no error
+        cl.oks(2)
+        assert fake.position_mm == (700.0, 0.0, 10.0)
+
+
+def test_dtr_reset_on_open_marlin():
+    with board("marlin", Faults(boot_s=0.05), reset_on_open=True) as (_fake, cl):
+        assert cl.until(lambda x: x == "start") and cl.line() == "echo: External Reset"
+        cl.send("M110 N0\n")
+        assert cl.oks(1) == ["ok"]
+
+
+# -- Klipper --------------------------------------------------------------------------------
+
+
+def test_klipper_set_pin_runs_in_step_with_motion_and_m400_waits():
+    with board("klipper", time_scale=0.05) as (fake, cl):
+        cl.send("G0 X100 Y100 Z200 F6000\nSET_PIN PIN=vacuum VALUE=1\nG4 P100\n")
+        cl.oks(3)
+        assert not fake.vacuum  # queued behind the move
+        cl.send("M400\n")
+        cl.oks(1)
+        assert [e.kind for e in fake.executed] == ["motion", "vacuum_on", "dwell"] and fake.vacuum
+        cl.send("G0 X900\nFOO\n")
+        assert cl.oks(2) == ["!! Move out of range: 900.000 100.000 200.000 [0.000]", "ok",
+                             '// Unknown command:"FOO"', "ok"]
+
+
+def test_klipper_faults():
+    with board("klipper", Faults(error_at=2, reset_at=4), time_scale=0.01) as (fake, cl):
+        cl.send("G90\nG0 X1\nSET_PIN PIN=vacuum VALUE=1\nG0 X50 F6000\nM400\n")
+        got = cl.until(lambda x: x.startswith("!! Lost"))
+        assert '!! Unknown command:"G0"' in got
+        assert not fake.vacuum and fake.state == "Shutdown" and fake.position_lost
+        cl.send("G0 X1\n")
+        assert "!! Printer is not ready" in cl.until(lambda x: x == "!! Printer is not ready")
