@@ -186,6 +186,10 @@ class FakeController(threading.Thread):
             by default the board starts homed and idle, as the operator left it.
         vacuum_output: GRBL output driving the vacuum: ``coolant`` (M8/M9) or ``spindle``.
         travel_mm: Marlin soft endstops / Klipper position_max (min 0), mm.
+        hold_parses: GRBL: keep parsing into the planner during a completed feed hold until
+            the planner is full or a synchronising command (M8/M9/G4…) blocks the parser.
+            GRBL 1.1h does not: protocol_exec_rt_suspend() holds the main loop once the hold
+            is complete (the parser only runs on while it decelerates).
         marlin_flush_rx: Marlin's gcode_line_error() drops what is in the serial RX buffer
             (true to the source; lines already sent behind a bad one then get no answer at
             all).  Off by default: each line behind a bad one is refused on its own with
@@ -196,7 +200,8 @@ class FakeController(threading.Thread):
                  time_scale: float = 0.00005, min_block_s: float = 0.0,
                  settings: dict[int, float] | None = None, g54_mm: Vec = (-800.0, -800.0, -300.0),
                  reset_on_open: bool = False, locked: bool = False, vacuum_output: str = "coolant",
-                 travel_mm: Vec | None = None, marlin_flush_rx: bool = False) -> None:
+                 travel_mm: Vec | None = None, marlin_flush_rx: bool = False,
+                 hold_parses: bool = False) -> None:
         super().__init__(daemon=True)
         if kind not in PLANNER_BLOCKS:
             raise ValueError(f"unknown controller kind {kind!r}")
@@ -208,6 +213,7 @@ class FakeController(threading.Thread):
         self.settings = {**GRBL_SETTINGS, **(settings or {})}
         self.reset_on_open = reset_on_open
         self.marlin_flush_rx = marlin_flush_rx
+        self.hold_parses = hold_parses
         self.vacuum_output = vacuum_output
         self.master, slave = os.openpty()
         tty.setraw(slave)  # a serial line: no echo, no line editing (pyserial does the same)
@@ -269,6 +275,8 @@ class FakeController(threading.Thread):
         self._rx_off_until = 0.0
         self._dtr = False
         self._wake_at = 0.0
+        self._last_begun = 0
+        self._queued_n = 0
         self._gc_init()
         if kind == "grbl" and locked and self.settings[22]:
             self.state = "Alarm"
@@ -324,8 +332,9 @@ class FakeController(threading.Thread):
         with self._mx:
             self._rt(b"!"[0], record=False)
 
-    def power_cycle(self, off_s: float = 0.0) -> None:
-        """Switch the board off and on: motion stops where it is, outputs off, position lost."""
+    def power_cycle(self) -> None:
+        """Switch the board off and on: motion stops where it is, outputs off, position lost;
+        input is lost for ``faults.boot_s``, then the banner."""
         with self._mx:
             self._power_up("power-cycle")
 
@@ -498,7 +507,10 @@ class FakeController(threading.Thread):
         :class:`_Abort` when a fault reset the controller under the caller."""
         f = self.faults
         epoch = self._epoch
-        if f.on_execute is not None and n:
+        if not n or n == self._last_begun:
+            return  # once per line
+        self._last_begun = n
+        if f.on_execute is not None:
             f.on_execute(n, line)
         if n and self.kind == "klipper" and n in (f.reset_at, f.reboot_at):
             self._klipper_shutdown(n)
@@ -765,8 +777,10 @@ class FakeController(threading.Thread):
             yield
 
     def _checkpoint(self) -> Gen:
-        """protocol_execute_realtime(): blocks while a completed hold suspends the main loop."""
-        while self.state == "Hold" and self._hold_complete:
+        """protocol_execute_realtime(): blocks while a completed hold suspends the main loop
+        (GRBL 1.1h protocol_exec_rt_suspend()); with ``hold_parses`` the parser goes on until
+        a full planner or a synchronising command stops it."""
+        while self.state == "Hold" and self._hold_complete and not self.hold_parses:
             yield
 
     def _sync(self) -> Gen:
@@ -835,6 +849,7 @@ class FakeController(threading.Thread):
             self._answer(n, f"error:{f.error_code}")
             return
         if code.startswith("$"):
+            self._begin(n, line)
             status = yield from self._system(n, code)
         elif self.state == "Alarm":
             status = "error:9"  # STATUS_SYSTEM_GC_LOCK
@@ -965,8 +980,11 @@ class FakeController(threading.Thread):
             return "error:22"  # STATUS_GCODE_UNDEFINED_FEED_RATE
         if 4 in g and "P" not in val:
             return "error:28"
-        if check:
+        if check:  # motion_control.c mc_line(): "Soft limits still work" in check mode
             self.motion_mode = motion if motion != 80 else self.motion_mode
+            if axes and motion in (0, 1):
+                status = yield from self._grbl_motion(n, code, motion, val, unit, 53 in g, check=True)
+                return status
             return "ok"
         # [7. spindle] / [8. coolant]: synchronised only when the state changes
         for m in mw:
@@ -1040,10 +1058,8 @@ class FakeController(threading.Thread):
                 if before:
                     self._log("vacuum_off", code, n)
                 self.send("[MSG:Pgm End]")
-        if not mw and 4 not in g and not axes and not g:
-            self._begin(n, code)  # F, S or T alone
-        elif g and not axes and 4 not in g and not mw:
-            self._begin(n, code)
+        if self._queued_n != n:
+            self._begin(n, code)  # a line that planned no motion has run now
         return "ok"
 
     def _log_output(self, n: int, code: str, before: bool) -> None:
@@ -1053,7 +1069,7 @@ class FakeController(threading.Thread):
             self._log("other", code, n)
 
     def _grbl_motion(self, n: int, code: str, motion: int, val: dict[str, float], unit: float,
-                     machine: bool) -> Generator[None, None, str | None]:
+                     machine: bool, check: bool = False) -> Generator[None, None, str | None]:
         wco = self._wco()
         tgt = list(self._gc_pos)
         for i, a in enumerate("XYZ"):
@@ -1065,15 +1081,18 @@ class FakeController(threading.Thread):
         if self.settings[20] and any(target[i] > 0 or target[i] < -self.settings[130 + i] for i in range(3)):
             yield from self._soft_limit(n)
             return None
+        if check:
+            self._gc_pos = target
+            return "ok"
         if target == self._gc_pos:
-            self._begin(n, code)
-            return "ok"  # zero-length: nothing planned
+            return "ok"  # zero length: nothing planned
         while len(self.planner) >= PLANNER_BLOCKS["grbl"]:  # mc_line: wait for a free block
             self._auto_cycle_start()
             yield
             yield from self._checkpoint()
         self.planner.append(self._block(n, motion == 0, _add(target, self._bo), self.feed_mm_min))
         self._gc_pos = target
+        self._queued_n = n
         return "ok"
 
     def _soft_limit(self, n: int) -> Gen:

@@ -159,6 +159,59 @@ def test_grbl_feed_hold_suspends_motion_and_parsing_until_cycle_start():
         assert "ALARM:3" in got
 
 
+def test_grbl_hold_parses_option_runs_the_parser_on_until_a_sync_blocks():
+    """The behaviour issue 8 describes (not GRBL 1.1h's): parsing goes on in a completed hold
+    until a synchronising command; after it, only realtime bytes are answered."""
+    with grbl(time_scale=REAL, hold_parses=True) as (fake, cl):
+        cl.send("G0 X700 Y700 Z200\n")
+        cl.oks(1)
+        cl.wait_status(lambda s: s.startswith("<Run|"))
+        cl.send("!")
+        cl.wait_status(lambda s: s.startswith("<Hold:0|"))
+        cl.send("G0 X10 Y10 Z200\nM8\nG0 X20 Y10 Z200\n")
+        assert cl.oks(1) == ["ok"]  # the G0 was planned during the hold
+        st = cl.wait_status(lambda s: "|Bf:13," in s and len(fake.received) == 3)
+        assert st.startswith("<Hold:0|") and not fake.vacuum  # M8 waits for the planner
+        assert len(fake.received) == 3 and fake.received[-1] == "M8"
+        cl.send("\x18")
+        cl.until(lambda x: x == BANNER)
+        assert not fake.vacuum and not fake.position_lost  # reset in a completed hold
+
+
+def test_grbl_check_mode_soft_limits_still_work():
+    with grbl() as (fake, cl):
+        cl.send("$C\n")
+        assert cl.oks(1) == ["[MSG:Enabled]", "ok"]
+        assert cl.status().startswith("<Check|")
+        cl.send("G0 X100 Y100 Z200\nG0 Z310\n")  # machine Z +10: outside the travel
+        got = cl.until(lambda x: x == "[MSG:Reset to continue]")
+        assert got == ["ok", "ALARM:2", "[MSG:Reset to continue]"]
+        assert not motions(fake) and fake.checked == ["G0 X100 Y100 Z200", "G0 Z310"]
+        cl.send("\x18")
+        cl.until(lambda x: x == BANNER)
+        assert cl.line() == "[MSG:'$H'|'$X' to unlock]" and fake.state == "Alarm"
+
+
+def test_grbl_every_line_starts_executing_once():
+    """Motion starts when the stepper reaches its block, synchronising lines after the planner
+    empties, the rest (modal words, a repeated M8, a zero-length move) when parsed."""
+    box: list[FakeController] = []
+    seen: list[tuple[int, int]] = []
+
+    def note(n: int, line: str) -> None:
+        seen.append((n, len(motions(box[0]))))
+
+    with grbl(Faults(on_execute=note), time_scale=0.001) as (fake, cl):
+        box.append(fake)
+        program = ["G21", "G90", "M9", "G0 X10 Y10 Z10", "G0 X10 Y10 Z10", "M8", "M8", "G4 P0.01",
+                   "G10 L20 P1 X0", "$G", "M9", "F600", "M2"]
+        cl.send("".join(x + "\n" for x in program))  # 82 bytes
+        cl.oks(len(program))
+        assert sorted(n for n, _ in seen) == list(range(1, len(program) + 1))  # each exactly once
+        when = dict(seen)
+        assert when[4] == 0 and when[6] == 1  # M8 (a change) waited for the move to finish
+
+
 def test_grbl_hold_then_reset_drops_the_planner_and_keeps_the_position():
     with grbl(time_scale=REAL) as (fake, cl):
         cl.send("M8\nG0 X700 Y700 Z200\nG0 X10 Y10 Z200\n")
