@@ -176,7 +176,9 @@ class FakeController(threading.Thread):
         kind: the firmware.
         faults: faults to inject.
         line_delay_s: extra real time the parser spends on each line.
-        time_scale: real seconds per machine second of motion, dwell and homing.
+        time_scale: real seconds per machine second of motion, dwell and homing.  The default
+            runs a 3.6 h job in 0.13 s (acknowledgement still runs ahead of execution by up to
+            the planner's 15 blocks); tests of lag or holds use 0.001-1.0.
         min_block_s: least real time a planner block takes.
         settings: GRBL ``$`` settings overriding :data:`GRBL_SETTINGS`.
         g54_mm: the G54 offset in machine coordinates (GRBL: in EEPROM, survives resets).
@@ -197,7 +199,7 @@ class FakeController(threading.Thread):
     """
 
     def __init__(self, kind: str, faults: Faults | None = None, line_delay_s: float = 0.0, *,
-                 time_scale: float = 0.00005, min_block_s: float = 0.0,
+                 time_scale: float = 0.00001, min_block_s: float = 0.0,
                  settings: dict[int, float] | None = None, g54_mm: Vec = (-800.0, -800.0, -300.0),
                  reset_on_open: bool = False, locked: bool = False, vacuum_output: str = "coolant",
                  travel_mm: Vec | None = None, marlin_flush_rx: bool = False,
@@ -890,10 +892,11 @@ class FakeController(threading.Thread):
         if not idle_or_alarm:
             return "error:8"
         if code == "$#":
-            for name, v in (("G54", self.g54), ("G55", (0.0,) * 3), ("G56", (0.0,) * 3), ("G57", (0.0,) * 3),
-                            ("G58", (0.0,) * 3), ("G59", (0.0,) * 3), ("G28", (0.0,) * 3), ("G30", (0.0,) * 3),
-                            ("G92", self.g92)):
-                self.send(f"[{name}:{_axes(v)}]")  # type: ignore[arg-type]
+            zero: Vec = (0.0, 0.0, 0.0)
+            coords: list[tuple[str, Vec]] = [("G54", self.g54), *((f"G{k}", zero) for k in range(55, 60)),
+                                             ("G28", zero), ("G30", zero), ("G92", self.g92)]
+            for name, xyz in coords:
+                self.send(f"[{name}:{_axes(xyz)}]")
             self.send("[TLO:0.000]")
             self.send("[PRB:0.000,0.000,0.000:0]")
             return "ok"

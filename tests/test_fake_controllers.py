@@ -89,7 +89,7 @@ def motions(fake: FakeController) -> list[Event]:
 # -- GRBL: planner, acknowledgement and execution ---------------------------------------
 
 
-def test_grbl_ok_on_entry_execution_lags_and_the_planner_holds_15():
+def test_grbl_ok_on_entry_execution_lags_and_the_planner_holds_15() -> None:
     with grbl(time_scale=REAL) as (fake, cl):
         cl.send("".join(f"G0 X{i}\n" for i in range(1, 17)))  # 16 moves, 7.9 s then 1 s each; 108 bytes
         assert fake.wait(lambda f: len(f.planner) == 15 and len(f.received) == 16)
@@ -103,7 +103,7 @@ def test_grbl_ok_on_entry_execution_lags_and_the_planner_holds_15():
         cl.until(lambda x: x == BANNER)
 
 
-def test_grbl_motion_runs_at_the_programmed_rate_and_is_logged_normalised():
+def test_grbl_motion_runs_at_the_programmed_rate_and_is_logged_normalised() -> None:
     with grbl(time_scale=0.001) as (fake, cl):
         cl.send("G1 X10 Y20 Z30 F600\nG91\nG0 X5\nG90\n")
         cl.oks(4)
@@ -117,7 +117,7 @@ def test_grbl_motion_runs_at_the_programmed_rate_and_is_logged_normalised():
         assert len(motions(fake)) == 2
 
 
-def test_grbl_sync_commands_answer_after_the_planner_empties():
+def test_grbl_sync_commands_answer_after_the_planner_empties() -> None:
     with grbl(time_scale=0.02) as (fake, cl):
         cl.send("G0 X100 Y10 Z200\nG0 X200 Y10 Z200\nG0 X300 Y10 Z200\nM8\n")
         got = cl.oks(4)
@@ -138,7 +138,7 @@ def test_grbl_sync_commands_answer_after_the_planner_empties():
         assert kinds == ["motion", "vacuum_off", "other"] and not fake.vacuum
 
 
-def test_grbl_feed_hold_suspends_motion_and_parsing_until_cycle_start():
+def test_grbl_feed_hold_suspends_motion_and_parsing_until_cycle_start() -> None:
     with grbl(time_scale=REAL) as (fake, cl):
         cl.send("G0 X700 Y700 Z200\n")
         cl.oks(1)
@@ -159,7 +159,7 @@ def test_grbl_feed_hold_suspends_motion_and_parsing_until_cycle_start():
         assert "ALARM:3" in got
 
 
-def test_grbl_hold_parses_option_runs_the_parser_on_until_a_sync_blocks():
+def test_grbl_hold_parses_option_runs_the_parser_on_until_a_sync_blocks() -> None:
     """The behaviour issue 8 describes (not GRBL 1.1h's): parsing goes on in a completed hold
     until a synchronising command; after it, only realtime bytes are answered."""
     with grbl(time_scale=REAL, hold_parses=True) as (fake, cl):
@@ -178,7 +178,7 @@ def test_grbl_hold_parses_option_runs_the_parser_on_until_a_sync_blocks():
         assert not fake.vacuum and not fake.position_lost  # reset in a completed hold
 
 
-def test_grbl_check_mode_soft_limits_still_work():
+def test_grbl_check_mode_soft_limits_still_work() -> None:
     with grbl() as (fake, cl):
         cl.send("$C\n")
         assert cl.oks(1) == ["[MSG:Enabled]", "ok"]
@@ -192,7 +192,7 @@ def test_grbl_check_mode_soft_limits_still_work():
         assert cl.line() == "[MSG:'$H'|'$X' to unlock]" and fake.state == "Alarm"
 
 
-def test_grbl_every_line_starts_executing_once():
+def test_grbl_every_line_starts_executing_once() -> None:
     """Motion starts when the stepper reaches its block, synchronising lines after the planner
     empties, the rest (modal words, a repeated M8, a zero-length move) when parsed."""
     box: list[FakeController] = []
@@ -212,7 +212,7 @@ def test_grbl_every_line_starts_executing_once():
         assert when[4] == 0 and when[6] == 1  # M8 (a change) waited for the move to finish
 
 
-def test_grbl_hold_then_reset_drops_the_planner_and_keeps_the_position():
+def test_grbl_hold_then_reset_drops_the_planner_and_keeps_the_position() -> None:
     with grbl(time_scale=REAL) as (fake, cl):
         cl.send("M8\nG0 X700 Y700 Z200\nG0 X10 Y10 Z200\n")
         cl.oks(3)
@@ -228,7 +228,7 @@ def test_grbl_hold_then_reset_drops_the_planner_and_keeps_the_position():
         assert kinds[-3:] == [("motion", ""), ("vacuum_off", "reset"), ("reset", "reset")]
 
 
-def test_grbl_reset_while_moving_raises_alarm3_drops_planner_and_vacuum():
+def test_grbl_reset_while_moving_raises_alarm3_drops_planner_and_vacuum() -> None:
     with grbl(time_scale=REAL) as (fake, cl):
         cl.send("M8\nG0 X700 Y10 Z200\nG0 X10 Y700 Z200\n")
         cl.oks(3)
@@ -250,7 +250,7 @@ def test_grbl_reset_while_moving_raises_alarm3_drops_planner_and_vacuum():
         assert cl.status().startswith("<Idle|")
 
 
-def test_grbl_locked_after_power_up_homes():
+def test_grbl_locked_after_power_up_homes() -> None:
     with grbl(time_scale=0.001, locked=True) as (fake, cl):
         assert cl.status().startswith("<Alarm|")
         cl.send("G0 X10\n$H\n")
@@ -259,7 +259,7 @@ def test_grbl_locked_after_power_up_homes():
         assert cl.status().startswith("<Idle|MPos:0.000,0.000,0.000|")
 
 
-def test_grbl_reports():
+def test_grbl_reports() -> None:
     with grbl(settings={10: 2}) as (_fake, cl):  # $10=2: WPos and buffer state
         first, second = cl.status(), cl.status()
         assert first == "<Idle|WPos:800.000,800.000,300.000|Bf:15,128|FS:0,0|WCO:-800.000,-800.000,-300.000>"
@@ -282,7 +282,7 @@ def test_grbl_reports():
         assert cl.oks(2) == ["error:20", "error:20"]
 
 
-def test_grbl_soft_limit_alarm2_holds_then_resets_keeping_the_position():
+def test_grbl_soft_limit_alarm2_holds_then_resets_keeping_the_position() -> None:
     with grbl(time_scale=0.01) as (fake, cl):
         cl.send("M8\nG0 X100 Y100 Z200\nG0 X100 Y100 Z310\nG0 X1\n")  # Z310 = machine +10: outside
         got = cl.until(lambda x: x == "[MSG:Reset to continue]")
@@ -296,7 +296,7 @@ def test_grbl_soft_limit_alarm2_holds_then_resets_keeping_the_position():
         assert [e.kind for e in fake.executed if e.kind != "motion"][-3:] == ["alarm", "vacuum_off", "reset"]
 
 
-def test_grbl_hard_limit_fault_and_brown_out():
+def test_grbl_hard_limit_fault_and_brown_out() -> None:
     with grbl(Faults(alarm_at=3), time_scale=0.01) as (fake, cl):
         cl.send("M8\nG0 X700 Y10 Z200\nG0 X10 Y10 Z200\n")
         got = cl.until(lambda x: x == "[MSG:Reset to continue]")
@@ -317,7 +317,7 @@ def test_grbl_hard_limit_fault_and_brown_out():
                                           fake.executed[-1].t_s, 0, "brown-out")
 
 
-def test_grbl_answer_faults():
+def test_grbl_answer_faults() -> None:
     with grbl(Faults(error_at=2, garbage_at=3, error_code=24)) as (fake, cl):
         cl.send("G21\nG0 X10 Y10 Z10\nG0 X20 Y10 Z10\nG4 P0\n")
         assert cl.line() == "ok" and cl.line() == "error:24"
@@ -340,7 +340,7 @@ def test_grbl_answer_faults():
         assert seen == [(1, "G21"), (2, "G0 X10 Y10 Z10"), (3, "M8")]
 
 
-def test_grbl_port_loss():
+def test_grbl_port_loss() -> None:
     with grbl(Faults(port_loss_at=2), time_scale=0.001) as (fake, cl):
         cl.send("G21\nG0 X10 Y10 Z10\n")
         assert fake.wait(lambda f: f.port_lost)
@@ -351,7 +351,7 @@ def test_grbl_port_loss():
         assert fake.wait(lambda f: len(motions(f)) == 1)  # the board keeps running what it has
 
 
-def test_grbl_rx_buffer_overflow_is_recorded():
+def test_grbl_rx_buffer_overflow_is_recorded() -> None:
     with grbl(time_scale=REAL) as (fake, cl):
         cl.send("".join(f"G0 X{i} Y1 Z1\n" for i in range(1, 40)))  # planner full, RX overflows
         assert fake.wait(lambda f: f.overflow)
@@ -369,7 +369,7 @@ def set_hupcl(port: serial.Serial, on: bool) -> None:
     termios.tcsetattr(port.fd, termios.TCSANOW, a)
 
 
-def test_dtr_reset_on_open_and_hupcl_on_close():
+def test_dtr_reset_on_open_and_hupcl_on_close() -> None:
     fake = FakeController("grbl", Faults(boot_s=0.05), reset_on_open=True, time_scale=REAL)
     fake.start()
     try:
@@ -402,7 +402,7 @@ def test_dtr_reset_on_open_and_hupcl_on_close():
         fake.close()
 
 
-def test_board_runs_on_while_no_host_is_attached():
+def test_board_runs_on_while_no_host_is_attached() -> None:
     fake = FakeController("grbl", time_scale=0.01)
     fake.start()
     try:
@@ -439,7 +439,7 @@ def board(kind: str, faults: Faults | None = None, **kw: object) -> Iterator[tup
         fake.close()
 
 
-def test_marlin_ok_when_planned_m400_waits_with_busy_and_fan_is_not_synchronised():
+def test_marlin_ok_when_planned_m400_waits_with_busy_and_fan_is_not_synchronised() -> None:
     with board("marlin", time_scale=0.05) as (fake, cl):
         cl.send("M110 N0\n")
         assert cl.oks(1) == ["ok"]
@@ -458,7 +458,7 @@ def test_marlin_ok_when_planned_m400_waits_with_busy_and_fan_is_not_synchronised
         assert "X:100.00 Y:100.00 Z:200.00 E:0.00 Count X:8000 Y:8000 Z:80000" in got
 
 
-def test_marlin_planner_and_command_ring_fill_then_ok_waits():
+def test_marlin_planner_and_command_ring_fill_then_ok_waits() -> None:
     with board("marlin", time_scale=REAL) as (fake, cl):
         cl.send("".join(nline(i, f"G1 X{10 * i} F600") for i in range(1, 21)))  # 20 moves of 1 s
         assert fake.wait(lambda f: len(f.planner) == 15 and len(f._queue) == 3)
@@ -469,7 +469,7 @@ def test_marlin_planner_and_command_ring_fill_then_ok_waits():
         assert cl.until(lambda x: x == "start")
 
 
-def test_marlin_resend_for_a_bad_checksum_and_the_rx_flush():
+def test_marlin_resend_for_a_bad_checksum_and_the_rx_flush() -> None:
     with board("marlin") as (fake, cl):
         cl.send(nline(1, "G90") + "N2 G0 X1*0\n")
         got = cl.until(lambda x: x.startswith("Resend:"))
@@ -485,7 +485,7 @@ def test_marlin_resend_for_a_bad_checksum_and_the_rx_flush():
         assert fake.sent.count("ok") == 2  # G90's and the resend's: lines 3 and 4 were flushed
 
 
-def test_marlin_reboot_bogus_resend_and_error_without_resend():
+def test_marlin_reboot_bogus_resend_and_error_without_resend() -> None:
     with board("marlin", Faults(reboot_at=3), time_scale=0.01) as (fake, cl):
         cl.send(nline(1, "M106 P0") + nline(2, "G0 X100 F6000"))
         cl.oks(2)
@@ -511,7 +511,7 @@ def test_marlin_reboot_bogus_resend_and_error_without_resend():
             cl.line(0.2)  # no Resend, no ok
 
 
-def test_marlin_reports_m503_m211_and_clamping_soft_endstops():
+def test_marlin_reports_m503_m211_and_clamping_soft_endstops() -> None:
     with board("marlin") as (fake, cl):
         cl.send("M503\n")
         got = cl.until(lambda x: x == "ok")
@@ -526,7 +526,7 @@ def test_marlin_reports_m503_m211_and_clamping_soft_endstops():
         assert fake.position_mm == (700.0, 0.0, 10.0)
 
 
-def test_dtr_reset_on_open_marlin():
+def test_dtr_reset_on_open_marlin() -> None:
     with board("marlin", Faults(boot_s=0.05), reset_on_open=True) as (_fake, cl):
         assert cl.until(lambda x: x == "start") and cl.line() == "echo: External Reset"
         cl.send("M110 N0\n")
@@ -536,7 +536,7 @@ def test_dtr_reset_on_open_marlin():
 # -- Klipper --------------------------------------------------------------------------------
 
 
-def test_klipper_set_pin_runs_in_step_with_motion_and_m400_waits():
+def test_klipper_set_pin_runs_in_step_with_motion_and_m400_waits() -> None:
     with board("klipper", time_scale=0.05) as (fake, cl):
         cl.send("G0 X100 Y100 Z200 F6000\nSET_PIN PIN=vacuum VALUE=1\nG4 P100\n")
         cl.oks(3)
@@ -549,7 +549,7 @@ def test_klipper_set_pin_runs_in_step_with_motion_and_m400_waits():
                              '// Unknown command:"FOO"', "ok"]
 
 
-def test_klipper_faults():
+def test_klipper_faults() -> None:
     with board("klipper", Faults(error_at=2, reset_at=4), time_scale=0.01) as (fake, cl):
         cl.send("G90\nG0 X1\nSET_PIN PIN=vacuum VALUE=1\nG0 X50 F6000\nM400\n")
         got = cl.until(lambda x: x.startswith("!! Lost"))
