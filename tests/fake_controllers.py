@@ -142,6 +142,7 @@ class _Block:
     real_s: float
     accel_mm_s2: float
     started: bool = False
+    programmed_mm_min: float = 0.0  # F as programmed (feed_mm_min: the rate it runs at)
     action: tuple[str, Callable[[], object] | None] | None = None  # Klipper SET_PIN / G4 in the queue
 
 
@@ -278,6 +279,7 @@ class FakeController(threading.Thread):
         self._dtr = False
         self._wake_at = 0.0
         self._last_begun = 0
+        self._cur_line = ""  # GRBL: the line being executed, as received
         self._queued_n = 0
         self._gc_init()
         if kind == "grbl" and locked and self.settings[22]:
@@ -391,7 +393,7 @@ class FakeController(threading.Thread):
     def _motion_line(self, b: _Block, end: Vec) -> str:
         w = _sub(end, self._wco())
         head = "G0" if b.rapid else "G1"
-        tail = "" if b.rapid and self.kind == "grbl" else f" F{_fmt(b.feed_mm_min)}"
+        tail = "" if b.rapid and self.kind == "grbl" else f" F{_fmt(b.programmed_mm_min)}"
         return f"{head} X{_fmt(w[0])} Y{_fmt(w[1])} Z{_fmt(w[2])}{tail}"
 
     # -- the loop --------------------------------------------------------------------
@@ -555,7 +557,7 @@ class FakeController(threading.Thread):
                 acc = min(acc, amax * length / abs(c))
         dur = length / (rate / 60.0) if rate > 0 else 0.0
         return _Block(n, rapid, start, target, rate, max(self.min_block_s, dur * self.time_scale),
-                      acc if math.isfinite(acc) else 1000.0)
+                      acc if math.isfinite(acc) else 1000.0, programmed_mm_min=feed)
 
     def _step_motion(self, now: float) -> None:
         dt, self._t = now - self._t, now
@@ -850,6 +852,7 @@ class FakeController(threading.Thread):
         if f.error_at == n:
             self._answer(n, f"error:{f.error_code}")
             return
+        self._cur_line = line.strip()
         if code.startswith("$"):
             self._begin(n, line)
             status = yield from self._system(n, code)
@@ -993,21 +996,21 @@ class FakeController(threading.Thread):
         for m in mw:
             if m in (3, 4, 5) and (0 if m == 5 else m) != self.spindle:
                 yield from self._sync()
-                self._begin(n, code)
+                self._begin(n, self._cur_line)
                 before = self.vacuum
                 self.spindle = 0 if m == 5 else m
-                self._log_output(n, code, before)
+                self._log_output(n, self._cur_line, before)
             elif m in (8, 9) and (m == 8) != self.coolant:
                 yield from self._sync()
-                self._begin(n, code)
+                self._begin(n, self._cur_line)
                 before = self.vacuum
                 self.coolant = m == 8
-                self._log_output(n, code, before)
+                self._log_output(n, self._cur_line, before)
         if 4 in g:  # [10. dwell]
             yield from self._sync()
-            self._begin(n, code)
+            self._begin(n, self._cur_line)
             yield from self._wait_s(max(self.min_block_s, val["P"] * self.time_scale))
-            self._log("dwell", code, n)
+            self._log("dwell", self._cur_line, n)
         if 20 in g or 21 in g:
             self.inches = 20 in g
         if 90 in g or 91 in g:
@@ -1021,14 +1024,14 @@ class FakeController(threading.Thread):
             if lval not in (2, 20) or pval not in (0, 1):
                 return "error:20"  # only G54 (P1, or P0 = active) is modelled
             yield from self._eeprom()
-            self._begin(n, code)
+            self._begin(n, self._cur_line)
             cur = list(self.g54)
             for i, a in enumerate("XYZ"):
                 if a in val:
                     v = val[a] * unit
                     cur[i] = v if lval == 2 else self._gc_pos[i] - self.g92[i] - v
             self.g54 = (cur[0], cur[1], cur[2])
-            self._log("other", code, n)
+            self._log("other", self._cur_line, n)
             return "ok"
         if 92 in g:
             yield from self._sync()
@@ -1037,7 +1040,7 @@ class FakeController(threading.Thread):
                 if a in val:
                     cur[i] = self._gc_pos[i] - self.g54[i] - val[a] * unit
             self.g92 = (cur[0], cur[1], cur[2])
-            self._log("other", code, n)
+            self._log("other", self._cur_line, n)
             return "ok"
         if motion != 80:
             self.motion_mode = motion
@@ -1048,28 +1051,28 @@ class FakeController(threading.Thread):
         for m in mw:
             if m == 0:  # program pause: sync, then a completed hold until cycle start
                 yield from self._sync()
-                self._begin(n, code)
+                self._begin(n, self._cur_line)
                 self.state, self._hold_complete = "Hold", True
             elif m in (2, 30):
                 yield from self._sync()
-                self._begin(n, code)
+                self._begin(n, self._cur_line)
                 before = self.vacuum
                 self.motion_mode, self.absolute, self.coord = 1, True, 54
                 self.spindle, self.coolant = 0, False
                 self.g92 = (0.0, 0.0, 0.0)
-                self._log("other", code, n)
+                self._log("other", self._cur_line, n)
                 if before:
-                    self._log("vacuum_off", code, n)
+                    self._log("vacuum_off", self._cur_line, n)
                 self.send("[MSG:Pgm End]")
         if self._queued_n != n:
-            self._begin(n, code)  # a line that planned no motion has run now
+            self._begin(n, self._cur_line)  # a line that planned no motion has run now
         return "ok"
 
     def _log_output(self, n: int, code: str, before: bool) -> None:
         if self.vacuum != before:
             self._log("vacuum_on" if self.vacuum else "vacuum_off", code, n)
         else:
-            self._log("other", code, n)
+            self._log("other", self._cur_line, n)
 
     def _grbl_motion(self, n: int, code: str, motion: int, val: dict[str, float], unit: float,
                      machine: bool, check: bool = False) -> Generator[None, None, str | None]:
@@ -1361,12 +1364,7 @@ class FakeController(threading.Thread):
             self._auto_cycle_start()
             self._busy()
             yield
-        feed = self.feed_mm_min if self.feed_mm_min > 0 else 1500.0
-        d = _sub(target, self._gc_pos)
-        length = math.sqrt(sum(c * c for c in d))
-        for i, c in enumerate(d):
-            if c:
-                feed = min(feed, self.MAX_FEED_MM_S[i] * 60.0 * length / abs(c))
+        feed = self.feed_mm_min if self.feed_mm_min > 0 else 1500.0  # capped by M203 in _block
         b = self._block(n, word == "G0", _add(target, self._bo), feed)
         self.planner.append(b)
         self._gc_pos = target

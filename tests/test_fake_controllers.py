@@ -12,6 +12,8 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 from fake_controllers import BANNER, Event, FakeController, Faults
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 REAL = 1.0  # time_scale: machine seconds run in real time (the test ends them with a reset)
 
@@ -23,11 +25,14 @@ class Client:
         self.port = serial.Serial(fake.path, 115200, timeout=0.005)
         self.buf = b""
         self.seen: list[str] = []
+        self.backlog: list[str] = []  # answers read while waiting for a status report
 
     def send(self, text: str) -> None:
         self.port.write(text.encode())
 
     def line(self, timeout_s: float = 3.0) -> str:
+        if self.backlog:
+            return self.backlog.pop(0)
         end = time.monotonic() + timeout_s
         while b"\n" not in self.buf:
             if time.monotonic() > end:
@@ -53,8 +58,16 @@ class Client:
         return got
 
     def status(self) -> str:
+        """A status report; other lines read meanwhile stay for :meth:`line`."""
         self.send("?")
-        return self.until(lambda x: x.startswith("<"))[-1]
+        keep = list(self.backlog)
+        self.backlog.clear()
+        while True:
+            x = self.line()
+            if x.startswith("<"):
+                self.backlog = keep
+                return x
+            keep.append(x)
 
     def wait_status(self, pred: Callable[[str], bool], timeout_s: float = 3.0) -> str:
         end = time.monotonic() + timeout_s
@@ -157,6 +170,60 @@ def test_grbl_feed_hold_suspends_motion_and_parsing_until_cycle_start() -> None:
         cl.send("\x18")  # a reset while running: ALARM:3
         got = cl.until(lambda x: x == BANNER)
         assert "ALARM:3" in got
+
+
+def char_count_stream(cl: Client, lines: list[str], hold_at: set[int]) -> None:
+    """Stream ``lines`` keeping at most 127 unanswered bytes (GRBL's RX); a feed hold and
+    cycle start after each answer index in ``hold_at``."""
+    pending: list[int] = []
+    i = answered = 0
+    while answered < len(lines):
+        while i < len(lines) and sum(pending) + len(lines[i]) + 1 <= 127:
+            cl.send(lines[i] + "\n")
+            pending.append(len(lines[i]) + 1)
+            i += 1
+        x = cl.line()
+        if x == "ok" or x.startswith("error:"):
+            assert x == "ok", (lines[answered], x)
+            pending.pop(0)
+            answered += 1
+            if answered in hold_at:
+                cl.send("!")
+                cl.wait_status(lambda st: st.startswith(("<Hold:0|", "<Idle|")))
+                cl.send("~")
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["G0", "G1", "M8", "M9", "G4"]),
+                          st.integers(0, 800), st.integers(0, 800), st.integers(0, 300)),
+                min_size=1, max_size=40),
+       st.sets(st.integers(1, 40), max_size=3))
+def test_grbl_executes_every_planned_move_once_in_order(ops: list[tuple[str, int, int, int]],
+                                                       hold_at: set[int]) -> None:
+    """Whatever the program and wherever feed holds fall, the machine runs each move once, in
+    order, to its target, and switches the vacuum where the program says."""
+    lines, want = [], []
+    pos, vac = (800, 800, 300), False
+    for word, x, y, z in ops:
+        if word in ("G0", "G1"):
+            lines.append(f"{word} X{x} Y{y} Z{z}" + (" F3000" if word == "G1" else ""))
+            if (x, y, z) != pos:
+                want.append(("motion", lines[-1]))
+            pos = (x, y, z)
+        elif word == "G4":
+            lines.append("G4 P0.01")
+            want.append(("dwell", lines[-1]))
+        else:
+            lines.append(word)
+            if (word == "M8") != vac:
+                vac = word == "M8"
+                want.append(("vacuum_on" if vac else "vacuum_off", word))
+    with grbl(time_scale=0.0005, min_block_s=0.0002) as (fake, cl):
+        char_count_stream(cl, lines, hold_at)
+        assert fake.wait(lambda f: f.state == "Idle" and not f.planner)
+        got = [(e.kind, e.line) for e in fake.executed if e.kind != "other"]
+        assert got == want
+        assert fake.position_mm == tuple(float(c) for c in pos) and fake.vacuum == vac
 
 
 def test_grbl_hold_parses_option_runs_the_parser_on_until_a_sync_blocks() -> None:
@@ -276,7 +343,7 @@ def test_grbl_reports() -> None:
         assert got[-4:] == ["[G92:0.000,0.000,0.000]", "[TLO:0.000]", "[PRB:0.000,0.000,0.000:0]", "ok"]
         cl.send("G10 L20 P1 X0 Y0 Z0\nM8\nG1 F600\n$G\n")
         got = cl.until(lambda x: x.startswith("[GC:"))
-        assert got[-1] == "[GC:G1 G54 G17 G21 G90 G94 M5 M8 T0 F600 S0]"
+        assert got[-1] == "[GC:G1 G54 G17 G21 G90 G94 M5 M8 T0 F600 S0]" and cl.line() == "ok"
         assert cl.status().startswith("<Idle|WPos:0.000,0.000,0.000|")
         cl.send("G2 X1\nQ5\n")
         assert cl.oks(2) == ["error:20", "error:20"]
@@ -449,7 +516,7 @@ def test_marlin_ok_when_planned_m400_waits_with_busy_and_fan_is_not_synchronised
         cl.send(nline(3, "M400"))
         got = cl.oks(1)
         assert "echo:busy: processing" in got and len(motions(fake)) == 1  # M400: after the motion
-        assert motions(fake)[0].line == "G0 X100 Y100 Z200 F1469.694"  # Z capped at M203 Z20 mm/s
+        assert motions(fake)[0].line == "G0 X100 Y100 Z200 F9000"  # as programmed (runs at M203's cap)
         on = next(e for e in fake.executed if e.kind == "vacuum_on")
         assert on.t_s < motions(fake)[0].t_s and on.wpos_mm == (0.0, 0.0, 0.0)
         cl.send(nline(4, "G4 P100") + nline(5, "M114"))
