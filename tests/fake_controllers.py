@@ -476,6 +476,8 @@ class FakeController(threading.Thread):
             if self.kind == "grbl" and c in b"?!~\x18":
                 self._rt(c)
                 continue
+            if self.kind == "grbl" and c > 0x7F:
+                continue  # serial.c: extended realtime commands (overrides…) never reach RX
             if self.kind == "grbl" and len(self._rx) >= RX_BYTES - 1:
                 self.overflow = True  # serial.c: the byte is dropped
                 continue
@@ -851,6 +853,9 @@ class FakeController(threading.Thread):
             self._silent = True
         if f.error_at == n:
             self._answer(n, f"error:{f.error_code}")
+            return
+        if len(code) >= 79:  # protocol.c: LINE_BUFFER_SIZE 80, counted without spaces/comments
+            self._answer(n, "error:11")
             return
         self._cur_line = line.strip()
         if code.startswith("$"):

@@ -345,8 +345,8 @@ def test_grbl_reports() -> None:
         got = cl.until(lambda x: x.startswith("[GC:"))
         assert got[-1] == "[GC:G1 G54 G17 G21 G90 G94 M5 M8 T0 F600 S0]" and cl.line() == "ok"
         assert cl.status().startswith("<Idle|WPos:0.000,0.000,0.000|")
-        cl.send("G2 X1\nQ5\n")
-        assert cl.oks(2) == ["error:20", "error:20"]
+        cl.send("G2 X1\nQ5\nG1 X1.1 X2\nG1 X1." + "0" * 80 + "\n")  # arcs not modelled; no Q
+        assert cl.oks(4) == ["error:20", "error:20", "error:25", "error:11"]  # repeated word; too long
 
 
 def test_grbl_soft_limit_alarm2_holds_then_resets_keeping_the_position() -> None:
