@@ -193,6 +193,8 @@ class FakeController(threading.Thread):
             the planner is full or a synchronising command (M8/M9/G4…) blocks the parser.
             GRBL 1.1h does not: protocol_exec_rt_suspend() holds the main loop once the hold
             is complete (the parser only runs on while it decelerates).
+        emergency_parser: Marlin EMERGENCY_PARSER (off in Marlin's default configuration):
+            M108, M112 and M410 act when they arrive instead of in queue order.
         marlin_flush_rx: Marlin's gcode_line_error() drops what is in the serial RX buffer
             (true to the source; lines already sent behind a bad one then get no answer at
             all).  Off by default: each line behind a bad one is refused on its own with
@@ -204,7 +206,7 @@ class FakeController(threading.Thread):
                  settings: dict[int, float] | None = None, g54_mm: Vec = (-800.0, -800.0, -300.0),
                  reset_on_open: bool = False, locked: bool = False, vacuum_output: str = "coolant",
                  travel_mm: Vec | None = None, marlin_flush_rx: bool = False,
-                 hold_parses: bool = False) -> None:
+                 hold_parses: bool = False, emergency_parser: bool = False) -> None:
         super().__init__(daemon=True)
         if kind not in PLANNER_BLOCKS:
             raise ValueError(f"unknown controller kind {kind!r}")
@@ -217,6 +219,8 @@ class FakeController(threading.Thread):
         self.reset_on_open = reset_on_open
         self.marlin_flush_rx = marlin_flush_rx
         self.hold_parses = hold_parses
+        self.emergency_parser = emergency_parser
+        self._ep_buf = bytearray()
         self.vacuum_output = vacuum_output
         self.master, slave = os.openpty()
         tty.setraw(slave)  # a serial line: no echo, no line editing (pyserial does the same)
@@ -472,6 +476,8 @@ class FakeController(threading.Thread):
         if now < self._boot_until or now < self._rx_off_until:
             self.lost += chunk.count(b"\n")  # the bootloader / a busy AVR does not pass input on
             return
+        if self.kind == "marlin" and self.emergency_parser:
+            self._emergency_scan(chunk)
         for c in chunk:
             if self.kind == "grbl" and c in b"?!~\x18":
                 self._rt(c)
@@ -1233,6 +1239,31 @@ class FakeController(threading.Thread):
             self._lose_port()
         self._queue.append((n, code))
 
+    def _emergency_scan(self, chunk: bytes) -> None:
+        """Marlin's emergency parser watches the bytes as they arrive (serial ISR)."""
+        self._ep_buf += chunk
+        *lines, rest = re.split(rb"[\r\n]", bytes(self._ep_buf))
+        self._ep_buf = bytearray(rest)
+        for raw in lines:
+            m = re.match(rb"\s*(?:N\d+\s*)?(M108|M112|M410)\b", raw.upper())
+            if m:
+                self._marlin_emergency(0, m.group(1).decode())
+
+    def _marlin_emergency(self, n: int, word: str) -> None:
+        """M410 quickstop: the planner is flushed, the steppers stop where they are and
+        Marlin takes its position from them; M112: kill(); M108: ends a heating wait."""
+        if word == "M410":
+            self._stop_motion()
+            self.state = "Idle"
+            self._gc_pos = _sub(self.mpos, self._bo)
+            self._log("other", "M410", n, "quickstop")
+        elif word == "M112":
+            self._stop_motion()
+            self.send("Error:Printer halted. kill() called!")
+            self._killed = True
+            self.state = "Killed"
+            self._log("alarm", "M112", n, "kill")
+
     def _busy(self) -> None:
         now = time.monotonic()
         if now - self._busy_at >= max(0.02, 2.0 * self.time_scale):
@@ -1267,6 +1298,10 @@ class FakeController(threading.Thread):
             self.state = "Killed"
             self._log("alarm", "kill()", n, "kill")
             return None
+        if word in ("M108", "M112", "M410"):
+            if not self.emergency_parser:  # with it, the line was acted on when it arrived
+                self._marlin_emergency(n, word)
+            return None if word == "M112" else "ok"
         if word in f.unknown:
             # gcode.cpp: SERIAL_ECHO_MSG(STR_UNKNOWN_COMMAND, command, "\""), then "ok"
             self.send(f'echo:Unknown command: "{code}"')

@@ -624,3 +624,24 @@ def test_klipper_faults() -> None:
         assert not fake.vacuum and fake.state == "Shutdown" and fake.position_lost
         cl.send("G0 X1\n")
         assert "!! Printer is not ready" in cl.until(lambda x: x == "!! Printer is not ready")
+
+
+def test_marlin_quickstop_and_emergency_parser() -> None:
+    for emergency in (False, True):
+        with board("marlin", time_scale=REAL, emergency_parser=emergency) as (fake, cl):
+            cl.send(nline(1, "M106 P0") + nline(2, "G1 X100 F600") + nline(3, "G1 X200 F600")
+                    + nline(4, "M400"))
+            assert fake.wait(lambda f: f.state == "Run" and len(f.planner) == 2)
+            cl.send(nline(5, "M410"))  # (in one burst with the moves it would act before them)
+            if emergency:  # acted on at once: the moves stop where they are, M400 then returns
+                cl.oks(5)
+                assert not fake.planner and fake.state == "Idle"
+                x = fake.position_mm[0]
+                assert 0 <= x < 100 and fake.executed[-1].cause == "quickstop"
+                assert fake.vacuum and not fake.position_lost  # Marlin keeps the stepper position
+                cl.send(nline(6, "M114"))
+                assert cl.oks(1)[0].startswith(f"X:{x:.2f} ")
+            else:  # M400 blocks, and Marlin reads no command meanwhile: M410 waits its turn
+                assert fake.wait(lambda f: len(f._rx) > 0)
+                assert len(fake.received) == 4 and len(fake.planner) == 2 and fake.state == "Run"
+                fake.power_cycle()
