@@ -388,7 +388,8 @@ class FakeController(threading.Thread):
 
     # -- events ----------------------------------------------------------------------
     def _wco(self) -> Vec:
-        return _add(self.g54, self.g92)
+        """Work coordinate offset: the active system (only G54 has an offset here) + G92."""
+        return _add(self.g54 if self.coord == 54 else (0.0, 0.0, 0.0), self.g92)
 
     def _log(self, kind: str, line: str, n: int = 0, cause: str = "") -> None:
         self.executed.append(Event(kind, line, _sub(self._now_mpos(), self._wco()), self.vacuum,
