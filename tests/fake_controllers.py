@@ -340,6 +340,17 @@ class FakeController(threading.Thread):
         with self._mx:
             self._rt(b"!"[0], record=False)
 
+    def estop(self) -> None:
+        """The e-stop / reset button: GRBL's reset pin (mc_reset(), as 0x18), Marlin's kill
+        pin (kill()), Klipper's M112 (an MCU shutdown)."""
+        with self._mx:
+            if self.kind == "grbl":
+                self._soft_reset()
+            elif self.kind == "marlin":
+                self._marlin_emergency(0, "M112")
+            else:
+                self._klipper_shutdown(0)
+
     def power_cycle(self) -> None:
         """Switch the board off and on: motion stops where it is, outputs off, position lost;
         input is lost for ``faults.boot_s``, then the banner."""

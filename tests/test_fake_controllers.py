@@ -645,3 +645,21 @@ def test_marlin_quickstop_and_emergency_parser() -> None:
                 assert fake.wait(lambda f: len(f._rx) > 0)
                 assert len(fake.received) == 4 and len(fake.planner) == 2 and fake.state == "Run"
                 fake.power_cycle()
+
+
+def test_estop_button() -> None:
+    with grbl(time_scale=REAL) as (fake, cl):
+        cl.send("M8\nG0 X100 Y100 Z200\n")
+        cl.oks(2)
+        assert fake.wait(lambda f: f.state == "Run")
+        fake.estop()
+        got = cl.until(lambda x: x == BANNER)
+        assert got[0] == "ALARM:3" and not fake.vacuum and fake.position_lost
+    with board("marlin", time_scale=REAL) as (fake, cl):
+        cl.send("M106 P0\nG0 X100 F600\n")
+        cl.oks(2)
+        fake.estop()
+        assert cl.line() == "Error:Printer halted. kill() called!" and fake.state == "Killed"
+        cl.send("M114\n")
+        with pytest.raises(TimeoutError):
+            cl.line(0.1)  # halted: nothing is answered until a reset
