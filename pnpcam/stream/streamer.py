@@ -187,7 +187,7 @@ class Streamer:
         self.exec_idx = -1  # last line known executed
         self.rejected: set[int] = set()
         self._skip_oks = 0
-        self._resend_at: int | None = None
+        self._strays = 0
         self._expect_resend: tuple[int, str] | None = None
         self._wco: tuple[float, float, float] | None = None
         self._planner_max = 0
@@ -336,7 +336,7 @@ class Streamer:
         self.exec_idx = -1
         self.rejected = set()
         self._skip_oks = 0
-        self._resend_at = None
+        self._strays = 0
         self._expect_resend = None
         self._wco = None
         self._planner_max = 0
@@ -377,8 +377,15 @@ class Streamer:
         the position is kept; else refuse (nothing moves)."""
         f = self.job.facts
         first_motion = next((i for i, k in enumerate(f.kind) if k == MOTION), len(f.kind))
-        if HOME in f.kind[:first_motion]:
-            return  # the preamble homes: that clears the lock and the position
+        homes = [self.job.out.text[i] for i in range(first_motion) if f.kind[i] == HOME]
+        if homes:
+            # GRBL refuses every G-code line in alarm (error:9), the preamble's modal codes
+            # included: home first (it clears the lock); the preamble homes once more
+            self.log(f"the controller is in alarm: homing first ({' '.join(homes)})")
+            for line in homes:
+                self._send(line)
+                self._await_ok(line)
+            return
         if self.job.may_unlock and self.link.unlock:
             self.log(f"the controller is in alarm and the position is kept: {self.link.unlock}")
             self._send(self.link.unlock)
@@ -503,17 +510,22 @@ class Streamer:
         if not self.cfg.checksums:
             raise _Stop("resend-refused", self._concern(),
                         f"controller asked to resend ({a.text!r}) but lines carry no numbers: a line was lost")
-        if self._skip_oks and num == self._resend_at:
-            return  # repeated for each rejected in-flight line: already rewound
+        # Marlin answers every rejected line with Error, Resend and one ok, and may flush the
+        # lines behind it unanswered (queue.cpp gcode_line_error): skip one ok per Resend.
+        # The lines that were in flight behind the rejected one come back as Resend for the
+        # same line (unless Marlin flushed them): those do not rewind again.
+        self._skip_oks += 1
+        if self._strays and num == self.acked + 1:
+            self._strays -= 1
+            return
         if num is None or num != self.acked + 1:
             raise _Stop("resend-refused", self._concern(),
                         f"controller asked to resend line {num} but line {self.acked} was the last acknowledged "
                         f"(a board that rebooted, or noise): refused, so nothing runs twice")
         self.log(f"resend from line {num}")
-        self._skip_oks = len(self.pending)  # each rejected in-flight line is still answered "ok"
+        self._strays = max(0, len(self.pending) - 1)
         self.pending.clear()
         self.sent = num - 1
-        self._resend_at = num
 
     def _await_executed(self) -> None:
         """After the last ack: wait until the controller has run everything (journal done)."""
@@ -634,8 +646,8 @@ class Streamer:
             if a.kind is Kind.STATUS:
                 self._on_status(a.text)
                 st = self.status
-                if st is not None and st.state == "Hold" and st.sub == 0:
-                    continue
+                if st is not None and st.state == "Hold" and st.sub == 1:
+                    continue  # GRBL report.c: Hold:1 still decelerating, Hold:0 complete
                 if st is not None and st.state == "Hold":
                     self._rt(self.link.cycle_start)
                 if self.exec_idx >= self.acked - 1 and not self.pending:

@@ -1,0 +1,267 @@
+"""Stops and resumes through the CLI against the fake controllers with a planner (pty).
+
+Each scenario runs ``pnpcam stream``, injects one fault, follows the printed next command (as an
+operator would: ``--held-part returned`` puts the part back at its pick cell) and then replays
+what the machine *executed* in each run on the voxel world with the dry-run verifier: no
+collision anywhere, and at the end every part of the plan placed exactly once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from fake_controllers import FakeController, Faults
+from jobs import tiny_job
+
+from pnpcam.cli import main
+from pnpcam.machine.profile import load_profile
+from pnpcam.plan.planner import plan_to_dict
+from pnpcam.stream.journal import journal_path, read_journal
+from pnpcam.stream.recovery import _World, world_after
+from pnpcam.verify.simulate import verify_program
+
+GRBL = "grbl-gantry"
+
+
+@pytest.fixture
+def job_files(tmp_path: Path):
+    job = tiny_job(GRBL)
+    prog = tmp_path / "job.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / "job.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    return prog, job
+
+
+def run_stream(prog: Path, fake: FakeController, *extra: str):
+    args = ["stream", str(prog), "--port", fake.path, "--startup-wait", "0", "--timeout", "3", "--no-preflight",
+            "-q", *extra]
+    return CliRunner().invoke(main, args)
+
+
+def replay_text(events, prof) -> str:
+    """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
+    on, off = prof.vacuum_lines(True)[-1], prof.vacuum_lines(False)[-1]
+    out = []
+    for e in events:
+        if e.kind == "motion":
+            out.append(e.line)
+        elif e.kind == "vacuum_on":
+            out.append(on)
+        elif e.kind == "vacuum_off":
+            out.append(off)
+        elif e.kind == "dwell":
+            out.append(e.line)
+        elif e.kind == "home":
+            out.append("$H")
+    return "\n".join(out) + "\n"
+
+
+def check_run(events, job, moves_from: int, moves_to: int, dropped: bool = False) -> None:
+    """The run's executed events are collision-free on the world after ``moves_from`` moves
+    and (unless a part was dropped) end in the world after ``moves_to`` moves."""
+    prof = load_profile(GRBL)
+    s = job.plan.sequence
+    w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
+    w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
+    rep = verify_program(replay_text(events, prof), prof, _World(w0, w1))
+    hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
+    assert not hits, hits
+    if not dropped:
+        assert rep.ok, [str(v) for v in rep.violations]
+
+
+def carry_line(job) -> int:
+    """1-based received-line number of the first carry travel (a part held, moving in XY)."""
+    from pnpcam.stream.facts import facts
+    from pnpcam.stream.prepare import prepare
+
+    out = prepare(job.program.text)
+    f = facts(out, load_profile(GRBL))
+    for i in range(1, len(out.text)):
+        if f.held[i] and f.kind[i] == "motion" and not np.allclose(f.pos_mm[i][:2], f.pos_mm[i - 1][:2]):
+            return i + 1
+    raise AssertionError("no carry")
+
+
+def test_error_while_carrying_sets_the_part_down_and_resume_finishes(job_files):
+    prog, job = job_files
+    k = carry_line(job)
+    fake = FakeController("grbl", Faults(error_at=k), time_scale=0.0005)
+    fake.start()
+    try:
+        r = run_stream(prog, fake)
+        assert r.exit_code == 9, r.output
+        assert "stopped: error" in r.output and "set down at its place cell" in r.output, r.output
+        assert "--resume`" in r.output and "--held-part" not in r.output.split("next:")[1]
+        j = read_journal(journal_path(prog))
+        assert j.held_part is None and j.moves_done == 1 and j.state == "stopped" and j.vacuum == "off"
+        assert not fake.vacuum
+        first = list(fake.executed)
+        check_run(first, job, 0, 1)
+        fake.faults.error_at = None
+        n0 = len(fake.executed)
+        r = run_stream(prog, fake, "--resume")
+        assert r.exit_code == 0, r.output
+        check_run(list(fake.executed)[n0:], job, 1, 2)
+        assert read_journal(journal_path(prog)).state == "done"
+        r = run_stream(prog, fake, "--resume")  # nothing left
+        assert r.exit_code == 9 and "nothing to resume" in r.output
+    finally:
+        fake.close()
+
+
+def homing_job(tmp_path: Path):
+    """The tiny job on a GRBL gantry that homes at start (``$H`` in the preamble)."""
+    from conftest import tiny_pair
+
+    from pnpcam.job import build_job
+    from pnpcam.plan.planner import plan
+    from pnpcam.plan.scene import SceneOptions, make_scene
+
+    mdir = tmp_path / "machines"
+    mdir.mkdir()
+    (mdir / "grbl-home.toml").write_text('extends = "grbl-gantry"\n[machine]\nname = "grbl-home"\n'
+                                         '[motion]\nhome_at_start = true\n')
+    prof = load_profile("grbl-home", (mdir,))
+    src, dst = tiny_pair()
+    scene = make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
+    job = build_job(plan(scene, "los"), prof, ("tiny test job",))
+    prog = tmp_path / "home.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / "home.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    return prog, job, mdir
+
+
+def test_reset_while_carrying_needs_the_operators_word(tmp_path: Path):
+    prog, job, mdir = homing_job(tmp_path)
+    k = carry_line(job)
+    fake = FakeController("grbl", Faults(reset_at=k), time_scale=0.0005)
+    fake.start()
+
+    def run_stream(prog: Path, fake: FakeController, *extra: str):  # noqa: F811 (with the machines folder)
+        return globals()["run_stream"](prog, fake, "--machines-dir", str(mdir), *extra)
+
+    try:
+        r = run_stream(prog, fake)
+        assert r.exit_code == 9 and "stopped: reset" in r.output, r.output
+        assert "may have fallen" in r.output and "--held-part returned" in r.output
+        j = read_journal(journal_path(prog))
+        assert j.held_part is not None and j.held_part.move == 1 and j.position_lost
+        check_run(list(fake.executed), job, 0, 0, dropped=True)
+        fake.faults.reset_at = None
+        before = len(fake.received)
+        r = run_stream(prog, fake, "--resume")  # refused: the part may be anywhere
+        assert r.exit_code == 9 and "--held-part returned" in r.output
+        assert len(fake.received) == before  # nothing sent
+        n0 = len(fake.executed)
+        r = run_stream(prog, fake, "--resume", "--held-part", "returned")  # the operator put it back
+        assert r.exit_code == 0, r.output
+        ran = list(fake.executed)[n0:]
+        assert any(e.kind == "home" for e in ran)  # re-homed: the position was lost
+        after_home = ran[max(i for i, e in enumerate(ran) if e.kind == "home") + 1:]
+        check_run(after_home, job, 0, 2)
+    finally:
+        fake.close()
+
+
+def test_ctrl_c_stops_safely(job_files):
+    prog, job = job_files
+    k = carry_line(job)
+
+    def interrupt(n: int, line: str) -> None:
+        if n == k:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    fake = FakeController("grbl", Faults(on_execute=interrupt), time_scale=0.0005)
+    fake.start()
+    try:
+        r = run_stream(prog, fake)
+        assert r.exit_code == 9 and "stopped: interrupt" in r.output, r.output
+        assert "Traceback" not in r.output and "Aborted" not in r.output
+        j = read_journal(journal_path(prog))
+        assert j.held_part is None and not fake.vacuum  # no part left hanging
+        check_run(list(fake.executed), job, 0, j.moves_done)
+        fake.faults.on_execute = None
+        n0 = len(fake.executed)
+        r = run_stream(prog, fake, "--resume")
+        assert r.exit_code == 0, r.output
+        check_run(list(fake.executed)[n0:], job, j.moves_done, 2)
+    finally:
+        fake.close()
+
+
+def test_port_loss_is_a_stop_with_a_journal(job_files):
+    prog, job = job_files
+    fake = FakeController("grbl", Faults(port_loss_at=12), time_scale=0.0005)
+    fake.start()
+    try:
+        r = run_stream(prog, fake)
+        assert r.exit_code == 9 and "stopped: port-lost" in r.output, r.output
+        assert "Traceback" not in r.output
+        j = read_journal(journal_path(prog))
+        assert j.state == "stopped" and j.ended is not None and j.ended.reason == "port-lost"
+    finally:
+        fake.close()
+
+
+@pytest.mark.parametrize("held", [None, "placed"])
+def test_resume_bad_input_sends_nothing(job_files, tmp_path: Path, held):
+    prog, _ = job_files
+    fake = FakeController("grbl", None, time_scale=0.0005)
+    fake.start()
+    try:
+        r = run_stream(prog, fake, "--resume", *(["--held-part", held] if held else []))
+        assert r.exit_code == 9 and "nothing to resume" in r.output
+        jp = journal_path(prog)
+        jp.write_text("{not json")
+        r = run_stream(prog, fake, "--resume")
+        assert r.exit_code == 9 and "corrupt stream journal" in r.output
+        r = run_stream(prog, fake)  # a fresh run writes a journal …
+        assert r.exit_code == 0, r.output
+        doc = json.loads(jp.read_text())
+        doc["state"], doc["moves_done"] = "stopped", 1
+        jp.write_text(json.dumps(doc))
+        n0 = len(fake.received)
+        if held:
+            r = run_stream(prog, fake, "--resume", "--held-part", held)
+            assert r.exit_code == 9 and "no part was held" in r.output
+        other = prog.with_name("other.gcode")
+        other.write_text(prog.read_text() + "(changed)\n")
+        (tmp_path / "other.plan.json").write_text((tmp_path / "job.plan.json").read_text())
+        other.with_name("other.stream.json").write_text(jp.read_text())
+        r = run_stream(other, fake, "--resume")
+        assert r.exit_code == 9 and "another program" in r.output
+        assert len(fake.received) == n0  # none of these sent anything
+    finally:
+        fake.close()
+
+
+def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
+    job = tiny_job("marlin-xyz")
+    prog = tmp_path / "m.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / "m.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    fake = FakeController("marlin", Faults(bogus_resend_at=14), time_scale=0.0005)
+    fake.start()
+    try:
+        r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
+                                      "--timeout", "3", "-q"])
+        assert r.exit_code == 9 and "resend-refused" in r.output, r.output
+        code = [ln for ln in job.program.text.splitlines() if ln and not ln.startswith(";")]
+        rec = list(fake.received)
+        p = next(i for i, (a, b) in enumerate(zip(rec, code, strict=False)) if a != b)
+        assert rec[p] == "M400"  # the drain after the stop: everything accepted has run
+        assert rec[:p] == code[:p]  # before it, nothing ran twice, nothing out of order
+        tail = rec[p + 1:]  # then only pnpcam's set-down lines, if a part was held
+        assert all(x.split()[0] in ("G0", "G1", "G4", "M107", "M400") for x in tail)
+        assert bool(tail) == ("set down" in r.output)
+        assert re.search(r"next: .*--resume", r.output)
+    finally:
+        fake.close()
