@@ -30,7 +30,7 @@ def start_position(prof: MachineProfile) -> tuple[float, float, float]:
 def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = ()) -> Job:
     """Toolpaths, ruckig timing and post-processing of ``plan`` for machine ``prof``."""
     tp = toolpath(plan, prof)
-    tm = time_toolpath(tp, prof.limits, start_position(prof))
+    tm = time_toolpath(tp, prof, start_position(prof))
     head = (*header, f"moves {tp.n_moves}, paper cost {plan.cost}, lower bound {plan.lower_bound}",
-            f"estimated machine time {tm.total_s:.1f} s (ruckig, jerk-limited)")
+            f"estimated machine time {tm.total_s:.1f} s (planner model {prof.timing.planner})")
     return Job(plan, tp, tm, emit(tp, prof, head))

@@ -35,6 +35,24 @@ class Limits:
 
 
 @dataclass(frozen=True)
+class TimingModel:
+    """How the firmware's planner joins segments (``[timing]``, see :mod:`pnpcam.timing.planner`).
+
+    Attributes:
+        planner: ``"stop"`` (rest at every vertex, ruckig jerk-limited), ``"junction_deviation"``
+            (GRBL ``$11``, Marlin ``JUNCTION_DEVIATION_MM``) or ``"square_corner"`` (Klipper).
+        junction_deviation_mm: δ of the junction-deviation model.
+        square_corner_velocity_mm_s: Klipper's ``square_corner_velocity``.
+        source: where the setting comes from (firmware default or the machine's configuration).
+    """
+
+    planner: str
+    junction_deviation_mm: float
+    square_corner_velocity_mm_s: float
+    source: str
+
+
+@dataclass(frozen=True)
 class Serial:
     """Serial-port defaults for the streamer."""
 
@@ -62,8 +80,9 @@ class MachineProfile:
     approach_feed_mm_min: float
     rapid_feed_mm_min: float
     travel: str  # "x_then_y" or "xy"
-    clearance_mode: str  # "fixed" (every travel at clearance_mm) or "adaptive"
-    clearance_margin_mm: float  # adaptive: gap kept above every part the travel passes over
+    clearance_mode: str  # "fixed" (every travel at clearance_mm), "adaptive" or "overlap"
+    clearance_margin_mm: float  # adaptive/overlap: gap kept above every part the travel passes over
+    side_margin_mm: float  # overlap: horizontal gap kept beside parts while climbing or descending
     home_at_start: bool  # emit the dialect's homing lines before the first move
     tool_offset_mm: tuple[float, float, float]
     pick_tolerance_mm: float
@@ -73,6 +92,7 @@ class MachineProfile:
     settle_on_s: float
     settle_off_s: float
     limits: Limits
+    timing: TimingModel
     work_offset: str  # "set" or "user"
     work_offset_mm: tuple[float, float, float]
     serial: Serial
@@ -118,6 +138,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
     vac = top.sub("vacuum", required=True)
     wo = top.sub("work_offset")
     ser = top.sub("serial")
+    tim = top.sub("timing")
     m.str_("dialect")
     x = env.vec("x_mm", 2, hi=10_000, lo=-10_000)
     y = env.vec("y_mm", 2, hi=10_000, lo=-10_000)
@@ -168,8 +189,9 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         approach_feed_mm_min=mo.float_("approach_feed_mm_min", lo=1.0, hi=100_000),
         rapid_feed_mm_min=mo.float_("rapid_feed_mm_min", lo=1.0, hi=200_000),
         travel=mo.str_("travel", "x_then_y", choices=("x_then_y", "xy")),
-        clearance_mode=mo.str_("clearance_mode", "fixed", choices=("fixed", "adaptive")),
+        clearance_mode=mo.str_("clearance_mode", "fixed", choices=("fixed", "adaptive", "overlap")),
         clearance_margin_mm=mo.float_("clearance_margin_mm", 10.0, lo=0.0, hi=1000),
+        side_margin_mm=mo.float_("side_margin_mm", 1.0, lo=0.0, hi=1000),
         home_at_start=mo.bool_("home_at_start", False),
         tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),
@@ -182,6 +204,12 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             _vec3(lim.vec("max_velocity_mm_s", 3, lo=0.0, hi=5_000, lo_open=True)),
             _vec3(lim.vec("max_accel_mm_s2", 3, lo=0.0, hi=100_000, lo_open=True)),
             _vec3(lim.vec("max_jerk_mm_s3", 3, lo=0.0, hi=10_000_000, lo_open=True)),
+        ),
+        timing=TimingModel(
+            planner=tim.str_("planner", "stop", choices=("stop", "junction_deviation", "square_corner")),
+            junction_deviation_mm=tim.float_("junction_deviation_mm", 0.01, lo=0.0, hi=10, lo_open=True),
+            square_corner_velocity_mm_s=tim.float_("square_corner_velocity_mm_s", 5.0, lo=0.0, hi=1000, lo_open=True),
+            source=tim.str_("source", ""),
         ),
         work_offset=wo_mode,
         work_offset_mm=_vec3(wo.vec("machine_mm", 3, [0.0, 0.0, 0.0], lo=-10_000, hi=10_000)),
@@ -196,7 +224,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         source=where,
         extends=extends,
     )
-    for t in (m, env, grid, st, mo, lim, tool, vac, wo, ser):
+    for t in (m, env, grid, st, mo, lim, tool, vac, wo, ser, tim):
         t.done()
     top.done()
     _check_consistency(prof)
@@ -216,10 +244,15 @@ def _check_consistency(p: MachineProfile) -> None:
     ox, oy, oz = p.grid_origin_mm
     if not (x0 <= ox <= x1 and y0 <= oy <= y1 and z0 <= oz <= z1):
         raise ProfileError(f"{p.source}: key 'grid.origin_mm' {list(p.grid_origin_mm)} lies outside the envelope")
-    if p.clearance_mode == "adaptive" and p.clearance_margin_mm < p.approach_mm:
+    if p.clearance_mode != "fixed" and p.clearance_margin_mm < p.approach_mm:
         raise ProfileError(
             f"{p.source}: key 'motion.clearance_margin_mm' ({p.clearance_margin_mm:g}) must be at least "
             f"motion.approach_mm ({p.approach_mm:g}) so descents start above the approach point"
+        )
+    if p.clearance_mode == "overlap" and p.travel != "xy":
+        raise ProfileError(
+            f"{p.source}: key 'motion.clearance_mode' = 'overlap' climbs and travels on straight 3-D lines; "
+            "it needs motion.travel = 'xy' (set it, or use clearance_mode 'adaptive')"
         )
     if p.home_at_start and not p.dialect.home:
         raise ProfileError(

@@ -170,6 +170,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         t.done()
     top.done()
     _check_accepted(dialect)
+    _check_modes(dialect)
     return dialect
 
 
@@ -214,6 +215,24 @@ def _check_accepted(dl: Dialect) -> None:
                 raise DialectError(
                     f"{dl.path}: emits {code} but 'dialect.accepted' does not list it for {dl.firmware}"
                 )
+
+
+#: codes that change how the coordinates pnpcam writes (absolute millimetres) are read
+_BREAKING = {"G91": "relative distances", "G20": "inches", "G70": "inches"}
+
+
+def _check_modes(dl: Dialect) -> None:
+    """No line the dialect adds may switch to relative distances or inches: every coordinate of
+    the program is written absolute in millimetres."""
+    for key, lines in (("program.preamble", dl.preamble), ("program.home", dl.home),
+                       ("program.sync_end", dl.sync_end)):
+        for line in lines:
+            for w in line.upper().split():
+                if re.fullmatch(r"G\d+(\.\d+)?", w) and _norm(w) in _BREAKING:
+                    raise DialectError(
+                        f"{dl.path}: key '{key}' line {line!r} sets {_norm(w)} ({_BREAKING[_norm(w)]}), but pnpcam "
+                        "writes every coordinate absolute in millimetres (G90 G21): remove it from the dialect"
+                    )
 
 
 def _norm(code: str) -> str:

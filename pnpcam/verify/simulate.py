@@ -1,4 +1,4 @@
-"""The dry-run interpreter: simulate a program on the voxel world and report every violation.
+"""The dry-run verifier: simulate a program on the voxel world and report every violation.
 
 Rules (all positions are the gripper tip = commanded point + tool offset, work mm):
 
@@ -6,9 +6,16 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
   ``tool.pick_tolerance_mm``; the gripper then carries that part (a cube hanging below the tip).
 * vacuum off while carrying: the part goes into the cell below the tip, which must be empty,
   with nothing above, on the floor or on a part; its bottom must be on that cell's floor.
-* every motion: neither the tip nor the carried part may pass through an occupied cell
-  anywhere along the straight segment (faces may touch within the tolerance), checked against
-  the world as it is at that moment; the tip stays inside the envelope.
+* the vacuum state is unknown at the start: motion before the program has set it (switched it
+  off, or on over a part) is a violation, and so is a vacuum off or on that has nothing to act
+  on once the state is known (off with nothing held, on while holding).
+* a profile that homes at start (``motion.home_at_start``) must run every homing line of its
+  dialect before the first motion (the firmware refuses moves before homing); homing during
+  the job is a violation.
+* every motion: neither the tip nor the carried part may pass through an occupied column
+  anywhere along the straight 3-D segment (exact sweep, :mod:`pnpcam.verify.sweep`; faces may
+  touch within the tolerance), against the world as it is at that moment; the tip stays
+  inside the envelope.
 * after a vacuum switch the head must dwell at least the profile's settle time before moving,
   and no single dwell may exceed 60 s (which catches dwell-unit mistakes).
 * a dialect that needs a synchronisation line before a vacuum switch (Marlin ``M400``) must
@@ -16,26 +23,29 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
 * at the end nothing is carried and the world equals the destination plus final stock.
 
 Unknown codes: a code the firmware's default build does not accept is a violation; a code it
-accepts but the simulator cannot follow (arcs, homing, G92 …) is a violation too (the program
-cannot be proven safe); mode codes with no motion (G17, G94, G40, G49, G61, G64, M84 …) pass.
+accepts but the simulator cannot follow (arcs, G92 …) is a violation too (the program cannot
+be proven safe); mode codes with no motion (G17, G94, G40, G49, G61, G64, M84 …) pass.
+
+:func:`trace_program` gives, without any world, the tip position and whether a part is held
+after every line (the streamer's journal uses it).
 """
 
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
-from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
 from pnpcam.program_text import code_text
-from pnpcam.timing.ruckig_timing import segment_duration_s
-from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, decode, signature
-from pnpcam.verify.parser import parse_line
+from pnpcam.timing.chain import ChainTimer
+from pnpcam.verify.decode import signature
+from pnpcam.verify.interp import CONFIRM, HOME, SKIP, VAC_OFF, VAC_ON, Interpreter, Point, Step
+from pnpcam.verify.sweep import sweep_hit
+from pnpcam.verify.world import GridGeometry, HeightWorld
 
 
 @dataclass(frozen=True)
@@ -56,7 +66,8 @@ class Report:
     Attributes:
         violations: every problem found, in program order.
         lines: lines read; picks, places: vacuum events that took a part / set one down.
-        distance_mm: path length of all motion; est_time_s: jerk-limited time plus dwells.
+        distance_mm: path length of all motion; est_time_s: motion time (the profile's
+            firmware planner model, :mod:`pnpcam.timing.chain`) plus dwells.
         final_ok: the world at the end equals destination + final stock.
     """
 
@@ -73,30 +84,6 @@ class Report:
         return not self.violations
 
 
-class _World:
-    """Occupancy plus a per-column top (1 + highest occupied), work-mm mapping."""
-
-    def __init__(self, occ: np.ndarray, prof: MachineProfile) -> None:
-        self.occ = occ.copy()
-        nz = occ.shape[2]
-        any_ = occ.any(axis=2)
-        top = nz - np.argmax(occ[:, :, ::-1], axis=2)
-        self.top = np.where(any_, top, 0).astype(np.int64)
-        self.p = prof.part_mm
-        self.o = prof.grid_origin_mm
-        self.nx, self.ny, self.nz = occ.shape
-        self.top_max = int(self.top.max(initial=0))
-
-    def set(self, cell: tuple[int, int, int], filled: bool) -> None:
-        self.occ[cell] = filled
-        self.refresh(cell[0], cell[1])
-
-    def refresh(self, i: int, j: int) -> None:
-        col = self.occ[i, j]
-        self.top[i, j] = (len(col) - int(np.argmax(col[::-1]))) if col.any() else 0
-        self.top_max = int(self.top.max(initial=0))
-
-
 class Worlds(Protocol):
     """Start and goal worlds: a :class:`~pnpcam.plan.planner.Plan` or a
     :class:`~pnpcam.plan.scene.Scene` (rebuilt from the meshes) both qualify."""
@@ -106,281 +93,229 @@ class Worlds(Protocol):
     def world_final(self) -> np.ndarray: ...
 
 
+class _Run:
+    """The state of one dry run: the world, what is held, and the violations so far."""
+
+    def __init__(self, prof: MachineProfile, world: HeightWorld) -> None:
+        self.prof = prof
+        self.world = world
+        sync = prof.dialect.vacuum[prof.vacuum_method].sync_before
+        self.sync = [signature(" ".join(w)) for w in sync]
+        self.viol: list[Violation] = []
+        self.move: int | None = None
+        self.carrying: tuple[int, int, int] | None = None
+        self.vacuum: bool | None = None  # None = unknown (the state the last job left)
+        self.need_settle_s = 0.0
+        self.homes_left = {code_text(h) for h in prof.dialect.home} if prof.home_at_start else set()
+        self.home_reported = False
+        self.started = False  # a move marker or a pick has been seen
+        self.ended = False
+        self.prev_sig: tuple[str, ...] = ()
+        self.picks = self.places = 0
+        self.dist_mm = 0.0
+        self.timer = ChainTimer(prof)
+
+    def bad(self, n: int, msg: str) -> None:
+        self.viol.append(Violation(n, self.move, msg))
+
+    def vacuum_switch(self, n: int, on: bool, tip: Point | None) -> None:
+        if self.sync and self.prev_sig not in self.sync:
+            self.bad(n, f"vacuum switched without {' '.join(self.sync[0])} first: it would switch while the head still moves")
+        self.timer.sync()
+        w = self.world
+        if on:
+            if self.carrying is not None:
+                self.bad(n, "vacuum on while already carrying a part")
+            elif tip is None:
+                self.bad(n, "vacuum on before the head position is known")
+            else:
+                cell, why = _pick_cell(w, tip)
+                if why:
+                    self.bad(n, why)
+                else:
+                    assert cell is not None
+                    self.carrying = cell
+                    w.take(cell)
+                    self.picks += 1
+                    self.started = True
+                    self.need_settle_s = self.prof.settle_on_s
+        elif self.carrying is not None:
+            if tip is None:
+                self.bad(n, "vacuum off before the head position is known")
+            else:
+                cell, why = _place_cell(w, tip)
+                if why:
+                    self.bad(n, why)
+                if cell is not None:
+                    w.put(cell)
+                    self.places += 1
+            self.carrying = None
+            self.need_settle_s = self.prof.settle_off_s
+        else:
+            if self.vacuum is False:
+                self.bad(n, "vacuum off with nothing held: no part to set down (a vacuum on is missing before it)")
+            self.need_settle_s = self.prof.settle_off_s if self.vacuum else 0.0
+        self.vacuum = on
+
+    def motion(self, n: int, st: Step) -> None:
+        prof = self.prof
+        if self.homes_left and not self.home_reported:
+            self.home_reported = True
+            self.bad(n, f"moves before homing ({', '.join(sorted(self.homes_left))} not run): the profile homes at start "
+                        f"(motion.home_at_start) and {prof.dialect.firmware} refuses moves before homing")
+        if self.vacuum is None:
+            self.vacuum = False  # reported once; from here on, assumed off
+            self.bad(n, "moves before the vacuum state is set: it may still be on from an earlier job "
+                        f"(switch it off first: {' '.join(prof.vacuum_lines(False)[-1:])})")
+        if self.need_settle_s > 1e-9:
+            self.bad(n, f"moves {self.need_settle_s:.3g} s too early after the vacuum switch (settle dwell missing or too short)")
+            self.need_settle_s = 0.0
+        a, b = st.start, st.end
+        if b is not None:
+            (ex0, ex1), (ey0, ey1), (ez0, ez1) = prof.envelope_mm
+            bx, by, bz = b
+            if not (ex0 - 1e-6 <= bx <= ex1 + 1e-6 and ey0 - 1e-6 <= by <= ey1 + 1e-6 and ez0 - 1e-6 <= bz <= ez1 + 1e-6):
+                self.bad(n, f"head leaves the envelope at X{bx:g} Y{by:g} Z{bz:g}")
+        if a is None or b is None:
+            self.timer.sync()
+            return
+        self.dist_mm += self.timer.add(a, b, st.feed_mm_min)
+        w = self.world
+        if min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0) < w.top_max_mm - w.geom.tol_mm:
+            hit = sweep_hit(w.top, w.geom, a, b, self.carrying is not None)
+            if hit is not None:
+                what = "carried part" if self.carrying is not None else "gripper"
+                self.bad(n, f"{what} sweeps through occupied cell {list(hit)}")
+
+    def line(self, n: int, st: Step, tip: Point | None) -> None:
+        if st.marker is not None:
+            self.move = st.marker
+            self.started = True
+        if st.kind == SKIP:
+            return
+        if st.kind == CONFIRM:
+            if self.carrying is None:
+                self.bad(n, "waits for the vacuum sensor while no part is held")
+            return
+        if st.kind == HOME:
+            self.timer.sync()
+            if self.started or self.carrying is not None:
+                self.bad(n, "homing during the job: the head would leave the plan's path")
+            self.homes_left.discard(st.sig[0])
+            return
+        if self.ended:
+            self.bad(n, "code after the program end")
+            return
+        for e in st.errors:
+            self.bad(n, e)
+        if st.kind in (VAC_ON, VAC_OFF):
+            self.vacuum_switch(n, st.kind == VAC_ON, tip)
+            self.prev_sig = st.sig
+            return
+        self.prev_sig = st.sig
+        if st.dwell_s is not None:
+            self.timer.dwell(st.dwell_s)
+            self.need_settle_s = max(0.0, self.need_settle_s - st.dwell_s)
+        if st.ends:
+            self.timer.sync()
+            self.ended = True
+        if st.moved:
+            self.motion(n, st)
+
+
 def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
     """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure)."""
-    d = prof.dialect
-    sync = [signature(" ".join(w)) for w in d.vacuum[prof.vacuum_method].sync_before]
-    on_sig = signature(prof.vacuum_lines(True)[-1])
-    cx = Ctx(
-        accepted=frozenset(a.upper() for a in d.accepted),
-        harmless=frozenset({"G54", "M400", *HARMLESS, *(x.split()[0] for x in d.preamble)}),
-        on_sig=on_sig,
-        off_sig=signature(prof.vacuum_lines(False)[-1]),
-        firmware=d.firmware,
-        dwell_word=d.dwell_word,
-        dwell_units=d.dwell_units,
-        dwell_scale=0.001 if d.dwell_units == "ms" else 1.0,
-        one_command_per_line=d.one_command_per_line,
-    )
-    world = _World(plan.world_initial(), prof)
-    p = prof.part_mm
-    tol = prof.pick_tolerance_mm
-    off = prof.tool_offset_mm
-    (ex0, ex1), (ey0, ey1), (ez0, ez1) = prof.envelope_mm
-    viol: list[Violation] = []
-    pos: list[float | None] = [None, None, None]  # commanded, work mm; None = unknown
-    cur_tip: tuple[float, float, float] | None = None  # tip position once all axes are known
-    absolute = True
-    scale = 1.0
-    feed = 0.0
-    motion_mode = "G0"
-    carrying: tuple[int, int, int] | None = None
-    need_settle = 0.0  # seconds of dwell still required before the next motion
-    move_no: int | None = None
-    picks = places = 0
-    dist = 0.0
-    t_est = 0.0
-    dur_cache: dict[tuple[float, float, float, float], float] = {}
-    prev_sig: tuple[str, ...] = ()
-    ended = False
+    geom = GridGeometry(prof.part_mm, prof.grid_origin_mm, prof.pick_tolerance_mm)
+    run = _Run(prof, HeightWorld(plan.world_initial(), geom))
+    interp = Interpreter(prof)
     lines = text.splitlines()
-
-    def bad(n: int, msg: str) -> None:
-        viol.append(Violation(n, move_no, msg))
-
-    decoded: dict[str, Decoded] = {}  # lines repeat a lot (same columns, same codes)
-    home_lines = frozenset(code_text(h) for h in d.home) if prof.home_at_start else frozenset()
-    waits = sorted({code_text(c) for c in prof.confirm_lines()} - {""})
-    confirm = re.compile("|".join(re.escape(t).replace(re.escape("$MOVE"), r"\d+") for t in waits)) if waits else None
-    literal = bool(home_lines) or confirm is not None  # only these profiles need each line's code text
     for n, raw in enumerate(lines, start=1):
-        ct = code_text(raw) if literal else ""
-        if confirm is not None and confirm.fullmatch(ct):
-            # waiting for the vacuum sensor: no motion, no output; right after a vacuum on
-            if carrying is None:
-                bad(n, "waits for the vacuum sensor while no part is held")
-            continue
-        if ct in home_lines:
-            # homing: the head goes to the machine's reference, wherever that is in work mm
-            if move_no is not None or picks or carrying is not None:
-                bad(n, "homing during the job: the head would leave the plan's path")
-            pos = [None, None, None]
-            cur_tip = None
-            continue
-        dec = decoded.get(raw)
-        if dec is None:
-            try:
-                ln = parse_line(raw, n)
-            except VerifyError as exc:
-                bad(n, str(exc).split(": ", 1)[1])
-                continue
-            dec = decode(ln, cx)
-            if dec.marker is None:
-                decoded[raw] = dec
-        if dec.marker is not None:
-            move_no = dec.marker
-        if dec.empty:
-            continue
-        if ended:
-            bad(n, "code after the program end")
-            continue
-        for e in dec.errors:
-            bad(n, e)
-        if dec.vac:
-            if sync and prev_sig not in sync:
-                bad(n, f"vacuum switched without {' '.join(sync[0])} first: it would switch while the head still moves")
-            prev_sig = dec.sig
-            tip = cur_tip
-            if dec.vac == 1:
-                if carrying is not None:
-                    bad(n, "vacuum on while already carrying a part")
-                elif tip is None:
-                    bad(n, "vacuum on before the head position is known")
-                else:
-                    cell, why = _pick_cell(world, tip, tol)
-                    if why:
-                        bad(n, why)
-                    else:
-                        assert cell is not None
-                        carrying = cell
-                        world.set(cell, False)
-                        picks += 1
-                        need_settle = prof.settle_on_s
-            elif carrying is not None:
-                if tip is None:
-                    bad(n, "vacuum off before the head position is known")
-                else:
-                    cell, why = _place_cell(world, tip, tol)
-                    if why:
-                        bad(n, why)
-                    if cell is not None:
-                        world.set(cell, True)
-                        places += 1
-                carrying = None
-                need_settle = prof.settle_off_s
-            continue
-        prev_sig = dec.sig
-        if dec.set_abs is not None:
-            absolute = dec.set_abs
-        if dec.set_scale is not None:
-            scale = dec.set_scale
-        if dec.dwell_s is not None:
-            need_settle = max(0.0, need_settle - dec.dwell_s)
-            t_est += dec.dwell_s
-        if dec.ends:
-            ended = True
-        if dec.motion is not None:
-            motion_mode = dec.motion
-        if dec.feed is not None:
-            feed = dec.feed * scale
-        if dec.axes is None:
-            continue
-        new = list(pos)
-        for a, v in enumerate(dec.axes):
-            if v is None:
-                continue
-            v *= scale
-            if absolute:
-                new[a] = v
-            elif pos[a] is None:
-                bad(n, "relative move before the position is known")
-            else:
-                new[a] = float(pos[a]) + v  # type: ignore[arg-type]
-        if need_settle > 1e-9:
-            bad(n, f"moves {need_settle:.3g} s too early after the vacuum switch (settle dwell missing or too short)")
-            need_settle = 0.0
-        if motion_mode == "G1" and feed <= 0.0 and d.feed_required:
-            bad(n, f"feed move (G1) before any feed rate (F) is set: {d.firmware} refuses it")
-        a_tip, b_tip = cur_tip, _tip(new, off)
-        if b_tip is not None:
-            bx, by, bz = b_tip
-            if not (ex0 - 1e-6 <= bx <= ex1 + 1e-6 and ey0 - 1e-6 <= by <= ey1 + 1e-6 and ez0 - 1e-6 <= bz <= ez1 + 1e-6):
-                bad(n, f"head leaves the envelope at X{bx:g} Y{by:g} Z{bz:g}")
-        if a_tip is not None and b_tip is not None:
-            dx, dy, dz = abs(b_tip[0] - a_tip[0]), abs(b_tip[1] - a_tip[1]), abs(b_tip[2] - a_tip[2])
-            dist += math.sqrt(dx * dx + dy * dy + dz * dz)
-            fkey = feed if motion_mode == "G1" else 0.0
-            key = (dx, dy, dz, fkey)  # the same program lines give bit-identical displacements
-            dur = dur_cache.get(key)
-            if dur is None:
-                dur = dur_cache[key] = segment_duration_s(key[:3], prof.limits, fkey)
-            t_est += dur
-            hit = _sweep_hit(world, a_tip, b_tip, carrying is not None, p, tol)
-            if hit is not None:
-                what = "carried part" if carrying is not None else "gripper"
-                bad(n, f"{what} sweeps through occupied cell {list(hit)}")
-        pos = new
-        cur_tip = b_tip
-    if carrying is not None:
-        bad(len(lines), "program ends while carrying a part")
-    final = np.array_equal(world.occ, plan.world_final())
+        tip = interp.tip()
+        run.line(n, interp.step(raw, n), tip)
+    run.timer.sync()
+    if run.carrying is not None:
+        run.bad(len(lines), "program ends while carrying a part")
+    occ = run.world.occ
+    goal = plan.world_final()
+    final = bool(np.array_equal(occ, goal))
     if not final:
-        diff = np.argwhere(world.occ != plan.world_final())
+        diff = np.argwhere(occ != goal)
         c0 = [int(x) for x in diff[0]]
-        state = "filled" if world.occ[tuple(c0)] else "empty"
-        bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
-    return Report(tuple(viol), len(lines), picks, places, dist, t_est, final)
+        state = "filled" if occ[tuple(c0)] else "empty"
+        run.bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
+    return Report(tuple(run.viol), len(lines), run.picks, run.places, run.dist_mm, run.timer.total_s, final)
 
 
-def _tip(pos: list[float | None], off: tuple[float, float, float]) -> tuple[float, float, float] | None:
-    if pos[0] is None or pos[1] is None or pos[2] is None:
-        return None
-    return (pos[0] + off[0], pos[1] + off[1], pos[2] + off[2])
+def trace_program(text: str, prof: MachineProfile) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Per line, the tip position after it and whether a part is held after it (pure).
+
+    No world is needed: a part is held from a vacuum-on line until the next vacuum-off line.
+
+    Returns:
+        ``pos_mm``: ``float64 (n_lines, 3)`` work-coordinate tip position after each line, NaN on
+        an axis that is not known there (before it is first commanded, after homing);
+        ``held``: ``bool (n_lines,)``, True after a vacuum-on line until a vacuum-off line.
+    """
+    interp = Interpreter(prof)
+    lines = text.splitlines()
+    pos = np.full((len(lines), 3), np.nan)
+    held = np.zeros(len(lines), dtype=bool)
+    h = False
+    off = prof.tool_offset_mm
+    for n, raw in enumerate(lines, start=1):
+        st = interp.step(raw, n)
+        if st.kind == VAC_ON:
+            h = True
+        elif st.kind == VAC_OFF:
+            h = False
+        held[n - 1] = h
+        for a in range(3):
+            v = interp.pos[a]
+            if v is not None:
+                pos[n - 1, a] = v + off[a]
+    return pos, held
 
 
-def _cell_at(world: _World, x: float, y: float, tol: float) -> tuple[int, int] | None:
-    """Column whose centre is within ``tol`` of (x, y), or None."""
-    fi = (x - world.o[0]) / world.p - 0.5
-    fj = (y - world.o[1]) / world.p - 0.5
+def _cell_at(world: HeightWorld, x: float, y: float) -> tuple[int, int] | None:
+    """Column whose centre is within the tolerance of (x, y), or None."""
+    g = world.geom
+    fi = (x - g.origin_mm[0]) / g.part_mm - 0.5
+    fj = (y - g.origin_mm[1]) / g.part_mm - 0.5
     i, j = round(fi), round(fj)
-    if abs(fi - i) * world.p > tol or abs(fj - j) * world.p > tol:
+    if abs(fi - i) * g.part_mm > g.tol_mm or abs(fj - j) * g.part_mm > g.tol_mm:
         return None
     if not (0 <= i < world.nx and 0 <= j < world.ny):
         return None
     return int(i), int(j)
 
 
-def _cell_under_tip(world: _World, tip: tuple[float, float, float], tol: float,
-                    what: str) -> tuple[tuple[int, int, int] | None, str]:
-    """The cell whose top face the tip touches (within ``tol``), or None and why not."""
-    col = _cell_at(world, tip[0], tip[1], tol)
+def _cell_under_tip(world: HeightWorld, tip: Point, what: str) -> tuple[tuple[int, int, int] | None, str]:
+    """The cell whose top face the tip touches (within the tolerance), or None and why not."""
+    col = _cell_at(world, tip[0], tip[1])
     if col is None:
         return None, f"{what} at X{tip[0]:g} Y{tip[1]:g}: not over the centre of a grid cell"
-    fk = (tip[2] - world.o[2]) / world.p - 1.0
+    g = world.geom
+    fk = (tip[2] - g.origin_mm[2]) / g.part_mm - 1.0
     k = round(fk)
-    if abs(fk - k) * world.p > tol or not (0 <= k < world.nz):
+    if abs(fk - k) * g.part_mm > g.tol_mm or not (0 <= k < world.nz):
         return None, f"{what} at Z{tip[2]:g}: the tip is not on a cell's top face"
     return (col[0], col[1], int(k)), ""
 
 
-def _pick_cell(world: _World, tip: tuple[float, float, float], tol: float) -> tuple[tuple[int, int, int] | None, str]:
-    c, why = _cell_under_tip(world, tip, tol, "vacuum on")
+def _pick_cell(world: HeightWorld, tip: Point) -> tuple[tuple[int, int, int] | None, str]:
+    c, why = _cell_under_tip(world, tip, "vacuum on")
     if c is None:
         return None, why
     why = pick_problem(world.occ, c) or ""
     return (None, f"vacuum on over cell {list(c)}: {why}") if why else (c, "")
 
 
-def _place_cell(world: _World, tip: tuple[float, float, float], tol: float) -> tuple[tuple[int, int, int] | None, str]:
+def _place_cell(world: HeightWorld, tip: Point) -> tuple[tuple[int, int, int] | None, str]:
     """The cell the carried part is released into; on air it is still returned (it lands there)."""
-    c, why = _cell_under_tip(world, tip, tol, "vacuum off")
+    c, why = _cell_under_tip(world, tip, "vacuum off")
     if c is None:
         return None, why + " (the part would drop)"
     why = place_problem(world.occ, c) or ""
     if not why:
         return c, ""
     return (c if "onto air" in why else None), f"vacuum off into cell {list(c)}: {why}"
-
-
-def _sweep_hit(world: _World, a: tuple[float, float, float], b: tuple[float, float, float],
-               carrying: bool, p: float, tol: float) -> tuple[int, int, int] | None:
-    """First occupied cell the swept tip (or tip + carried cube) passes through, or None."""
-    below = p if carrying else 0.0
-    zlow = min(a[2], b[2]) - below  # lowest point of the swept volume
-    gmax = world.o[2] + world.top_max * world.p
-    if zlow >= gmax - tol:
-        return None
-    half = (p / 2 - tol) if carrying else 0.0
-    o, pp = world.o, world.p
-    if a[0] == b[0] and a[1] == b[1]:  # vertical: the footprint is one column
-        fi, fj = (a[0] - o[0]) / pp, (a[1] - o[1]) / pp
-        i, j = math.floor(fi), math.floor(fj)
-        if half < pp / 2 and 0 <= i < world.nx and 0 <= j < world.ny and \
-                (fi - i) * pp > tol + half - 1e-9 and (i + 1 - fi) * pp > tol + half - 1e-9 and \
-                (fj - j) * pp > tol + half - 1e-9 and (j + 1 - fj) * pp > tol + half - 1e-9:
-            h = int(world.top[i, j])
-            return (i, j, h - 1) if h and zlow < o[2] + h * pp - tol else None
-    # candidate columns: the xy footprint of the sweep, each tested exactly (2-D slab test)
-    x_lo, x_hi = min(a[0], b[0]) - half, max(a[0], b[0]) + half
-    y_lo, y_hi = min(a[1], b[1]) - half, max(a[1], b[1]) + half
-    i0 = max(0, math.floor((x_lo - o[0]) / pp))
-    i1 = min(world.nx - 1, math.floor((x_hi - o[0]) / pp - 1e-12))
-    j0 = max(0, math.floor((y_lo - o[1]) / pp))
-    j1 = min(world.ny - 1, math.floor((y_hi - o[1]) / pp - 1e-12))
-    if i1 < i0 or j1 < j0:
-        return None
-    for i in range(i0, i1 + 1):
-        for j in range(j0, j1 + 1):
-            h = int(world.top[i, j])
-            if h == 0:
-                continue
-            top_mm = o[2] + h * pp
-            # the part of the segment whose footprint overlaps this column (shrunk by tol)
-            cx0, cx1 = o[0] + i * pp + tol - half, o[0] + (i + 1) * pp - tol + half
-            cy0, cy1 = o[1] + j * pp + tol - half, o[1] + (j + 1) * pp - tol + half
-            t0, t1 = 0.0, 1.0
-            for s, e, lo, hi in ((a[0], b[0], cx0, cx1), (a[1], b[1], cy0, cy1)):
-                dd = e - s
-                if abs(dd) < 1e-12:
-                    if not (lo < s < hi):
-                        t0, t1 = 1.0, 0.0
-                        break
-                else:
-                    ta, tb = (lo - s) / dd, (hi - s) / dd
-                    t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
-            if t0 > t1:
-                continue
-            z_at = min(a[2] + t0 * (b[2] - a[2]), a[2] + t1 * (b[2] - a[2])) - below
-            if z_at < top_mm - tol:
-                return (i, j, h - 1)  # the column's top part is the first one entered
-    return None

@@ -1,7 +1,7 @@
 ; pnpcam 0.2.0 for machine klipper-gantry [Klipper]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 76.4 s [ruckig, jerk-limited]
+; estimated machine time 76.4 s [planner model stop]
 G90
 SET_PIN PIN=vacuum VALUE=0
 G28 Z

@@ -1,7 +1,7 @@
 (pnpcam 0.2.0 for machine linuxcnc-gantry-sensor [LinuxCNC 2.9])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 52.9 s [ruckig, jerk-limited])
+(estimated machine time 52.9 s [planner model stop])
 G21
 G90
 G94

@@ -1,7 +1,7 @@
 ; pnpcam 0.2.0 for machine marlin-xyz [Marlin 2]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 97.9 s [ruckig, jerk-limited]
+; estimated machine time 97.9 s [planner model stop]
 G90
 M400
 M107 P0

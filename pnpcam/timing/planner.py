@@ -1,0 +1,178 @@
+"""Firmware planner models: the duration of every segment of a chain of straight lines.
+
+A chain starts and ends at rest (see :mod:`pnpcam.timing.chain`).  Three models, chosen by the
+profile's ``[timing] planner`` (``docs/machines.md``):
+
+``stop``
+    The machine stops at every vertex; each segment is a rest-to-rest, time-optimal,
+    jerk-limited profile computed by ruckig (Berscheid & Kröger, RSS 2021) with the per-axis
+    velocity, acceleration and jerk limits.  This is LinuxCNC under ``G61`` (exact path: it
+    stops at every corner that is not colinear) and any firmware without look-ahead.
+
+``junction_deviation``
+    GRBL 1.1 and Marlin 2 (``CLASSIC_JERK`` off): constant-acceleration trapezoids planned over
+    the chain with look-ahead.  The speed through a vertex is limited by the junction
+    deviation ``δ`` (GRBL ``$11``, Marlin ``JUNCTION_DEVIATION_MM``):
+    ``v² = a_j · δ · sin(θ/2) / (1 − sin(θ/2))`` with ``cos θ = −u₁·u₂`` and ``a_j`` the
+    acceleration allowed along ``u₂ − u₁`` (grbl ``planner.c`` ``plan_buffer_line``), and by
+    both segments' nominal speeds.  A segment's nominal speed and acceleration are the largest
+    that no axis exceeds (grbl ``limit_value_by_axis_maximum``); a feed move's speed is also
+    limited by its feed rate.
+
+``square_corner``
+    Klipper: the same trapezoid look-ahead, with ``δ = scv² (√2 − 1) / max_accel`` from
+    ``square_corner_velocity`` (klippy ``toolhead.py``) and the junction also limited by the
+    "approximated centripetal velocity" ``½ · L · a · tan(θ/2)`` of both segments
+    (``Move.calc_junction``).  Speeds and accelerations are toolhead limits on the whole
+    move (X's limits), scaled for Z by ``L / |dz|`` (``CartKinematics.check_move``).  Not
+    modelled: ``minimum_cruise_ratio`` smoothing (it only lowers the peak of short moves).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from pnpcam.errors import TimingError
+from pnpcam.machine.profile import Limits, TimingModel
+
+
+def chain_durations_s(pts_mm: npt.NDArray[np.float64], feeds_mm_min: npt.NDArray[np.float64],
+                      model: TimingModel, limits: Limits) -> npt.NDArray[np.float64]:
+    """Duration of each segment of the chain ``pts[0] -> pts[1] -> …``, starting and ending at rest.
+
+    Args:
+        pts_mm: ``float64 (k + 1, 3)`` vertices (work mm).
+        feeds_mm_min: ``float64 (k,)`` feed of each segment, 0 for a rapid.
+        model: the profile's planner model; limits: per-axis limits.
+
+    Returns:
+        ``float64 (k,)`` seconds.
+    """
+    d = np.diff(pts_mm, axis=0)
+    if model.planner == "stop":
+        return np.array([segment_duration_s(tuple(np.round(np.abs(x), 6)), limits, float(f))
+                         for x, f in zip(d, feeds_mm_min, strict=True)])
+    length = np.linalg.norm(d, axis=1)
+    keep = length > 1e-9
+    out = np.zeros(len(d))
+    if not keep.any():
+        return out
+    dk, lk, fk = d[keep], length[keep], feeds_mm_min[keep]
+    u = dk / lk[:, None]
+    vel, acc = _segment_limits(u, dk, lk, fk, model, limits)
+    vj2 = _junction_v2(u, lk, vel, acc, model, limits)
+    out[keep] = _trapezoids(lk, vel, acc, vj2)
+    return out
+
+
+def _segment_limits(u: npt.NDArray[np.float64], d: npt.NDArray[np.float64], length: npt.NDArray[np.float64],
+                    feed: npt.NDArray[np.float64], model: TimingModel,
+                    limits: Limits) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    vmax = np.asarray(limits.max_velocity_mm_s)
+    amax = np.asarray(limits.max_accel_mm_s2)
+    au = np.abs(u)
+    with np.errstate(divide="ignore"):
+        if model.planner == "square_corner":
+            zr = np.where(au[:, 2] > 1e-12, 1.0 / np.maximum(au[:, 2], 1e-300), np.inf)
+            vel = np.minimum(vmax[0], vmax[2] * zr)
+            acc = np.minimum(amax[0], amax[2] * zr)
+        else:
+            vel = np.min(np.where(au > 1e-12, vmax / np.maximum(au, 1e-300), np.inf), axis=1)
+            acc = np.min(np.where(au > 1e-12, amax / np.maximum(au, 1e-300), np.inf), axis=1)
+    vel = np.where(feed > 0, np.minimum(vel, feed / 60.0), vel)
+    return vel, acc
+
+
+def _junction_v2(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64],
+                 acc: npt.NDArray[np.float64], model: TimingModel, limits: Limits) -> npt.NDArray[np.float64]:
+    """Squared speed limit at each vertex, ``(k + 1,)``: 0 at both ends (rest)."""
+    k = len(u)
+    vj2 = np.zeros(k + 1)
+    if k < 2:
+        return vj2
+    amax = np.asarray(limits.max_accel_mm_s2)
+    for i in range(1, k):
+        p, c = u[i - 1], u[i]
+        cos_t = -float(p @ c)
+        cap = min(vel[i - 1], vel[i]) ** 2
+        if cos_t > 0.999999:  # reversal: stop (grbl MINIMUM_JUNCTION_SPEED = 0)
+            continue
+        if cos_t < -0.999999:  # straight on
+            vj2[i] = cap
+            continue
+        sin_d2 = math.sqrt(0.5 * (1.0 - cos_t))
+        r_jd = sin_d2 / (1.0 - sin_d2)
+        if model.planner == "square_corner":
+            jd = model.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(amax[0])
+            tan_d2 = sin_d2 / math.sqrt(0.5 * (1.0 + cos_t))
+            v2 = min(r_jd * jd * acc[i], r_jd * jd * acc[i - 1],
+                     0.5 * length[i] * acc[i] * tan_d2, 0.5 * length[i - 1] * acc[i - 1] * tan_d2)
+        else:
+            ju = c - p
+            ju /= np.linalg.norm(ju)
+            aj = float(np.min(np.where(np.abs(ju) > 1e-12, amax / np.maximum(np.abs(ju), 1e-300), np.inf)))
+            v2 = aj * model.junction_deviation_mm * r_jd
+        vj2[i] = min(v2, cap)
+    return vj2
+
+
+def _trapezoids(length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64], acc: npt.NDArray[np.float64],
+                vj2: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Look-ahead (backward then forward pass) and the time of each trapezoid."""
+    k = len(length)
+    v2 = vj2.copy()
+    for i in range(k - 1, -1, -1):  # backward: able to slow down to the next entry speed
+        v2[i] = min(v2[i], v2[i + 1] + 2.0 * acc[i] * length[i])
+    for i in range(k):  # forward: able to reach the exit speed from the entry speed
+        v2[i + 1] = min(v2[i + 1], v2[i] + 2.0 * acc[i] * length[i])
+    ve, vx = np.sqrt(v2[:-1]), np.sqrt(v2[1:])
+    vn = np.maximum(vel, np.maximum(ve, vx))
+    d_acc = (vn**2 - ve**2) / (2 * acc)
+    d_dec = (vn**2 - vx**2) / (2 * acc)
+    cruise = length - d_acc - d_dec
+    full = cruise >= 0
+    t_full = (vn - ve) / acc + (vn - vx) / acc + np.where(full, cruise, 0.0) / vn
+    vp = np.sqrt(np.maximum((2 * acc * length + ve**2 + vx**2) / 2, 0.0))
+    t_tri = (vp - ve) / acc + (vp - vx) / acc
+    return np.where(full, t_full, t_tri)
+
+
+@lru_cache(maxsize=65536)
+def segment_duration_s(disp_mm: tuple[float, float, float], limits: Limits, feed_mm_min: float = 0.0) -> float:
+    """Time-optimal jerk-limited rest-to-rest duration of one straight segment (ruckig).
+
+    Args:
+        disp_mm: displacement ``(dx, dy, dz)`` mm (the sign does not matter).
+        limits: per-axis limits.
+        feed_mm_min: path speed limit (mm/min) for feed moves; 0 for rapids (axis limits only).
+    """
+    from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+
+    d = np.asarray(disp_mm, dtype=np.float64)
+    length = float(np.linalg.norm(d))
+    if length < 1e-9:
+        return 0.0
+    u = np.abs(d) / length
+    vmax = np.asarray(limits.max_velocity_mm_s, dtype=np.float64).copy()
+    if feed_mm_min > 0:
+        vmax = np.minimum(vmax, np.maximum(u * feed_mm_min / 60.0, 1e-9))
+    axes = np.nonzero(np.abs(d) > 1e-12)[0]  # only moving axes take part
+    n = len(axes)
+    otg = Ruckig(n)
+    inp = InputParameter(n)
+    inp.current_position = [0.0] * n
+    inp.target_position = [float(d[a]) for a in axes]
+    inp.max_velocity = [float(vmax[a]) for a in axes]
+    inp.max_acceleration = [float(limits.max_accel_mm_s2[a]) for a in axes]
+    inp.max_jerk = [float(limits.max_jerk_mm_s3[a]) for a in axes]
+    if n > 1:
+        inp.synchronization = Synchronization.Phase
+    traj = Trajectory(n)
+    res = otg.calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        raise TimingError(f"ruckig could not time segment {list(d)} mm ({res})")
+    return float(traj.duration)

@@ -1,0 +1,139 @@
+"""The modal G-code interpreter shared by the verifier and :func:`trace_program` (no world).
+
+:class:`Interpreter` reads one line at a time and returns a :class:`Step`: what the line does
+(vacuum switch, dwell, homing, sensor wait, program end, a straight motion from one tip
+position to another) and the violations the line has wherever it stands.  It tracks only the
+controller's modal state: position (per axis, unknown until commanded or after homing),
+G90/G91, G20/G21, feed rate, G0/G1.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from pnpcam.errors import VerifyError
+from pnpcam.machine.profile import MachineProfile
+from pnpcam.program_text import code_text
+from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, decode, signature
+from pnpcam.verify.parser import parse_line
+
+Point = tuple[float, float, float]
+
+SKIP, CONFIRM, HOME, VAC_ON, VAC_OFF, CODE = range(6)
+
+
+@dataclass(frozen=True)
+class Step:
+    """What one line does.
+
+    Attributes:
+        kind: SKIP (no code), CONFIRM (vacuum sensor wait), HOME, VAC_ON, VAC_OFF or CODE.
+        marker: the 1-based move number of a ``move N/M`` comment on the line, or None.
+        errors: violations of the line itself.
+        sig: the line's normalized words (for "sync line before the vacuum switch").
+        dwell_s: dwell on the line, or None.
+        ends: the line ends the program (M2/M30).
+        start, end: tip positions (work mm) before and after a motion on the line; ``end`` is
+            None when some axis is still unknown, ``start`` None when it was unknown before.
+        moved: the line commands motion words.
+        feed_mm_min: path feed of a G1 motion, 0 for G0.
+    """
+
+    kind: int
+    marker: int | None
+    errors: tuple[str, ...] = ()
+    sig: tuple[str, ...] = ()
+    dwell_s: float | None = None
+    ends: bool = False
+    start: Point | None = None
+    end: Point | None = None
+    moved: bool = False
+    feed_mm_min: float = 0.0
+
+
+class Interpreter:
+    """Modal state of the controller for one program on one machine profile."""
+
+    def __init__(self, prof: MachineProfile) -> None:
+        d = prof.dialect
+        self.prof = prof
+        self.cx = Ctx(
+            accepted=frozenset(a.upper() for a in d.accepted),
+            harmless=frozenset({"G54", "M400", *HARMLESS, *(x.split()[0] for x in d.preamble)}),
+            on_sig=signature(prof.vacuum_lines(True)[-1]),
+            off_sig=signature(prof.vacuum_lines(False)[-1]),
+            firmware=d.firmware,
+            dwell_word=d.dwell_word,
+            dwell_units=d.dwell_units,
+            dwell_scale=0.001 if d.dwell_units == "ms" else 1.0,
+            one_command_per_line=d.one_command_per_line,
+        )
+        self.home_lines = frozenset(code_text(h) for h in d.home)
+        waits = sorted({code_text(c) for c in prof.confirm_lines()} - {""})
+        self.confirm = (re.compile("|".join(re.escape(t).replace(re.escape("$MOVE"), r"\d+") for t in waits))
+                        if waits else None)
+        self.literal = bool(self.home_lines) or self.confirm is not None
+        self.off = prof.tool_offset_mm
+        self.pos: list[float | None] = [None, None, None]  # commanded, work mm
+        self.absolute = True
+        self.scale = 1.0
+        self.feed = 0.0
+        self.motion = "G0"
+        self._cache: dict[str, Decoded] = {}  # lines repeat a lot (same columns, same codes)
+
+    def tip(self) -> Point | None:
+        p, o = self.pos, self.off
+        if p[0] is None or p[1] is None or p[2] is None:
+            return None
+        return (p[0] + o[0], p[1] + o[1], p[2] + o[2])
+
+    def step(self, raw: str, n: int) -> Step:
+        """Interpret line ``n`` (1-based) and update the modal state."""
+        ct = code_text(raw) if self.literal else ""
+        if self.confirm is not None and self.confirm.fullmatch(ct):
+            return Step(CONFIRM, None)
+        if ct in self.home_lines:
+            self.pos = [None, None, None]  # the machine's reference, wherever that is in work mm
+            return Step(HOME, None, sig=(ct,))
+        dec = self._cache.get(raw)
+        if dec is None:
+            try:
+                ln = parse_line(raw, n)
+            except VerifyError as exc:
+                return Step(CODE, None, (str(exc).split(": ", 1)[1],))
+            dec = decode(ln, self.cx)
+            if dec.marker is None:
+                self._cache[raw] = dec
+        if dec.empty:
+            return Step(SKIP, dec.marker)
+        if dec.vac:
+            return Step(VAC_ON if dec.vac == 1 else VAC_OFF, dec.marker, dec.errors, dec.sig)
+        errors = list(dec.errors)
+        if dec.set_abs is not None:
+            self.absolute = dec.set_abs
+        if dec.set_scale is not None:
+            self.scale = dec.set_scale
+        if dec.motion is not None:
+            self.motion = dec.motion
+        if dec.feed is not None:
+            self.feed = dec.feed * self.scale
+        if dec.axes is None:
+            return Step(CODE, dec.marker, tuple(errors), dec.sig, dec.dwell_s, dec.ends)
+        start = self.tip()
+        new = list(self.pos)
+        for a, v in enumerate(dec.axes):
+            if v is None:
+                continue
+            v *= self.scale
+            if self.absolute:
+                new[a] = v
+            elif self.pos[a] is None:
+                errors.append("relative move before the position is known")
+            else:
+                new[a] = float(self.pos[a]) + v  # type: ignore[arg-type]
+        feed = self.feed if self.motion == "G1" else 0.0
+        if self.motion == "G1" and self.feed <= 0.0 and self.prof.dialect.feed_required:
+            errors.append(f"feed move (G1) before any feed rate (F) is set: {self.cx.firmware} refuses it")
+        self.pos = new
+        return Step(CODE, dec.marker, tuple(errors), dec.sig, dec.dwell_s, dec.ends, start, self.tip(), True, feed)

@@ -1,0 +1,151 @@
+"""The verifier's world model and exact 3-D sweep, against brute force; issue-9 verifier gaps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from jobs import profile, sample_job, tiny_job, verify
+
+from pnpcam.errors import DialectError
+from pnpcam.post.dialect import dialect_from_dict
+from pnpcam.verify.simulate import trace_program
+from pnpcam.verify.sweep import sweep_hit
+from pnpcam.verify.world import GridGeometry, HeightWorld
+
+GEOM = GridGeometry(10.0, (0.0, 0.0, 0.0), 0.5)
+
+
+def brute_hit(top: np.ndarray, a, b, carrying: bool, grow: float, n: int = 4000) -> bool:
+    """Sample the segment at ``n`` points; a hit is the moving body grown by ``grow`` (shrunk when
+    negative) meeting a column's box shrunk by the tolerance."""
+    p, tol = GEOM.part_mm, GEOM.tol_mm
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    pts = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
+    half = (p / 2 if carrying else 0.0) + grow
+    below = (p if carrying else 0.0) + grow
+    nx, ny = top.shape
+    i = np.arange(nx)[None, :, None]
+    j = np.arange(ny)[None, None, :]
+    x, y, z = pts[:, 0, None, None], pts[:, 1, None, None], pts[:, 2, None, None]
+    mx = (x + half > i * p + tol) & (x - half < (i + 1) * p - tol)
+    my = (y + half > j * p + tol) & (y - half < (j + 1) * p - tol)
+    mz = z - below < top[None] * p - tol
+    return bool((mx & my & mz & (top[None] > 0)).any())
+
+
+coord = st.floats(-5.0, 65.0, allow_nan=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=36, max_size=36), coord, coord, st.floats(0, 60), coord, coord,
+       st.floats(0, 60), st.booleans(), st.booleans())
+def test_sweep_matches_brute_force(heights, ax, ay, az, bx, by, bz, carrying, snap):
+    top = np.asarray(heights, dtype=np.int64).reshape(6, 6)
+    a, b = (ax, ay, az), (bx, by, bz)
+    if snap:  # grid-aligned ends: vertical moves, moves along a row, corner contacts
+        a = tuple(round(v / 5) * 5.0 for v in a)
+        b = (a[0], a[1], b[2]) if b[2] > 30 else tuple(round(v / 5) * 5.0 for v in b)
+    exact = sweep_hit(top, GEOM, a, b, carrying) is not None
+    length = float(np.linalg.norm(np.subtract(b, a)))
+    eps = max(0.02, length / 4000)  # the sampling step: an exact hit is found by a body grown by it
+    if brute_hit(top, a, b, carrying, -eps):
+        assert exact, "brute force (shrunk body) hits but the exact sweep does not"
+    if exact:
+        assert brute_hit(top, a, b, carrying, +eps), "the exact sweep hits but brute force (grown body) does not"
+
+
+def test_sweep_reports_the_first_column_entered():
+    top = np.zeros((6, 6), dtype=np.int64)
+    top[2, 0] = 3
+    top[4, 0] = 3
+    assert sweep_hit(top, GEOM, (5.0, 5.0, 20.0), (55.0, 5.0, 20.0), False) == (2, 0, 2)
+    assert sweep_hit(top, GEOM, (55.0, 5.0, 20.0), (5.0, 5.0, 20.0), False) == (4, 0, 2)
+    # a 3-D climb that clears the first stack only near its far edge
+    assert sweep_hit(top, GEOM, (5.0, 5.0, 20.0), (35.0, 5.0, 50.0), True) == (2, 0, 2)
+    assert sweep_hit(top, GEOM, (5.0, 5.0, 40.5), (35.0, 5.0, 50.0), True) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4), st.booleans()), min_size=1, max_size=60))
+def test_world_heights_updated_incrementally(ops):
+    rng = np.random.default_rng(0)
+    occ = rng.random((5, 5, 6)) < 0.4
+    w = HeightWorld(occ, GEOM)
+    for i, j, put in ops:
+        h = int(w.top[i, j])
+        if put and h < 6:
+            w.put((i, j, h))
+        elif not put and h > 0:
+            w.take((i, j, h - 1))
+        ref = np.where(w.occ.any(axis=2), 6 - np.argmax(w.occ[:, :, ::-1], axis=2), 0)
+        assert np.array_equal(w.top, ref)
+        assert w.top_max == int(ref.max())
+
+
+# --------------------------------------------------------------- issue 9: verifier gaps
+
+
+def test_klipper_without_homing_is_refused():
+    kj = sample_job("klipper-gantry", "pyramid", "igloo")  # the profile homes at start
+    kl = [x for x in kj.program.text.splitlines() if x not in ("G28 Z", "G28 X Y")]
+    rep = verify(kj, "klipper-gantry", "\n".join(kl))
+    first_motion = next(i for i, x in enumerate(kl) if x.startswith("G0")) + 1
+    assert rep.violations[0].line == first_motion and "before homing" in rep.violations[0].reason
+    assert len([v for v in rep.violations if "homing" in v.reason]) == 1
+
+
+def test_vacuum_state_is_unknown_until_the_program_sets_it():
+    job = tiny_job("grbl-gantry")
+    lines = job.program.text.splitlines()
+    first_off = lines.index("M9")
+    del lines[first_off]  # the program never switches the vacuum off before moving
+    rep = verify(job, "grbl-gantry", "\n".join(lines))
+    assert rep.violations and "vacuum state is set" in rep.violations[0].reason
+    assert rep.violations[0].line == next(i for i, x in enumerate(lines) if x.startswith("G0")) + 1
+
+
+def test_missing_first_vacuum_on_is_reported_at_the_first_place():
+    job = sample_job("grbl-gantry", "pyramid", "igloo")
+    lines = job.program.text.splitlines()
+    first_on = lines.index("M8")
+    del lines[first_on]
+    rep = verify(job, "grbl-gantry", "\n".join(lines))
+    first_place_off = next(i for i in range(first_on, len(lines)) if lines[i] == "M9") + 1
+    v = [x for x in rep.violations if "nothing held" in x.reason]
+    assert v and v[0].line == first_place_off and v[0].move == 1
+    assert rep.violations[0].move == 1  # not thousands of lines later
+
+
+def test_dialect_preamble_in_relative_or_inch_mode_is_a_dialect_error():
+    import tomllib
+
+    from pnpcam.resources import data_dir
+
+    doc = tomllib.loads((data_dir("postprocessors") / "grbl.toml").read_text())
+    for code, what in (("G91", "relative"), ("G20", "inches")):
+        doc["program"]["preamble"] = ["G21", "G90", code]
+        with pytest.raises(DialectError, match=f"'program.preamble' line '{code}' sets {code} \\({what}"):
+            dialect_from_dict(doc, "grbl.toml")
+
+
+def test_trace_program_positions_and_held():
+    job = tiny_job("grbl-gantry")
+    prof = profile("grbl-gantry")
+    text = job.program.text
+    pos, held = trace_program(text, prof)
+    lines = text.splitlines()
+    assert pos.shape == (len(lines), 3) and held.shape == (len(lines),)
+    assert np.isnan(pos[0]).all()  # nothing commanded yet
+    on = [i for i, x in enumerate(lines) if x == "M8"]
+    off = [i for i, x in enumerate(lines) if x == "M9"][1:]  # the first one is the start-of-job off
+    assert len(on) == len(off) == job.plan.n_moves
+    for a, b in zip(on, off, strict=True):
+        assert held[a:b].all() and not held[b]
+    # the tip at every vacuum on is on top of the picked cell
+    picks = job.plan.sequence.picks
+    p = prof.part_mm
+    o = np.asarray(prof.grid_origin_mm)
+    expect = o + (picks + np.array([0.5, 0.5, 1.0])) * p
+    assert np.allclose(pos[on], expect)
