@@ -279,7 +279,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
         click.echo(f"machine {prof.name} ({prof.dialect.firmware}): {job.program.n_lines} G-code lines, "
-                   f"estimated machine time {_hms(job.timing.total_s)}")
+                   f"estimated machine time {_hms(job.timing.total_s)} (lower bound {_hms(job.time_bound.total_s)}, "
+                   f"estimate {job.timing.total_s / max(job.time_bound.total_s, 1e-9):.2f}× the bound)")
         if report is not None:
             click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel")
         click.echo(f"wrote {output} and {plan_path}")

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.post.emit import Program, emit
+from pnpcam.timing.bound import TimeBound, machine_time_lower_bound
 from pnpcam.timing.ruckig_timing import Timing, time_toolpath
 from pnpcam.toolpath.generate import toolpath
 from pnpcam.toolpath.ops import Toolpath
@@ -14,12 +15,13 @@ from pnpcam.toolpath.ops import Toolpath
 
 @dataclass(frozen=True)
 class Job:
-    """A built job: the plan, its toolpath, timing and G-code program."""
+    """A built job: the plan, its toolpath, timing, machine-time lower bound and G-code program."""
 
     plan: Plan
     toolpath: Toolpath
     timing: Timing
     program: Program
+    time_bound: TimeBound
 
 
 def start_position(prof: MachineProfile) -> tuple[float, float, float]:
@@ -31,6 +33,8 @@ def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = ()) ->
     """Toolpaths, ruckig timing and post-processing of ``plan`` for machine ``prof``."""
     tp = toolpath(plan, prof)
     tm = time_toolpath(tp, prof, start_position(prof))
+    tb = machine_time_lower_bound(plan, prof)
     head = (*header, f"moves {tp.n_moves}, paper cost {plan.cost}, lower bound {plan.lower_bound}",
-            f"estimated machine time {tm.total_s:.1f} s (planner model {prof.timing.planner})")
-    return Job(plan, tp, tm, emit(tp, prof, head))
+            f"estimated machine time {tm.total_s:.1f} s (planner model {prof.timing.planner}), "
+            f"lower bound {tb.total_s:.1f} s")
+    return Job(plan, tp, tm, emit(tp, prof, head), tb)

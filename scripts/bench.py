@@ -3,6 +3,7 @@ sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/bench
 
     python scripts/bench.py            # everything (~3 min on 2 cores)
     python scripts/bench.py --quick    # Table 1 only
+    python scripts/bench.py --machine-time   # machine time: paper, adaptive, overlap (~1 min)
 """
 
 from __future__ import annotations
@@ -150,7 +151,7 @@ def plot_times(times: list[tuple[int, list[float | None]]], names: tuple[str, ..
 
 
 def throughput() -> None:
-    prof = load_profile("grbl-gantry")
+    prof = load_profile("grbl-gantry-paper")
     prof = dataclasses.replace(prof, envelope_mm=((0.0, 3000.0), (0.0, 3000.0), (0.0, 600.0)))
     # 100,000 moves: a 50 × 50 × 40 block shuttled 55 cells along x, column by column
     w, h = 50, 40
@@ -181,34 +182,61 @@ def throughput() -> None:
 
     t0 = time.perf_counter()
     small = plan_fn(sample_scene, "los")
-    sj = build_job(small, load_profile("grbl-gantry"))
+    sj = build_job(small, load_profile("grbl-gantry-paper"))
     t_small = time.perf_counter() - t0
     lines = ["# Build and verify throughput", "",
-             "| job | moves | G-code lines | build s (toolpath+timing+post) | verify s | verify lines/s | distinct ruckig segments |",
+             "| job | moves | G-code lines | build s (toolpath+timing+bound+post) | verify s | verify lines/s | timed chains |",
              "|---|---:|---:|---:|---:|---:|---:|",
-             f"| wall -> pyramid (plan incl. GOS bound + build) | {small.n_moves} | {sj.program.n_lines} | {t_small:.2f} | — | — | {sj.timing.distinct_segments} |",
+             f"| wall -> pyramid (plan incl. GOS bound + build) | {small.n_moves} | {sj.program.n_lines} | {t_small:.2f} | — | — | {sj.timing.chains} |",
              f"| synthetic 100,000-move shuttle | {plan.n_moves} | {job.program.n_lines} | {tb:.2f} | {tv:.2f} | "
-             f"{job.program.n_lines / tv:,.0f} | {job.timing.distinct_segments} |"]
-    lines += ["", "## Estimated machine time: fixed clearance (paper) vs adaptive clearance", "",
-              "| job | strategy | moves | paper cost | empty travel (cells) | grbl-gantry (fixed 240 mm) | grbl-gantry-adaptive | saved |",
-              "|---|---|---:|---:|---:|---:|---:|---:|"]
-    grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0)) for n in ("wall", "pyramid", "castle", "starfish", "eiger", "stairs")}
-    for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
-        for strategy in ("los", "opt"):
-            pl = plan_fn(make_scene(grids[a], grids[b], SceneOptions()), strategy)
-            tf = build_job(pl, load_profile("grbl-gantry")).timing.total_s
-            ja = build_job(pl, load_profile("grbl-gantry-adaptive"))
-            assert verify_program(ja.program.text, load_profile("grbl-gantry-adaptive"), pl).ok
-            ta = ja.timing.total_s
-            empty = int(np.abs(pl.sequence.picks[1:, :2] - pl.sequence.places[:-1, :2]).sum())
-            lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {empty} | {tf / 3600:.2f} h | "
-                         f"{ta / 3600:.2f} h | {(1 - ta / tf) * 100:.0f} % |")
+             f"{job.program.n_lines / tv:,.0f} | {job.timing.chains} |"]
     (OUT / "throughput.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
+def machine_time() -> None:
+    """Estimated machine time of the three README-size jobs: the paper's motion, 0.2.0's adaptive
+    clearance (with 0.2.0's rest-at-every-vertex timing and with GRBL's junction model), and the
+    default overlapped motion; the lower bound; every program verified; build time."""
+    from pnpcam.machine.profile import TimingModel
+    from pnpcam.plan.planner import plan as plan_fn
+
+    stop = TimingModel("stop", 0.01, 5.0, "0.2.0 timing")
+    paper = load_profile("grbl-gantry-paper")
+    adaptive = load_profile("grbl-gantry-adaptive")
+    fast = load_profile("grbl-gantry")
+    grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0))
+             for n in ("wall", "pyramid", "castle", "starfish", "eiger", "stairs")}
+    lines = ["# Estimated machine time (grbl-gantry limits: X/Y 100 mm/s 500 mm/s², Z 30 mm/s 200 mm/s²)", "",
+             "| job | strategy | moves | paper cost | paper motion, 0.2.0 timing | adaptive, 0.2.0 timing | "
+             "adaptive, GRBL junctions | **overlap (default)** | vs 0.2.0 adaptive | lower bound | estimate / bound | "
+             "verified | build s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+    for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
+        for strategy in ("los", "opt"):
+            pl = plan_fn(make_scene(grids[a], grids[b], SceneOptions()), strategy)
+            t_paper = build_job(pl, dataclasses.replace(paper, timing=stop)).timing.total_s
+            t_ad0 = build_job(pl, dataclasses.replace(adaptive, timing=stop)).timing.total_s
+            t_ad = build_job(pl, adaptive).timing.total_s
+            job, tb = timed(build_job, pl, fast)
+            rep = verify_program(job.program.text, fast, pl)
+            assert rep.ok, rep.violations[:3]
+            assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
+            t = job.timing.total_s
+            bound = job.time_bound.total_s
+            lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
+                         f"{t_ad / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.0f} % | {bound / 3600:.2f} h | "
+                         f"{t / bound:.2f} | yes ({rep.picks} picks) | {tb:.2f} |")
+    (OUT / "machine-time.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 if __name__ == "__main__":
+    if "--machine-time" in sys.argv:
+        machine_time()
+        sys.exit(0)
     table1()
     if "--quick" not in sys.argv:
         sweep()
         throughput()
+        machine_time()

@@ -10,7 +10,7 @@ from pnpcam.plan.planner import plan
 from pnpcam.plan.scene import SceneOptions, make_scene
 from pnpcam.verify.simulate import Report, verify_program
 
-MACHINES = ("grbl-gantry", "grbl-gantry-spindle", "grbl-gantry-adaptive", "marlin-xyz", "linuxcnc-gantry",
+MACHINES = ("grbl-gantry", "grbl-gantry-paper", "grbl-gantry-spindle", "grbl-gantry-adaptive", "marlin-xyz", "linuxcnc-gantry",
             "linuxcnc-gantry-sensor",
             "klipper-gantry")
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from jobs import MACHINES, profile, sample_job, tiny_job, verify
@@ -159,7 +160,7 @@ def test_plan_path_beside_program():
 
 @pytest.mark.parametrize("pair", [("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")])
 def test_adaptive_clearance_is_faster_and_verified(pair):
-    fixed = sample_job("grbl-gantry", *pair)
+    fixed = sample_job("grbl-gantry-paper", *pair)
     adaptive = sample_job("grbl-gantry-adaptive", *pair)
     rep = verify(adaptive, "grbl-gantry-adaptive")
     assert rep.ok, rep.violations[:3]
@@ -203,3 +204,23 @@ def test_deadlocked_gos_plan_is_refused(worked_scene):
     stuck = dataclasses.replace(p, sequence=dataclasses.replace(p.sequence, feasible=False))
     with pytest.raises(ToolpathError, match="no feasible order"):
         toolpath(stuck, profile("grbl-gantry"))
+
+
+@pytest.mark.parametrize("machine", ["grbl-gantry", "klipper-gantry"])
+def test_machine_time_lower_bound_is_below_the_estimate(machine):
+    job = sample_job(machine, "pyramid", "igloo")
+    b = job.time_bound
+    assert b.exact_assignment and b.fixed_s > 0 and b.carried_s > 0 and b.empty_s > 0
+    assert b.total_s <= job.timing.total_s
+    assert b.total_s <= verify(job, machine).est_time_s
+
+
+def test_overlap_is_faster_than_adaptive_and_the_paper():
+    fast = sample_job("grbl-gantry", "pyramid", "igloo")
+    adaptive = sample_job("grbl-gantry-adaptive", "pyramid", "igloo")
+    paper = sample_job("grbl-gantry-paper", "pyramid", "igloo")
+    assert fast.timing.total_s < 0.8 * adaptive.timing.total_s < 0.8 * paper.timing.total_s
+    # the last part of every descent is vertical at approach feed: every G1 is a pure Z move
+    pos = fast.toolpath.resolved_positions((0.0, 0.0, 240.0))
+    feed = np.nonzero(fast.toolpath.kind == 1)[0]
+    assert np.allclose(pos[feed, :2], pos[feed - 1, :2])

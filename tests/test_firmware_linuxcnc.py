@@ -5,8 +5,9 @@
 canonical machining calls it makes (``STRAIGHT_TRAVERSE``, ``STRAIGHT_FEED``,
 ``SET_AUX_OUTPUT_BIT``, ``DWELL``, ...).  These tests replay those calls on their own: every
 ``M64 P0`` (vacuum on) must happen on the top face of the part the plan picks, every ``M65 P0``
-on the seat of the cell it places into, in plan order; every XY motion happens at or above
-the clearance plane; each vacuum change is followed by its settle dwell.
+on the seat of the cell it places into, in plan order; every motion, sampled every 0.25 mm,
+keeps the tip (and a carried part) above the columns of the world as it is at that moment;
+each vacuum change is followed by its settle dwell.
 
 Skipped where ``rs274`` is not installed (``apt install linuxcnc-uspace``); see
 docs/user-guide.md, "Checking programs with firmware interpreters".
@@ -63,13 +64,14 @@ def replay(job: Job, calls: list[tuple[str, list[float]]], machine: str = "linux
     places: list[tuple[int, int, int]] = []
     pending_dwell: float | None = None
     holding = False
+    occ = job.plan.world_initial().copy()
+    tol = prof.pick_tolerance_mm
     for name, args in calls:
         if name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
             assert pending_dwell is None, "motion before the vacuum settle dwell"
             new = args[:3]
-            if pos is not None and (abs(new[0] - pos[0]) > 1e-6 or abs(new[1] - pos[1]) > 1e-6):
-                # XY motion only at the clearance plane (fixed-clearance profile)
-                assert min(pos[2], new[2]) >= prof.clearance_mm - 1e-6, (pos, new)
+            if pos is not None:
+                _assert_clear(occ, prof, pos, new, holding, tol)
             pos = new
         elif name in ("SET_AUX_OUTPUT_BIT", "CLEAR_AUX_OUTPUT_BIT"):
             if pos is None:  # the preamble's "vacuum off" before any motion
@@ -82,10 +84,12 @@ def replay(job: Job, calls: list[tuple[str, list[float]]], machine: str = "linux
             assert np.allclose((i, j, k), cell, atol=1e-6), f"vacuum switched off-grid at {pos}"
             if name == "SET_AUX_OUTPUT_BIT":
                 assert not holding
+                occ[cell] = False
                 picks.append(cell)
                 pending_dwell = prof.settle_on_s
             else:
                 if holding:
+                    occ[cell] = True
                     places.append(cell)
                     pending_dwell = prof.settle_off_s
             holding = name == "SET_AUX_OUTPUT_BIT"
@@ -96,6 +100,26 @@ def replay(job: Job, calls: list[tuple[str, list[float]]], machine: str = "linux
     assert picks == [tuple(c) for c in seq.picks.tolist()]
     assert places == [tuple(c) for c in seq.places.tolist()]
     assert not holding
+
+
+def _assert_clear(occ: np.ndarray, prof, a: list[float], b: list[float], holding: bool, tol: float) -> None:
+    """Sample the segment every 0.25 mm: the columns under the tip (under the carried part's
+    footprint, shrunk by ``tol``) must be lower than the body's bottom (within ``tol``)."""
+    p = prof.part_mm
+    ox, oy, oz = prof.grid_origin_mm
+    n = max(2, int(np.ceil(np.linalg.norm(np.subtract(b, a)) / 0.25)) + 1)
+    pts = np.linspace(a, b, n)
+    heights = np.where(occ.any(axis=2), occ.shape[2] - np.argmax(occ[:, :, ::-1], axis=2), 0)
+    half = p / 2 - tol if holding else 0.0
+    for dx in (-half, half):
+        for dy in (-half, half):
+            i = np.floor((pts[:, 0] + dx - ox) / p).astype(int)
+            j = np.floor((pts[:, 1] + dy - oy) / p).astype(int)
+            inside = (i >= 0) & (i < occ.shape[0]) & (j >= 0) & (j < occ.shape[1])
+            top = np.zeros(n)
+            top[inside] = oz + heights[i[inside], j[inside]] * p
+            bottom = pts[:, 2] - (p if holding else 0.0)
+            assert (bottom >= top - tol - 1e-6).all(), f"motion {a} -> {b} passes through a column"
 
 
 def test_rs274_accepts_and_executes_the_tiny_job(tmp_path):

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -24,9 +25,9 @@ def test_bundled_profiles_load():
 
 def test_extends_overrides_only_what_it_says():
     p = load_profile("grbl-gantry-spindle")
-    base = load_profile("grbl-gantry")
+    base = load_profile("grbl-gantry-paper")
     assert p.vacuum_lines(True) == ["M3 S1000"] and p.vacuum_lines(False) == ["M5"]
-    assert p.limits == base.limits and p.extends == "grbl-gantry"
+    assert p.limits == base.limits and p.extends == "grbl-gantry-paper" and p.travel == base.travel
 
 
 def write(tmp: Path, name: str, text: str) -> Path:
@@ -97,7 +98,7 @@ def test_dialect_must_list_what_it_emits():
 
 
 def test_adaptive_margin_must_cover_the_approach(tmp_path: Path):
-    write(tmp_path, "m", BASE.replace("[motion]", '[motion]\nclearance_mode = "adaptive"\nclearance_margin_mm = 1.0'))
+    write(tmp_path, "m", re.sub(r"clearance_margin_mm = [\d.]+", "clearance_margin_mm = 1.0", BASE))
     with pytest.raises(ProfileError, match="clearance_margin_mm"):
         load_profile("m", (tmp_path,))
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -10,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from jobs import profile, tiny_job
 
-from pnpcam.machine.profile import Limits
+from pnpcam.job import build_job
+from pnpcam.machine.profile import Limits, TimingModel
 from pnpcam.timing.ruckig_timing import segment_duration_s
 
 
@@ -40,8 +43,8 @@ def test_single_axis_matches_closed_form(d, v, a, j):
 
 
 def test_job_total_within_five_percent_of_independent_integration():
-    prof = profile("grbl-gantry")
-    job = tiny_job("grbl-gantry")
+    prof = dataclasses.replace(profile("grbl-gantry-paper"), timing=TimingModel("stop", 0.01, 5.0, ""))
+    job = build_job(tiny_job("grbl-gantry-paper").plan, prof)
     lim = prof.limits
     pos = job.toolpath.resolved_positions((prof.grid_origin_mm[0], prof.grid_origin_mm[1], prof.clearance_mm))
     prev = np.vstack([[prof.grid_origin_mm[0], prof.grid_origin_mm[1], prof.clearance_mm], pos[:-1]])
@@ -82,3 +85,73 @@ def test_diagonal_is_not_faster_than_either_axis():
     lim = Limits((100, 100, 30), (500, 500, 200), (50000, 50000, 20000))
     t = segment_duration_s((300, 100, 0), lim)
     assert t >= segment_duration_s((300, 0, 0), lim) - 1e-9
+
+
+# ------------------------------------------------------------ firmware junction models
+
+JD = TimingModel("junction_deviation", 0.01, 5.0, "")
+SCV = TimingModel("square_corner", 0.01, 5.0, "")
+LIM = Limits((100.0, 100.0, 30.0), (500.0, 500.0, 200.0), (1e6, 1e6, 1e6))
+
+
+def trapezoid_s(length: float, v: float, a: float, v0: float = 0.0, v1: float = 0.0) -> float:
+    """Constant-acceleration time over ``length`` from ``v0`` to ``v1`` with cruise ``v``."""
+    d_acc, d_dec = (v * v - v0 * v0) / (2 * a), (v * v - v1 * v1) / (2 * a)
+    if d_acc + d_dec <= length:
+        return (v - v0) / a + (v - v1) / a + (length - d_acc - d_dec) / v
+    vp = math.sqrt((2 * a * length + v0 * v0 + v1 * v1) / 2)
+    return (vp - v0) / a + (vp - v1) / a
+
+
+def chain(pts, feeds=None, model=JD):
+    from pnpcam.timing.planner import chain_durations_s
+
+    pts = np.asarray(pts, dtype=float)
+    f = np.zeros(len(pts) - 1) if feeds is None else np.asarray(feeds, dtype=float)
+    return chain_durations_s(pts, f, model, LIM)
+
+
+@pytest.mark.parametrize("length", [2.0, 10.0, 300.0])
+def test_single_segment_is_a_trapezoid(length):
+    assert chain([(0, 0, 0), (length, 0, 0)]).sum() == pytest.approx(trapezoid_s(length, 100.0, 500.0))
+    # a Z segment: Z's limits; a feed move: the feed is the cruise speed
+    assert chain([(0, 0, 0), (0, 0, length)]).sum() == pytest.approx(trapezoid_s(length, 30.0, 200.0))
+    assert chain([(0, 0, 0), (length, 0, 0)], [600.0]).sum() == pytest.approx(trapezoid_s(length, 10.0, 500.0))
+
+
+def test_colinear_segments_run_through_at_full_speed():
+    assert chain([(0, 0, 0), (40, 0, 0), (100, 0, 0)]).sum() == pytest.approx(trapezoid_s(100.0, 100.0, 500.0))
+
+
+def test_reversal_stops():
+    assert chain([(0, 0, 0), (50, 0, 0), (0, 0, 0)]).sum() == pytest.approx(2 * trapezoid_s(50.0, 100.0, 500.0))
+
+
+def test_grbl_square_corner_junction_speed():
+    # 90° X then Y: cos θ = 0, sin(θ/2) = √½; along the junction vector (−1, 1)/√2 each axis may
+    # take a/√½, so a_j = 500·√2 (grbl planner.c)
+    s = math.sqrt(0.5)
+    vj = math.sqrt(500 * math.sqrt(2) * 0.01 * s / (1 - s))
+    ref = trapezoid_s(200.0, 100.0, 500.0, 0.0, vj) + trapezoid_s(200.0, 100.0, 500.0, vj, 0.0)
+    assert chain([(0, 0, 0), (200, 0, 0), (200, 200, 0)]).sum() == pytest.approx(ref)
+
+
+def test_klipper_square_corner_runs_at_square_corner_velocity():
+    # klippy: at 90° the junction speed is square_corner_velocity itself
+    ref = trapezoid_s(200.0, 100.0, 500.0, 0.0, 5.0) + trapezoid_s(200.0, 100.0, 500.0, 5.0, 0.0)
+    assert chain([(0, 0, 0), (200, 0, 0), (200, 200, 0)], model=SCV).sum() == pytest.approx(ref)
+
+
+def test_a_shallow_bend_is_faster_than_stopping():
+    pts = [(0, 0, 0), (0, 0, 20), (60, 0, 50), (120, 0, 50)]
+    stop = sum(trapezoid_s(float(np.linalg.norm(np.subtract(b, a))), *_lim(a, b)) for a, b in itertools.pairwise(pts))
+    t = chain(pts).sum()
+    assert t < stop
+    assert t > sum(float(np.abs(np.subtract(b, a)[2])) / 30 for a, b in itertools.pairwise(pts))  # Z alone
+
+
+def _lim(a, b):
+    u = np.abs(np.subtract(b, a)) / np.linalg.norm(np.subtract(b, a))
+    v = min(lim / x for lim, x in zip(LIM.max_velocity_mm_s, u, strict=True) if x > 1e-12)
+    acc = min(lim / x for lim, x in zip(LIM.max_accel_mm_s2, u, strict=True) if x > 1e-12)
+    return v, acc

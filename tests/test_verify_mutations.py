@@ -15,7 +15,7 @@ from pnpcam.verify.parser import parse_line
 
 @pytest.fixture(scope="module")
 def job():
-    return sample_job("grbl-gantry", "pyramid", "igloo")
+    return sample_job("grbl-gantry-paper", "pyramid", "igloo")  # fixed clearance: Z240 traverses
 
 
 def lines_of(job) -> list[str]:
@@ -29,7 +29,7 @@ def move_range(lines: list[str], m: int) -> tuple[int, int]:
 
 
 def run(job, lines: list[str]):
-    return verify(job, "grbl-gantry", "\n".join(lines) + "\n")
+    return verify(job, "grbl-gantry-paper", "\n".join(lines) + "\n")
 
 
 def test_clean(job):

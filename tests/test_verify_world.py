@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -149,3 +151,34 @@ def test_trace_program_positions_and_held():
     o = np.asarray(prof.grid_origin_mm)
     expect = o + (picks + np.array([0.5, 0.5, 1.0])) * p
     assert np.allclose(pos[on], expect)
+
+
+# --------------------------------------------------------------- overlapped 3-D travel
+
+
+@settings(max_examples=120, deadline=None)
+@given(st.lists(st.integers(0, 5), min_size=49, max_size=49), st.integers(0, 6), st.integers(0, 6),
+       st.integers(0, 6), st.integers(0, 6), st.booleans())
+def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying):
+    """The taut path over any height map: every segment clears it (exact sweep), it climbs then
+    descends (concave: never bends upward), and never goes above the clearance plane."""
+    import dataclasses
+
+    from pnpcam.toolpath.overlap import travel_path
+
+    prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
+    h = np.asarray(heights, dtype=np.int64).reshape(7, 7)
+    p, ap = prof.part_mm, prof.approach_mm
+    lift = p if carrying else 0.0  # a carried part hangs one part below the tip
+    h[ai, aj] = max(0, h[ai, aj] - (1 if carrying else 0))
+    a = ((ai + 0.5) * p, (aj + 0.5) * p, (h[ai, aj] + (1 if carrying else 0)) * p + ap)
+    b = ((bi + 0.5) * p, (bj + 0.5) * p, h[bi, bj] * p + lift + ap)
+    pts = [a, *travel_path(h, prof, a, b, carrying)]
+    assert pts[-1] == b
+    geom = GridGeometry(p, (0.0, 0.0, 0.0), prof.pick_tolerance_mm)
+    for u, v in itertools.pairwise(pts):
+        assert sweep_hit(h, geom, u, v, carrying) is None, (u, v)
+        assert v[2] <= prof.clearance_mm + 1e-9
+    z = [q[2] for q in pts]
+    top = int(np.argmax(z))
+    assert all(z[i] <= z[i + 1] + 1e-9 for i in range(top)) and all(z[i] >= z[i + 1] - 1e-9 for i in range(top, len(z) - 1))

@@ -11,6 +11,13 @@ Per move (heights are tool-tip Z in work coordinates, cell tops at ``origin_z + 
 7. vacuum off, settle dwell; feed up ``approach_mm``, rapid up to clearance.
 
 The program opens with a Z-only rapid to the clearance plane.
+
+With ``motion.clearance_mode = "overlap"`` steps 2–3 and 5–6 are instead the taut 3-D path of
+:mod:`pnpcam.toolpath.overlap` from the approach point above the previous column to the one
+above the next, over the column heights as they are at that moment (the first move goes at
+clearance to above its pick and down).  The last part of every descent stays the vertical
+approach at approach feed; the vertical lift off a pick or a place is at approach feed or, with
+``motion.lift = "rapid"``, a rapid.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pnpcam.errors import ToolpathError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
+from pnpcam.toolpath.overlap import travel_path
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -79,6 +87,8 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     if not plan.sequence.feasible:
         raise ToolpathError("the plan's moves have no feasible order (GOS deadlock); plan with opt (the same cost, always feasible) or los")
     check_fits(prof, plan)
+    if prof.clearance_mode == "overlap":
+        return overlap_toolpath(plan, prof)
     seq = plan.sequence
     n = len(seq)
     off = np.asarray(prof.tool_offset_mm)
@@ -138,6 +148,63 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
         places=seq.places,
         costs=seq.costs,
     )
+    return _without_null_moves(tp)
+
+
+def overlap_toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
+    """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked)."""
+    seq = plan.sequence
+    n = len(seq)
+    off = np.asarray(prof.tool_offset_mm)
+    pick_tip = cell_top_mm(prof, seq.picks)
+    place_tip = cell_top_mm(prof, seq.places)
+    ap = prof.approach_mm
+    fa = prof.approach_feed_mm_min
+    h = column_heights(plan.world_initial()).astype(np.int64)
+    kind: list[int] = [RAPID]
+    xyz: list[tuple[float, float, float]] = [(NAN, NAN, prof.clearance_mm)]
+    feed: list[float] = [0.0]
+    dwell: list[float] = [0.0]
+    move: list[int] = [-1]
+
+    def op(k: int, m: int, p: tuple[float, float, float] = (NAN, NAN, NAN), f: float = 0.0, d: float = 0.0) -> None:
+        kind.append(k)
+        xyz.append(p)
+        feed.append(f)
+        dwell.append(d)
+        move.append(m)
+
+    picks = seq.picks.tolist()
+    places = seq.places.tolist()
+    here: tuple[float, float, float] | None = None  # tip position (approach point of the last place)
+    for m in range(n):
+        op(MARK, m)
+        for at, vac, settle, carrying in ((pick_tip[m], VAC_ON, prof.settle_on_s, False),
+                                          (place_tip[m], VAC_OFF, prof.settle_off_s, True)):
+            x, y, z = (float(v) for v in at)
+            target = (x, y, z + ap)
+            if here is None:  # first move: the head is at clearance somewhere
+                op(RAPID, m, (x, y, prof.clearance_mm))
+                here = (x, y, prof.clearance_mm)
+            for q in travel_path(h, prof, here, target, carrying):
+                op(RAPID, m, q)
+            op(FEED, m, (x, y, z), fa)
+            op(vac, m)
+            op(DWELL, m, d=settle)
+            if prof.lift == "rapid":
+                op(RAPID, m, target)
+            else:
+                op(FEED, m, target, fa)
+            here = target
+            if carrying:
+                h[places[m][0], places[m][1]] += 1
+            else:
+                h[picks[m][0], picks[m][1]] -= 1
+    pos = np.asarray(xyz, dtype=np.float64)
+    pos[1:] -= off[None, :]  # commanded point = tip - tool offset
+    pos[0, 2] -= off[2]
+    tp = Toolpath(np.asarray(kind, dtype=np.int8), pos, np.asarray(feed), np.asarray(dwell),
+                  np.asarray(move, dtype=np.int32), seq.picks, seq.places, seq.costs)
     return _without_null_moves(tp)
 
 

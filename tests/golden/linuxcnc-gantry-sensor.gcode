@@ -1,7 +1,7 @@
 (pnpcam 0.2.0 for machine linuxcnc-gantry-sensor [LinuxCNC 2.9])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 52.9 s [planner model stop])
+(estimated machine time 14.1 s [planner model stop], lower bound 4.5 s)
 G21
 G90
 G94
@@ -24,16 +24,16 @@ o1 if [#5399 LT 0]
 o1 endif
 G4 P0.25
 G1 X75 Y55 Z15 F900
-G0 X75 Y55 Z250
-G0 X65 Y55 Z250
+G0 X75 Y55 Z25
+G0 X66 Y55 Z35
+G0 X65 Y55 Z35
 G0 X65 Y55 Z25
 G1 X65 Y55 Z20 F900
 M65 P0
 G4 P0.15
 G1 X65 Y55 Z25 F900
-G0 X65 Y55 Z250
 (move 2/2 pick [2, 1, 0] place [0, 0, 2])
-G0 X75 Y65 Z250
+G0 X71 Y61 Z20
 G0 X75 Y65 Z15
 G1 X75 Y65 Z10 F900
 M64 P0
@@ -43,13 +43,11 @@ o2 if [#5399 LT 0]
 o2 endif
 G4 P0.25
 G1 X75 Y65 Z15 F900
-G0 X75 Y65 Z250
-G0 X55 Y55 Z250
+G0 X75 Y65 Z35
 G0 X55 Y55 Z35
 G1 X55 Y55 Z30 F900
 M65 P0
 G4 P0.15
 G1 X55 Y55 Z35 F900
-G0 X55 Y55 Z250
 (end of job)
 M2

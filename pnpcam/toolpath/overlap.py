@@ -1,0 +1,129 @@
+"""Overlapped 3-D motion over the live height map (``motion.clearance_mode = "overlap"``).
+
+Each travel — empty from the last place to the next pick, carrying from the pick to the place —
+runs from the approach point above one column to the approach point above another.  Seen in
+the vertical plane through both, every column the moving body passes over is a rectangle from
+the floor to its *requirement* (its top, plus the carried part's height, plus
+``clearance_margin_mm``; the start and end columns without margin, the approach is vertical
+there).  The path is the shortest one from start to end that stays above all of them: the
+upper convex hull of the start, the end and the rectangles' top corners (a taut string over a
+height map never bends upward, and a concave path above every corner is above every
+rectangle).  So the head leaves a column vertically only as far as its neighbours require,
+climbs and travels together, and starts descending as soon as the remaining columns allow.
+
+The body's footprint is grown by ``side_margin_mm`` on every side, so a part just lifted
+clears its neighbours' height before it moves sideways.  No requirement exceeds
+``clearance_mm`` (which :func:`~pnpcam.toolpath.generate.check_fits` keeps above the tallest
+stack plus a part), so the path never leaves the machine.  The verifier checks every segment
+with its exact sweep.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from pnpcam.machine.profile import MachineProfile
+
+Point = tuple[float, float, float]
+
+
+def column_intervals(h: npt.NDArray[np.int64], origin_xy: tuple[float, float], part_mm: float,
+                     a: tuple[float, float], b: tuple[float, float], half_mm: float
+                     ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Columns the square footprint of half-width ``half_mm`` meets moving from ``a`` to ``b``.
+
+    Returns ``(i, j, s_in, s_out)``: column indices and the horizontal distance (mm from ``a``)
+    at which the footprint enters and leaves each column's square (open overlap).
+    """
+    nx, ny = h.shape
+    p = part_mm
+    lo_x, hi_x = min(a[0], b[0]) - half_mm, max(a[0], b[0]) + half_mm
+    lo_y, hi_y = min(a[1], b[1]) - half_mm, max(a[1], b[1]) + half_mm
+    i0 = max(0, math.floor((lo_x - origin_xy[0]) / p))
+    i1 = min(nx - 1, math.floor((hi_x - origin_xy[0]) / p))
+    j0 = max(0, math.floor((lo_y - origin_xy[1]) / p))
+    j1 = min(ny - 1, math.floor((hi_y - origin_xy[1]) / p))
+    empty = np.zeros(0, dtype=np.intp)
+    if i1 < i0 or j1 < j0:
+        return empty, empty, np.zeros(0), np.zeros(0)
+    gi, gj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
+    ii, jj = gi.ravel(), gj.ravel()
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    t0 = np.zeros(len(ii))
+    t1 = np.ones(len(ii))
+    for axis, idx in ((0, ii), (1, jj)):
+        lo = origin_xy[axis] + idx * p - half_mm
+        hi = origin_xy[axis] + (idx + 1) * p + half_mm
+        s, d = a[axis], b[axis] - a[axis]
+        if abs(d) < 1e-12:
+            inside = (lo < s) & (s < hi)
+            t0 = np.where(inside, t0, 1.0)
+            t1 = np.where(inside, t1, 0.0)
+        else:
+            ta, tb = (lo - s) / d, (hi - s) / d
+            t0 = np.maximum(t0, np.minimum(ta, tb))
+            t1 = np.minimum(t1, np.maximum(ta, tb))
+    keep = t0 < t1 if length > 0 else t0 <= t1
+    return ii[keep], jj[keep], t0[keep] * length, t1[keep] * length
+
+
+def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
+    """Upper convex hull of points ``(s, z)``, left to right (monotone chain)."""
+    order = np.lexsort((z, s))
+    out: list[tuple[float, float]] = []
+    for k in order.tolist():
+        q = (float(s[k]), float(z[k]))
+        while len(out) >= 2:
+            (s1, z1), (s2, z2) = out[-2], out[-1]
+            if (s2 - s1) * (q[1] - z1) - (z2 - z1) * (q[0] - s1) >= 0:  # out[-1] is not above the chord
+                out.pop()
+            else:
+                break
+        out.append(q)
+    return out
+
+
+def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool) -> list[Point]:
+    """Tip points after ``a`` up to ``b`` (tool-tip work mm): the taut path over the columns.
+
+    ``h``: ``int64 (nx, ny)`` column heights (cells) at this moment; ``a``, ``b``: tip at the
+    approach points above the start and end columns.
+    """
+    p = prof.part_mm
+    o = prof.grid_origin_mm
+    zc = prof.clearance_mm
+    below = p if carrying else 0.0
+    half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
+    ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, (a[0], a[1]), (b[0], b[1]), half)
+    req = o[2] + h[ii, jj] * p + below
+    ends = _column_of(a, o, p), _column_of(b, o, p)
+    own = ((ii == ends[0][0]) & (jj == ends[0][1])) | ((ii == ends[1][0]) & (jj == ends[1][1]))
+    req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    # only corners above the straight chord from a to b can bend the path
+    s_all = np.concatenate([s_in, s_out])
+    r_all = np.concatenate([req, req])
+    chord = a[2] + (b[2] - a[2]) * (s_all / length if length > 0 else 0.0)
+    up = r_all > chord + 1e-9
+    if length == 0:  # same column: straight up or down, above every requirement on the way
+        top = float(r_all.max(initial=-np.inf))
+        return ([(a[0], a[1], top)] if top > max(a[2], b[2]) else []) + [b]
+    if not up.any():
+        return [b]
+    s_pts = np.concatenate([[0.0, length], s_all[up]])
+    z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
+    hull = upper_hull(s_pts, z_pts)
+    if hull[0] != (0.0, a[2]):
+        hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
+    if hull[-1] != (length, b[2]):
+        hull.append((length, b[2]))  # descend vertically last
+    ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+    pts = [(a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]]
+    return [*pts, b]
+
+
+def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int, int]:
+    return math.floor((pt[0] - o[0]) / p), math.floor((pt[1] - o[1]) / p)
