@@ -51,7 +51,11 @@ class TimeBound:
 
 
 def _axis_time(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], vmax: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    return np.asarray((np.abs(b - a) / vmax).max(axis=-1), dtype=np.float64)
+    """``max`` over axes of ``|b - a| / vmax`` for broadcast ``a``, ``b`` of shape ``(..., 3)``."""
+    out = np.abs(b[..., 0] - a[..., 0]) / vmax[0]
+    for ax in (1, 2):
+        np.maximum(out, np.abs(b[..., ax] - a[..., ax]) / vmax[ax], out=out)
+    return np.asarray(out, dtype=np.float64)
 
 
 def _from_rest_s(d: float, v: float, a: float) -> float:

@@ -3,8 +3,8 @@
 A *chain* is the run of motion segments between two points where the machine is at rest
 (program start, a dwell, a vacuum switch — every dialect synchronises motion before switching
 the output — homing, the program end).  :class:`ChainTimer` collects segments and times each
-chain when it ends with :func:`pnpcam.timing.planner.chain_durations_s`, the profile's
-firmware planner model.  The build's timing and the verifier's estimate both use it, so they
+chain with :func:`pnpcam.timing.planner.segments_durations_s`, the profile's firmware planner
+model (all chains at once, when the total is asked for).  The build's timing and the verifier's estimate both use it, so they
 agree by construction on the same program.
 """
 
@@ -15,37 +15,45 @@ import math
 import numpy as np
 
 from pnpcam.machine.profile import MachineProfile
-from pnpcam.timing.planner import chain_durations_s
+from pnpcam.timing.planner import segments_durations_s
 
 
 class ChainTimer:
-    """Accumulates the time of a program, segment by segment (work mm, s)."""
+    """Accumulates the segments and dwells of a program (work mm, s); timed all at once."""
 
     def __init__(self, prof: MachineProfile) -> None:
         self.prof = prof
-        self._pts: list[tuple[float, float, float]] = []
+        self._a: list[tuple[float, float, float]] = []
+        self._b: list[tuple[float, float, float]] = []
         self._feeds: list[float] = []
-        self.total_s = 0.0
-        self.durations_s: list[float] = []  # per segment, in program order, once timed
+        self._rest: list[bool] = []
+        self._at_rest = True
+        self._last: tuple[float, float, float] | None = None
+        self._dwell_s = 0.0
 
     def add(self, a: tuple[float, float, float], b: tuple[float, float, float], feed_mm_min: float) -> float:
         """Append the segment ``a -> b`` (``feed_mm_min`` 0 = rapid); returns its length in mm."""
-        if not self._pts or self._pts[-1] != a:
-            self.sync()
-            self._pts.append(a)
-        self._pts.append(b)
+        self._rest.append(self._at_rest or self._last != a)
+        self._a.append(a)
+        self._b.append(b)
         self._feeds.append(feed_mm_min)
+        self._at_rest = False
+        self._last = b
         return math.dist(a, b)
 
     def dwell(self, dur_s: float) -> None:
         self.sync()
-        self.total_s += dur_s
+        self._dwell_s += dur_s
 
     def sync(self) -> None:
-        """The machine comes to rest: time the pending chain."""
-        if len(self._pts) > 1:
-            d = chain_durations_s(np.asarray(self._pts), np.asarray(self._feeds), self.prof.timing, self.prof.limits)
-            self.durations_s += d.tolist()
-            self.total_s += float(d.sum())
-        self._pts = []
-        self._feeds = []
+        """The machine comes to rest before the next segment."""
+        self._at_rest = True
+
+    @property
+    def total_s(self) -> float:
+        """Motion time of every segment so far plus the dwells."""
+        if not self._a:
+            return self._dwell_s
+        d = segments_durations_s(np.asarray(self._a), np.asarray(self._b), np.asarray(self._feeds),
+                                 np.asarray(self._rest), self.prof.timing, self.prof.limits)
+        return float(d.sum()) + self._dwell_s

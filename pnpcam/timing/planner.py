@@ -52,25 +52,49 @@ def chain_durations_s(pts_mm: npt.NDArray[np.float64], feeds_mm_min: npt.NDArray
     Returns:
         ``float64 (k,)`` seconds.
     """
-    d = np.diff(pts_mm, axis=0)
+    k = len(pts_mm) - 1
+    rest = np.zeros(k, dtype=bool)
+    if k:
+        rest[0] = True
+    return segments_durations_s(pts_mm[:-1], pts_mm[1:], feeds_mm_min, rest, model, limits)
+
+
+def segments_durations_s(a_mm: npt.NDArray[np.float64], b_mm: npt.NDArray[np.float64],
+                         feeds_mm_min: npt.NDArray[np.float64], rest_before: npt.NDArray[np.bool_],
+                         model: TimingModel, limits: Limits) -> npt.NDArray[np.float64]:
+    """Durations of many chains at once: segments ``a[i] -> b[i]`` in order, ``(m, 3)`` mm.
+
+    ``rest_before[i]``: the machine is at rest before segment ``i`` (a chain starts there; the
+    previous chain ends at rest).  Returns ``float64 (m,)`` seconds.
+    """
+    d = b_mm - a_mm
+    m = len(d)
     if model.planner == "stop":
-        return np.array([segment_duration_s(tuple(np.round(np.abs(x), 6)), limits, float(f))
-                         for x, f in zip(d, feeds_mm_min, strict=True)])
+        key = np.column_stack([np.round(np.abs(d), 6), feeds_mm_min]) if m else np.zeros((0, 4))
+        uniq, inv = np.unique(key, axis=0, return_inverse=True)
+        sol = np.array([segment_duration_s((float(x[0]), float(x[1]), float(x[2])), limits, float(x[3])) for x in uniq])
+        return sol[inv.reshape(-1)] if m else np.zeros(0)
     length = np.linalg.norm(d, axis=1)
     keep = length > 1e-9
-    out = np.zeros(len(d))
+    out = np.zeros(m)
     if not keep.any():
         return out
-    dk, lk, fk = d[keep], length[keep], feeds_mm_min[keep]
-    u = dk / lk[:, None]
-    vel, acc = _segment_limits(u, dk, lk, fk, model, limits)
-    vj2 = _junction_v2(u, lk, vel, acc, model, limits)
-    out[keep] = _trapezoids(lk, vel, acc, vj2)
+    # a chain break on a dropped (zero-length) segment moves to the next kept one
+    brk = np.cumsum(rest_before)
+    idx = np.nonzero(keep)[0]
+    rb = np.ones(len(idx), dtype=bool)
+    rb[1:] = brk[idx[1:]] != brk[idx[:-1]]
+    lk, fk = length[idx], feeds_mm_min[idx]
+    u = d[idx] / lk[:, None]
+    vel, acc = _segment_limits(u, lk, fk, model, limits)
+    vj2 = _junction_v2(u, lk, vel, acc, model, limits)  # (n + 1,): between kept segments
+    vj2[:-1][rb] = 0.0  # rest at every chain start ...
+    vj2[1:][np.append(rb[1:], True)] = 0.0  # ... and at every chain end
+    out[idx] = _trapezoids(lk, vel, acc, vj2)
     return out
 
 
-def _segment_limits(u: npt.NDArray[np.float64], d: npt.NDArray[np.float64], length: npt.NDArray[np.float64],
-                    feed: npt.NDArray[np.float64], model: TimingModel,
+def _segment_limits(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], feed: npt.NDArray[np.float64], model: TimingModel,
                     limits: Limits) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     vmax = np.asarray(limits.max_velocity_mm_s)
     amax = np.asarray(limits.max_accel_mm_s2)
@@ -94,29 +118,26 @@ def _junction_v2(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], ve
     vj2 = np.zeros(k + 1)
     if k < 2:
         return vj2
-    amax = np.asarray(limits.max_accel_mm_s2)
-    for i in range(1, k):
-        p, c = u[i - 1], u[i]
-        cos_t = -float(p @ c)
-        cap = min(vel[i - 1], vel[i]) ** 2
-        if cos_t > 0.999999:  # reversal: stop (grbl MINIMUM_JUNCTION_SPEED = 0)
-            continue
-        if cos_t < -0.999999:  # straight on
-            vj2[i] = cap
-            continue
-        sin_d2 = math.sqrt(0.5 * (1.0 - cos_t))
-        r_jd = sin_d2 / (1.0 - sin_d2)
+    p, c = u[:-1], u[1:]
+    cos_t = -np.einsum("ij,ij->i", p, c)
+    cap = np.minimum(vel[:-1], vel[1:]) ** 2
+    sin_d2 = np.sqrt(np.clip(0.5 * (1.0 - cos_t), 0.0, 1.0))
+    bend = (cos_t >= -0.999999) & (cos_t <= 0.999999)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_jd = np.where(bend, sin_d2 / np.where(bend, 1.0 - sin_d2, 1.0), 0.0)
         if model.planner == "square_corner":
-            jd = model.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(amax[0])
-            tan_d2 = sin_d2 / math.sqrt(0.5 * (1.0 + cos_t))
-            v2 = min(r_jd * jd * acc[i], r_jd * jd * acc[i - 1],
-                     0.5 * length[i] * acc[i] * tan_d2, 0.5 * length[i - 1] * acc[i - 1] * tan_d2)
+            jd = model.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(limits.max_accel_mm_s2[0])
+            tan_d2 = sin_d2 / np.sqrt(np.maximum(0.5 * (1.0 + cos_t), 1e-300))
+            v2 = np.minimum.reduce([r_jd * jd * acc[1:], r_jd * jd * acc[:-1],
+                                    0.5 * length[1:] * acc[1:] * tan_d2, 0.5 * length[:-1] * acc[:-1] * tan_d2])
         else:
+            amax = np.asarray(limits.max_accel_mm_s2)
             ju = c - p
-            ju /= np.linalg.norm(ju)
-            aj = float(np.min(np.where(np.abs(ju) > 1e-12, amax / np.maximum(np.abs(ju), 1e-300), np.inf)))
+            ju = np.abs(ju / np.maximum(np.linalg.norm(ju, axis=1), 1e-300)[:, None])
+            aj = np.min(np.where(ju > 1e-12, amax / np.maximum(ju, 1e-300), np.inf), axis=1)
             v2 = aj * model.junction_deviation_mm * r_jd
-        vj2[i] = min(v2, cap)
+    # a reversal stops (grbl MINIMUM_JUNCTION_SPEED = 0); straight on runs at the nominal speeds
+    vj2[1:-1] = np.where(cos_t < -0.999999, cap, np.where(cos_t > 0.999999, 0.0, np.minimum(v2, cap)))
     return vj2
 
 
@@ -124,11 +145,13 @@ def _trapezoids(length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64], a
                 vj2: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Look-ahead (backward then forward pass) and the time of each trapezoid."""
     k = len(length)
-    v2 = vj2.copy()
+    v2l = vj2.tolist()
+    reach = (2.0 * acc * length).tolist()
     for i in range(k - 1, -1, -1):  # backward: able to slow down to the next entry speed
-        v2[i] = min(v2[i], v2[i + 1] + 2.0 * acc[i] * length[i])
+        v2l[i] = min(v2l[i], v2l[i + 1] + reach[i])
     for i in range(k):  # forward: able to reach the exit speed from the entry speed
-        v2[i + 1] = min(v2[i + 1], v2[i] + 2.0 * acc[i] * length[i])
+        v2l[i + 1] = min(v2l[i + 1], v2l[i] + reach[i])
+    v2 = np.asarray(v2l)
     ve, vx = np.sqrt(v2[:-1]), np.sqrt(v2[1:])
     vn = np.maximum(vel, np.maximum(ve, vx))
     d_acc = (vn**2 - ve**2) / (2 * acc)
@@ -138,7 +161,7 @@ def _trapezoids(length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64], a
     t_full = (vn - ve) / acc + (vn - vx) / acc + np.where(full, cruise, 0.0) / vn
     vp = np.sqrt(np.maximum((2 * acc * length + ve**2 + vx**2) / 2, 0.0))
     t_tri = (vp - ve) / acc + (vp - vx) / acc
-    return np.where(full, t_full, t_tri)
+    return np.asarray(np.where(full, t_full, t_tri), dtype=np.float64)
 
 
 @lru_cache(maxsize=65536)

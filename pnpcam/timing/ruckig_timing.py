@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pnpcam.machine.profile import MachineProfile
-from pnpcam.timing.planner import chain_durations_s, segment_duration_s
+from pnpcam.timing.planner import segment_duration_s, segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, Toolpath
 
 __all__ = ["Timing", "segment_duration_s", "time_toolpath"]
@@ -51,11 +51,10 @@ def time_toolpath(tp: Toolpath, prof: MachineProfile, start_mm: tuple[float, flo
     n_chains = 0
     if len(idx):
         cid = chain_id[idx]
-        cuts = np.nonzero(np.diff(cid))[0] + 1
-        for part in np.split(idx, cuts):
-            pts = np.vstack([prev[part[0]][None, :], pos[part]])
-            dur[part] = chain_durations_s(pts, tp.feed_mm_min[part], prof.timing, prof.limits)
-            n_chains += 1
+        rest = np.ones(len(idx), dtype=bool)
+        rest[1:] = cid[1:] != cid[:-1]
+        dur[idx] = segments_durations_s(prev[idx], pos[idx], tp.feed_mm_min[idx], rest, prof.timing, prof.limits)
+        n_chains = int(rest.sum())
     in_move = tp.move >= 0
     move_dur = np.bincount(tp.move[in_move], weights=dur[in_move], minlength=tp.n_moves).astype(np.float64)
     return Timing(dur, move_dur, float(dur.sum()), n_chains)
