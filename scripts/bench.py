@@ -210,11 +210,11 @@ def machine_time() -> None:
     lines = ["# Estimated machine time (grbl-gantry limits: X/Y 100 mm/s 500 mm/s², Z 30 mm/s 200 mm/s²)", "",
              "| job | strategy | moves | paper cost | paper motion, 0.2.0 timing | adaptive, 0.2.0 timing | "
              "adaptive, GRBL junctions | **overlap (default)** | vs 0.2.0 adaptive | lower bound | estimate / bound | "
-             "verified | build s |",
+             "verified | plan + build s |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
     for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
         for strategy in ("los", "opt"):
-            pl = plan_fn(make_scene(grids[a], grids[b], SceneOptions()), strategy)
+            pl, tp = timed(plan_fn, make_scene(grids[a], grids[b], SceneOptions()), strategy)
             t_paper = build_job(pl, dataclasses.replace(paper, timing=stop)).timing.total_s
             t_ad0 = build_job(pl, dataclasses.replace(adaptive, timing=stop)).timing.total_s
             t_ad = build_job(pl, adaptive).timing.total_s
@@ -226,7 +226,7 @@ def machine_time() -> None:
             bound = job.time_bound.total_s
             lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
                          f"{t_ad / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.0f} % | {bound / 3600:.2f} h | "
-                         f"{t / bound:.2f} | yes ({rep.picks} picks) | {tb:.2f} |")
+                         f"{t / bound:.2f} | yes ({rep.picks} picks) | {tp + tb:.2f} |")
     (OUT / "machine-time.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -43,14 +43,19 @@ def sweep_hit(top: npt.NDArray[np.int64], geom: GridGeometry, a: Point, b: Point
     nx, ny = top.shape
     x_lo, x_hi = min(a[0], b[0]) - half, max(a[0], b[0]) + half
     y_lo, y_hi = min(a[1], b[1]) - half, max(a[1], b[1]) + half
-    i0 = max(0, math.floor((x_lo - tol - o[0]) / p))
-    i1 = min(nx - 1, math.floor((x_hi + tol - o[0]) / p))
-    j0 = max(0, math.floor((y_lo - tol - o[1]) / p))
-    j1 = min(ny - 1, math.floor((y_hi + tol - o[1]) / p))
+    # only columns the footprint overlaps by more than tol can be hit
+    i0 = max(0, math.floor((x_lo + tol - o[0]) / p))
+    i1 = min(nx - 1, math.floor((x_hi - tol - o[0]) / p))
+    j0 = max(0, math.floor((y_lo + tol - o[1]) / p))
+    j1 = min(ny - 1, math.floor((y_hi - tol - o[1]) / p))
     if i1 < i0 or j1 < j0:
         return None
-    h = top[i0 : i1 + 1, j0 : j1 + 1]
     zlow = min(a[2], b[2]) - below
+    if i0 == i1 and j0 == j1:  # one candidate column (every vertical move over a cell centre)
+        h1 = int(top[i0, j0])
+        if h1 == 0 or zlow >= o[2] + h1 * p - tol:
+            return None
+    h = top[i0 : i1 + 1, j0 : j1 + 1]
     # fast exit: the whole segment stays above every candidate column
     if zlow >= o[2] + int(h.max()) * p - tol:
         return None
