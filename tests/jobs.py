@@ -29,7 +29,13 @@ def tiny_job(machine: str, strategy: str = "los") -> Job:
     return verified(build_job(plan(scene, strategy), prof, ("tiny test job",)), machine)
 
 
+@cache
 def sample_job(machine: str, source: str, dest: str, strategy: str = "los") -> Job:
+    """A verified sample job (cached: jobs are frozen; tests must not modify their arrays)."""
+    return _sample_job(machine, source, dest, strategy)
+
+
+def _sample_job(machine: str, source: str, dest: str, strategy: str = "los") -> Job:
     from conftest import sample_grid
 
     prof = profile(machine)

@@ -224,3 +224,23 @@ def test_overlap_is_faster_than_adaptive_and_the_paper():
     pos = fast.toolpath.resolved_positions((0.0, 0.0, 240.0))
     feed = np.nonzero(fast.toolpath.kind == 1)[0]
     assert np.allclose(pos[feed, :2], pos[feed - 1, :2])
+
+
+def test_large_job_bound_is_the_cheapest_predecessor_sum(monkeypatch):
+    import pnpcam.timing.bound as tb
+
+    job = sample_job("grbl-gantry", "pyramid", "igloo")
+    prof = profile("grbl-gantry")
+    exact = tb.machine_time_lower_bound(job.plan, prof)
+    monkeypatch.setattr(tb, "ASSIGN_MAX", 0)  # the k-d tree path of jobs over 4,000 moves
+    cheap = tb.machine_time_lower_bound(job.plan, prof)
+    seq = job.plan.sequence
+    o, p, ap = np.asarray(prof.grid_origin_mm), prof.part_mm, prof.approach_mm
+    half = np.array([0.5, 0.5, 1.0])
+    pick = o + (seq.picks + half) * p + [0, 0, ap]
+    seat = o + (seq.places + half) * p + [0, 0, ap]
+    c = (np.abs(seat[:, None, :] - pick[None, :, :]) / np.asarray(prof.limits.max_velocity_mm_s)).max(axis=2)
+    np.fill_diagonal(c, np.inf)
+    assert not cheap.exact_assignment
+    assert cheap.empty_s == pytest.approx(np.sort(c.min(axis=0))[1:].sum())
+    assert cheap.empty_s <= exact.empty_s and cheap.fixed_s == exact.fixed_s

@@ -14,7 +14,8 @@ Empty travel, from the approach point above one move's seat to the one above ano
 pick, has the same per-axis bound; in any order each pick has one predecessor seat (the first
 none), so the sum is at least the cost of the best assignment of seats to picks (each seat
 followed by another move's pick), computed exactly with scipy's ``linear_sum_assignment`` up to
-``ASSIGN_MAX`` moves and as the sum of each pick's cheapest predecessor beyond.  Acceleration
+``ASSIGN_MAX`` moves and as the sum of each pick's cheapest predecessor beyond (a k-d tree in
+the Chebyshev metric on coordinates scaled by ``1/v``).  Acceleration
 on the travels, corners and climbs over the structure are not counted, so the bound is below
 any real program's time.
 """
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
@@ -86,11 +88,11 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
         big[:n, :n] = c
         rows, cols = linear_sum_assignment(big)
         return TimeBound(fixed, carried, float(big[rows, cols].sum()), True)
-    best = np.full(n, np.inf)
-    for s in range(0, n, 1024):
-        c = _axis_time(place_at[s : s + 1024, None, :], pick_at[None, :, :], vmax)
-        idx = np.arange(s, min(n, s + 1024))
-        c[idx - s, idx] = np.inf
-        best = np.minimum(best, c.min(axis=0))
+    # each pick's cheapest predecessor seat: the time is the L∞ distance after scaling each axis
+    # by 1/v, so a k-d tree (Chebyshev metric) finds it; k = 2 skips the move's own seat
+    tree = cKDTree(place_at / vmax)
+    dist, idx = tree.query(pick_at / vmax, k=2, p=np.inf)
+    own = idx[:, 0] == np.arange(n)
+    best = np.where(own, dist[:, 1], dist[:, 0])
     empty = float(np.sort(best)[1:].sum())  # the cheapest one may be the first move (none before it)
     return TimeBound(fixed, carried, empty, False)
