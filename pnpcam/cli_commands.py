@@ -232,11 +232,14 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")
+@click.option("--objective", type=click.Choice(["time", "cost"]), default="time", show_default=True,
+              help="time: of the strategy's sequence and its stage-wise re-pairing by time, keep the one the "
+                   "machine runs fastest; cost: the strategy's sequence as it is (the paper's Eq. 1).")
 @machines_dir_option
 @dialects_dir_option
 @structure_options
 def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
-              no_verify: bool, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+              no_verify: bool, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
               pitch_mm: float | None, voxels: int | None, fill_overhangs: bool, no_align: bool,
               z_max: int | None, stock_side: str | None, stock_gap: int | None, stock_row: int | None,
               stock_layers: int | None, max_cells: int | None, quiet: bool) -> None:
@@ -260,7 +263,14 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         t0 = time.perf_counter()
         p = plan(scene, strategy, seed)
         dt = time.perf_counter() - t0
-        rep("toolpaths, ruckig timing and post-processing")
+        choice = None
+        if objective == "time":
+            from pnpcam.order.objective import fastest
+
+            rep("choosing the fastest sequence (objective time)")
+            choice = fastest(p, prof)
+            p = choice.plan
+        rep("toolpaths, timing and post-processing")
         job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",))
         report = None
         if not no_verify:
@@ -278,6 +288,10 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         write_atomic(output, job.program.text)
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
+        if choice is not None:
+            click.echo(f"objective time: kept the {choice.kept} (" +
+                       ", ".join(f"{name} {_hms(t)}" for name, t in choice.times_s) +
+                       f"); Eq. 1 cost {p.cost}, the strategy's own {choice.strategy_cost}")
         click.echo(f"machine {prof.name} ({prof.dialect.firmware}): {job.program.n_lines} G-code lines, "
                    f"estimated machine time {_hms(job.timing.total_s)} (lower bound {_hms(job.time_bound.total_s)}, "
                    f"estimate {job.timing.total_s / max(job.time_bound.total_s, 1e-9):.2f}× the bound)")

@@ -199,6 +199,7 @@ def machine_time() -> None:
     clearance (with 0.2.0's rest-at-every-vertex timing and with GRBL's junction model), and the
     default overlapped motion; the lower bound; every program verified; build time."""
     from pnpcam.machine.profile import TimingModel
+    from pnpcam.order.objective import fastest
     from pnpcam.plan.planner import plan as plan_fn
 
     stop = TimingModel("stop", 0.01, 5.0, "0.2.0 timing")
@@ -209,24 +210,26 @@ def machine_time() -> None:
              for n in ("wall", "pyramid", "castle", "starfish", "eiger", "stairs")}
     lines = ["# Estimated machine time (grbl-gantry limits: X/Y 100 mm/s 500 mm/s², Z 30 mm/s 200 mm/s²)", "",
              "| job | strategy | moves | paper cost | paper motion, 0.2.0 timing | adaptive, 0.2.0 timing | "
-             "adaptive, GRBL junctions | **overlap (default)** | vs 0.2.0 adaptive | lower bound | estimate / bound | "
-             "verified | plan + build s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+             "adaptive, GRBL junctions | overlap, strategy order | **overlap, objective time (default)** | vs 0.2.0 adaptive | "
+             "Eq. 1 cost kept | lower bound | estimate / bound | verified | plan + objective + build s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
     for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
         for strategy in ("los", "opt"):
             pl, tp = timed(plan_fn, make_scene(grids[a], grids[b], SceneOptions()), strategy)
             t_paper = build_job(pl, dataclasses.replace(paper, timing=stop)).timing.total_s
             t_ad0 = build_job(pl, dataclasses.replace(adaptive, timing=stop)).timing.total_s
             t_ad = build_job(pl, adaptive).timing.total_s
-            job, tb = timed(build_job, pl, fast)
-            rep = verify_program(job.program.text, fast, pl)
+            t_order = build_job(pl, fast).timing.total_s
+            choice, tc = timed(fastest, pl, fast)
+            job, tb = timed(build_job, choice.plan, fast)
+            rep = verify_program(job.program.text, fast, choice.plan)
             assert rep.ok, rep.violations[:3]
             assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
             t = job.timing.total_s
             bound = job.time_bound.total_s
             lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
-                         f"{t_ad / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.0f} % | {bound / 3600:.2f} h | "
-                         f"{t / bound:.2f} | yes ({rep.picks} picks) | {tp + tb:.2f} |")
+                         f"{t_ad / 3600:.2f} h | {t_order / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.0f} % | "
+                         f"{choice.plan.cost} | {bound / 3600:.2f} h | {t / bound:.2f} | yes ({rep.picks} picks) | {tp + tc + tb:.2f} |")
     (OUT / "machine-time.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -87,6 +87,7 @@ def test_build_cli_writes_program_and_plan(tmp_path: Path):
     assert r.exit_code == 0, r.output
     assert out.exists() and (tmp_path / "job.plan.json").exists()
     assert "estimated machine time" in r.output and "verified" in r.output
+    assert "objective time: kept the" in r.output and "lower bound" in r.output and "× the bound" in r.output
     r = CliRunner().invoke(main, ["verify", str(out)])
     assert r.exit_code == 0 and "safe" in r.output and "lines/s" in r.output
 

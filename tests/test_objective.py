@@ -1,0 +1,54 @@
+"""--objective time: the re-pairing keeps top access and support, and is never slower."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from jobs import profile, sample_job
+from test_strategies_props import stable
+
+from pnpcam.job import build_job
+from pnpcam.order.objective import fastest
+from pnpcam.order.timepair import time_pairing
+from pnpcam.plan.cost import pair_costs
+from pnpcam.plan.planner import plan
+from pnpcam.plan.scene import SceneOptions, make_scene
+from pnpcam.verify.simulate import verify_program
+
+
+def _rows(a: np.ndarray) -> list[tuple[int, ...]]:
+    return sorted(map(tuple, a.tolist()))
+
+
+@settings(max_examples=40, deadline=None)
+@given(stable("a"), stable("b"), st.sampled_from(["los", "opt", "gss"]))
+def test_time_pairing_never_breaks_top_access_or_support(src, dst, strategy):
+    prof = profile("grbl-gantry")
+    p = plan(make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), strategy)
+    q = time_pairing(p, prof)
+    assert q.replay_violation() is None  # every pick on top, every place supported, in order
+    a, b = p.sequence, q.sequence
+    assert np.array_equal(a.stages, b.stages)
+    for s in np.unique(a.stages):  # the same parts leave and the same voids fill, stage by stage
+        assert _rows(a.picks[a.stages == s]) == _rows(b.picks[b.stages == s])
+        assert _rows(a.places[a.stages == s]) == _rows(b.places[b.stages == s])
+    assert np.array_equal(b.costs, pair_costs(b.picks, b.places, q.z_max))
+    assert np.array_equal(q.world_final(), p.world_final())
+    job = build_job(q, prof)
+    assert verify_program(job.program.text, prof, q).ok
+
+
+@pytest.mark.parametrize("pair", [("eiger", "stairs"), ("pyramid", "igloo")])
+def test_time_objective_is_never_slower_than_the_strategy(pair):
+    prof = profile("grbl-gantry")
+    p = sample_job("grbl-gantry", *pair).plan
+    c = fastest(p, prof)
+    times = dict(c.times_s)
+    assert c.plan.replay_violation() is None
+    assert times[c.kept] == min(times.values()) <= times["strategy order"]
+    job = build_job(c.plan, prof)
+    assert job.timing.total_s == pytest.approx(times[c.kept])
+    assert verify_program(job.program.text, prof, c.plan).ok
+    assert c.strategy_cost == p.cost
