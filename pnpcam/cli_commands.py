@@ -120,8 +120,10 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
+@click.option("--machine", "-m", default=None,
+              help="Also build each plan for this machine: estimated machine time, its lower bound and the ratio.")
 @structure_options
-def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: float | None, voxels: int | None,
+def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str | None, pitch_mm: float | None, voxels: int | None,
                 fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
                 stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
                 max_cells: int | None, quiet: bool) -> None:
@@ -135,16 +137,23 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
         raise click.BadParameter(f"{', '.join(bad) or 'none given'}: choose from {', '.join(STRATEGIES)}",
                                  param_hint="--strategies")
     with errors_to_exit():
-        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, 10.0)
+        prof = None
+        if machine is not None:
+            from pnpcam.machine.profile import load_profile
+
+            prof = load_profile(machine)
+        lo = build_load_options(pitch_mm, voxels, fill_overhangs, max_cells, prof.part_mm if prof else 10.0)
         loaded = load_pair(source, dest, lo, rep)
-        sopts = SceneOptions(align=not no_align, stock=build_stock(StockSpec(), stock_side, stock_gap,
-                             stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or 10.0)
+        sopts = SceneOptions(align=not no_align, stock=build_stock(prof.stock if prof else StockSpec(), stock_side,
+                             stock_gap, stock_row, stock_layers), z_max=z_max,
+                             pitch_mm=prof.part_mm if prof else (lo.raster.pitch_mm or 10.0))
         scene = make_scene(loaded.source, loaded.destination, sopts)
         rep("computing the GOS lower bound (column flow)")
         bound = lower_bound(scene)
         n_pairs = scene.n_movers + len(scene.stock_initial)
         click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound}")
-        click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} {'time s':>8s}")
+        click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} {'time s':>8s}"
+                   + (f" {'machine':>9s} {'bound':>9s} {'ratio':>6s}" if prof else ""))
         for name in names:
             if name == "gos" and n_pairs > GOS_MAX_PAIRS:
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
@@ -154,8 +163,15 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
             seq = sequence(scene, name, seed)
             dt = time.perf_counter() - t0
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
+            extra = ""
+            if prof is not None and seq.feasible:
+                from pnpcam.job import build_job
+
+                job = build_job(assemble(scene, name, seed, seq, bound), prof)
+                t, tb = job.timing.total_s, job.time_bound.total_s
+                extra = f" {t / 3600:8.2f}h {tb / 3600:8.2f}h {t / tb:6.2f}"
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
-                       f"{'yes' if seq.feasible else 'NO':>8s} {dt:8.3f}")
+                       f"{'yes' if seq.feasible else 'NO':>8s} {dt:8.3f}{extra}")
 
 
 def dump_json(doc: dict[str, Any]) -> str:

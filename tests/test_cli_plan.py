@@ -82,3 +82,12 @@ def test_compare_prints_every_strategy_against_the_bound():
     assert all(int(rows[s][1]) >= bound for s in ("los", "gss", "rss"))
     r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,nope")
     assert r.exit_code == 2 and "nope" in r.output
+
+
+def test_compare_with_a_machine_prints_machine_time_and_its_bound():
+    r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,opt", "-m", "grbl-gantry")
+    assert r.exit_code == 0, r.output
+    assert "machine" in r.output.splitlines()[1] and "ratio" in r.output.splitlines()[1]
+    for ln in r.output.splitlines()[2:]:
+        t, tb, ratio = ln.split()[-3:]
+        assert float(t.rstrip("h")) >= float(tb.rstrip("h")) > 0 and float(ratio) >= 1.0
