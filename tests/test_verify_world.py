@@ -182,3 +182,19 @@ def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying):
     z = [q[2] for q in pts]
     top = int(np.argmax(z))
     assert all(z[i] <= z[i + 1] + 1e-9 for i in range(top)) and all(z[i] >= z[i + 1] - 1e-9 for i in range(top, len(z) - 1))
+
+
+def test_dialect_in_relative_mode_exits_6_naming_it(tmp_path):
+    from click.testing import CliRunner
+
+    from pnpcam.cli import main
+    from pnpcam.resources import data_dir
+
+    text = (data_dir("postprocessors") / "grbl.toml").read_text()
+    (tmp_path / "grbl.toml").write_text(text.replace('preamble = ["G21", "G90", "G94", "G17"]',
+                                                     'preamble = ["G21", "G91", "G94", "G17"]'))
+    r = CliRunner().invoke(main, ["build", "pyramid", "igloo", "--dialects-dir", str(tmp_path), "-o",
+                                  str(tmp_path / "job.gcode"), "-q"])
+    assert r.exit_code == 6, r.output
+    assert "grbl.toml" in r.output and "G91" in r.output and "relative" in r.output
+    assert "pnpcam bug" not in r.output
