@@ -29,9 +29,14 @@ def start_position(prof: MachineProfile) -> tuple[float, float, float]:
     return (prof.grid_origin_mm[0], prof.grid_origin_mm[1], prof.clearance_mm)
 
 
-def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = ()) -> Job:
-    """Toolpaths, ruckig timing and post-processing of ``plan`` for machine ``prof``."""
-    tp = toolpath(plan, prof)
+def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = (), tp: Toolpath | None = None) -> Job:
+    """Toolpaths, timing, machine-time bound and post-processing of ``plan`` for machine ``prof``.
+
+    ``tp``: the toolpath of ``plan`` on ``prof`` when it is already made (``--objective time``
+    makes it to compare candidates), else it is made here.
+    """
+    if tp is None:
+        tp = toolpath(plan, prof)
     tm = time_toolpath(tp, prof, start_position(prof))
     tb = machine_time_lower_bound(plan, prof)
     head = (*header, f"moves {tp.n_moves}, paper cost {plan.cost}, lower bound {plan.lower_bound}",

@@ -17,14 +17,16 @@ from pnpcam.order.timepair import time_pairing
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import time_toolpath
 from pnpcam.toolpath.generate import toolpath
+from pnpcam.toolpath.ops import Toolpath
 
 
 @dataclass(frozen=True)
 class Choice:
-    """The kept plan, every candidate's estimated machine time ``(name, seconds)``, and the Eq. 1
-    cost of the strategy's own sequence."""
+    """The kept plan and its toolpath, every candidate's estimated machine time ``(name, seconds)``,
+    and the Eq. 1 cost of the strategy's own sequence."""
 
     plan: Plan
+    toolpath: Toolpath
     kept: str
     times_s: tuple[tuple[str, float], ...]
     strategy_cost: int
@@ -37,6 +39,7 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
         paired = time_pairing(plan, prof)
         if paired.replay_violation() is None:  # never keep a sequence that breaks top access
             cands.append(("time pairing", paired))
-    times = [(name, time_toolpath(toolpath(p, prof), prof, start_position(prof)).total_s) for name, p in cands]
+    tps = [toolpath(p, prof) for _, p in cands]
+    times = [(name, time_toolpath(tp, prof, start_position(prof)).total_s) for (name, _), tp in zip(cands, tps, strict=True)]
     best = min(range(len(cands)), key=lambda i: times[i][1])
-    return Choice(cands[best][1], cands[best][0], tuple(times), plan.cost)
+    return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost)

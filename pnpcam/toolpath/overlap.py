@@ -73,8 +73,15 @@ def column_intervals(h: npt.NDArray[np.int64], origin_xy: tuple[float, float], p
 def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
     """Upper convex hull of points ``(s, z)``, left to right (monotone chain)."""
     order = np.lexsort((z, s))
+    zs = z[order]
+    # a point with a point at least as high on each side lies under the chord between them: only
+    # the running maxima from the left and from the right can be hull vertices
+    left = np.maximum.accumulate(zs)
+    right = np.maximum.accumulate(zs[::-1])[::-1]
+    keep = np.ones(len(zs), dtype=bool)
+    keep[1:-1] = (zs[1:-1] > left[:-2]) | (zs[1:-1] > right[2:])
     out: list[tuple[float, float]] = []
-    for k in order.tolist():
+    for k in order[keep].tolist():
         q = (float(s[k]), float(z[k]))
         while len(out) >= 2:
             (s1, z1), (s2, z2) = out[-2], out[-1]
