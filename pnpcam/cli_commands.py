@@ -220,7 +220,7 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
         n_pairs = scene.n_movers + len(scene.stock_initial)
         click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound}")
         click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} "
-                   f"{'compute s':>9s}  {'machine time (est.)':>19s}")
+                   f"{'compute s':>9s}  {'machine time (est.)':>19s} {'bound':>19s} {'ratio':>6s}")
         for name in names:
             if name == "gos" and n_pairs > GOS_MAX_PAIRS:
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
@@ -238,9 +238,10 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
             est = machine_time_s(assemble(scene, name, seed, seq, bound), prof)
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
                        f"{'yes' if seq.feasible else 'NO':>8s} {dt:9.3f}  "
-                       f"{_hms(est) if isinstance(est, float) else est:>19s}")
-        click.echo(f"compute s: time to sequence on this computer; machine time: ruckig estimate on "
-                   f"{prof.name}, homing excluded")
+                       f"{_hms(est[0]) if isinstance(est, tuple) else est:>19s}"
+                       + (f" {_hms(est[1]):>19s} {est[0] / max(est[1], 1e-9):6.2f}" if isinstance(est, tuple) else ""))
+        click.echo(f"compute s: time to sequence on this computer; machine time: estimate on "
+                   f"{prof.name} (firmware junction model), homing excluded; bound: its lower bound")
         for line in loaded.notes:  # after the table, which scripts read by its rows
             click.echo(line)
 
@@ -314,11 +315,14 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the job's HTML report here (as `pnpcam report`).")
+@click.option("--objective", type=click.Choice(["time", "cost"]), default="time", show_default=True,
+              help="time: of the strategy's sequence and its stage-wise re-pairing by time, keep the one the "
+                   "machine runs fastest; cost: the strategy's sequence as it is (the paper's Eq. 1).")
 @machines_dir_option
 @dialects_dir_option
 @structure_options
 def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
-              no_verify: bool, report_path: Path | None, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+              no_verify: bool, report_path: Path | None, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
               structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
@@ -346,8 +350,16 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         t0 = time.perf_counter()
         p = plan(scene, strategy, seed)
         dt = time.perf_counter() - t0
-        rep("toolpaths, ruckig timing and post-processing")
-        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",))
+        choice = None
+        if objective == "time":
+            from pnpcam.order.objective import fastest
+
+            rep("choosing the fastest sequence (objective time)")
+            choice = fastest(p, prof)
+            p = choice.plan
+        rep("toolpaths, timing and post-processing")
+        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",),
+                        choice.toolpath if choice is not None else None)
         report = None
         if not no_verify:
             rep("verifying the program (dry run)")
@@ -369,8 +381,13 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report))
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
+        if choice is not None:
+            click.echo(f"objective time: kept the {choice.kept} (" +
+                       ", ".join(f"{name} {_hms(t)}" for name, t in choice.times_s) +
+                       f"); Eq. 1 cost {p.cost}, the strategy's own {choice.strategy_cost}")
         click.echo(f"machine {prof.name} ({prof.dialect.firmware}): {job.program.n_lines} G-code lines, "
-                   f"estimated machine time {_hms(job.timing.total_s)}")
+                   f"estimated machine time {_hms(job.timing.total_s)} (lower bound {_hms(job.time_bound.total_s)}, "
+                   f"estimate {job.timing.total_s / max(job.time_bound.total_s, 1e-9):.2f}× the bound)")
         if report is not None:
             click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel")
         click.echo(f"wrote {output} and {plan_path}" + (f" and {report_path}" if report_path else ""))

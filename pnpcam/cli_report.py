@@ -66,7 +66,7 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
         # the path shown is the plan's toolpath on this machine: the one build emitted, and the one
         # the dry run below checks the program against
         tp = toolpath(p, prof)
-        tm = time_toolpath(tp, prof.limits, start_position(prof))
+        tm = time_toolpath(tp, prof, start_position(prof))
         rep = None if no_verify else verify_program(text, prof, p)
         out = output or program.with_suffix(".html")
         write_atomic(out, report_text(program.name, p, tp, tm, prof, rep))

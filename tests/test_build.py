@@ -3,6 +3,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from jobs import MACHINES, profile, sample_job, tiny_job, verify
@@ -86,6 +87,7 @@ def test_build_cli_writes_program_and_plan(tmp_path: Path):
     assert r.exit_code == 0, r.output
     assert out.exists() and (tmp_path / "job.plan.json").exists()
     assert "estimated machine time" in r.output and "verified" in r.output
+    assert "objective time: kept the" in r.output and "lower bound" in r.output and "× the bound" in r.output
     r = CliRunner().invoke(main, ["verify", str(out)])
     assert r.exit_code == 0 and "safe" in r.output and "lines/s" in r.output
 
@@ -159,7 +161,7 @@ def test_plan_path_beside_program():
 
 @pytest.mark.parametrize("pair", [("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")])
 def test_adaptive_clearance_is_faster_and_verified(pair):
-    fixed = sample_job("grbl-gantry", *pair)
+    fixed = sample_job("grbl-gantry-paper", *pair)
     adaptive = sample_job("grbl-gantry-adaptive", *pair)
     rep = verify(adaptive, "grbl-gantry-adaptive")
     assert rep.ok, rep.violations[:3]
@@ -203,3 +205,43 @@ def test_deadlocked_gos_plan_is_refused(worked_scene):
     stuck = dataclasses.replace(p, sequence=dataclasses.replace(p.sequence, feasible=False))
     with pytest.raises(ToolpathError, match="no feasible order"):
         toolpath(stuck, profile("grbl-gantry"))
+
+
+@pytest.mark.parametrize("machine", ["grbl-gantry", "klipper-gantry"])
+def test_machine_time_lower_bound_is_below_the_estimate(machine):
+    job = sample_job(machine, "pyramid", "igloo")
+    b = job.time_bound
+    assert b.exact_assignment and b.fixed_s > 0 and b.carried_s > 0 and b.empty_s > 0
+    assert b.total_s <= job.timing.total_s
+    assert b.total_s <= verify(job, machine).est_time_s
+
+
+def test_overlap_is_faster_than_adaptive_and_the_paper():
+    fast = sample_job("grbl-gantry", "pyramid", "igloo")
+    adaptive = sample_job("grbl-gantry-adaptive", "pyramid", "igloo")
+    paper = sample_job("grbl-gantry-paper", "pyramid", "igloo")
+    assert fast.timing.total_s < 0.8 * adaptive.timing.total_s < 0.8 * paper.timing.total_s
+    # the last part of every descent is vertical at approach feed: every G1 is a pure Z move
+    pos = fast.toolpath.resolved_positions((0.0, 0.0, 240.0))
+    feed = np.nonzero(fast.toolpath.kind == 1)[0]
+    assert np.allclose(pos[feed, :2], pos[feed - 1, :2])
+
+
+def test_large_job_bound_is_the_cheapest_predecessor_sum(monkeypatch):
+    import pnpcam.timing.bound as tb
+
+    job = sample_job("grbl-gantry", "pyramid", "igloo")
+    prof = profile("grbl-gantry")
+    exact = tb.machine_time_lower_bound(job.plan, prof)
+    monkeypatch.setattr(tb, "ASSIGN_MAX", 0)  # the k-d tree path of jobs over 4,000 moves
+    cheap = tb.machine_time_lower_bound(job.plan, prof)
+    seq = job.plan.sequence
+    o, p, ap = np.asarray(prof.grid_origin_mm), prof.part_mm, prof.approach_mm
+    half = np.array([0.5, 0.5, 1.0])
+    pick = o + (seq.picks + half) * p + [0, 0, ap]
+    seat = o + (seq.places + half) * p + [0, 0, ap]
+    c = (np.abs(seat[:, None, :] - pick[None, :, :]) / np.asarray(prof.limits.max_velocity_mm_s)).max(axis=2)
+    np.fill_diagonal(c, np.inf)
+    assert not cheap.exact_assignment
+    assert cheap.empty_s == pytest.approx(np.sort(c.min(axis=0))[1:].sum())
+    assert cheap.empty_s <= exact.empty_s and cheap.fixed_s == exact.fixed_s

@@ -145,7 +145,7 @@ def test_reset_while_carrying_needs_the_operators_word(tmp_path: Path):
     fake = FakeController("grbl", Faults(reset_at=k), time_scale=0.0005)
     fake.start()
 
-    def run_stream(prog: Path, fake: FakeController, *extra: str):  # noqa: F811 (with the machines folder)
+    def run_stream(prog: Path, fake: FakeController, *extra: str):  # with the machines folder
         return globals()["run_stream"](prog, fake, "--machines-dir", str(mdir), *extra)
 
     try:
@@ -198,7 +198,7 @@ def test_ctrl_c_stops_safely(job_files):
 
 
 def test_port_loss_is_a_stop_with_a_journal(job_files):
-    prog, job = job_files
+    prog, _ = job_files
     fake = FakeController("grbl", Faults(port_loss_at=12), time_scale=0.0005)
     fake.start()
     try:

@@ -17,8 +17,7 @@ from pnpcam.errors import ToolpathError
 from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
-from pnpcam.timing.ruckig_timing import Timing, time_toolpath
-from pnpcam.toolpath.generate import toolpath
+from pnpcam.timing.ruckig_timing import Timing
 from pnpcam.toolpath.ops import FEED, RAPID, Toolpath
 from pnpcam.verify.simulate import Report
 
@@ -26,16 +25,19 @@ from pnpcam.verify.simulate import Report
 PATH_SCALE = 100
 
 
-def machine_time_s(p: Plan, prof: MachineProfile) -> float | str:
-    """Estimated machine time of ``p`` on ``prof`` (toolpath + ruckig timing, as ``build``), or a
-    short reason when the plan cannot run there (GOS deadlock, job does not fit)."""
+def machine_time_s(p: Plan, prof: MachineProfile) -> tuple[float, float] | str:
+    """``(estimated machine time, its lower bound)`` in s of ``p`` on ``prof`` (toolpath and
+    timing as ``build``), or a short reason when the plan cannot run there (GOS deadlock, job
+    does not fit)."""
+    from pnpcam.job import build_job
+
     if not p.sequence.feasible:
         return "no feasible order"
     try:
-        tp = toolpath(p, prof)
+        job = build_job(p, prof)
     except ToolpathError:  # parts of another size, or the job is larger than the machine
         return f"does not fit {prof.name}"
-    return time_toolpath(tp, prof.limits, start_position(prof)).total_s
+    return job.timing.total_s, job.time_bound.total_s
 
 
 @dataclass(frozen=True)
