@@ -210,7 +210,8 @@ class _ProgressLines:
               help="GRBL: run the program through the controller's check mode ($C): every line parsed by "
                    "the firmware, nothing moves.")
 @click.option("--preflight/--no-preflight", default=True, show_default=True,
-              help="GRBL: before a new job moves, run it through check mode ($C) once.")
+              help="Before anything moves: read the firmware's settings (GRBL $$ $# $G, Marlin M503) and refuse "
+                   "a job that does not fit them; GRBL: run a new job through check mode ($C) once.")
 @machines_dir_option
 @dialects_dir_option
 def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, resume: bool,
@@ -221,6 +222,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
     resume exactly once."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.stream.facts import facts
+    from pnpcam.stream.preflight import preflight as run_preflight
+    from pnpcam.stream.preflight import queries
     from pnpcam.stream.prepare import prepare
     from pnpcam.stream.resume import resume_point
     from pnpcam.stream.streamer import Job, StreamConfig, Streamer
@@ -274,7 +277,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         job = Job(out=out, facts=facts(out, prof), cells=cells_by_move(text), journal=journal,
                   write_journal=lambda j: write_journal(jpath, j), moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost)
+                  may_unlock=not position_lost, queries=queries(prof) if preflight else (),
+                  judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         ser = open_port(port, baud or s.baud, prof)
         old_handler = signal.getsignal(signal.SIGINT)
         try:

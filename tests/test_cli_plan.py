@@ -1,9 +1,11 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from pnpcam import __version__
@@ -88,6 +90,7 @@ def test_compare_with_a_machine_prints_machine_time_and_its_bound():
     r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,opt", "-m", "grbl-gantry")
     assert r.exit_code == 0, r.output
     assert "machine" in r.output.splitlines()[1] and "ratio" in r.output.splitlines()[1]
-    for ln in r.output.splitlines()[2:]:
-        t, tb, ratio = ln.split()[-3:]
-        assert float(t.rstrip("h")) >= float(tb.rstrip("h")) > 0 and float(ratio) >= 1.0
+    for ln in r.output.splitlines()[2:4]:
+        t, tb = (float(x) for x in re.findall(r"\((\d+\.\d) s\)", ln))
+        ratio = float(ln.split()[-1])
+        assert t >= tb > 0 and ratio == pytest.approx(t / tb, abs=0.01) and ratio >= 1.0

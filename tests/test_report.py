@@ -125,7 +125,7 @@ def test_compare_labels_compute_time_and_estimates_machine_time():
     rows = {ln.split()[0]: ln for ln in lines[2:5]}
     assert "no feasible order" in rows["gos"]
     for s in ("los", "opt"):
-        assert re.search(r"\d+:\d\d:\d\d \(\d+\.\d s\)$", rows[s]), rows[s]
+        assert re.search(r"\d+:\d\d:\d\d \(\d+\.\d s\) +\d+:\d\d:\d\d \(\d+\.\d s\) +\d\.\d\d$", rows[s]), rows[s]
     los = sample_job(MACHINE, "pyramid", "igloo", "los")
     assert f"({los.timing.total_s:.1f} s)" in rows["los"]  # the same estimate as build
 

@@ -240,7 +240,9 @@ def test_stream_cli(controller, tmp_path: Path):
     r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--startup-wait", "0.2",
                                   "--timeout", "3"])
     assert r.exit_code == 0, r.output
-    assert "done:" in r.output and controller.received == code_lines(out.read_text())
+    queries = ("$$", "$#", "$G")  # the pre-flight reads the firmware's settings first
+    assert "done:" in r.output and [x for x in controller.received if x not in queries] == code_lines(out.read_text())
+    assert [x for x in controller.received if x in queries] == list(queries)
     bad = tmp_path / "bad.gcode"
     bad.write_text(out.read_text().replace("M8\n", "", 1))  # a pick without vacuum
     (tmp_path / "bad.plan.json").write_text((tmp_path / "job.plan.json").read_text())

@@ -265,3 +265,18 @@ def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
         assert re.search(r"next: .*--resume", r.output)
     finally:
         fake.close()
+
+
+def test_preflight_refuses_a_work_offset_outside_the_travel(job_files):
+    """GRBL soft limits would raise ALARM:2 on the first G0 Z240 with G54 Z = -200 (the window
+    is -310…-240 on grbl-gantry): refused before anything moves, the setting named."""
+    prog, _ = job_files
+    fake = FakeController("grbl", None, time_scale=0.0005, g54_mm=(-800.0, -800.0, -200.0))
+    fake.start()
+    try:
+        r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
+                                      "--timeout", "3", "-q"])
+        assert r.exit_code == 9 and "stopped: refused" in r.output and "G54 Z" in r.output, r.output
+        assert not [e for e in fake.executed if e.kind == "motion"]  # nothing moved
+    finally:
+        fake.close()

@@ -151,6 +151,9 @@ class Job:
         moves_before: moves already done before this run's first line (resume).
         recover: sets a held part down (generated and verified lines), or None when it cannot.
         may_unlock: a controller found in alarm may be unlocked (``link.unlock``) without homing.
+        queries, judge: the pre-flight against the firmware's own settings — the lines sent before
+            any motion (GRBL ``$$``, ``$#``, ``$G``; Marlin ``M503``) and a function from their
+            answers to findings ``(fatal, message)``; a fatal finding stops the run before motion.
     """
 
     out: Outgoing
@@ -161,6 +164,8 @@ class Job:
     moves_before: int = 0
     recover: Recover | None = None
     may_unlock: bool = False  # an alarm lock may be cleared without homing (position kept)
+    queries: tuple[str, ...] = ()  # pre-flight: lines whose answers report the firmware's settings
+    judge: Callable[[dict[str, str]], tuple[tuple[bool, str], ...]] | None = None  # answers -> (fatal, message)
 
 
 class Streamer:
@@ -191,6 +196,7 @@ class Streamer:
         self._expect_resend: tuple[int, str] | None = None
         self._wco: tuple[float, float, float] | None = None
         self._planner_max = 0
+        self._rx_max = 0
         self._last_journal = 0.0
         self._last_heard = 0.0
         self._off_prefix: list[int] = [0]
@@ -321,6 +327,8 @@ class Streamer:
             self._wco = st.wco_mm
         if st.planner_free is not None:
             self._planner_max = max(self._planner_max, st.planner_free)
+        if st.rx_free is not None:
+            self._rx_max = max(self._rx_max, st.rx_free)
         if (st.state == "Idle" and not self.pending and self.acked > 0
                 and (st.planner_free is None or st.planner_free >= self._planner_max)):
             self._mark_executed(self.acked - 1)
@@ -340,6 +348,7 @@ class Streamer:
         self._expect_resend = None
         self._wco = None
         self._planner_max = 0
+        self._rx_max = 0
         self._last_journal = self.clock.monotonic()
         offs = [0]
         for i, k in enumerate(f.kind):  # releases: a vacuum-off with a part held before it
@@ -369,8 +378,49 @@ class Streamer:
             self._hello("M110 N0")
         if self.link.status:
             self.status = self._query_status()
-            if self.status is not None and self.status.state == "Alarm":
-                self._clear_alarm()
+        self._preflight()
+        if self.status is not None and self.status.state == "Alarm":
+            self._clear_alarm()
+
+    def _preflight(self) -> None:
+        """Ask the firmware for its settings and refuse, before anything moves, when the job
+        does not fit them (:mod:`pnpcam.stream.preflight`)."""
+        if not self.job.queries or self.job.judge is None:
+            return
+        answers: dict[str, str] = {}
+        for q in self.job.queries:
+            self._send(q)
+            answers[q] = "\n".join(self._collect(q))
+        fatal = []
+        for is_fatal, msg in self.job.judge(answers):
+            if is_fatal:
+                fatal.append(msg)
+            else:
+                self.log(f"pre-flight: {msg}")
+        if fatal:
+            raise _Stop("refused", 0, "pre-flight against the controller's settings: " + "; ".join(fatal))
+
+    def _collect(self, query: str) -> list[str]:
+        """Answer lines to ``query`` up to its ok (status reports set aside)."""
+        got: list[str] = []
+        last = self.clock.monotonic()
+        while True:
+            text = self._read()
+            if not text:
+                if self.clock.monotonic() - last > self.cfg.timeout_s:
+                    raise _Stop("timeout", 0, f"no answer to {query!r} for {self.cfg.timeout_s:g} s")
+                continue
+            last = self.clock.monotonic()
+            a = classify(text, self.link)
+            if a.kind is Kind.OK:
+                return got
+            if a.kind is Kind.STATUS:
+                self._on_status(a.text)
+            elif a.kind in (Kind.ERROR, Kind.ALARM, Kind.HALT):
+                got.append(text)
+                return got
+            else:
+                got.append(text)
 
     def _clear_alarm(self) -> None:
         """The controller is locked in alarm: homing in the lines clears it; else unlock when
@@ -446,13 +496,20 @@ class Streamer:
         while True:
             text = self._read()
             if text:
-                self._last_heard = self.clock.monotonic()
-                return classify(text, self.link)
+                a = classify(text, self.link)
+                # an answer to a line is progress; a status report only while the machine is
+                # busy (a long move fills the planner: no ok until a block finishes), not Idle
+                st = parse_status(text) if a.kind is Kind.STATUS else None
+                if st is None or st.state in ("Run", "Hold", "Home", "Jog", "Door"):
+                    self._last_heard = self.clock.monotonic()
+                    return a
             if not self.pending:
-                return None
+                return None if not text else classify(text, self.link)
             if self.clock.monotonic() - self._last_heard > self.cfg.timeout_s:
                 raise _Stop("timeout", self._concern(),
                             f"no answer from the controller for {self.cfg.timeout_s:g} s")
+            if text:
+                return classify(text, self.link)
             if self.link.status:
                 return None  # let the loop send its status query
 
@@ -646,6 +703,13 @@ class Streamer:
             if a.kind is Kind.STATUS:
                 self._on_status(a.text)
                 st = self.status
+                if st is not None and st.state == "Idle" and self.pending and st.rx_free is not None \
+                        and st.rx_free >= self._rx_max and (st.planner_free or 0) >= self._planner_max:
+                    # idle, planner and receive buffer empty: the unanswered lines never arrived
+                    self.log(f"{len(self.pending)} lines sent were never received (lost on the line)")
+                    self.rejected.update(i for i, _ in self.pending)
+                    self.pending.clear()
+                    return
                 if st is not None and st.state == "Hold" and st.sub == 1:
                     continue  # GRBL report.c: Hold:1 still decelerating, Hold:0 complete
                 if st is not None and st.state == "Hold":
