@@ -13,9 +13,9 @@ from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_
 from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
 from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
+from pnpcam.plan.registry import STRATEGIES
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.plan.stock import StockSpec
-from pnpcam.plan.strategies import STRATEGIES
 from pnpcam.voxel.io import RasterSpec
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 

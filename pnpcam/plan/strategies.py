@@ -28,9 +28,21 @@ from scipy.optimize import linear_sum_assignment
 
 from pnpcam.errors import PlanError
 from pnpcam.plan.cost import cost_matrix, pair_costs
+from pnpcam.plan.model import (
+    NO_BUDGET,
+    Budget,
+    Columns,
+    Sequence,
+    canonical,
+    cell_key,
+    pack_sequence,
+)
+from pnpcam.plan.order import nearest_neighbour_order
+from pnpcam.plan.transport import decompose, grid_graph, solve
 from pnpcam.voxel.grid import IntArray
 
-STRATEGIES = ("gos", "los", "gss", "rss", "opt")
+__all__ = ["Columns", "Sequence", "gos", "gss", "los", "movers", "nearest_neighbour_order", "pack_sequence", "rss",
+           "stage_pairs", "voids"]
 
 #: GOS builds a dense n×n int64 matrix (8·n² bytes): refuse beyond this many movers.
 GOS_MAX_PAIRS = 16_000
@@ -39,73 +51,19 @@ GOS_MAX_PAIRS = 16_000
 #: exceeds this many times the grid's cells (both ways give the same moves; tested)
 GSS_TRANSFORM_FACTOR = 16  # measured: below it the dense search wins at 2,400 parts
 
-
-@dataclass(frozen=True)
-class Columns:
-    """The column model of a scene.
-
-    Attributes:
-        h0: ``int64 (NX, NY)`` heights at the start (source + initial stock).
-        hf: ``int64 (NX, NY)`` heights at the end (destination + final stock).
-        z_max: clearance layer of Eq. 1.
-    """
-
-    h0: IntArray
-    hf: IntArray
-    z_max: int
-
-    def __post_init__(self) -> None:
-        if self.h0.shape != self.hf.shape:
-            raise PlanError(f"height maps differ in shape: {self.h0.shape} vs {self.hf.shape}")
-        n_m = int(np.maximum(self.h0 - self.hf, 0).sum())
-        n_v = int(np.maximum(self.hf - self.h0, 0).sum())
-        if n_m != n_v:
-            raise PlanError(f"{n_m} movers but {n_v} voids: the stock must balance them")
-
-
-@dataclass(frozen=True)
-class Sequence:
-    """An ordered list of moves.
-
-    Attributes:
-        picks: ``int64 (n, 3)`` cells picked, in order.
-        places: ``int64 (n, 3)`` cells placed into.
-        stages: ``int64 (n,)`` stage number from 1 (LOS stages; one per step for GSS/RSS;
-            dependency level for an ordered GOS).
-        costs: ``int64 (n,)`` Eq. 1 cost of each move.
-        feasible: whether the moves can be executed in this order (False only for a GOS
-            assignment without feasible order).
-    """
-
-    picks: IntArray
-    places: IntArray
-    stages: IntArray
-    costs: IntArray
-    feasible: bool = True
-
-    @property
-    def cost(self) -> int:
-        return int(self.costs.sum())
-
-    def __len__(self) -> int:
-        return len(self.picks)
-
-
-def _canon(cells: IntArray) -> IntArray:
-    """``cells`` sorted by (k, j, i)."""
-    if len(cells) == 0:
-        return cells
-    return cells[np.lexsort((cells[:, 0], cells[:, 1], cells[:, 2]))]
+#: LOS solves a stage by a min-cost flow on the grid when rows × columns of its assignment
+#: exceed this (dense Hungarian below; both optimal, tested)
+LOS_FLOW_CELLS = 1_000_000
 
 
 def movers(cols: Columns) -> IntArray:
     """All movers, ``int64 (n, 3)``, canonical order."""
-    return _canon(_spans(cols.hf, cols.h0))
+    return canonical(_spans(cols.hf, cols.h0))
 
 
 def voids(cols: Columns) -> IntArray:
     """All voids, ``int64 (n, 3)``, canonical order."""
-    return _canon(_spans(cols.h0, cols.hf))
+    return canonical(_spans(cols.h0, cols.hf))
 
 
 def _spans(lo: IntArray, hi: IntArray) -> IntArray:
@@ -125,20 +83,16 @@ def _accessible(h: IntArray, hf: IntArray) -> tuple[IntArray, IntArray]:
     vi, vj = np.nonzero(h < hf)
     am = np.stack([mi, mj, h[mi, mj] - 1], axis=1).astype(np.int64)
     av = np.stack([vi, vj, h[vi, vj]], axis=1).astype(np.int64)
-    return _canon(am), _canon(av)
+    return canonical(am), canonical(av)
 
 
-def pack_sequence(picks: list[IntArray], places: list[IntArray], stages: list[IntArray], z_max: int) -> Sequence:
-    if picks:
-        p, q, s = np.concatenate(picks), np.concatenate(places), np.concatenate(stages)
-    else:
-        p = q = np.zeros((0, 3), dtype=np.int64)
-        s = np.zeros(0, dtype=np.int64)
-    return Sequence(p, q, s.astype(np.int64), pair_costs(p, q, z_max))
+def los(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
+    """Local Optimization Strategy: one rectangular optimal assignment per stage.
 
-
-def los(cols: Columns) -> Sequence:
-    """Local Optimization Strategy: one rectangular Hungarian assignment per stage.
+    Each stage pairs the accessible movers with the accessible voids at the least total
+    Eq. 1 cost: by the Hungarian method on the dense matrix when rows × columns ≤
+    :data:`LOS_FLOW_CELLS`, otherwise by a min-cost flow on the grid of columns (the same
+    optimum, in memory linear in the grid; see :func:`stage_pairs`).
 
     The pairs of a stage are independent (the paper: "in any order"); pnpcam orders them by
     nearest neighbour — each next pick is the one closest (x + y) to the last place — which
@@ -148,12 +102,14 @@ def los(cols: Columns) -> Sequence:
     picks, places, stages = [], [], []
     stage = 0
     last: IntArray | None = None
+    n_stages = int(np.abs(cols.h0 - cols.hf).max(initial=0))  # a lower bound on the stages
     while True:
         am, av = _accessible(h, cols.hf)
         if len(am) == 0:
             break
         stage += 1
-        r, c = linear_sum_assignment(cost_matrix(am, av, cols.z_max))
+        budget.tick("los stages", stage, max(n_stages, stage))
+        r, c = stage_pairs(am, av, cols.z_max, h.shape)
         order = nearest_neighbour_order(am[r], av[c], last)
         p, q = am[r][order], av[c][order]
         last = q[-1]
@@ -165,24 +121,53 @@ def los(cols: Columns) -> Sequence:
     return pack_sequence(picks, places, stages, cols.z_max)
 
 
-def nearest_neighbour_order(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
-    """Order of the independent moves ``p[n] -> q[n]``: greedily the pick nearest (L1 in xy)
-    to the previous place, from ``start`` (or the first move).  ``int64 (n,)``."""
-    n = len(p)
-    left = np.ones(n, dtype=bool)
-    order = np.empty(n, dtype=np.int64)
-    at = p[0, :2] if start is None else start[:2]
-    for t in range(n):
-        d = np.abs(p[:, 0] - at[0]) + np.abs(p[:, 1] - at[1])
-        d[~left] = np.iinfo(np.int64).max
-        k = int(np.argmin(d))
-        order[t] = k
-        left[k] = False
-        at = q[k, :2]
-    return order
+def stage_pairs(am: IntArray, av: IntArray, z_max: int, shape: tuple[int, ...]) -> tuple[IntArray, IntArray]:
+    """An optimal assignment of accessible movers ``am`` to voids ``av`` (one cell per column
+    each, ``int64 (R, 3)`` / ``(C, 3)``): ``min(R, C)`` pairs ``(rows, cols)`` minimizing Σ Eq. 1.
+
+    Small stages: scipy's Hungarian on one float64 matrix (built directly, no int64 copy).
+    Large ones: a min-cost flow on the grid — a source feeds every mover column (arc cost
+    ``z_max − z``, capacity 1), every void column drains to a sink (cost ``z_max − z``), grid
+    arcs cost 1 — whose value is the assignment optimum (L1 = grid shortest path).
+    """
+    if len(am) * len(av) <= LOS_FLOW_CELLS:
+        d = np.abs(am[:, None, 0].astype(np.float64) - av[None, :, 0])
+        d += np.abs(am[:, None, 1] - av[None, :, 1])
+        d += (2 * z_max - am[:, 2])[:, None]
+        d -= av[None, :, 2]
+        r, c = linear_sum_assignment(d)
+        return r.astype(np.int64), c.astype(np.int64)
+    nx, ny = int(shape[0]), int(shape[1])
+    n = nx * ny
+    k = min(len(am), len(av))
+    g = grid_graph(nx, ny)
+    mnode = am[:, 0] * ny + am[:, 1]
+    vnode = av[:, 0] * ny + av[:, 1]
+    s_node, t_node = n, n + 1
+    supply = np.zeros(n + 2, dtype=np.int64)
+    supply[s_node], supply[t_node] = k, -k
+    et = np.concatenate([np.full(len(am), s_node, dtype=np.int64), vnode])
+    eh = np.concatenate([mnode, np.full(len(av), t_node, dtype=np.int64)])
+    ecost = np.concatenate([z_max - am[:, 2], z_max - av[:, 2]]).astype(np.int64)
+    f = solve(g, supply, et, eh, np.ones(len(et), dtype=np.int64), ecost, n_extra_nodes=2)
+    m = len(g.tails)
+    used_m, used_v = f[m : m + len(am)] > 0, f[m + len(am) :] > 0
+    grid_supply = np.zeros(n, dtype=np.int64)
+    grid_supply[mnode[used_m]] = 1
+    grid_supply[vnode[used_v]] -= 1
+    s, v, amount = decompose(f[:m], g.tails, g.heads, grid_supply)
+    if len(s) != k or (amount != 1).any():
+        raise PlanError("the LOS stage flow did not decompose into unit pairs; please report this input")
+    row_of = np.full(n, -1, dtype=np.int64)
+    row_of[mnode] = np.arange(len(am))
+    col_of = np.full(n, -1, dtype=np.int64)
+    col_of[vnode] = np.arange(len(av))
+    r, c = row_of[s], col_of[v]
+    o = np.argsort(r)
+    return r[o], c[o]
 
 
-def gss(cols: Columns) -> Sequence:
+def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     """Greedy Selection Strategy: the first lowest-cost accessible pair, one at a time.
 
     "First" is row-major in the canonical order of the accessible matrix (rows = movers,
@@ -191,6 +176,10 @@ def gss(cols: Columns) -> Sequence:
     growing columns c, with ``D`` the fixed xy distance; each row keeps its best void, and a
     move only changes one row and one column, so a step costs O(rows + columns), not
     O(rows × columns).  Same moves as recomputing the matrix each step (tested).
+
+    No rows × columns matrix is kept: ``D`` is recomputed for the rows or the column at
+    hand, and a re-search over more than ``GSS_TRANSFORM_FACTOR`` × grid cells pairs goes
+    through the grid distance transform, so memory grows with the grid, not surface².
     """
     nx, ny = cols.h0.shape
     h = cols.h0.copy()
@@ -201,7 +190,6 @@ def gss(cols: Columns) -> Sequence:
     places = np.zeros((n, 3), dtype=np.int64)
     if n == 0:
         return Sequence(picks, places, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    d = np.abs(ri[:, None] - ci[None, :]) + np.abs(rj[:, None] - cj[None, :])
     zr = h[ri, rj] - 1  # layer of each row's accessible mover
     zc = h[ci, cj].copy()  # layer of each column's accessible void
     r_on = np.ones(len(ri), dtype=bool)
@@ -210,8 +198,7 @@ def gss(cols: Columns) -> Sequence:
     inf = np.iinfo(np.int64).max // 4
 
     def ckey() -> IntArray:
-        key: IntArray = (zc * ny + cj) * nx + ci  # canonical (k, j, i) rank of each column's void
-        return key
+        return cell_key(ci, cj, zc, nx, ny)  # canonical (k, j, i) rank of each column's void
 
     colmap = np.full((nx, ny), -1, dtype=np.int64)
     colmap[ci, cj] = np.arange(len(ci))
@@ -226,15 +213,17 @@ def gss(cols: Columns) -> Sequence:
             ck = key % big  # the column's canonical key: (z·NY + j)·NX + i
             arg = colmap[ck % nx, (ck // nx) % ny]
             return arg, (key - ck) // big
-        v = d[rows] - zc[None, :]
-        v = np.where(c_on[None, :], v * big + ckey()[None, :], inf)
+        dr = np.abs(ri[rows, None] - ci[None, :]) + np.abs(rj[rows, None] - cj[None, :])
+        v = np.where(c_on[None, :], (dr - zc[None, :]) * big + ckey()[None, :], inf)
         arg = np.argmin(v, axis=1)
-        return arg, d[rows, arg] - zc[arg]
+        return arg, dr[np.arange(len(rows)), arg] - zc[arg]
 
     all_rows = np.arange(len(ri))
     r_arg, r_val = best_cols(all_rows)  # per row: best column and D − z_c there
     for step in range(n):
-        rkey = (zr * ny + rj) * nx + ri
+        if step % 4096 == 0:
+            budget.tick("gss moves", step, n)
+        rkey = cell_key(ri, rj, zr, nx, ny)
         score = np.where(r_on, (r_val - zr) * big + rkey, inf)
         r = int(np.argmin(score))
         c = int(r_arg[r])
@@ -250,7 +239,7 @@ def gss(cols: Columns) -> Sequence:
             stale = np.nonzero(r_on & (r_arg == c))[0]
         else:
             # column c got one cheaper for every row: it may become (or stay) their best
-            new = d[:, c] - zc[c]
+            new = np.abs(ri - ci[c]) + np.abs(rj - cj[c]) - zc[c]
             better = (new < r_val) | ((new == r_val) & (ckey()[c] < ckey()[r_arg]))
             better |= r_arg == c
             r_arg = np.where(better, c, r_arg)
@@ -276,7 +265,7 @@ def _l1_min(g: IntArray, step: int) -> IntArray:
     return out
 
 
-def rss(cols: Columns, seed: int = 0) -> Sequence:
+def rss(cols: Columns, seed: int = 0, budget: Budget = NO_BUDGET) -> Sequence:
     """Random Selection Strategy: a uniformly random accessible pair each step (seeded).
 
     Draws ``rng.integers(len(movers))`` and ``rng.integers(len(voids))`` over the accessible
@@ -296,10 +285,12 @@ def rss(cols: Columns, seed: int = 0) -> Sequence:
     plane = nx * ny
     am, av = _accessible(h, cols.hf)
     # canonical rank key of a cell: (k, j, i) -> (k·NY + j)·NX + i
-    mkeys = ((am[:, 2] * ny + am[:, 1]) * nx + am[:, 0]).tolist()
-    vkeys = ((av[:, 2] * ny + av[:, 1]) * nx + av[:, 0]).tolist()
+    mkeys = cell_key(am[:, 0], am[:, 1], am[:, 2], nx, ny).tolist()
+    vkeys = cell_key(av[:, 0], av[:, 1], av[:, 2], nx, ny).tolist()
     hf = cols.hf
     for step in range(n):
+        if step % 16384 == 0:
+            budget.tick("rss moves", step, n)
         mk = mkeys.pop(int(rng.integers(len(mkeys))))
         vk = vkeys.pop(int(rng.integers(len(vkeys))))
         mz, mrest = divmod(mk, plane)
@@ -378,20 +369,3 @@ def _order_levels(picks: IntArray, places: IntArray) -> IntArray | None:
             if indeg[b] == 0:
                 queue.append(b)
     return level if seen == n else None
-
-
-def run_strategy(name: str, cols: Columns, seed: int = 0) -> Sequence:
-    """Dispatch by strategy name (``gos``, ``los``, ``gss``, ``rss``, ``opt``)."""
-    if name == "los":
-        return los(cols)
-    if name == "gss":
-        return gss(cols)
-    if name == "rss":
-        return rss(cols, seed)
-    if name == "gos":
-        return gos(cols).sequence
-    if name == "opt":
-        from pnpcam.plan.flow import opt
-
-        return opt(cols)
-    raise PlanError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")

@@ -1,0 +1,106 @@
+"""Min-cost flow on the 4-connected grid of columns (OR-Tools' cost-scaling push-relabel
+solver, ``ortools.graph.python.min_cost_flow``).
+
+L1 distance is the shortest-path length on the 4-connected grid, so moving parts between
+columns at L1 cost is one min-cost flow on that grid (≈ 4·NX·NY unit-cost arcs) instead of a
+dense columns × columns transport.  OR-Tools solves it in integers (no LP, no vertex
+rounding); the values equal the HiGHS network LP this replaces (tested), 2–4× faster
+(docs/benchmarks.md).  :func:`decompose` splits the optimal flow into source→sink amounts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ortools.graph.python import min_cost_flow
+
+from pnpcam.errors import PlanError
+from pnpcam.voxel.grid import IntArray
+
+
+@dataclass(frozen=True)
+class GridGraph:
+    """The directed 4-connected grid of ``NX × NY`` columns (node ``i·NY + j``).
+
+    Attributes:
+        shape: ``(NX, NY)``.
+        tails, heads: ``int64 (m,)`` arc ends, both directions of every neighbour pair.
+    """
+
+    shape: tuple[int, int]
+    tails: IntArray
+    heads: IntArray
+
+
+def grid_graph(nx: int, ny: int) -> GridGraph:
+    """The 4-connected grid graph of ``nx × ny`` columns."""
+    node = np.arange(nx * ny, dtype=np.int64).reshape(nx, ny)
+    tails, heads = [], []
+    for a, b in ((node[:-1, :], node[1:, :]), (node[:, :-1], node[:, 1:])):
+        tails += [a.ravel(), b.ravel()]
+        heads += [b.ravel(), a.ravel()]
+    return GridGraph((nx, ny), np.concatenate(tails), np.concatenate(heads))
+
+
+def solve(g: GridGraph, supply: IntArray, extra_tails: IntArray | None = None, extra_heads: IntArray | None = None,
+          extra_caps: IntArray | None = None, extra_costs: IntArray | None = None,
+          n_extra_nodes: int = 0) -> IntArray:
+    """Optimal flow: ``int64`` per arc (the grid arcs first, then the extra ones).
+
+    ``supply`` is ``int64 (NX·NY + n_extra_nodes,)`` (> 0 supply, < 0 demand, summing to 0);
+    grid arcs cost 1 per part and are uncapacitated; extra arcs (to or from the extra nodes
+    ``NX·NY …``) have the capacities and costs given.
+    """
+    smcf = min_cost_flow.SimpleMinCostFlow()
+    m = len(g.tails)
+    total = int(np.abs(supply).sum()) // 2 + 1
+    smcf.add_arcs_with_capacity_and_unit_cost(g.tails, g.heads, np.full(m, total, dtype=np.int64),
+                                              np.ones(m, dtype=np.int64))
+    if extra_tails is not None and extra_heads is not None and extra_caps is not None and extra_costs is not None:
+        smcf.add_arcs_with_capacity_and_unit_cost(extra_tails, extra_heads, extra_caps, extra_costs)
+    n_nodes = g.shape[0] * g.shape[1] + n_extra_nodes
+    smcf.set_nodes_supplies(np.arange(n_nodes, dtype=np.int64), supply)
+    status = smcf.solve()
+    if status != smcf.OPTIMAL:
+        raise PlanError(f"the column min-cost flow failed (OR-Tools status {status}); please report this input")
+    flows: IntArray = np.asarray(smcf.flows(np.arange(smcf.num_arcs(), dtype=np.int64)), dtype=np.int64)
+    return flows
+
+
+def decompose(f: IntArray, t: IntArray, h: IntArray, supply: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    """Split a flow ``f`` on arcs ``t -> h`` with node ``supply`` into paths: ``(s, v, amount)``
+    ``int64`` node arrays, sorted by ``(s, v)``, ``amount[r]`` units from ``s[r]`` to ``v[r]``.
+
+    Positive-cost arcs only (no flow cycles), so each path walk ends at a demand node.
+    """
+    out_edges: dict[int, list[int]] = {}
+    for e in np.nonzero(f > 0)[0].tolist():
+        out_edges.setdefault(int(t[e]), []).append(e)
+    flow = f.tolist()
+    head = h.tolist()
+    remaining = supply.tolist()  # >0 supply left, <0 demand left
+    pairs: dict[tuple[int, int], int] = {}
+    for s in np.nonzero(supply > 0)[0].tolist():
+        while remaining[s] > 0:
+            path: list[int] = []
+            v = s
+            while remaining[v] >= 0 or v == s:
+                edges = out_edges.get(v, [])
+                while edges and flow[edges[-1]] == 0:
+                    edges.pop()
+                if not edges:
+                    raise PlanError("column flow decomposition failed (flow not conserved)")
+                e = edges[-1]
+                path.append(e)
+                v = head[e]
+            amount = min(remaining[s], -remaining[v], min(flow[e] for e in path))
+            for e in path:
+                flow[e] -= amount
+            remaining[s] -= amount
+            remaining[v] += amount
+            pairs[(s, v)] = pairs.get((s, v), 0) + amount
+    keys = sorted(pairs)
+    src = np.array([a for a, _ in keys], dtype=np.int64)
+    dst = np.array([b for _, b in keys], dtype=np.int64)
+    return src, dst, np.array([pairs[k] for k in keys], dtype=np.int64)
