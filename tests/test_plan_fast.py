@@ -32,19 +32,22 @@ def moves(seq):
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7)), min_size=1, max_size=60),
        st.lists(st.tuples(st.integers(-3, 10), st.integers(-3, 10)), min_size=60, max_size=60),
-       st.one_of(st.none(), st.tuples(st.integers(-12, 20), st.integers(-12, 20))), st.integers(0, 6))
-def test_nearest_neighbour_order_equals_the_quadratic_scan(picks, places, start, ring_limit):
-    """Duplicated pick columns, starts outside the grid, every ring limit (0 = always scan)."""
+       st.one_of(st.none(), st.tuples(st.integers(-12, 20), st.integers(-12, 20))), st.integers(0, 6),
+       st.sampled_from([0, 10]))
+def test_nearest_neighbour_order_equals_the_quadratic_scan(picks, places, start, ring_limit, scan_max):
+    """Duplicated pick columns, starts outside the grid, every ring limit (0 = always scan
+    the moves left), the bucket path forced (scan_max 0) or not."""
     import pnpcam.plan.order as order
 
     p = np.array(picks, dtype=np.int64)
     q = np.array(places[: len(p)], dtype=np.int64)
     s = None if start is None else np.array(start, dtype=np.int64)
-    old, order.RING_LIMIT = order.RING_LIMIT, ring_limit
+    old = order.RING_LIMIT, order.SCAN_MAX
+    order.RING_LIMIT, order.SCAN_MAX = ring_limit, scan_max
     try:
         got = nearest_neighbour_order(p, q, s)
     finally:
-        order.RING_LIMIT = old
+        order.RING_LIMIT, order.SCAN_MAX = old
     assert got.tolist() == nn_reference(p, q, s).tolist()
 
 
@@ -72,11 +75,11 @@ def test_ortools_flow_equals_the_highs_lp_and_opt_equals_0_2_0(src, dst, side, l
 def test_los_equals_0_2_0_and_flow_stages_are_optimal(src, dst, side, layers, align):
     cols = columns(scenes(src, dst, side, layers, align))
     assert moves(strat.los(cols)) == moves(los_reference(cols))  # dense stages: the same moves
-    old, strat.LOS_FLOW_CELLS = strat.LOS_FLOW_CELLS, -1  # every stage by the grid flow
+    old, strat.LOS_FLOW_PAIRS = strat.LOS_FLOW_PAIRS, -1  # every stage by the grid flow
     try:
         seq = strat.los(cols)
     finally:
-        strat.LOS_FLOW_CELLS = old
+        strat.LOS_FLOW_PAIRS = old
     # replay stage by stage: each stage's cost is the dense assignment optimum of its start state
     h = cols.h0.copy()
     for s in range(1, int(seq.stages.max(initial=0)) + 1):
@@ -100,12 +103,12 @@ def test_los_flow_stage_equals_the_dense_optimum_on_samples():
     cols = columns(make_scene(sample_grid("wall"), sample_grid("pyramid"), SceneOptions()))
     am, av = strat._accessible(cols.h0, cols.hf)
     c = cost_matrix(am, av, cols.z_max)
-    r0, k0 = strat.stage_pairs(am, av, cols.z_max, cols.h0.shape)
-    old, strat.LOS_FLOW_CELLS = strat.LOS_FLOW_CELLS, -1
+    r0, k0 = strat.stage_pairs(am, av, cols.z_max)
+    old, strat.LOS_FLOW_PAIRS = strat.LOS_FLOW_PAIRS, -1
     try:
-        r1, k1 = strat.stage_pairs(am, av, cols.z_max, cols.h0.shape)
+        r1, k1 = strat.stage_pairs(am, av, cols.z_max)
     finally:
-        strat.LOS_FLOW_CELLS = old
+        strat.LOS_FLOW_PAIRS = old
     assert len(r1) == len(r0) == min(len(am), len(av)) and len(set(k1.tolist())) == len(k1)
     assert int(c[r0, k0].sum()) == int(c[r1, k1].sum())
 

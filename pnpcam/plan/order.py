@@ -16,6 +16,9 @@ from pnpcam.voxel.grid import IntArray
 #: ring radius beyond which the remaining moves are scanned instead (both exact; measured)
 RING_LIMIT = 6
 
+#: up to this many moves the plain O(n²) scan (vectorized) is faster than the buckets
+SCAN_MAX = 256
+
 
 def nearest_neighbour_order(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
     """Order of the independent moves ``p[n] -> q[n]`` (cells ``int64 (n, ≥2)``): greedily the
@@ -25,6 +28,8 @@ def nearest_neighbour_order(p: IntArray, q: IntArray, start: IntArray | None) ->
     order = np.empty(n, dtype=np.int64)
     if n == 0:
         return order
+    if n <= SCAN_MAX:
+        return _scan_order(p, q, start)
     px, py = p[:, 0].astype(np.int64), p[:, 1].astype(np.int64)
     x0, y0 = int(px.min()), int(py.min())
     nx, ny = int(px.max()) - x0 + 1, int(py.max()) - y0 + 1
@@ -80,3 +85,20 @@ def _ring_search(buckets: dict[int, list[int]], x: int, y: int, nx: int, ny: int
         if best >= 0:
             return best
     return -1
+
+
+def _scan_order(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
+    """The same greedy order by a full scan per step (O(n²), vectorized)."""
+    n = len(p)
+    left = np.ones(n, dtype=bool)
+    order = np.empty(n, dtype=np.int64)
+    at = p[0, :2] if start is None else start[:2]
+    big = np.iinfo(np.int64).max
+    for t in range(n):
+        d = np.abs(p[:, 0] - at[0]) + np.abs(p[:, 1] - at[1])
+        d[~left] = big
+        k = int(np.argmin(d))
+        order[t] = k
+        left[k] = False
+        at = q[k, :2]
+    return order

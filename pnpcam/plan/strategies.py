@@ -51,9 +51,11 @@ GOS_MAX_PAIRS = 16_000
 #: exceeds this many times the grid's cells (both ways give the same moves; tested)
 GSS_TRANSFORM_FACTOR = 16  # measured: below it the dense search wins at 2,400 parts
 
-#: LOS solves a stage by a min-cost flow on the grid when rows × columns of its assignment
-#: exceed this (dense Hungarian below; both optimal, tested)
-LOS_FLOW_CELLS = 1_000_000
+#: LOS solves a stage by a min-cost flow on the grid when it pairs more than this many
+#: movers with voids, min(rows, columns) (dense Hungarian below; both optimal, tested).
+#: Measured on starfish -> eiger: the Hungarian wins below ~1,200 pairs (0.44 s each way at
+#: 1,227; 2.4 s against 0.66 s at 1,862), and by far on lopsided stages (wall -> pyramid).
+LOS_FLOW_PAIRS = 1_200
 
 
 def movers(cols: Columns) -> IntArray:
@@ -90,9 +92,9 @@ def los(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     """Local Optimization Strategy: one rectangular optimal assignment per stage.
 
     Each stage pairs the accessible movers with the accessible voids at the least total
-    Eq. 1 cost: by the Hungarian method on the dense matrix when rows × columns ≤
-    :data:`LOS_FLOW_CELLS`, otherwise by a min-cost flow on the grid of columns (the same
-    optimum, in memory linear in the grid; see :func:`stage_pairs`).
+    Eq. 1 cost: by the Hungarian method on the dense matrix when it pairs at most
+    :data:`LOS_FLOW_PAIRS` parts, otherwise by a min-cost flow on the grid of columns (the
+    same optimum, in memory linear in the grid; see :func:`stage_pairs`).
 
     The pairs of a stage are independent (the paper: "in any order"); pnpcam orders them by
     nearest neighbour — each next pick is the one closest (x + y) to the last place — which
@@ -109,7 +111,7 @@ def los(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
             break
         stage += 1
         budget.tick("los stages", stage, max(n_stages, stage))
-        r, c = stage_pairs(am, av, cols.z_max, h.shape)
+        r, c = stage_pairs(am, av, cols.z_max)
         order = nearest_neighbour_order(am[r], av[c], last)
         p, q = am[r][order], av[c][order]
         last = q[-1]
@@ -121,28 +123,31 @@ def los(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     return pack_sequence(picks, places, stages, cols.z_max)
 
 
-def stage_pairs(am: IntArray, av: IntArray, z_max: int, shape: tuple[int, ...]) -> tuple[IntArray, IntArray]:
+def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntArray]:
     """An optimal assignment of accessible movers ``am`` to voids ``av`` (one cell per column
     each, ``int64 (R, 3)`` / ``(C, 3)``): ``min(R, C)`` pairs ``(rows, cols)`` minimizing Σ Eq. 1.
 
     Small stages: scipy's Hungarian on one float64 matrix (built directly, no int64 copy).
     Large ones: a min-cost flow on the grid — a source feeds every mover column (arc cost
     ``z_max − z``, capacity 1), every void column drains to a sink (cost ``z_max − z``), grid
-    arcs cost 1 — whose value is the assignment optimum (L1 = grid shortest path).
+    arcs cost 1 — whose value is the assignment optimum (L1 = grid shortest path).  The grid
+    is cut to the bounding box of the accessible columns: L1 shortest paths stay inside it.
     """
-    if len(am) * len(av) <= LOS_FLOW_CELLS:
+    if min(len(am), len(av)) <= LOS_FLOW_PAIRS:
         d = np.abs(am[:, None, 0].astype(np.float64) - av[None, :, 0])
         d += np.abs(am[:, None, 1] - av[None, :, 1])
         d += (2 * z_max - am[:, 2])[:, None]
         d -= av[None, :, 2]
         r, c = linear_sum_assignment(d)
         return r.astype(np.int64), c.astype(np.int64)
-    nx, ny = int(shape[0]), int(shape[1])
+    both = np.concatenate([am[:, :2], av[:, :2]])
+    lo = both.min(axis=0)
+    nx, ny = (both.max(axis=0) - lo + 1).tolist()
     n = nx * ny
     k = min(len(am), len(av))
     g = grid_graph(nx, ny)
-    mnode = am[:, 0] * ny + am[:, 1]
-    vnode = av[:, 0] * ny + av[:, 1]
+    mnode = (am[:, 0] - lo[0]) * ny + am[:, 1] - lo[1]
+    vnode = (av[:, 0] - lo[0]) * ny + av[:, 1] - lo[1]
     s_node, t_node = n, n + 1
     supply = np.zeros(n + 2, dtype=np.int64)
     supply[s_node], supply[t_node] = k, -k
