@@ -12,7 +12,18 @@ import click
 from pnpcam.cli import Reporter, errors_to_exit, main, structure_options, write_atomic
 from pnpcam.errors import InputError, PnpcamError, StreamError, VerifyError
 from pnpcam.pipeline import Loaded, LoadOptions, load_pair
-from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
+from pnpcam.plan.flow import column_flow
+from pnpcam.plan.model import Budget
+from pnpcam.plan.planner import (
+    Plan,
+    assemble,
+    bound_for,
+    columns,
+    lower_bound,
+    plan,
+    plan_to_dict,
+    sequence,
+)
 from pnpcam.plan.registry import STRATEGIES
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.plan.stock import StockSpec
@@ -48,6 +59,16 @@ def build_stock(base: StockSpec, side: str | None, gap: int | None, row: int | N
     )
 
 
+def plan_budget(rep: Reporter, max_seconds: float | None) -> Budget:
+    """Progress on stderr every few seconds of planning, and the --max-seconds limit."""
+    return Budget(max_seconds, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}"))
+
+
+max_seconds_option = click.option(
+    "--max-seconds", type=click.FloatRange(min=0, min_open=True), default=None,
+    help="Stop planning with an error after this many seconds (default: no limit).")
+
+
 def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> list[str]:
     al = scene.alignment
     lines = [f"source {scene.names[0]}: {loaded.source.count} parts {loaded.source.shape}; "
@@ -80,9 +101,10 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the plan JSON here.")
 @click.option("--pairs/--no-pairs", default=False, help="Print every move.")
+@max_seconds_option
 @structure_options
 def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | None,
-             output: Path | None, pairs: bool, pitch_mm: float | None, voxels: int | None,
+             output: Path | None, pairs: bool, max_seconds: float | None, pitch_mm: float | None, voxels: int | None,
              fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
              stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
              max_cells: int | None, quiet: bool) -> None:
@@ -98,7 +120,7 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         scene = make_scene(loaded.source, loaded.destination, sopts)
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
-        seq = sequence(scene, strategy, seed)
+        seq = sequence(scene, strategy, seed, plan_budget(rep, max_seconds))
         dt = time.perf_counter() - t0
         rep("computing the GOS lower bound")
         p = assemble(scene, strategy, seed, seq, bound_for(scene, strategy, seq))
@@ -120,8 +142,10 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
+@max_seconds_option
 @structure_options
-def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: float | None, voxels: int | None,
+def compare_cmd(source: str, dest: str, seed: int, strategies: str, max_seconds: float | None,
+                pitch_mm: float | None, voxels: int | None,
                 fill_overhangs: bool, no_align: bool, z_max: int | None, stock_side: str | None,
                 stock_gap: int | None, stock_row: int | None, stock_layers: int | None,
                 max_cells: int | None, quiet: bool) -> None:
@@ -141,9 +165,13 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
                              stock_row, stock_layers), z_max=z_max, pitch_mm=lo.raster.pitch_mm or 10.0)
         scene = make_scene(loaded.source, loaded.destination, sopts)
         rep("computing the GOS lower bound (column flow)")
-        bound = lower_bound(scene)
+        budget = plan_budget(rep, max_seconds)  # one limit for the whole comparison
+        t0 = time.perf_counter()
+        flow = column_flow(columns(scene))  # solved once: the bound and OPT share it
+        bound = lower_bound(scene, flow)
         n_pairs = scene.n_movers + len(scene.stock_initial)
-        click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound}")
+        click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound} "
+                   f"(column flow {time.perf_counter() - t0:.3f} s, reused by opt)")
         click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} {'time s':>8s}")
         for name in names:
             if name == "gos" and n_pairs > GOS_MAX_PAIRS:
@@ -151,7 +179,7 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, pitch_mm: fl
                 continue
             rep(f"sequencing with {name}")
             t0 = time.perf_counter()
-            seq = sequence(scene, name, seed)
+            seq = sequence(scene, name, seed, budget, flow)
             dt = time.perf_counter() - t0
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "

@@ -82,3 +82,13 @@ def test_compare_prints_every_strategy_against_the_bound():
     assert all(int(rows[s][1]) >= bound for s in ("los", "gss", "rss"))
     r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,nope")
     assert r.exit_code == 2 and "nope" in r.output
+
+
+def test_max_seconds_stops_planning_with_a_clear_message():
+    r = CliRunner().invoke(main, ["plan", "wall", "pyramid", "-q", "--max-seconds", "1e-9"])
+    assert r.exit_code != 0 and r.exit_code != 2
+    assert "planning stopped after" in r.output and "--max-seconds" in r.output and "los stages 1 of" in r.output
+    r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,opt", "--max-seconds", "1e-9")
+    assert r.exit_code not in (0, 2) and "planning stopped after" in r.output
+    r = run("plan", "pyramid", "igloo", "-q", "--max-seconds", "0")
+    assert r.exit_code == 2

@@ -57,6 +57,9 @@ GSS_TRANSFORM_FACTOR = 16  # measured: below it the dense search wins at 2,400 p
 #: 1,227; 2.4 s against 0.66 s at 1,862), and by far on lopsided stages (wall -> pyramid).
 LOS_FLOW_PAIRS = 1_200
 
+#: ... or when its dense matrix would exceed this many cells (8 bytes each: 128 MiB)
+LOS_DENSE_MAX_CELLS = 16 * 2**20
+
 
 def movers(cols: Columns) -> IntArray:
     """All movers, ``int64 (n, 3)``, canonical order."""
@@ -127,18 +130,28 @@ def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntAr
     """An optimal assignment of accessible movers ``am`` to voids ``av`` (one cell per column
     each, ``int64 (R, 3)`` / ``(C, 3)``): ``min(R, C)`` pairs ``(rows, cols)`` minimizing Σ Eq. 1.
 
-    Small stages: scipy's Hungarian on one float64 matrix (built directly, no int64 copy).
+    Small stages: scipy's Hungarian on one float64 matrix, built in place with the shorter
+    side as rows (scipy would copy a transposed or int64 matrix), so a stage holds one dense
+    matrix of at most :data:`LOS_DENSE_MAX_CELLS` cells and row-block temporaries.
     Large ones: a min-cost flow on the grid — a source feeds every mover column (arc cost
     ``z_max − z``, capacity 1), every void column drains to a sink (cost ``z_max − z``), grid
     arcs cost 1 — whose value is the assignment optimum (L1 = grid shortest path).  The grid
     is cut to the bounding box of the accessible columns: L1 shortest paths stay inside it.
     """
-    if min(len(am), len(av)) <= LOS_FLOW_PAIRS:
-        d = np.abs(am[:, None, 0].astype(np.float64) - av[None, :, 0])
-        d += np.abs(am[:, None, 1] - av[None, :, 1])
-        d += (2 * z_max - am[:, 2])[:, None]
-        d -= av[None, :, 2]
+    if min(len(am), len(av)) <= LOS_FLOW_PAIRS and len(am) * len(av) <= LOS_DENSE_MAX_CELLS:
+        flip = len(am) > len(av)
+        a, b = (av, am) if flip else (am, av)
+        d = np.subtract.outer(a[:, 0].astype(np.float64), b[:, 0].astype(np.float64))
+        np.abs(d, out=d)
+        by = b[:, 1].astype(np.float64)
+        for lo in range(0, len(a), 256):  # row blocks: temporaries of 256 rows at most
+            d[lo : lo + 256] += np.abs(np.subtract.outer(a[lo : lo + 256, 1].astype(np.float64), by))
+        d += (z_max - a[:, 2]).astype(np.float64)[:, None]
+        d += (z_max - b[:, 2]).astype(np.float64)[None, :]
         r, c = linear_sum_assignment(d)
+        if flip:
+            order = np.argsort(c)
+            r, c = c[order], r[order]
         return r.astype(np.int64), c.astype(np.int64)
     both = np.concatenate([am[:, :2], av[:, :2]])
     lo = both.min(axis=0)
