@@ -66,12 +66,17 @@ def flow_lower_bound(cols: Columns, flow: ColumnFlow | None = None) -> int:
 
     ``flow``: the column flow of ``cols`` if already solved (it is then not solved again).
     """
-    fl = column_flow(cols) if flow is None else flow
+    if flow is not None:
+        xy = flow.xy_cost
+    else:  # the optimal flow's cost, without decomposing it into pairs (unit-cost grid arcs)
+        nx, ny = cols.h0.shape
+        supply = (cols.h0 - cols.hf).reshape(-1).astype(np.int64)
+        xy = int(solve(grid_graph(nx, ny), supply).sum()) if supply.any() else 0
     n_m = np.maximum(cols.h0 - cols.hf, 0)
     # sum of z over all movers and all voids: layers [lo, hi) of each column, in closed form
     lo, hi = np.minimum(cols.h0, cols.hf), np.maximum(cols.h0, cols.hf)
     z_sum = int(((hi - lo) * (lo + hi - 1) // 2).sum())
-    return fl.xy_cost + 2 * cols.z_max * int(n_m.sum()) - z_sum
+    return xy + 2 * cols.z_max * int(n_m.sum()) - z_sum
 
 
 def opt(cols: Columns, flow: ColumnFlow | None = None, budget: Budget = NO_BUDGET) -> Sequence:

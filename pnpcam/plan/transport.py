@@ -46,7 +46,8 @@ def grid_graph(nx: int, ny: int) -> GridGraph:
 def solve(g: GridGraph, supply: IntArray, extra_tails: IntArray | None = None, extra_heads: IntArray | None = None,
           extra_caps: IntArray | None = None, extra_costs: IntArray | None = None,
           n_extra_nodes: int = 0) -> IntArray:
-    """Optimal flow: ``int64`` per arc (the grid arcs first, then the extra ones).
+    """Optimal flow: ``int64`` per arc (the grid arcs first, then the extra ones); its cost is
+    ``(flow * costs).sum()`` (on the grid alone: ``flow.sum()``).
 
     ``supply`` is ``int64 (NX·NY + n_extra_nodes,)`` (> 0 supply, < 0 demand, summing to 0);
     grid arcs cost 1 per part and are uncapacitated; extra arcs (to or from the extra nodes
