@@ -215,8 +215,9 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     big = 4 * (nx + ny + int(h.max()) + int(cols.hf.max()) + 4) * nx * ny  # > any key
     inf = np.iinfo(np.int64).max // 4
 
-    def ckey() -> IntArray:
-        return cell_key(ci, cj, zc, nx, ny)  # canonical (k, j, i) rank of each column's void
+    plane = nx * ny
+    ck = cell_key(ci, cj, zc, nx, ny)  # canonical (k, j, i) rank of each column's void (kept current)
+    rkey = cell_key(ri, rj, zr, nx, ny)  # the same for each row's mover
 
     colmap = np.full((nx, ny), -1, dtype=np.int64)
     colmap[ci, cj] = np.arange(len(ci))
@@ -226,13 +227,13 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
             # many rows: one L1 distance transform of the active columns' keys over the grid
             # gives every cell's min over columns of D·big − z_c·big + key, the same argmin
             g = np.full((nx, ny), inf, dtype=np.int64)
-            g[ci[c_on], cj[c_on]] = -zc[c_on] * big + ckey()[c_on]
+            g[ci[c_on], cj[c_on]] = -zc[c_on] * big + ck[c_on]
             key = _l1_min(g, big)[ri[rows], rj[rows]]
-            ck = key % big  # the column's canonical key: (z·NY + j)·NX + i
-            arg = colmap[ck % nx, (ck // nx) % ny]
-            return arg, (key - ck) // big
+            kc = key % big  # the column's canonical key: (z·NY + j)·NX + i
+            arg = colmap[kc % nx, (kc // nx) % ny]
+            return arg, (key - kc) // big
         dr = np.abs(ri[rows, None] - ci[None, :]) + np.abs(rj[rows, None] - cj[None, :])
-        v = np.where(c_on[None, :], (dr - zc[None, :]) * big + ckey()[None, :], inf)
+        v = np.where(c_on[None, :], (dr - zc[None, :]) * big + ck[None, :], inf)
         arg = np.argmin(v, axis=1)
         return arg, dr[np.arange(len(rows)), arg] - zc[arg]
 
@@ -241,7 +242,6 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     for step in range(n):
         if step % 4096 == 0:
             budget.tick("gss moves", step, n)
-        rkey = cell_key(ri, rj, zr, nx, ny)
         score = np.where(r_on, (r_val - zr) * big + rkey, inf)
         r = int(np.argmin(score))
         c = int(r_arg[r])
@@ -250,15 +250,17 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
         h[ri[r], rj[r]] -= 1
         h[ci[c], cj[c]] += 1
         zr[r] -= 1
+        rkey[r] -= plane
         r_on[r] = h[ri[r], rj[r]] > cols.hf[ri[r], rj[r]]
         zc[c] += 1
+        ck[c] += plane
         if h[ci[c], cj[c]] >= cols.hf[ci[c], cj[c]]:
             c_on[c] = False
             stale = np.nonzero(r_on & (r_arg == c))[0]
         else:
             # column c got one cheaper for every row: it may become (or stay) their best
             new = np.abs(ri - ci[c]) + np.abs(rj - cj[c]) - zc[c]
-            better = (new < r_val) | ((new == r_val) & (ckey()[c] < ckey()[r_arg]))
+            better = (new < r_val) | ((new == r_val) & (ck[c] < ck[r_arg]))
             better |= r_arg == c
             r_arg = np.where(better, c, r_arg)
             r_val = np.where(better, new, r_val)
