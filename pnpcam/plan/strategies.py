@@ -298,34 +298,38 @@ def rss(cols: Columns, seed: int = 0, budget: Budget = NO_BUDGET) -> Sequence:
         raise PlanError(f"the rss seed must be a non-negative integer, got {seed}")
     rng = np.random.default_rng(seed)
     nx, ny = cols.h0.shape
-    h = cols.h0.copy()
-    n = int(np.maximum(cols.h0 - cols.hf, 0).sum())
-    picks = np.zeros((n, 3), dtype=np.int64)
-    places = np.zeros((n, 3), dtype=np.int64)
+    n = cols.n_moves
     plane = nx * ny
-    am, av = _accessible(h, cols.hf)
+    am, av = _accessible(cols.h0, cols.hf)
     # canonical rank key of a cell: (k, j, i) -> (k·NY + j)·NX + i
     mkeys = cell_key(am[:, 0], am[:, 1], am[:, 2], nx, ny).tolist()
     vkeys = cell_key(av[:, 0], av[:, 1], av[:, 2], nx, ny).tolist()
-    hf = cols.hf
+    # final height of the column of a key (indexed by key mod NX·NY = j·NX + i): the cell below
+    # a picked mover is a mover while its layer is ≥ hf, the cell above a filled void a void
+    # while its layer is < hf, so no height map is needed
+    hf = cols.hf.T.reshape(-1).tolist()
+    picked: list[int] = []
+    placed: list[int] = []
     for step in range(n):
         if step % 16384 == 0:
             budget.tick("rss moves", step, n)
         mk = mkeys.pop(int(rng.integers(len(mkeys))))
         vk = vkeys.pop(int(rng.integers(len(vkeys))))
-        mz, mrest = divmod(mk, plane)
-        mj, mi = divmod(mrest, nx)
-        vz, vrest = divmod(vk, plane)
-        vj, vi = divmod(vrest, nx)
-        picks[step] = (mi, mj, mz)
-        places[step] = (vi, vj, vz)
-        h[mi, mj] -= 1
-        h[vi, vj] += 1
-        if h[mi, mj] > hf[mi, mj]:
+        picked.append(mk)
+        placed.append(vk)
+        if mk // plane - 1 >= hf[mk % plane]:
             bisect.insort(mkeys, mk - plane)
-        if h[vi, vj] < hf[vi, vj]:
+        if vk // plane + 1 < hf[vk % plane]:
             bisect.insort(vkeys, vk + plane)
+    picks, places = _key_cells(np.array(picked, dtype=np.int64), nx, ny), _key_cells(np.array(placed, dtype=np.int64), nx, ny)
     return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
+
+
+def _key_cells(keys: IntArray, nx: int, ny: int) -> IntArray:
+    """Cells ``int64 (n, 3)`` of canonical keys ``(k·NY + j)·NX + i``."""
+    k, rest = np.divmod(keys, nx * ny)
+    j, i = np.divmod(rest, nx)
+    return np.stack([i, j, k], axis=1).reshape(-1, 3).astype(np.int64)
 
 
 @dataclass(frozen=True)
