@@ -240,7 +240,7 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     all_rows = np.arange(len(ri))
     r_arg, r_val = best_cols(all_rows)  # per row: best column and D − z_c there
     for step in range(n):
-        if step % 4096 == 0:
+        if step % 1024 == 0:
             budget.tick("gss moves", step, n)
         score = np.where(r_on, (r_val - zr) * big + rkey, inf)
         r = int(np.argmin(score))
