@@ -386,8 +386,52 @@ def write_large_table(rows: list[dict[str, object]], sizes: list[int]) -> None:
                 slope = sum((p - mx) * (t - my) for p, t in pts) / sum((p - mx) ** 2 for p, _ in pts)
                 cells.append(f"{slope:.2f}")
         lines.append(f"| {a} → {b} | " + " | ".join(cells) + " |")
+    lines += large_goals(by, sizes)
     (OUT / "large.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+#: issue 11's goals at 250,000 parts: seconds per run, and growth exponents
+GOAL_S = {"bound": 3.0, "opt": 10.0, "los": 20.0, "gss": 10.0, "rss": 2.0}
+GOAL_EXP = {"bound": 1.3, "opt": 1.3, "los": 1.5}
+GOAL_MB = 1024.0
+
+
+def large_goals(by: dict[tuple[str, str, int, str], dict[str, object]], sizes: list[int]) -> list[str]:
+    """The goal table at the largest size: ranges over the four pairs, met or not."""
+    import math
+
+    n = max(sizes)
+    out = ["", f"## Goals at {n:,} parts (ranges over the four pairs)", "",
+           "| run | new s | base s | speed-up | goal s | met | new peak MB (max) | base peak MB (max) | "
+           "exponent new | goal | met |", "|---|---|---|---|---:|---|---:|---:|---|---:|---|"]
+    for run in LARGE_RUNS:
+        new = [by.get(("new", f"{a},{b}", n, run)) for a, b in LARGE_PAIRS]
+        base = [by.get(("base", f"{a},{b}", n, run)) for a, b in LARGE_PAIRS]
+        if any(r is None for r in new):
+            continue
+        ns = [float(str(r["s"])) if r and r.get("s") else math.inf for r in new]
+        bs = [float(str(r["s"])) if r and r.get("s") else math.nan for r in base]
+        ratios = [b / x for b, x in zip(bs, ns, strict=True) if not math.isnan(b)]
+        exps = []
+        for a, b in LARGE_PAIRS:
+            pts = [(math.log(int(str(r["pairs"]))), math.log(float(str(r["s"]))))
+                   for m in sizes if (r := by.get(("new", f"{a},{b}", m, run))) is not None and r.get("s")]
+            if len(pts) >= 2:
+                mx, my = sum(p for p, _ in pts) / len(pts), sum(t for _, t in pts) / len(pts)
+                exps.append(sum((p - mx) * (t - my) for p, t in pts) / sum((p - mx) ** 2 for p, _ in pts))
+        peak_new = max(float(str(r["peak_mb"])) for r in new if r)
+        peak_base = max((float(str(r["peak_mb"])) for r in base if r), default=math.nan)
+        goal_e = GOAL_EXP.get(run)
+        out.append(
+            f"| {run} | {min(ns):.2f}–{max(ns):.2f} | {min(bs):.2f}–{max(bs):.2f} | "
+            f"{min(ratios, default=math.nan):.1f}–{max(ratios, default=math.nan):.1f}× | {GOAL_S[run]:g} | "
+            f"{'yes' if max(ns) <= GOAL_S[run] else 'no'} | {peak_new:.0f} "
+            f"({'≤' if peak_new <= GOAL_MB else '>'} 1 GB) | {peak_base:.0f} | "
+            f"{min(exps, default=math.nan):.2f}–{max(exps, default=math.nan):.2f} | "
+            f"{'—' if goal_e is None else goal_e} | "
+            f"{'—' if goal_e is None else ('yes' if exps and max(exps) <= goal_e else 'no')} |")
+    return out
 
 
 def _arg(name: str, default: str) -> str:
