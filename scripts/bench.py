@@ -333,8 +333,12 @@ def write_large_table(rows: list[dict[str, object]], sizes: list[int]) -> None:
 
     by = {(str(r["impl"]), str(r["pair"]), int(str(r["n"])), str(r["run"])): r for r in rows}
     lines = ["# Large resolution sweep: four pairs up to 250,000 parts", "",
-             "Each cell: time s / peak MB added (new code); in brackets today's code (baseline) and the",
-             "speed-up base/new; `same` / `differs`: moves and costs equal to the baseline's (md5).", "",
+             "`python scripts/bench.py --large --baseline b5e9e67` (2 cores, shared; every run `nice`d).",
+             "Per pair and size, the baseline (pnpcam 0.2.0, extracted with `git archive`) and the new",
+             "code run one after the other, each in a fresh process; a run's peak MB is the resident",
+             "memory it added (VmHWM after resetting it, minus VmRSS before: heap reused from freed",
+             "memory is not counted, fresh arrays are). speed-up = base s / new s; cost = : same total",
+             "cost; moves: same moves and costs (md5), or the stage costs alone, or neither.", "",
              "| pair | parts | pairs | run | new s | new MB | base s | base MB | speed-up | cost = | moves |",
              "|---|---:|---:|---|---:|---:|---:|---:|---:|---|---|"]
     for a, b in LARGE_PAIRS:

@@ -4,7 +4,7 @@ solver, ``ortools.graph.python.min_cost_flow``).
 L1 distance is the shortest-path length on the 4-connected grid, so moving parts between
 columns at L1 cost is one min-cost flow on that grid (≈ 4·NX·NY unit-cost arcs) instead of a
 dense columns × columns transport.  OR-Tools solves it in integers (no LP, no vertex
-rounding); the values equal the HiGHS network LP this replaces (tested), 2–4× faster
+rounding); the values equal the HiGHS network LP this replaces (tested), 2.7–3.7× faster at 250,000 parts
 (docs/benchmarks.md).  :func:`decompose` splits the optimal flow into source→sink amounts.
 """
 
