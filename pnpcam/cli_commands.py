@@ -28,10 +28,21 @@ from pnpcam.errors import (
     VerifyError,
 )
 from pnpcam.pipeline import Loaded, LoadOptions, check_plan_size, fit_scene, load_scene, read_pair
-from pnpcam.plan.planner import Plan, assemble, bound_for, lower_bound, plan, plan_to_dict, sequence
+from pnpcam.plan.flow import column_flow
+from pnpcam.plan.model import Budget
+from pnpcam.plan.planner import (
+    Plan,
+    assemble,
+    bound_for,
+    columns,
+    lower_bound,
+    plan,
+    plan_to_dict,
+    sequence,
+)
+from pnpcam.plan.registry import STRATEGIES
 from pnpcam.plan.scene import Scene, SceneOptions
 from pnpcam.plan.stock import StockSpec
-from pnpcam.plan.strategies import STRATEGIES
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
 
 #: profile used when neither --machine nor a program header names one
@@ -113,6 +124,16 @@ def build_stock(base: StockSpec, side: str | None, gap: int | None, row: int | N
     )
 
 
+def plan_budget(rep: Reporter, max_seconds: float | None) -> Budget:
+    """Progress on stderr every few seconds of planning, and the --max-seconds limit."""
+    return Budget(max_seconds, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}"))
+
+
+max_seconds_option = click.option(
+    "--max-seconds", type=click.FloatRange(min=0, min_open=True), default=None,
+    help="Stop planning with an error after this many seconds (default: no limit).")
+
+
 def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> list[str]:
     al = scene.alignment
     lines = [f"source {scene.names[0]}: {loaded.source.count} parts {loaded.source.shape}; "
@@ -145,9 +166,11 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the plan JSON here.")
 @click.option("--pairs/--no-pairs", default=False, help="Print every move.")
+@max_seconds_option
+@max_seconds_option
 @structure_options
 def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | None,
-             output: Path | None, pairs: bool, structure: StructureArgs) -> None:
+             output: Path | None, pairs: bool, max_seconds: float | None, structure: StructureArgs) -> None:
     """Plan a pick-and-place sequence turning SOURCE into DEST (files or sample names)."""
     rep = Reporter(structure.quiet)
     with errors_to_exit():
@@ -158,7 +181,7 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
-        seq = sequence(scene, strategy, seed)
+        seq = sequence(scene, strategy, seed, plan_budget(rep, max_seconds))
         dt = time.perf_counter() - t0
         rep("computing the GOS lower bound")
         p = assemble(scene, strategy, seed, seq, bound_for(scene, strategy, seq))
@@ -196,9 +219,11 @@ def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
               help="Machine profile for the estimated machine time (its part size and stock, as build).")
 @machines_dir_option
 @dialects_dir_option
+@max_seconds_option
 @structure_options
 def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str,
-                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], structure: StructureArgs) -> None:
+                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], max_seconds: float | None,
+                structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST with every strategy and print cost, stages, compute time and the
     estimated machine time side by side."""
     from pnpcam.machine.profile import load_profile
@@ -216,7 +241,10 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, structure.pitch_mm or prof.part_mm,
                                              rep)
         rep("computing the GOS lower bound (column flow)")
-        bound = lower_bound(scene)
+        budget = plan_budget(rep, max_seconds)  # one limit for the whole comparison
+        t0 = time.perf_counter()
+        flow = column_flow(columns(scene))  # solved once: the bound and OPT share it
+        bound = lower_bound(scene, flow)
         n_pairs = scene.n_movers + len(scene.stock_initial)
         click.echo(f"{source} -> {dest}: {n_pairs} pairs, lower bound {bound}")
         click.echo(f"{'strategy':8s} {'cost':>9s} {'over bound':>10s} {'stages':>7s} {'feasible':>8s} "
@@ -232,7 +260,7 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
                 continue
             rep(f"sequencing with {name}")
             t0 = time.perf_counter()
-            seq = sequence(scene, name, seed)
+            seq = sequence(scene, name, seed, budget, flow)
             dt = time.perf_counter() - t0
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
             est = machine_time_s(assemble(scene, name, seed, seq, bound), prof)

@@ -94,3 +94,11 @@ def test_compare_with_a_machine_prints_machine_time_and_its_bound():
         t, tb = (float(x) for x in re.findall(r"\((\d+\.\d) s\)", ln))
         ratio = float(ln.split()[-1])
         assert t >= tb > 0 and ratio == pytest.approx(t / tb, abs=0.01) and ratio >= 1.0
+def test_max_seconds_stops_planning_with_a_clear_message():
+    r = CliRunner().invoke(main, ["plan", "wall", "pyramid", "-q", "--max-seconds", "1e-9"])
+    assert r.exit_code != 0 and r.exit_code != 2
+    assert "planning stopped after" in r.output and "--max-seconds" in r.output and "los stages 1 of" in r.output
+    r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los,opt", "--max-seconds", "1e-9")
+    assert r.exit_code not in (0, 2) and "planning stopped after" in r.output
+    r = run("plan", "pyramid", "igloo", "-q", "--max-seconds", "0")
+    assert r.exit_code == 2

@@ -28,9 +28,21 @@ from scipy.optimize import linear_sum_assignment
 
 from pnpcam.errors import PlanError
 from pnpcam.plan.cost import cost_matrix, pair_costs
+from pnpcam.plan.model import (
+    NO_BUDGET,
+    Budget,
+    Columns,
+    Sequence,
+    canonical,
+    cell_key,
+    pack_sequence,
+)
+from pnpcam.plan.order import nearest_neighbour_order
+from pnpcam.plan.transport import decompose, grid_graph, solve
 from pnpcam.voxel.grid import IntArray
 
-STRATEGIES = ("gos", "los", "gss", "rss", "opt")
+__all__ = ["Columns", "Sequence", "gos", "gss", "los", "movers", "nearest_neighbour_order", "pack_sequence", "rss",
+           "stage_pairs", "voids"]
 
 #: GOS builds a dense n×n int64 matrix (8·n² bytes): refuse beyond this many movers.
 GOS_MAX_PAIRS = 16_000
@@ -39,73 +51,24 @@ GOS_MAX_PAIRS = 16_000
 #: exceeds this many times the grid's cells (both ways give the same moves; tested)
 GSS_TRANSFORM_FACTOR = 16  # measured: below it the dense search wins at 2,400 parts
 
+#: LOS solves a stage by a min-cost flow on the grid when it pairs more than this many
+#: movers with voids, min(rows, columns) (dense Hungarian below; both optimal, tested).
+#: Measured on starfish -> eiger: the Hungarian wins below ~1,200 pairs (0.44 s each way at
+#: 1,227; 2.4 s against 0.66 s at 1,862), and by far on lopsided stages (wall -> pyramid).
+LOS_FLOW_PAIRS = 1_200
 
-@dataclass(frozen=True)
-class Columns:
-    """The column model of a scene.
-
-    Attributes:
-        h0: ``int64 (NX, NY)`` heights at the start (source + initial stock).
-        hf: ``int64 (NX, NY)`` heights at the end (destination + final stock).
-        z_max: clearance layer of Eq. 1.
-    """
-
-    h0: IntArray
-    hf: IntArray
-    z_max: int
-
-    def __post_init__(self) -> None:
-        if self.h0.shape != self.hf.shape:
-            raise PlanError(f"height maps differ in shape: {self.h0.shape} vs {self.hf.shape}")
-        n_m = int(np.maximum(self.h0 - self.hf, 0).sum())
-        n_v = int(np.maximum(self.hf - self.h0, 0).sum())
-        if n_m != n_v:
-            raise PlanError(f"{n_m} movers but {n_v} voids: the stock must balance them")
-
-
-@dataclass(frozen=True)
-class Sequence:
-    """An ordered list of moves.
-
-    Attributes:
-        picks: ``int64 (n, 3)`` cells picked, in order.
-        places: ``int64 (n, 3)`` cells placed into.
-        stages: ``int64 (n,)`` stage number from 1 (LOS stages; one per step for GSS/RSS;
-            dependency level for an ordered GOS).
-        costs: ``int64 (n,)`` Eq. 1 cost of each move.
-        feasible: whether the moves can be executed in this order (False only for a GOS
-            assignment without feasible order).
-    """
-
-    picks: IntArray
-    places: IntArray
-    stages: IntArray
-    costs: IntArray
-    feasible: bool = True
-
-    @property
-    def cost(self) -> int:
-        return int(self.costs.sum())
-
-    def __len__(self) -> int:
-        return len(self.picks)
-
-
-def _canon(cells: IntArray) -> IntArray:
-    """``cells`` sorted by (k, j, i)."""
-    if len(cells) == 0:
-        return cells
-    return cells[np.lexsort((cells[:, 0], cells[:, 1], cells[:, 2]))]
+#: ... or when its dense matrix would exceed this many cells (8 bytes each: 128 MiB)
+LOS_DENSE_MAX_CELLS = 16 * 2**20
 
 
 def movers(cols: Columns) -> IntArray:
     """All movers, ``int64 (n, 3)``, canonical order."""
-    return _canon(_spans(cols.hf, cols.h0))
+    return canonical(_spans(cols.hf, cols.h0))
 
 
 def voids(cols: Columns) -> IntArray:
     """All voids, ``int64 (n, 3)``, canonical order."""
-    return _canon(_spans(cols.h0, cols.hf))
+    return canonical(_spans(cols.h0, cols.hf))
 
 
 def _spans(lo: IntArray, hi: IntArray) -> IntArray:
@@ -125,20 +88,16 @@ def _accessible(h: IntArray, hf: IntArray) -> tuple[IntArray, IntArray]:
     vi, vj = np.nonzero(h < hf)
     am = np.stack([mi, mj, h[mi, mj] - 1], axis=1).astype(np.int64)
     av = np.stack([vi, vj, h[vi, vj]], axis=1).astype(np.int64)
-    return _canon(am), _canon(av)
+    return canonical(am), canonical(av)
 
 
-def pack_sequence(picks: list[IntArray], places: list[IntArray], stages: list[IntArray], z_max: int) -> Sequence:
-    if picks:
-        p, q, s = np.concatenate(picks), np.concatenate(places), np.concatenate(stages)
-    else:
-        p = q = np.zeros((0, 3), dtype=np.int64)
-        s = np.zeros(0, dtype=np.int64)
-    return Sequence(p, q, s.astype(np.int64), pair_costs(p, q, z_max))
+def los(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
+    """Local Optimization Strategy: one rectangular optimal assignment per stage.
 
-
-def los(cols: Columns) -> Sequence:
-    """Local Optimization Strategy: one rectangular Hungarian assignment per stage.
+    Each stage pairs the accessible movers with the accessible voids at the least total
+    Eq. 1 cost: by the Hungarian method on the dense matrix when it pairs at most
+    :data:`LOS_FLOW_PAIRS` parts, otherwise by a min-cost flow on the grid of columns (the
+    same optimum, in memory linear in the grid; see :func:`stage_pairs`).
 
     The pairs of a stage are independent (the paper: "in any order"); pnpcam orders them by
     nearest neighbour — each next pick is the one closest (x + y) to the last place — which
@@ -148,12 +107,14 @@ def los(cols: Columns) -> Sequence:
     picks, places, stages = [], [], []
     stage = 0
     last: IntArray | None = None
+    n_stages = int(np.abs(cols.h0 - cols.hf).max(initial=0))  # a lower bound on the stages
     while True:
         am, av = _accessible(h, cols.hf)
         if len(am) == 0:
             break
         stage += 1
-        r, c = linear_sum_assignment(cost_matrix(am, av, cols.z_max))
+        budget.tick("los stages", stage, max(n_stages, stage))
+        r, c = stage_pairs(am, av, cols.z_max)
         order = nearest_neighbour_order(am[r], av[c], last)
         p, q = am[r][order], av[c][order]
         last = q[-1]
@@ -165,24 +126,66 @@ def los(cols: Columns) -> Sequence:
     return pack_sequence(picks, places, stages, cols.z_max)
 
 
-def nearest_neighbour_order(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:
-    """Order of the independent moves ``p[n] -> q[n]``: greedily the pick nearest (L1 in xy)
-    to the previous place, from ``start`` (or the first move).  ``int64 (n,)``."""
-    n = len(p)
-    left = np.ones(n, dtype=bool)
-    order = np.empty(n, dtype=np.int64)
-    at = p[0, :2] if start is None else start[:2]
-    for t in range(n):
-        d = np.abs(p[:, 0] - at[0]) + np.abs(p[:, 1] - at[1])
-        d[~left] = np.iinfo(np.int64).max
-        k = int(np.argmin(d))
-        order[t] = k
-        left[k] = False
-        at = q[k, :2]
-    return order
+def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntArray]:
+    """An optimal assignment of accessible movers ``am`` to voids ``av`` (one cell per column
+    each, ``int64 (R, 3)`` / ``(C, 3)``): ``min(R, C)`` pairs ``(rows, cols)`` minimizing Σ Eq. 1.
+
+    Small stages: scipy's Hungarian on one float64 matrix, built in place with the shorter
+    side as rows (scipy would copy a transposed or int64 matrix), so a stage holds one dense
+    matrix of at most :data:`LOS_DENSE_MAX_CELLS` cells and row-block temporaries.
+    Large ones: a min-cost flow on the grid — a source feeds every mover column (arc cost
+    ``z_max − z``, capacity 1), every void column drains to a sink (cost ``z_max − z``), grid
+    arcs cost 1 — whose value is the assignment optimum (L1 = grid shortest path).  The grid
+    is cut to the bounding box of the accessible columns: L1 shortest paths stay inside it.
+    """
+    if min(len(am), len(av)) <= LOS_FLOW_PAIRS and len(am) * len(av) <= LOS_DENSE_MAX_CELLS:
+        flip = len(am) > len(av)
+        a, b = (av, am) if flip else (am, av)
+        d = np.subtract.outer(a[:, 0].astype(np.float64), b[:, 0].astype(np.float64))
+        np.abs(d, out=d)
+        by = b[:, 1].astype(np.float64)
+        for lo in range(0, len(a), 256):  # row blocks: temporaries of 256 rows at most
+            d[lo : lo + 256] += np.abs(np.subtract.outer(a[lo : lo + 256, 1].astype(np.float64), by))
+        d += (z_max - a[:, 2]).astype(np.float64)[:, None]
+        d += (z_max - b[:, 2]).astype(np.float64)[None, :]
+        r, c = linear_sum_assignment(d)
+        if flip:
+            order = np.argsort(c)
+            r, c = c[order], r[order]
+        return r.astype(np.int64), c.astype(np.int64)
+    both = np.concatenate([am[:, :2], av[:, :2]])
+    lo = both.min(axis=0)
+    nx, ny = (both.max(axis=0) - lo + 1).tolist()
+    n = nx * ny
+    k = min(len(am), len(av))
+    g = grid_graph(nx, ny)
+    mnode = (am[:, 0] - lo[0]) * ny + am[:, 1] - lo[1]
+    vnode = (av[:, 0] - lo[0]) * ny + av[:, 1] - lo[1]
+    s_node, t_node = n, n + 1
+    supply = np.zeros(n + 2, dtype=np.int64)
+    supply[s_node], supply[t_node] = k, -k
+    et = np.concatenate([np.full(len(am), s_node, dtype=np.int64), vnode])
+    eh = np.concatenate([mnode, np.full(len(av), t_node, dtype=np.int64)])
+    ecost = np.concatenate([z_max - am[:, 2], z_max - av[:, 2]]).astype(np.int64)
+    f = solve(g, supply, et, eh, np.ones(len(et), dtype=np.int64), ecost, n_extra_nodes=2)
+    m = len(g.tails)
+    used_m, used_v = f[m : m + len(am)] > 0, f[m + len(am) :] > 0
+    grid_supply = np.zeros(n, dtype=np.int64)
+    grid_supply[mnode[used_m]] = 1
+    grid_supply[vnode[used_v]] -= 1
+    s, v, amount = decompose(f[:m], g.tails, g.heads, grid_supply)
+    if len(s) != k or (amount != 1).any():
+        raise PlanError("the LOS stage flow did not decompose into unit pairs; please report this input")
+    row_of = np.full(n, -1, dtype=np.int64)
+    row_of[mnode] = np.arange(len(am))
+    col_of = np.full(n, -1, dtype=np.int64)
+    col_of[vnode] = np.arange(len(av))
+    r, c = row_of[s], col_of[v]
+    o = np.argsort(r)
+    return r[o], c[o]
 
 
-def gss(cols: Columns) -> Sequence:
+def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     """Greedy Selection Strategy: the first lowest-cost accessible pair, one at a time.
 
     "First" is row-major in the canonical order of the accessible matrix (rows = movers,
@@ -191,6 +194,10 @@ def gss(cols: Columns) -> Sequence:
     growing columns c, with ``D`` the fixed xy distance; each row keeps its best void, and a
     move only changes one row and one column, so a step costs O(rows + columns), not
     O(rows × columns).  Same moves as recomputing the matrix each step (tested).
+
+    No rows × columns matrix is kept: ``D`` is recomputed for the rows or the column at
+    hand, and a re-search over more than ``GSS_TRANSFORM_FACTOR`` × grid cells pairs goes
+    through the grid distance transform, so memory grows with the grid, not surface².
     """
     nx, ny = cols.h0.shape
     h = cols.h0.copy()
@@ -201,7 +208,6 @@ def gss(cols: Columns) -> Sequence:
     places = np.zeros((n, 3), dtype=np.int64)
     if n == 0:
         return Sequence(picks, places, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    d = np.abs(ri[:, None] - ci[None, :]) + np.abs(rj[:, None] - cj[None, :])
     zr = h[ri, rj] - 1  # layer of each row's accessible mover
     zc = h[ci, cj].copy()  # layer of each column's accessible void
     r_on = np.ones(len(ri), dtype=bool)
@@ -209,9 +215,9 @@ def gss(cols: Columns) -> Sequence:
     big = 4 * (nx + ny + int(h.max()) + int(cols.hf.max()) + 4) * nx * ny  # > any key
     inf = np.iinfo(np.int64).max // 4
 
-    def ckey() -> IntArray:
-        key: IntArray = (zc * ny + cj) * nx + ci  # canonical (k, j, i) rank of each column's void
-        return key
+    plane = nx * ny
+    ck = cell_key(ci, cj, zc, nx, ny)  # canonical (k, j, i) rank of each column's void (kept current)
+    rkey = cell_key(ri, rj, zr, nx, ny)  # the same for each row's mover
 
     colmap = np.full((nx, ny), -1, dtype=np.int64)
     colmap[ci, cj] = np.arange(len(ci))
@@ -221,20 +227,21 @@ def gss(cols: Columns) -> Sequence:
             # many rows: one L1 distance transform of the active columns' keys over the grid
             # gives every cell's min over columns of D·big − z_c·big + key, the same argmin
             g = np.full((nx, ny), inf, dtype=np.int64)
-            g[ci[c_on], cj[c_on]] = -zc[c_on] * big + ckey()[c_on]
+            g[ci[c_on], cj[c_on]] = -zc[c_on] * big + ck[c_on]
             key = _l1_min(g, big)[ri[rows], rj[rows]]
-            ck = key % big  # the column's canonical key: (z·NY + j)·NX + i
-            arg = colmap[ck % nx, (ck // nx) % ny]
-            return arg, (key - ck) // big
-        v = d[rows] - zc[None, :]
-        v = np.where(c_on[None, :], v * big + ckey()[None, :], inf)
+            kc = key % big  # the column's canonical key: (z·NY + j)·NX + i
+            arg = colmap[kc % nx, (kc // nx) % ny]
+            return arg, (key - kc) // big
+        dr = np.abs(ri[rows, None] - ci[None, :]) + np.abs(rj[rows, None] - cj[None, :])
+        v = np.where(c_on[None, :], (dr - zc[None, :]) * big + ck[None, :], inf)
         arg = np.argmin(v, axis=1)
-        return arg, d[rows, arg] - zc[arg]
+        return arg, dr[np.arange(len(rows)), arg] - zc[arg]
 
     all_rows = np.arange(len(ri))
     r_arg, r_val = best_cols(all_rows)  # per row: best column and D − z_c there
     for step in range(n):
-        rkey = (zr * ny + rj) * nx + ri
+        if step % 1024 == 0:
+            budget.tick("gss moves", step, n)
         score = np.where(r_on, (r_val - zr) * big + rkey, inf)
         r = int(np.argmin(score))
         c = int(r_arg[r])
@@ -243,15 +250,17 @@ def gss(cols: Columns) -> Sequence:
         h[ri[r], rj[r]] -= 1
         h[ci[c], cj[c]] += 1
         zr[r] -= 1
+        rkey[r] -= plane
         r_on[r] = h[ri[r], rj[r]] > cols.hf[ri[r], rj[r]]
         zc[c] += 1
+        ck[c] += plane
         if h[ci[c], cj[c]] >= cols.hf[ci[c], cj[c]]:
             c_on[c] = False
             stale = np.nonzero(r_on & (r_arg == c))[0]
         else:
             # column c got one cheaper for every row: it may become (or stay) their best
-            new = d[:, c] - zc[c]
-            better = (new < r_val) | ((new == r_val) & (ckey()[c] < ckey()[r_arg]))
+            new = np.abs(ri - ci[c]) + np.abs(rj - cj[c]) - zc[c]
+            better = (new < r_val) | ((new == r_val) & (ck[c] < ck[r_arg]))
             better |= r_arg == c
             r_arg = np.where(better, c, r_arg)
             r_val = np.where(better, new, r_val)
@@ -276,7 +285,7 @@ def _l1_min(g: IntArray, step: int) -> IntArray:
     return out
 
 
-def rss(cols: Columns, seed: int = 0) -> Sequence:
+def rss(cols: Columns, seed: int = 0, budget: Budget = NO_BUDGET) -> Sequence:
     """Random Selection Strategy: a uniformly random accessible pair each step (seeded).
 
     Draws ``rng.integers(len(movers))`` and ``rng.integers(len(voids))`` over the accessible
@@ -289,32 +298,38 @@ def rss(cols: Columns, seed: int = 0) -> Sequence:
         raise PlanError(f"the rss seed must be a non-negative integer, got {seed}")
     rng = np.random.default_rng(seed)
     nx, ny = cols.h0.shape
-    h = cols.h0.copy()
-    n = int(np.maximum(cols.h0 - cols.hf, 0).sum())
-    picks = np.zeros((n, 3), dtype=np.int64)
-    places = np.zeros((n, 3), dtype=np.int64)
+    n = cols.n_moves
     plane = nx * ny
-    am, av = _accessible(h, cols.hf)
+    am, av = _accessible(cols.h0, cols.hf)
     # canonical rank key of a cell: (k, j, i) -> (k·NY + j)·NX + i
-    mkeys = ((am[:, 2] * ny + am[:, 1]) * nx + am[:, 0]).tolist()
-    vkeys = ((av[:, 2] * ny + av[:, 1]) * nx + av[:, 0]).tolist()
-    hf = cols.hf
+    mkeys = cell_key(am[:, 0], am[:, 1], am[:, 2], nx, ny).tolist()
+    vkeys = cell_key(av[:, 0], av[:, 1], av[:, 2], nx, ny).tolist()
+    # final height of the column of a key (indexed by key mod NX·NY = j·NX + i): the cell below
+    # a picked mover is a mover while its layer is ≥ hf, the cell above a filled void a void
+    # while its layer is < hf, so no height map is needed
+    hf = cols.hf.T.reshape(-1).tolist()
+    picked: list[int] = []
+    placed: list[int] = []
     for step in range(n):
+        if step % 16384 == 0:
+            budget.tick("rss moves", step, n)
         mk = mkeys.pop(int(rng.integers(len(mkeys))))
         vk = vkeys.pop(int(rng.integers(len(vkeys))))
-        mz, mrest = divmod(mk, plane)
-        mj, mi = divmod(mrest, nx)
-        vz, vrest = divmod(vk, plane)
-        vj, vi = divmod(vrest, nx)
-        picks[step] = (mi, mj, mz)
-        places[step] = (vi, vj, vz)
-        h[mi, mj] -= 1
-        h[vi, vj] += 1
-        if h[mi, mj] > hf[mi, mj]:
+        picked.append(mk)
+        placed.append(vk)
+        if mk // plane - 1 >= hf[mk % plane]:
             bisect.insort(mkeys, mk - plane)
-        if h[vi, vj] < hf[vi, vj]:
+        if vk // plane + 1 < hf[vk % plane]:
             bisect.insort(vkeys, vk + plane)
+    picks, places = _key_cells(np.array(picked, dtype=np.int64), nx, ny), _key_cells(np.array(placed, dtype=np.int64), nx, ny)
     return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
+
+
+def _key_cells(keys: IntArray, nx: int, ny: int) -> IntArray:
+    """Cells ``int64 (n, 3)`` of canonical keys ``(k·NY + j)·NX + i``."""
+    k, rest = np.divmod(keys, nx * ny)
+    j, i = np.divmod(rest, nx)
+    return np.stack([i, j, k], axis=1).reshape(-1, 3).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -378,20 +393,3 @@ def _order_levels(picks: IntArray, places: IntArray) -> IntArray | None:
             if indeg[b] == 0:
                 queue.append(b)
     return level if seen == n else None
-
-
-def run_strategy(name: str, cols: Columns, seed: int = 0) -> Sequence:
-    """Dispatch by strategy name (``gos``, ``los``, ``gss``, ``rss``, ``opt``)."""
-    if name == "los":
-        return los(cols)
-    if name == "gss":
-        return gss(cols)
-    if name == "rss":
-        return rss(cols, seed)
-    if name == "gos":
-        return gos(cols).sequence
-    if name == "opt":
-        from pnpcam.plan.flow import opt
-
-        return opt(cols)
-    raise PlanError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
