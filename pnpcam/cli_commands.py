@@ -167,7 +167,6 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
               help="Write the plan JSON here.")
 @click.option("--pairs/--no-pairs", default=False, help="Print every move.")
 @max_seconds_option
-@max_seconds_option
 @structure_options
 def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | None,
              output: Path | None, pairs: bool, max_seconds: float | None, structure: StructureArgs) -> None:

@@ -10,7 +10,6 @@ command to run next.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import signal
 import sys
 import time
@@ -277,7 +276,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         job = Job(out=out, facts=facts(out, prof), cells=cells_by_move(text), journal=journal,
                   write_journal=lambda j: write_journal(jpath, j), moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost, queries=queries(prof) if preflight else (),
+                  may_unlock=not position_lost, check_first=preflight and start == 1 and not resume,
+                  queries=queries(prof) if preflight else (),
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         ser = open_port(port, baud or s.baud, prof)
         old_handler = signal.getsignal(signal.SIGINT)
@@ -290,12 +290,6 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                 res = streamer.check(out)
                 click.echo(f"checked: the controller accepted all {res.lines_acked} lines, {_hms(res.elapsed_s)}")
                 return
-            if preflight and s.protocol == "char-count" and start == 1 and not resume:
-                click.echo(f"pre-flight: {len(out.text)} lines through the controller's check mode (nothing moves)")
-                res = streamer.check(out)
-                click.echo(f"pre-flight: accepted, {res.elapsed_s:.1f} s")
-                streamer = Streamer(ser, dataclasses.replace(cfg, startup_wait_s=0.0), echo,
-                                    _ProgressLines(quiet), interrupts=interrupts)
             click.echo(f"streaming {len(out.text)} lines (moves {start}..{out.n_moves}) to {port} "
                        f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
             try:

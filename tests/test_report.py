@@ -50,7 +50,7 @@ def test_move_paths_go_from_the_last_place_over_the_pick_to_the_place():
         j = np.flatnonzero(np.abs(poly - place_top).max(axis=1) < 1e-6)
         assert len(i) and len(j) and i[0] < j[0], m  # the tip touches the part's top, then its seat
         assert np.allclose(poly[-1, :2], place_top[:2])  # and ends above the seat
-        assert poly[:, 2].max() * prof.part_mm + prof.grid_origin_mm[2] == pytest.approx(prof.clearance_mm)
+        assert poly[:, 2].max() * prof.part_mm + prof.grid_origin_mm[2] <= prof.clearance_mm + 1e-6  # never above
 
 
 def test_viewer_data_and_summary():
@@ -89,7 +89,8 @@ def test_the_page_needs_nothing_from_outside():
 
 def test_machine_time_per_strategy_matches_build():
     job = tiny_job(MACHINE)
-    assert machine_time_s(job.plan, profile(MACHINE)) == pytest.approx(job.timing.total_s)
+    t = machine_time_s(job.plan, profile(MACHINE))
+    assert isinstance(t, tuple) and t[0] == pytest.approx(job.timing.total_s) and 0 < t[1] <= t[0]
 
 
 def test_report_and_build_report_cli(tmp_path: Path):

@@ -48,7 +48,7 @@ def run_stream(prog: Path, fake: FakeController, *extra: str):
 def replay_text(events, prof) -> str:
     """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
     on, off = prof.vacuum_lines(True)[-1], prof.vacuum_lines(False)[-1]
-    out = []
+    out = [off]  # the fake starts (and resets) with the vacuum off
     for e in events:
         if e.kind == "motion":
             out.append(e.line)
@@ -255,7 +255,7 @@ def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
                                       "--timeout", "3", "-q"])
         assert r.exit_code == 9 and "resend-refused" in r.output, r.output
         code = [ln for ln in job.program.text.splitlines() if ln and not ln.startswith(";")]
-        rec = list(fake.received)
+        rec = [x for x in fake.received if x not in ("M503", "M211")]  # pre-flight queries first
         p = next(i for i, (a, b) in enumerate(zip(rec, code, strict=False)) if a != b)
         assert rec[p] == "M400"  # the drain after the stop: everything accepted has run
         assert rec[:p] == code[:p]  # before it, nothing ran twice, nothing out of order

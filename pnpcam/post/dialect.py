@@ -74,6 +74,7 @@ class Link:
         feed_hold, cycle_start, status, soft_reset: realtime bytes ("" = the firmware has none).
         position_kept: alarms after which the machine position is still valid (GRBL ALARM:2).
         unlock: a line that clears an alarm lock without homing (GRBL ``$X``), "" = none.
+        error_ok: the firmware answers ``ok`` after an error line as well (Klipper).
         source: where these facts are documented.
     """
 
@@ -92,6 +93,7 @@ class Link:
     soft_reset: str = ""
     position_kept: tuple[str, ...] = ()
     unlock: str = ""
+    error_ok: bool = False
     source: str = ""
 
 
@@ -237,6 +239,7 @@ def _link(t: Table) -> Link:
         feed_hold=rt("feed_hold"), cycle_start=rt("cycle_start"), status=rt("status"),
         soft_reset=rt("soft_reset"), position_kept=t.str_list("position_kept", []),
         unlock=t.str_("unlock", ""),
+        error_ok=t.bool_("error_ok", False),
         source=t.str_("source", ""),
     )
     t.done()

@@ -164,6 +164,7 @@ class Job:
     moves_before: int = 0
     recover: Recover | None = None
     may_unlock: bool = False  # an alarm lock may be cleared without homing (position kept)
+    check_first: bool = False  # GRBL: run the lines through check mode ($C) before anything moves
     queries: tuple[str, ...] = ()  # pre-flight: lines whose answers report the firmware's settings
     judge: Callable[[dict[str, str]], tuple[tuple[bool, str], ...]] | None = None  # answers -> (fatal, message)
 
@@ -381,6 +382,13 @@ class Streamer:
         self._preflight()
         if self.status is not None and self.status.state == "Alarm":
             self._clear_alarm()
+        if self.job.check_first and self.cfg.protocol == "char-count":
+            out = self.job.out
+            self.log(f"pre-flight: {len(out.text)} lines through the controller's check mode (nothing moves)")
+            try:
+                self._check_pass(out)
+            except StreamError as exc:
+                raise _Stop("refused", 0, f"pre-flight in check mode: {exc}") from exc
 
     def _preflight(self) -> None:
         """Ask the firmware for its settings and refuse, before anything moves, when the job
@@ -540,6 +548,8 @@ class Streamer:
                 return
             idx = self.pending.popleft()[0] if self.pending else self._concern()
             self.rejected.add(idx)
+            if self.link.error_ok:
+                self._skip_oks += 1  # Klipper answers ok after the error line too
             raise _Stop("error", idx, f"controller answered {self._why(a.text)} to {self.job.out.text[idx]!r}")
         elif k is Kind.RESEND:
             self._resend(a)
@@ -603,7 +613,9 @@ class Streamer:
         machine_now = ""
         held: HeldPart | None = None
         try:
-            if machine_reset:
+            if self.state is State.HANDSHAKE and not machine_reset:
+                machine_now = "nothing of the program ran (stopped before streaming)"
+            elif machine_reset:
                 # the firmware dropped its planner and switched its outputs off: the vacuum is off
                 held = self._held_part() or self._uncertain_part()
                 held_status = "may have fallen" if held is not None else ""
@@ -744,7 +756,9 @@ class Streamer:
                 continue
             last_heard = self.clock.monotonic()
             a = classify(text, self.link)
-            if a.kind is Kind.OK:
+            if a.kind is Kind.OK and self._skip_oks:
+                self._skip_oks -= 1
+            elif a.kind is Kind.OK:
                 waiting -= 1
                 if self.pending:
                     self._ack()
@@ -901,6 +915,17 @@ class Streamer:
         try:
             self.wake()
             self._hello("")
+            acked = self._check_pass(out)
+        except _Stop as s:
+            raise StreamError(f"check mode: {s.detail}") from None
+        return StreamResult(acked, out.n_moves if acked == len(out.text) else 0, self.clock.monotonic() - t0)
+
+    def _check_pass(self, out: Outgoing) -> int:
+        """Enter check mode, stream ``out`` ($ lines skipped), leave it (GRBL soft-resets)."""
+        keep = [n for n, t in enumerate(out.text) if not t.startswith("$")]
+        out = Outgoing(tuple(out.text[n] for n in keep), tuple(out.file_line[n] for n in keep),
+                       tuple(out.move[n] for n in keep), out.n_moves)
+        if True:
             self._toggle_check("[MSG:Enabled]")
             self._in_flight = 0
             try:
@@ -912,9 +937,7 @@ class Streamer:
                     raise StreamError(f"{exc}; leaving check mode failed too ({exc2}): reset the controller") from exc
                 raise
             self._leave_check()
-        except _Stop as s:
-            raise StreamError(f"check mode: {s.detail}") from None
-        return StreamResult(acked, out.n_moves if acked == len(out.text) else 0, self.clock.monotonic() - t0)
+        return acked
 
     def _check_lines(self, out: Outgoing) -> int:
         cap = self.cfg.rx_buffer_bytes - 1
