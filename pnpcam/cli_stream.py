@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
-import time
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -21,7 +20,7 @@ import click
 
 from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main
 from pnpcam.cli_commands import MAX_SHOWN, _hms, machine_for, plan_path_for, read_plan, read_program
-from pnpcam.errors import StreamError, StreamStopped, VerifyError
+from pnpcam.errors import PnpcamError, StreamError, StreamStopped, VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.program_text import move_cells, move_marker
@@ -166,23 +165,36 @@ class _Interrupts:
             click.echo("\ninterrupt: stopping safely (press Ctrl-C again to feed-hold at once)", err=True)
 
 
-class _ProgressLines:
-    """Plain progress lines, at most every ``every_s`` seconds."""
+def move_estimates_s(plan: Plan | None, prof: MachineProfile, n_moves: int, text: str) -> Any:
+    """``float64 (n_moves,)`` cumulative estimated machine seconds per move: the build's timing
+    of the plan on this machine, or (without a plan) the header's total spread evenly."""
+    import re
 
-    def __init__(self, quiet: bool, every_s: float = 30.0) -> None:
-        self.quiet = quiet
-        self.every_s = every_s
-        self.t0 = time.monotonic()
-        self.last = self.t0
-        self.last_done = -1
+    import numpy as np
+
+    if plan is not None and plan.n_moves == n_moves:
+        from pnpcam.job import build_job
+
+        try:
+            return np.cumsum(build_job(plan, prof).timing.move_dur_s)
+        except PnpcamError:
+            pass
+    m = re.search(r"estimated machine time ([\d.]+) s", text[:2000])
+    total = float(m.group(1)) if m else float(n_moves)
+    return np.linspace(total / max(n_moves, 1), total, max(n_moves, 1))
+
+
+class _ProgressFeed:
+    """Feeds the streamer's progress callback into :class:`pnpcam.render.progress.Progress`."""
+
+    def __init__(self, progress: Any) -> None:
+        self.p = progress
+        self.last = -1
 
     def __call__(self, done: int, n_moves: int, acked: int, n_lines: int) -> None:
-        now = time.monotonic()
-        if self.quiet or now - self.last < self.every_s or done == self.last_done or n_moves == 0:
-            return
-        self.last, self.last_done = now, done
-        click.echo(f"  {done} of {n_moves} moves done ({100 * done / n_moves:.0f} %), {acked} of {n_lines} lines "
-                   f"acknowledged, {now - self.t0:.0f} s", err=True)
+        if done != self.last:
+            self.last = done
+            self.p.update(done, done)
 
 
 @main.command("stream")
@@ -245,8 +257,10 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         moves_done = 0
         runs = 1
         position_lost = False
+        reset_first = False
         if resume:
             old = read_journal(jpath)
+            reset_first = old.ended is not None and old.ended.reason == "alarm"
             rp = resume_point(old, str(jpath), sha, prof.name, held_part, prof.home_at_start)
             moves_done, start = rp.moves_done, rp.from_move
             runs = old.runs + 1
@@ -269,21 +283,26 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
                            messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
                            link=prof.dialect.link)
-        echo = (lambda m: None) if quiet else (lambda m: click.echo(f"  controller: {m}", err=True))
         interrupts = _Interrupts()
         journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
                           moves_done=moves_done, runs=runs, position_lost=position_lost)
         job = Job(out=out, facts=facts(out, prof), cells=cells_by_move(text), journal=journal,
                   write_journal=lambda j: write_journal(jpath, j), moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost, check_first=preflight and start == 1 and not resume,
+                  may_unlock=not position_lost, reset_first=reset_first, check_first=preflight and start == 1 and not resume,
                   queries=queries(prof) if preflight else (),
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
+        from pnpcam.render.progress import Progress
+
+        progress = Progress(move_estimates_s(plan, prof, out.n_moves, text), sys.stderr, quiet=quiet,
+                            start_move=start - 1)
+        echo = (lambda m: None) if quiet else progress.message
         ser = open_port(port, baud or s.baud, prof)
         old_handler = signal.getsignal(signal.SIGINT)
         try:
             signal.signal(signal.SIGINT, interrupts.handler)
-            streamer = Streamer(ser, cfg, echo, _ProgressLines(quiet), interrupts=interrupts)
+            streamer = Streamer(ser, cfg, lambda m: echo(f"  controller: {m}"), _ProgressFeed(progress),
+                                interrupts=interrupts)
             if check_only:
                 click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check mode "
                            f"at {port} (nothing moves)")
@@ -295,8 +314,10 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
             try:
                 res = streamer.stream(job)
             except StreamStopped as exc:
+                progress.finish()
                 report_stop(exc, program, port, prof.home_at_start)
                 sys.exit(9)
+            progress.finish()
         finally:
             signal.signal(signal.SIGINT, old_handler)
             with contextlib.suppress(OSError):

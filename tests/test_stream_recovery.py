@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from fake_controllers import FakeController, Faults
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from jobs import tiny_job
 
 from pnpcam.cli import main
@@ -278,5 +280,59 @@ def test_preflight_refuses_a_work_offset_outside_the_travel(job_files):
                                       "--timeout", "3", "-q"])
         assert r.exit_code == 9 and "stopped: refused" in r.output and "G54 Z" in r.output, r.output
         assert not [e for e in fake.executed if e.kind == "motion"]  # nothing moved
+    finally:
+        fake.close()
+
+
+FAULTS = ("error", "reset", "alarm", "garbage", "sigint")
+
+
+def _faults(kind: str, k: int) -> Faults:
+    if kind == "sigint":
+        def interrupt(n: int, line: str) -> None:
+            if n == k:
+                os.kill(os.getpid(), signal.SIGINT)
+        return Faults(on_execute=interrupt)
+    return Faults(**{{"error": "error_at", "reset": "reset_at", "alarm": "alarm_at",
+                      "garbage": "garbage_at"}[kind]: k})
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(kind=st.sampled_from(FAULTS), where=st.floats(0.0, 1.0))
+def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_factory, kind, where):
+    """Wherever a fault strikes (while carrying included), the run stops with exit 9; following
+    the printed next command (the operator puts a fallen part back at its pick cell) finishes
+    the job; the executed lines of every run are collision-free, and every part is placed once."""
+    tmp = tmp_path_factory.mktemp("prop")
+    prog, job, mdir = homing_job(tmp)
+    from pnpcam.stream.prepare import prepare
+
+    n = len(prepare(job.program.text).text)
+    k = 1 + int(where * (n - 1))
+    fake = FakeController("grbl", _faults(kind, k), time_scale=0.0005)
+    fake.start()
+    try:
+        base = ["stream", str(prog), "--port", fake.path, "--startup-wait", "0", "--timeout", "3", "-q",
+                "--machines-dir", str(mdir)]
+        r = CliRunner().invoke(main, base)
+        if r.exit_code == 0:  # the fault hit a line whose answer does not matter (e.g. after the end)
+            check_run(list(fake.executed), job, 0, 2)
+            return
+        assert r.exit_code == 9 and "stopped:" in r.output and "Traceback" not in r.output, r.output
+        j = read_journal(journal_path(prog))
+        dropped = j.held_part is not None
+        start = (j.held_part.move - 1) if dropped else j.moves_done
+        first = [e for e in fake.executed]
+        check_run(first, job, 0, start, dropped=dropped)
+        fake.faults = Faults()
+        nxt = r.output.split("next:")[1]
+        extra = ["--resume"] + (["--held-part", "returned"] if "--held-part returned" in nxt else [])
+        n0 = len(fake.executed)
+        r = CliRunner().invoke(main, [*base, *extra])
+        assert r.exit_code == 0, r.output
+        ran = list(fake.executed)[n0:]
+        homes = [i for i, e in enumerate(ran) if e.kind == "home"]
+        check_run(ran[homes[-1] + 1:] if homes else ran, job, start, 2)
+        assert read_journal(journal_path(prog)).state == "done"
     finally:
         fake.close()

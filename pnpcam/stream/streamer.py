@@ -165,6 +165,7 @@ class Job:
     recover: Recover | None = None
     may_unlock: bool = False  # an alarm lock may be cleared without homing (position kept)
     check_first: bool = False  # GRBL: run the lines through check mode ($C) before anything moves
+    reset_first: bool = False  # the last run ended in an alarm GRBL only leaves by a soft reset
     queries: tuple[str, ...] = ()  # pre-flight: lines whose answers report the firmware's settings
     judge: Callable[[dict[str, str]], tuple[tuple[bool, str], ...]] | None = None  # answers -> (fatal, message)
 
@@ -373,6 +374,16 @@ class Streamer:
         return StreamResult(self.acked, self._moves_done(), self.clock.monotonic() - t0, mean)
 
     def _handshake(self) -> None:
+        if self.job.reset_first and self.link.soft_reset:
+            # GRBL after a critical alarm (hard/soft limit) answers nothing until reset
+            # ("[MSG:Reset to continue]", protocol.c); nothing is held (the journal says so)
+            self.log("soft reset: the last run ended in an alarm")
+            self._rt(self.link.soft_reset)
+            t = self.clock.monotonic()
+            while self.clock.monotonic() - t < self.cfg.timeout_s:
+                text = self._read()
+                if text and classify(text, self.link).kind is Kind.RESET:
+                    break
         if self.cfg.protocol == "char-count":
             self._hello("")  # GRBL answers an empty line with ok ("for syncing", protocol.c)
         elif self.cfg.checksums:
@@ -400,7 +411,11 @@ class Streamer:
             self._send(q)
             answers[q] = "\n".join(self._collect(q))
         fatal = []
-        for is_fatal, msg in self.job.judge(answers):
+        try:
+            findings = self.job.judge(answers)
+        except StreamError as exc:  # an answer that cannot be read is no ground to move
+            raise _Stop("refused", 0, f"pre-flight: {exc}") from exc
+        for is_fatal, msg in findings:
             if is_fatal:
                 fatal.append(msg)
             else:
@@ -875,8 +890,16 @@ class Streamer:
         sent = oks = 0
         t0 = last_send = self.clock.monotonic()
         last_heard = t0
+        reset_sent = False
         while True:
             now = self.clock.monotonic()
+            if oks == 0 and not reset_sent and self.link.soft_reset and now - t0 > min(2.5, self.cfg.timeout_s / 2):
+                # GRBL after a critical alarm (hard or soft limit) answers nothing but realtime
+                # bytes until it is reset ("[MSG:Reset to continue]"): nothing runs, nothing is
+                # held at a handshake, so reset it once
+                self.log("no answer: soft reset (GRBL waits for one after a critical alarm)")
+                self._rt(self.link.soft_reset)
+                reset_sent = True
             if oks == 0:
                 if now - t0 > self.cfg.timeout_s:
                     raise _Stop("timeout", 0, f"no answer to {line or 'an empty line'} for {self.cfg.timeout_s:g} s "
