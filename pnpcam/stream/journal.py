@@ -1,7 +1,7 @@
 """The stream journal ``NAME.stream.json``: where the job stands, written atomically.
 
-The journal is the one record a resume trusts.  It is rewritten (temporary file, fsync,
-rename) whenever what the machine is known to have *executed* changes at a move boundary or a
+The journal is the one record a resume trusts.  It is rewritten (temporary file, rename;
+fsync when the run ends) whenever what the machine is known to have *executed* changes at a move boundary or a
 vacuum switch, when the streamer's state changes, and when a run ends — so it survives Ctrl-C,
 a crash of pnpcam and a dead port.  It is small (one object, no history) and deterministic
 (no timestamps).
@@ -137,14 +137,21 @@ def from_dict(d: Any, where: str) -> Journal:
 
 
 def write_journal(path: Path, j: Journal) -> None:
-    """Write ``j`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    """Write ``j`` to ``path`` atomically (temporary file in the same folder, rename).
+
+    The rename is atomic, so a crash of pnpcam, Ctrl-C or a dead port leaves either the old or
+    the new journal, never a torn one.  The file is fsynced only when the run ends (``state``
+    is not ``streaming``): syncing every write cost more than the streaming itself (see
+    docs/benchmarks.md, "Streaming"), and only a crash of the computer itself could lose an
+    unsynced write."""
     data = json.dumps(to_dict(j), indent=1, sort_keys=False) + "\n"
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if j.state != "streaming":
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
