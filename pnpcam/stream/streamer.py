@@ -199,6 +199,7 @@ class Streamer:
         self._wco: tuple[float, float, float] | None = None
         self._planner_max = 0
         self._rx_max = 0
+        self._last_q = 0.0  # when the last status query went out
         self._last_journal = 0.0
         self._last_heard = 0.0
         self._off_prefix: list[int] = [0]
@@ -426,24 +427,17 @@ class Streamer:
     def _collect(self, query: str) -> list[str]:
         """Answer lines to ``query`` up to its ok (status reports set aside)."""
         got: list[str] = []
-        last = self.clock.monotonic()
         while True:
-            text = self._read()
-            if not text:
-                if self.clock.monotonic() - last > self.cfg.timeout_s:
-                    raise _Stop("timeout", 0, f"no answer to {query!r} for {self.cfg.timeout_s:g} s")
-                continue
-            last = self.clock.monotonic()
-            a = classify(text, self.link)
+            a = self._answer(f"to {query!r}")
             if a.kind is Kind.OK:
                 return got
             if a.kind is Kind.STATUS:
                 self._on_status(a.text)
             elif a.kind in (Kind.ERROR, Kind.ALARM, Kind.HALT):
-                got.append(text)
+                got.append(a.text)
                 return got
             else:
-                got.append(text)
+                got.append(a.text)
 
     def _clear_alarm(self) -> None:
         """The controller is locked in alarm: homing in the lines clears it; else unlock when
@@ -686,6 +680,20 @@ class Streamer:
             None if held is None else (held.move, held.pick, held.place), held_status, machine_now,
             position_lost, resumable=s.reason != "refused")
 
+    def _answer(self, what: str, poll: bool = False) -> Answer:
+        """The next answer (GRBL ``?`` sent every ``status_s`` when ``poll``); _Stop after
+        ``timeout_s`` without any."""
+        last = self.clock.monotonic()
+        while True:
+            if poll and self.clock.monotonic() - self._last_q >= self.cfg.status_s:
+                self._rt(self.link.status)
+                self._last_q = self.clock.monotonic()
+            text = self._read()
+            if text:
+                return classify(text, self.link)
+            if self.clock.monotonic() - last > self.cfg.timeout_s:
+                raise _Stop("timeout", self._concern(), f"the controller stopped answering {what}")
+
     def _uncertain_part(self) -> HeldPart | None:
         """The part whose vacuum line was sent but not proven executed, if any."""
         f = self.job.facts
@@ -710,23 +718,11 @@ class Streamer:
 
     def _drain_grbl(self) -> None:
         """Poll ``?`` until the controller is Idle with nothing outstanding (GRBL)."""
-        last_heard = self.clock.monotonic()
-        last_q = 0.0
         while True:
             if self.interrupts() >= (1 if self.state is State.STREAMING else 2):
                 self._rt(self.link.feed_hold)
                 raise _Stop("interrupt", self._concern(), "interrupted again (Ctrl-C): feed hold, stopped")
-            now = self.clock.monotonic()
-            if now - last_q >= self.cfg.status_s:
-                self._rt(self.link.status)
-                last_q = now
-            text = self._read()
-            if not text:
-                if self.clock.monotonic() - last_heard > self.cfg.timeout_s:
-                    raise _Stop("timeout", self._concern(), "the controller stopped answering while draining")
-                continue
-            last_heard = self.clock.monotonic()
-            a = classify(text, self.link)
+            a = self._answer("while draining", poll=True)
             if a.kind is Kind.STATUS:
                 self._on_status(a.text)
                 st = self.status
@@ -760,17 +756,10 @@ class Streamer:
             return  # nothing proves execution on this link: the lines acknowledged stand
         self._send(sync)
         waiting = len(self.pending) + 1
-        last_heard = self.clock.monotonic()
         while waiting:
             if self.interrupts() >= 2:
                 raise _Stop("interrupt", self._concern(), "interrupted again (Ctrl-C): stopped")
-            text = self._read()
-            if not text:
-                if self.clock.monotonic() - last_heard > self.cfg.timeout_s:
-                    raise _Stop("timeout", self._concern(), "the controller stopped answering while draining")
-                continue
-            last_heard = self.clock.monotonic()
-            a = classify(text, self.link)
+            a = self._answer("while draining")
             if a.kind is Kind.OK and self._skip_oks:
                 self._skip_oks -= 1
             elif a.kind is Kind.OK:
@@ -818,19 +807,12 @@ class Streamer:
                              f"{'place' if where == 'placed' else 'pick'} cell {list(held.place if where == 'placed' else held.pick)}, vacuum off")
 
     def _await_ok(self, line: str) -> None:
-        last = self.clock.monotonic()
         while True:
             if self.interrupts() >= 2:
                 self._rt(self.link.feed_hold)
                 raise _Stop("interrupt", self._concern(), "interrupted again (Ctrl-C): feed hold while setting "
                             "the part down")
-            text = self._read()
-            if not text:
-                if self.clock.monotonic() - last > self.cfg.timeout_s:
-                    raise _Stop("timeout", self._concern(), f"no answer to recovery line {line!r}")
-                continue
-            last = self.clock.monotonic()
-            a = classify(text, self.link)
+            a = self._answer(f"to {line!r}")
             if a.kind is Kind.OK:
                 return
             if a.kind in (Kind.ERROR, Kind.ALARM, Kind.RESET, Kind.HALT, Kind.GARBLED):
@@ -840,20 +822,8 @@ class Streamer:
                 self._on_status(a.text)
 
     def _wait_idle(self) -> None:
-        last_q = 0.0
-        last = self.clock.monotonic()
         while True:
-            now = self.clock.monotonic()
-            if now - last_q >= self.cfg.status_s:
-                self._rt(self.link.status)
-                last_q = now
-            text = self._read()
-            if not text:
-                if self.clock.monotonic() - last > self.cfg.timeout_s:
-                    raise _Stop("timeout", self._concern(), "the controller stopped answering")
-                continue
-            last = self.clock.monotonic()
-            a = classify(text, self.link)
+            a = self._answer("while setting the part down", poll=True)
             if a.kind is Kind.STATUS:
                 self.status = parse_status(a.text) or self.status
                 if self.status is not None and self.status.state == "Idle":
