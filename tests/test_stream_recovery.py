@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from fake_controllers import FakeController, Faults
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from jobs import tiny_job
 
@@ -299,6 +299,8 @@ def _faults(kind: str, k: int) -> Faults:
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(kind=st.sampled_from(FAULTS), where=st.floats(0.0, 1.0))
+@example(kind="error", where=1.0)  # the program's last line: every part already placed
+@example(kind="alarm", where=0.0)  # the first line: GRBL then waits for a soft reset
 def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_factory, kind, where):
     """Wherever a fault strikes (while carrying included), the run stops with exit 9; following
     the printed next command (the operator puts a fallen part back at its pick cell) finishes
@@ -326,6 +328,9 @@ def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_facto
         check_run(first, job, 0, start, dropped=dropped)
         fake.faults = Faults()
         nxt = r.output.split("next:")[1]
+        if j.moves_done == 2:  # the fault hit the program's end: every part is placed already
+            assert "nothing" in nxt and j.held_part is None
+            return
         extra = ["--resume"] + (["--held-part", "returned"] if "--held-part returned" in nxt else [])
         n0 = len(fake.executed)
         r = CliRunner().invoke(main, [*base, *extra])
