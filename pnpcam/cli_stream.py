@@ -117,7 +117,7 @@ def make_recover(prof: MachineProfile, plan: Plan, moves_before: int) -> Any:
 def next_command(exc: StreamStopped, program: Path, port: str, homes: bool) -> str:
     """What the operator does next, in one or two sentences ending with the command."""
     base = f"pnpcam stream {program} --port {port} --resume"
-    if exc.moves_done >= exc.n_moves and exc.held is None:
+    if exc.moves_done >= exc.n_moves and (exc.held is None or exc.held_status in ("placed", "returned")):
         return "nothing: every part is placed (only the program's last lines were not confirmed)"
     if not exc.resumable:
         return f"fix the cause, then: pnpcam stream {program} --port {port}"
