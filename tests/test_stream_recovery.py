@@ -341,3 +341,20 @@ def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_facto
         assert read_journal(journal_path(prog)).state == "done"
     finally:
         fake.close()
+
+
+def test_marlin_line_error_without_resend_is_reported_as_itself(tmp_path: Path):
+    job = tiny_job("marlin-xyz")
+    prog = tmp_path / "m.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / "m.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    fake = FakeController("marlin", Faults(error_no_resend_at=12), time_scale=0.0005)
+    fake.start()
+    try:
+        r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
+                                      "--timeout", "5", "-q"])
+        assert r.exit_code == 9 and "stopped: error" in r.output, r.output
+        assert "did not ask to resend" in r.output and "Line Number" in r.output
+        assert "stopped: timeout" not in r.output  # reported as itself, not as silence
+    finally:
+        fake.close()

@@ -522,6 +522,12 @@ class Streamer:
                     return a
             if not self.pending:
                 return None if not text else classify(text, self.link)
+            if self._expect_resend is not None and self.clock.monotonic() - self._last_heard > min(
+                    2.0, self.cfg.timeout_s):
+                # Marlin names the line it refused and then asks for it ("Resend: N") at once;
+                # an Error about a line with no Resend is reported as itself, not as silence
+                idx, said = self._expect_resend
+                raise _Stop("error", idx, f"controller reported {said!r} and did not ask to resend the line")
             if self.clock.monotonic() - self._last_heard > self.cfg.timeout_s:
                 raise _Stop("timeout", self._concern(),
                             f"no answer from the controller for {self.cfg.timeout_s:g} s")
