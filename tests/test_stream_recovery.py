@@ -245,16 +245,22 @@ def test_resume_bad_input_sends_nothing(job_files, tmp_path: Path, held):
         fake.close()
 
 
-def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
+def marlin_stream(tmp_path: Path, faults: Faults, timeout_s: float):
+    """The tiny job streamed to a fake Marlin with ``faults``: (job, fake, result)."""
     job = tiny_job("marlin-xyz")
     prog = tmp_path / "m.gcode"
     prog.write_text(job.program.text)
     (tmp_path / "m.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
-    fake = FakeController("marlin", Faults(bogus_resend_at=14), time_scale=0.0005)
+    fake = FakeController("marlin", faults, time_scale=0.0005)
     fake.start()
+    r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
+                                  "--timeout", f"{timeout_s:g}", "-q"])
+    return job, fake, r
+
+
+def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
+    job, fake, r = marlin_stream(tmp_path, Faults(bogus_resend_at=14), 3)
     try:
-        r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
-                                      "--timeout", "3", "-q"])
         assert r.exit_code == 9 and "resend-refused" in r.output, r.output
         code = [ln for ln in job.program.text.splitlines() if ln and not ln.startswith(";")]
         rec = [x for x in fake.received if x not in ("M503", "M211")]  # pre-flight queries first
@@ -344,15 +350,8 @@ def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_facto
 
 
 def test_marlin_line_error_without_resend_is_reported_as_itself(tmp_path: Path):
-    job = tiny_job("marlin-xyz")
-    prog = tmp_path / "m.gcode"
-    prog.write_text(job.program.text)
-    (tmp_path / "m.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
-    fake = FakeController("marlin", Faults(error_no_resend_at=12), time_scale=0.0005)
-    fake.start()
+    _, fake, r = marlin_stream(tmp_path, Faults(error_no_resend_at=12), 5)
     try:
-        r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
-                                      "--timeout", "5", "-q"])
         assert r.exit_code == 9 and "stopped: error" in r.output, r.output
         assert "did not ask to resend" in r.output and "Line Number" in r.output
         assert "stopped: timeout" not in r.output  # reported as itself, not as silence
