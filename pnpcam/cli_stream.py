@@ -259,10 +259,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         moves_done = 0
         runs = 1
         position_lost = False
-        reset_first = False
         if resume:
             old = read_journal(jpath)
-            reset_first = old.ended is not None and old.ended.reason == "alarm"
             rp = resume_point(old, str(jpath), sha, prof.name, held_part, prof.home_at_start)
             moves_done, start = rp.moves_done, rp.from_move
             runs = old.runs + 1
@@ -291,7 +289,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         job = Job(out=out, facts=facts(out, prof), cells=cells_by_move(text), journal=journal,
                   write_journal=lambda j: write_journal(jpath, j), moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost, reset_first=reset_first, check_first=preflight and start == 1 and not resume,
+                  may_unlock=not position_lost, check_first=preflight and start == 1 and not resume,
                   queries=queries(prof) if preflight else (),
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         from pnpcam.render.progress import Progress

@@ -1282,6 +1282,22 @@ class FakeController(threading.Thread):
             self._busy_at = now
             self.send("echo:busy: processing")
 
+    def _g28_home(self, w: dict[str, float], code: str, n: int) -> Gen:
+        """Marlin/Klipper G28: after the planner empties, home the named axes (all if none) to 0."""
+        yield from self._planner_sync()
+        axes = [a for a in "XYZ" if a in w] or list("XYZ")
+        yield from self._wait_s(max(self.min_block_s, 20.0 * self.time_scale))
+        phys, belief = list(self.mpos), list(self._gc_pos)
+        for i, a in enumerate("XYZ"):
+            if a in axes:
+                phys[i] = belief[i] = 0.0
+        self.mpos = (phys[0], phys[1], phys[2])
+        self._gc_pos = (belief[0], belief[1], belief[2])
+        self._bo = _sub(self.mpos, self._gc_pos)
+        self._homed |= set(axes)
+        self.position_lost = self._homed != set("XYZ")
+        self._log("home", code, n)
+
     def _planner_sync(self) -> Gen:
         self._busy_at = time.monotonic()
         self._auto_cycle_start()
@@ -1349,19 +1365,7 @@ class FakeController(threading.Thread):
             self._bo = _sub(self._plan_end(), (cur[0], cur[1], cur[2]))
             self._gc_pos = (cur[0], cur[1], cur[2])
         elif word == "G28":
-            yield from self._planner_sync()
-            axes = [a for a in "XYZ" if a in w] or list("XYZ")
-            yield from self._wait_s(max(self.min_block_s, 20.0 * self.time_scale))
-            phys, belief = list(self.mpos), list(self._gc_pos)
-            for i, a in enumerate("XYZ"):
-                if a in axes:
-                    phys[i] = belief[i] = 0.0
-            self.mpos = (phys[0], phys[1], phys[2])
-            self._gc_pos = (belief[0], belief[1], belief[2])
-            self._bo = _sub(self.mpos, self._gc_pos)
-            self._homed |= set(axes)
-            self.position_lost = self._homed != set("XYZ")
-            self._log("home", code, n)
+            yield from self._g28_home(w, code, n)
         elif word == "M114":
             p = self._gc_pos
             cnt = " ".join(f"{a}:{round(p[i] * self.STEPS_PER_MM[i])}" for i, a in enumerate("XYZ"))
@@ -1502,19 +1506,7 @@ class FakeController(threading.Thread):
         if word == "M400":
             yield from self._planner_sync()
         elif word == "G28":
-            yield from self._planner_sync()
-            axes = [a for a in "XYZ" if a in w] or list("XYZ")
-            yield from self._wait_s(max(self.min_block_s, 20.0 * self.time_scale))
-            phys, belief = list(self.mpos), list(self._gc_pos)
-            for i, a in enumerate("XYZ"):
-                if a in axes:
-                    phys[i] = belief[i] = 0.0
-            self.mpos = (phys[0], phys[1], phys[2])
-            self._gc_pos = (belief[0], belief[1], belief[2])
-            self._bo = _sub(self.mpos, self._gc_pos)
-            self._homed |= set(axes)
-            self.position_lost = self._homed != set("XYZ")
-            self._log("home", code, n)
+            yield from self._g28_home(w, code, n)
         elif word in ("G90", "G91"):
             self.absolute = word == "G90"
         elif word == "M114":

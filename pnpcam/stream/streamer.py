@@ -165,7 +165,6 @@ class Job:
     recover: Recover | None = None
     may_unlock: bool = False  # an alarm lock may be cleared without homing (position kept)
     check_first: bool = False  # GRBL: run the lines through check mode ($C) before anything moves
-    reset_first: bool = False  # the last run ended in an alarm GRBL only leaves by a soft reset
     queries: tuple[str, ...] = ()  # pre-flight: lines whose answers report the firmware's settings
     judge: Callable[[dict[str, str]], tuple[tuple[bool, str], ...]] | None = None  # answers -> (fatal, message)
 
@@ -375,16 +374,6 @@ class Streamer:
         return StreamResult(self.acked, self._moves_done(), self.clock.monotonic() - t0, mean)
 
     def _handshake(self) -> None:
-        if self.job.reset_first and self.link.soft_reset:
-            # GRBL after a critical alarm (hard/soft limit) answers nothing until reset
-            # ("[MSG:Reset to continue]", protocol.c); nothing is held (the journal says so)
-            self.log("soft reset: the last run ended in an alarm")
-            self._rt(self.link.soft_reset)
-            t = self.clock.monotonic()
-            while self.clock.monotonic() - t < self.cfg.timeout_s:
-                text = self._read()
-                if text and classify(text, self.link).kind is Kind.RESET:
-                    break
         if self.cfg.protocol == "char-count":
             self._hello("")  # GRBL answers an empty line with ok ("for syncing", protocol.c)
         elif self.cfg.checksums:
@@ -757,7 +746,7 @@ class Streamer:
 
     def _drain_sync(self) -> None:
         """Send the firmware's sync line (M400) and wait for its ok (Marlin, Klipper)."""
-        sync = next((w for w in self.link.sync if w == "M400"), None)
+        sync = self._sync_line()
         if sync is None:
             return  # nothing proves execution on this link: the lines acknowledged stand
         self._send(sync)
@@ -837,8 +826,12 @@ class Streamer:
             elif a.kind in (Kind.ALARM, Kind.RESET):
                 raise _Stop("reset", self._concern(), f"controller reported {a.text!r} while setting the part down")
 
+    def _sync_line(self) -> str | None:
+        """The line that waits for all motion (M400) on this link, if it has one."""
+        return next((w for w in self.link.sync if w == "M400"), None)
+
     def _drain_sync_plain(self) -> None:
-        sync = next((w for w in self.link.sync if w == "M400"), None)
+        sync = self._sync_line()
         if sync is not None:
             self._send(sync)
             self._await_ok(sync)

@@ -25,6 +25,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from pnpcam.geometry import clip_to_columns
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
@@ -52,20 +53,7 @@ def column_intervals(h: npt.NDArray[np.int64], origin_xy: tuple[float, float], p
     gi, gj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
     ii, jj = gi.ravel(), gj.ravel()
     length = math.hypot(b[0] - a[0], b[1] - a[1])
-    t0 = np.zeros(len(ii))
-    t1 = np.ones(len(ii))
-    for axis, idx in ((0, ii), (1, jj)):
-        lo = origin_xy[axis] + idx * p - half_mm
-        hi = origin_xy[axis] + (idx + 1) * p + half_mm
-        s, d = a[axis], b[axis] - a[axis]
-        if abs(d) < 1e-12:
-            inside = (lo < s) & (s < hi)
-            t0 = np.where(inside, t0, 1.0)
-            t1 = np.where(inside, t1, 0.0)
-        else:
-            ta, tb = (lo - s) / d, (hi - s) / d
-            t0 = np.maximum(t0, np.minimum(ta, tb))
-            t1 = np.minimum(t1, np.maximum(ta, tb))
+    t0, t1 = clip_to_columns(a, b, ii, jj, origin_xy, p, half_mm)
     keep = t0 < t1 if length > 0 else t0 <= t1
     return ii[keep], jj[keep], t0[keep] * length, t1[keep] * length
 

@@ -22,6 +22,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from pnpcam.geometry import clip_to_columns
 from pnpcam.verify.world import GridGeometry
 
 Point = tuple[float, float, float]
@@ -63,21 +64,8 @@ def sweep_hit(top: npt.NDArray[np.int64], geom: GridGeometry, a: Point, b: Point
     hh = h[ii, jj].astype(np.float64)
     ii = ii + i0
     jj = jj + j0
-    t0 = np.zeros(len(ii))
-    t1 = np.ones(len(ii))
-    for axis, idx in ((0, ii), (1, jj)):
-        lo = o[axis] + idx * p + tol - half  # column square, shrunk by tol, grown by the footprint
-        hi = o[axis] + (idx + 1) * p - tol + half
-        s, e = a[axis], b[axis]
-        d = e - s
-        if abs(d) < 1e-12:
-            inside = (lo < s) & (s < hi)
-            t0 = np.where(inside, t0, 1.0)
-            t1 = np.where(inside, t1, 0.0)
-        else:
-            ta, tb = (lo - s) / d, (hi - s) / d
-            t0 = np.maximum(t0, np.minimum(ta, tb))
-            t1 = np.minimum(t1, np.maximum(ta, tb))
+    # column squares shrunk by tol (faces may touch), grown by the footprint
+    t0, t1 = clip_to_columns(a, b, ii, jj, o, p, half - tol)
     dz = b[2] - a[2]
     z_at = np.minimum(a[2] + t0 * dz, a[2] + t1 * dz) - below
     tops = o[2] + hh * p
