@@ -14,7 +14,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -27,12 +27,15 @@ from pnpcam.program_text import move_cells, move_marker
 from pnpcam.stream.journal import (
     HeldPart,
     Journal,
+    JournalFile,
     journal_path,
     program_hash,
     read_journal,
-    write_journal,
 )
 from pnpcam.stream.prepare import Outgoing
+
+if TYPE_CHECKING:
+    from pnpcam.verify.simulate import Report
 
 HELD_CHOICES = ("returned", "placed")
 
@@ -82,8 +85,9 @@ def lift_line(prof: MachineProfile) -> str:
             + (f" F{fmt_num(prof.rapid_feed_mm_min, dec)}" if prof.dialect.rapid_needs_feed else ""))
 
 
-def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: int) -> None:
-    """The resumed lines are proven safe from the world after ``moves_done`` moves."""
+def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: int) -> Report:
+    """The resumed lines are proven safe from the world after ``moves_done`` moves (the report's
+    hazards are numbered by line of ``out``, 1-based)."""
     from pnpcam.stream.recovery import _World, world_after
     from pnpcam.verify.simulate import verify_program
 
@@ -95,6 +99,7 @@ def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: i
             click.echo(f"  resume: {v}", err=True)
         raise VerifyError(f"the resumed program from move {moves_done + 1} is not safe on the world after "
                           f"{moves_done} moves ({len(rep.violations)} violations): not streamed")
+    return rep
 
 
 def make_recover(prof: MachineProfile, plan: Plan, moves_before: int) -> Any:
@@ -108,7 +113,8 @@ def make_recover(prof: MachineProfile, plan: Plan, moves_before: int) -> Any:
         k = held.move
         placed = world_after(plan.world_initial(), s.picks, s.places, k)
         returned = world_after(plan.world_initial(), s.picks, s.places, k - 1)
-        rec = plan_recovery(prof, executed, start, placed, returned, tip_xy, held.pick, held.place)
+        rec = plan_recovery(prof, executed, start, placed, returned, tip_xy, held.pick, held.place,
+                            return_first=not held.certain)
         return None if rec is None else (rec.lines, rec.where)
 
     return recover
@@ -235,6 +241,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
     resume exactly once."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.stream.facts import facts
+    from pnpcam.stream.guards import by_file_line, guard
     from pnpcam.stream.preflight import preflight as run_preflight
     from pnpcam.stream.preflight import queries
     from pnpcam.stream.prepare import prepare
@@ -268,6 +275,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         else:
             start = from_move or 1
             moves_done = start - 1
+        out = prepare(text, start, (lift_line(prof),) if start > 1 else ())
+        unguarded: frozenset[int] | None = None  # no proof: the blunt barriers
         if plan is not None and start == 1:
             rep = verify_program(text, prof, plan)
             if not rep.ok:
@@ -275,19 +284,23 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                     click.echo(str(v), err=True)
                 raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed "
                                   f"(`pnpcam verify {program} --all-violations` lists them)")
-        out = prepare(text, start, (lift_line(prof),) if start > 1 else ())
-        if plan is not None and start > 1:
-            verify_resume(out, prof, plan, moves_done)
+            g = guard(out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
+            out, unguarded = g.out, g.unguarded
+        elif plan is not None:
+            rep = verify_resume(out, prof, plan, moves_done)
+            g = guard(out, {h.line - 1: h.guard for h in rep.hazards})
+            out, unguarded = g.out, g.unguarded
         s = prof.serial
         cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
                            messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
                            link=prof.dialect.link)
         interrupts = _Interrupts()
+        jfile = JournalFile(jpath)
         journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
                           moves_done=moves_done, runs=runs, position_lost=position_lost)
-        job = Job(out=out, facts=facts(out, prof), cells=cells_by_move(text), journal=journal,
-                  write_journal=lambda j: write_journal(jpath, j), moves_before=moves_done,
+        job = Job(out=out, facts=facts(out, prof, unguarded=unguarded), cells=cells_by_move(text), journal=journal,
+                  write_journal=jfile.write, moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
                   may_unlock=not position_lost, check_first=preflight and start == 1 and not resume,
                   queries=queries(prof) if preflight else (),
@@ -320,6 +333,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
             progress.finish()
         finally:
             signal.signal(signal.SIGINT, old_handler)
+            jfile.close()
             with contextlib.suppress(OSError):
                 ser.close()
         click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "

@@ -14,9 +14,10 @@ from click.testing import CliRunner
 from fake_controllers import FakeController, Faults
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from jobs import sample_job, tiny_job
+from jobs import guarded, sample_job, tiny_job
 
 from pnpcam.cli import main
+from pnpcam.cli_commands import read_plan
 from pnpcam.cli_stream import cells_by_move, lift_line
 from pnpcam.errors import StreamError, StreamStopped
 from pnpcam.machine.profile import load_profile
@@ -241,7 +242,10 @@ def test_stream_cli(controller, tmp_path: Path):
                                   "--timeout", "3"])
     assert r.exit_code == 0, r.output
     queries = ("$$", "$#", "$G")  # the pre-flight reads the firmware's settings first
-    assert "done:" in r.output and [x for x in controller.received if x not in queries] == code_lines(out.read_text())
+    sent = guarded(out.read_text(), "grbl-gantry", read_plan(tmp_path / "job.plan.json", ""))
+    got = [x for x in controller.received if x not in queries]
+    assert "done:" in r.output and got == list(sent.out.text)  # every line and its guard, once, in order
+    assert [x for x, g in zip(got, sent.is_guard, strict=True) if not g] == code_lines(out.read_text())
     assert [x for x in controller.received if x in queries] == list(queries)
     bad = tmp_path / "bad.gcode"
     bad.write_text(out.read_text().replace("M8\n", "", 1))  # a pick without vacuum
@@ -255,7 +259,7 @@ def test_stream_cli(controller, tmp_path: Path):
     r = CliRunner().invoke(main, ["stream", str(out), "--port", controller.path, "--check", "--startup-wait", "0.2",
                                   "--timeout", "3", "-q"])
     assert r.exit_code == 0 and "accepted all" in r.output, r.output
-    assert controller.checked == code_lines(out.read_text()) and not controller.check_mode
+    assert controller.checked == list(sent.out.text) and not controller.check_mode
 
 
 def check_to(fake: FakeController, program: str):

@@ -20,7 +20,7 @@ from click.testing import CliRunner
 from fake_controllers import FakeController, Faults
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from jobs import tiny_job
+from jobs import guarded, tiny_job
 
 from pnpcam.cli import main
 from pnpcam.machine.profile import load_profile
@@ -262,7 +262,7 @@ def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
     job, fake, r = marlin_stream(tmp_path, Faults(bogus_resend_at=14), 3)
     try:
         assert r.exit_code == 9 and "resend-refused" in r.output, r.output
-        code = [ln for ln in job.program.text.splitlines() if ln and not ln.startswith(";")]
+        code = list(guarded(job.program.text, "marlin-xyz", job.plan).out.text)  # program lines and guards
         rec = [x for x in fake.received if x not in ("M503", "M211")]  # pre-flight queries first
         p = next(i for i, (a, b) in enumerate(zip(rec, code, strict=False)) if a != b)
         assert rec[p] == "M400"  # the drain after the stop: everything accepted has run
@@ -350,7 +350,11 @@ def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_facto
 
 
 def test_marlin_line_error_without_resend_is_reported_as_itself(tmp_path: Path):
-    _, fake, r = marlin_stream(tmp_path, Faults(error_no_resend_at=12), 5)
+    """On the program's last line, so no later line in flight draws a ``Resend:`` for it (that
+    would be Marlin asking for the line after all, and the job would go on)."""
+    job = tiny_job("marlin-xyz")
+    last = 2 + len(guarded(job.program.text, "marlin-xyz", job.plan).out.text)  # after M503, M211
+    _, fake, r = marlin_stream(tmp_path, Faults(error_no_resend_at=last), 5)
     try:
         assert r.exit_code == 9 and "stopped: error" in r.output, r.output
         assert "did not ask to resend" in r.output and "Line Number" in r.output

@@ -13,9 +13,16 @@ For every line of an :class:`~pnpcam.stream.prepare.Outgoing` this module derive
 * a **barrier**: line *i* is sent only once every earlier line is acknowledged ``ok``.  A
   rejected line (``error:N``) does not stop the firmware from running the lines already in its
   receive buffer (grbl/grbl#817), so after a rejection only lines that are safe without their
-  predecessor may be in flight.  Skipping a line of a straight run (same direction) leaves the
-  path on the same straight line, so such runs stream freely; every change of direction, every
-  vacuum, dwell, sync, homing or modal line, and the first motion after one, is a barrier.
+  predecessor may be in flight.  When the verifier has proven the program on its world, the
+  hazards it found are guarded (:mod:`pnpcam.stream.guards`) and only a hazard with no guard,
+  or a homing line, holds the next line back.  Without that proof (``--no-verify``) the rule is
+  blunt: skipping a line of a straight run (same direction) leaves the path on the same straight
+  line, so such runs stream freely; every change of direction, every vacuum, dwell, sync,
+  homing or modal line, and the first motion after one, is a barrier;
+* a **fence**: a vacuum line of a new move is sent only when no vacuum line is unacknowledged,
+  so at most one move's part is ever uncertain (the journal's ``held_part``); the firmwares
+  answer a vacuum line only after it ran (GRBL M8/M9 wait for the planner; Marlin and Klipper
+  after the preceding M400).
 """
 
 from __future__ import annotations
@@ -44,6 +51,8 @@ class Facts:
         pos_mm: ``float64 (n, 3)`` commanded work position after the line, NaN = unknown.
         held: a part is in the gripper after the line.
         barrier: the line is sent only when every earlier line is acknowledged.
+        fence: the line (a vacuum line of a new move) is sent only when no vacuum line is
+            unacknowledged.
     """
 
     kind: tuple[str, ...]
@@ -51,14 +60,18 @@ class Facts:
     pos_mm: np.ndarray
     held: tuple[bool, ...]
     barrier: tuple[bool, ...]
+    fence: tuple[bool, ...] = ()
 
 
 def _first_word(ct: str) -> str:
     return ct.split(" ", 1)[0] if ct else ""
 
 
-def facts(out: Outgoing, prof: MachineProfile, held_at_start: bool = False) -> Facts:
-    """Facts of ``out`` on ``prof`` (see module doc)."""
+def facts(out: Outgoing, prof: MachineProfile, held_at_start: bool = False,
+          unguarded: frozenset[int] | None = None) -> Facts:
+    """Facts of ``out`` on ``prof`` (see module doc); ``unguarded``: indices of the hazards
+    without a guard when ``out`` is guarded (:func:`pnpcam.stream.guards.guard`), None when
+    the program was not proven (the blunt barrier rule)."""
     d = prof.dialect
     on = code_text(prof.vacuum_lines(True)[-1])
     off = code_text(prof.vacuum_lines(False)[-1])
@@ -69,6 +82,8 @@ def facts(out: Outgoing, prof: MachineProfile, held_at_start: bool = False) -> F
     proves: list[bool] = []
     held: list[bool] = []
     barrier: list[bool] = []
+    fence: list[bool] = []
+    last_vac_move = -1
     pos = np.full((n, 3), np.nan)
     cur = [np.nan, np.nan, np.nan]
     holding = held_at_start
@@ -108,7 +123,13 @@ def facts(out: Outgoing, prof: MachineProfile, held_at_start: bool = False) -> F
             holding = False
         straight = (k == MOTION and prev_kind == MOTION and direction is not None and prev_dir is not None
                     and sum(a * b for a, b in zip(direction, prev_dir, strict=True)) > 1 - 1e-9)
-        barrier.append(i > 0 and not straight)
+        if unguarded is None:
+            barrier.append(i > 0 and not straight)
+        else:
+            barrier.append(i > 0 and (i - 1 in unguarded or prev_kind == HOME))
+        fence.append(k in (VAC_ON, VAC_OFF) and out.move[i] != last_vac_move)
+        if k in (VAC_ON, VAC_OFF):
+            last_vac_move = out.move[i]
         kind.append(k)
         proves.append(is_sync)
         held.append(holding)
@@ -116,4 +137,4 @@ def facts(out: Outgoing, prof: MachineProfile, held_at_start: bool = False) -> F
         prev_kind = k
         if k == MOTION:
             prev_dir = direction if direction is not None else prev_dir
-    return Facts(tuple(kind), tuple(proves), pos, tuple(held), tuple(barrier))
+    return Facts(tuple(kind), tuple(proves), pos, tuple(held), tuple(barrier), tuple(fence))

@@ -1,10 +1,20 @@
 """The stream journal ``NAME.stream.json``: where the job stands, written atomically.
 
-The journal is the one record a resume trusts.  It is rewritten (temporary file, rename;
-fsync when the run ends) whenever what the machine is known to have *executed* changes at a move boundary or a
-vacuum switch, when the streamer's state changes, and when a run ends — so it survives Ctrl-C,
-a crash of pnpcam and a dead port.  It is small (one object, no history) and deterministic
-(no timestamps).
+The journal is the one record a resume trusts.  It is written before each move's first vacuum
+line is sent (write-ahead: from then on the move's part may be in the gripper), at most every
+2 s while what is known executed changes, and when a run ends — so it survives Ctrl-C, a crash
+of pnpcam and a dead port.  It is small (one object, no history) and deterministic (no
+timestamps).
+
+How it is written (:class:`JournalFile`): the first and the last record of a run go to a
+temporary file that is fsynced and renamed over the journal (atomic, durable); the records in
+between overwrite the file in place with one ``pwrite`` of a fixed-size record (the JSON padded
+with spaces, which JSON allows).  One write of under a page is never torn by the death of the
+writing process (Ctrl-C, a crash of pnpcam, ``kill -9``), so a reader sees the old record or the
+new one; a power cut of the computer during such a write could tear it, and the resume then
+refuses a corrupt journal.  An in-place write costs about 10 µs here against 160–340 µs for a
+rename, whose cost on ext4 (the data flush a rename over an existing file triggers) would be
+most of the streaming's (docs/benchmarks.md, "Streaming").
 
 Format ``pnpcam.stream/1``::
 
@@ -136,26 +146,55 @@ def from_dict(d: Any, where: str) -> Journal:
     return j
 
 
-def write_journal(path: Path, j: Journal) -> None:
-    """Write ``j`` to ``path`` atomically (temporary file in the same folder, rename).
+def write_journal(path: Path, j: Journal, pad_to: int = 0) -> None:
+    """Write ``j`` to ``path`` atomically and durably (temporary file in the same folder,
+    fsync, rename), padded with spaces to ``pad_to`` bytes.
 
     The rename is atomic, so a crash of pnpcam, Ctrl-C or a dead port leaves either the old or
-    the new journal, never a torn one.  The file is fsynced only when the run ends (``state``
-    is not ``streaming``): syncing every write cost more than the streaming itself (see
-    docs/benchmarks.md, "Streaming"), and only a crash of the computer itself could lose an
-    unsynced write."""
-    data = json.dumps(to_dict(j), indent=1, sort_keys=False) + "\n"
+    the new journal, never a torn one."""
+    data = (json.dumps(to_dict(j), indent=1, sort_keys=False) + "\n").encode("utf-8")
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(data)
-            if j.state != "streaming":
-                f.flush()
-                os.fsync(f.fileno())
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.ljust(pad_to))
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
         raise StreamError(f"{path}: cannot write the stream journal ({exc.strerror})") from exc
+
+
+class JournalFile:
+    """The journal of one run at ``path`` (see the module doc): call :meth:`write` with each
+    record, :meth:`close` at the end."""
+
+    RECORD_BYTES = 2048
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fd: int | None = None
+
+    def write(self, j: Journal) -> None:
+        data = (json.dumps(to_dict(j), indent=1) + "\n").encode("utf-8")
+        if self._fd is None or j.state != "streaming" or len(data) > self.RECORD_BYTES:
+            self.close()
+            write_journal(self.path, j, pad_to=self.RECORD_BYTES)
+            if j.state == "streaming":
+                try:
+                    self._fd = os.open(self.path, os.O_WRONLY)
+                except OSError as exc:
+                    raise StreamError(f"{self.path}: cannot open the stream journal ({exc.strerror})") from exc
+            return
+        try:
+            os.pwrite(self._fd, data.ljust(self.RECORD_BYTES), 0)
+        except OSError as exc:
+            raise StreamError(f"{self.path}: cannot write the stream journal ({exc.strerror})") from exc
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def read_journal(path: Path) -> Journal:

@@ -90,13 +90,16 @@ def world_after(initial: np.ndarray, picks: np.ndarray, places: np.ndarray, n: i
 
 def plan_recovery(prof: MachineProfile, executed: tuple[str, ...], world_start: np.ndarray,
                   world_placed: np.ndarray, world_returned: np.ndarray, tip_xy_mm: tuple[float, float],
-                  pick: Cell, place: Cell) -> Recovery | None:
+                  pick: Cell, place: Cell, return_first: bool = False) -> Recovery | None:
     """The first of (finish at ``place``, return to ``pick``) whose lines the verifier proves
     safe after ``executed`` (the lines the machine ran since ``world_start``), or None.
 
-    ``world_placed`` / ``world_returned`` are the worlds each choice must produce.
+    ``world_placed`` / ``world_returned`` are the worlds each choice must produce.  With
+    ``return_first`` (the grip is uncertain) the pick cell is tried first: setting the gripper
+    down there is right whether or not the part came along.
     """
-    for where, cell, goal in (("placed", place, world_placed), ("returned", pick, world_returned)):
+    choices = [("placed", place, world_placed), ("returned", pick, world_returned)]
+    for where, cell, goal in (choices[::-1] if return_first else choices):
         lines = set_down_lines(prof, tip_xy_mm, cell)
         rep = verify_program("\n".join((*executed, *lines)) + "\n", prof, _World(world_start, goal))
         if rep.ok:

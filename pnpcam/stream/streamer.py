@@ -36,6 +36,7 @@ in its class name) are the ``port-lost`` stop.
 
 from __future__ import annotations
 
+import re
 import time
 from collections import deque
 from collections.abc import Callable
@@ -46,7 +47,7 @@ from pnpcam.errors import StreamError, StreamStopped
 from pnpcam.post.dialect import Link
 from pnpcam.program_text import numbered
 from pnpcam.stream.answers import Answer, Kind, Status, classify, parse_status
-from pnpcam.stream.facts import HOME, MOTION, VAC_OFF, VAC_ON, Facts
+from pnpcam.stream.facts import HOME, MOTION, SYNC, VAC_OFF, VAC_ON, Facts
 from pnpcam.stream.journal import Ended, HeldPart, Journal
 from pnpcam.stream.prepare import Outgoing
 from pnpcam.stream.state import State, transition
@@ -105,13 +106,17 @@ class StreamConfig:
 
 @dataclass(frozen=True)
 class StreamResult:
-    """What was streamed: lines acknowledged, moves completed, wall time, and the average
-    receive-buffer fill in bytes while lines were outstanding (char-count)."""
+    """What was streamed: lines acknowledged, moves completed, wall time, and the receive-buffer
+    fill in bytes of sent, unanswered lines (char-count): ``mean_fill_bytes`` averaged over the
+    streamer's turns (one per answer), ``time_fill_bytes`` averaged over the wall time from the
+    first line sent to the last answer."""
 
     lines_acked: int
     moves_done: int
     elapsed_s: float
     mean_fill_bytes: float = 0.0
+    time_fill_bytes: float = 0.0
+    streaming_s: float = 0.0  # from the first program line sent to the last answer
 
 
 Log = Callable[[str], None]
@@ -133,6 +138,9 @@ class _Stop(Exception):
     def __init__(self, reason: str, idx: int, detail: str) -> None:
         super().__init__(detail)
         self.reason, self.idx, self.detail = reason, idx, detail
+
+
+_LAST_LINE = re.compile(r"Last Line:\s*(\d+)")
 
 
 def _port_error(exc: BaseException) -> bool:
@@ -204,6 +212,10 @@ class Streamer:
         self._off_prefix: list[int] = [0]
         self._fill_sum = 0.0
         self._fill_n = 0
+        self._area = 0.0  # byte-seconds of receive-buffer fill
+        self._area_t0: float | None = None
+        self._area_t = 0.0
+        self._area_bytes = 0
 
     # -- state and journal -------------------------------------------------------------
     def _to(self, new: State) -> None:
@@ -263,17 +275,37 @@ class Streamer:
         """Every line up to ``idx`` is known executed."""
         if idx <= self.exec_idx:
             return
-        before = (self._held_part(), self._moves_done())
         self.exec_idx = idx
-        if (self._held_part(), self._moves_done()) != before or self.clock.monotonic() - self._last_journal > 2.0:
+        if self.clock.monotonic() - self._last_journal > 2.0:
             self._journal_now()
 
     def _moves_done(self) -> int:
         """Moves whose vacuum-off has run (this run's), plus those done before it."""
-        return self.job.moves_before + self._offs_upto(self.exec_idx)
+        return self.job.moves_before + self._effective(self.exec_idx)[1]
 
-    def _offs_upto(self, idx: int) -> int:
-        return self._off_prefix[idx + 1] if idx >= 0 else 0
+    def _effective(self, idx: int) -> tuple[bool, int, bool]:
+        """After line ``idx`` ran, with the rejected lines skipped: (part held, releases this
+        run, grip uncertain — a settle dwell after a vacuum switch was rejected)."""
+        f = self.job.facts
+        if idx < 0:
+            return False, 0, False
+        first = min((r for r in self.rejected if r <= idx), default=None)
+        if first is None:
+            return f.held[idx], self._off_prefix[idx + 1], False
+        held = f.held[first - 1] if first > 0 else False
+        offs = self._off_prefix[first]
+        uncertain = False
+        for i in range(first, idx + 1):
+            k = f.kind[i]
+            if i in self.rejected:
+                uncertain |= k == SYNC and i > 0 and f.kind[i - 1] in (VAC_ON, VAC_OFF)
+                continue
+            if k == VAC_ON:
+                held = True
+            elif k == VAC_OFF:
+                offs += held
+                held = False
+        return held, offs, uncertain
 
     def _tip(self) -> tuple[float, float, float] | None:
         st = self.status
@@ -289,11 +321,13 @@ class Streamer:
                 return (float(p[0]), float(p[1]), float(p[2]))
         return None
 
-    def _held_part(self, certain: bool = True) -> HeldPart | None:
-        """The part held after the executed line (None if none)."""
-        if self.exec_idx < 0 or not self.job.facts.held[self.exec_idx]:
+    def _held_part(self) -> HeldPart | None:
+        """The part held after the executed line (None if none); not ``certain`` when a
+        rejected settle dwell may have left it behind."""
+        held, _, uncertain = self._effective(self.exec_idx)
+        if not held:
             return None
-        return self._part_of(self.job.out.move[self.exec_idx], certain)
+        return self._part_of(self.job.out.move[self.exec_idx], not uncertain)
 
     def _part_of(self, move: int, certain: bool) -> HeldPart | None:
         cells = self.job.cells.get(move)
@@ -305,20 +339,25 @@ class Streamer:
         out = self.job.out
         line = out.file_line[self.exec_idx] if self.exec_idx >= 0 else 0
         held = self._held_part()
+        unsure = self._uncertain_part()
         fields: dict[str, object] = dict(
             executed_line=line, moves_done=self._moves_done(),
-            vacuum="on" if held is not None else ("off" if self.exec_idx >= 0 else self.job.journal.vacuum),
-            held_part=held, tip_mm=self._tip(), state="streaming")
+            vacuum="unknown" if unsure is not None else "on" if held is not None else (
+                "off" if self.exec_idx >= 0 else self.job.journal.vacuum),
+            held_part=unsure or held, tip_mm=self._tip(), state="streaming")
         fields.update(kw)
         self._journal(**fields)
         self._last_journal = self.clock.monotonic()
 
     def _journal_before_vacuum(self, idx: int) -> None:
-        """Write-ahead: before a vacuum line is sent, the part's whereabouts become uncertain."""
+        """Write-ahead, once per move (its first vacuum line, ``facts.fence``): from here until
+        the next one the journal says this move's part may be held, and counts the moves
+        known done (the fence holds this line until the last move's vacuum lines ran)."""
         move = self.job.out.move[idx]
         part = self._part_of(move, certain=False)
         self._journal(held_part=part, vacuum="unknown", executed_line=self.job.out.file_line[max(self.exec_idx, 0)]
                       if self.exec_idx >= 0 else 0, moves_done=self._moves_done(), tip_mm=self._tip())
+        self._last_journal = self.clock.monotonic()
 
     def _on_status(self, text: str) -> None:
         st = parse_status(text)
@@ -358,6 +397,7 @@ class Streamer:
         self._off_prefix = offs
         self._fill_sum = 0.0
         self._fill_n = 0
+        self._area, self._area_t0, self._area_t, self._area_bytes = 0.0, None, 0.0, 0
         t0 = self.clock.monotonic()
         try:
             self.wake()
@@ -371,7 +411,9 @@ class Streamer:
         except _Stop as s:
             self._stop(s)
         mean = self._fill_sum / self._fill_n if self._fill_n else 0.0
-        return StreamResult(self.acked, self._moves_done(), self.clock.monotonic() - t0, mean)
+        span = self._area_t - self._area_t0 if self._area_t0 is not None else 0.0
+        return StreamResult(self.acked, self._moves_done(), self.clock.monotonic() - t0, mean,
+                            self._area / span if span > 0 else 0.0, span)
 
     def _handshake(self) -> None:
         if self.cfg.protocol == "char-count":
@@ -470,7 +512,8 @@ class Streamer:
         cap = self.cfg.rx_buffer_bytes - 1
         while self.sent < n:
             i = self.sent
-            if self.pending and (f.barrier[i] or self._alone(out.text[i]) or self._alone(out.text[self.pending[-1][0]])):
+            if self.pending and (f.barrier[i] or self._alone(out.text[i]) or self._alone(out.text[self.pending[-1][0]])
+                                 or (f.fence[i] and any(f.kind[j] in (VAC_ON, VAC_OFF) for j, _ in self.pending))):
                 break
             text = numbered(i + 1, out.text[i]) if self.cfg.checksums else out.text[i]
             size = len(text) + 1
@@ -481,16 +524,24 @@ class Streamer:
                     break
             elif len(self.pending) >= self.cfg.max_in_flight:
                 break
-            if f.kind[i] in (VAC_ON, VAC_OFF):
+            if f.fence[i]:
                 self._journal_before_vacuum(i)
             if not self.pending:
                 self._last_heard = self.clock.monotonic()  # silence counts from here
             self._send(text)
             self.pending.append((i, size))
             self.sent += 1
-        if self.pending and self.cfg.protocol == "char-count":
-            self._fill_sum += sum(s for _, s in self.pending)
-            self._fill_n += 1
+        if self.cfg.protocol == "char-count":
+            now = self.clock.monotonic()
+            filled = sum(s for _, s in self.pending)
+            if self._area_t0 is None:
+                self._area_t0 = now
+            else:
+                self._area += self._area_bytes * (now - self._area_t)
+            self._area_t, self._area_bytes = now, filled
+            if filled:
+                self._fill_sum += filled
+                self._fill_n += 1
 
     def _alone(self, line: str) -> bool:
         word = line.split(" ", 1)[0].upper()
@@ -515,8 +566,7 @@ class Streamer:
                     2.0, self.cfg.timeout_s):
                 # Marlin names the line it refused and then asks for it ("Resend: N") at once;
                 # an Error about a line with no Resend is reported as itself, not as silence
-                idx, said = self._expect_resend
-                raise _Stop("error", idx, f"controller reported {said!r} and did not ask to resend the line")
+                raise self._no_resend()
             if self.clock.monotonic() - self._last_heard > self.cfg.timeout_s:
                 raise _Stop("timeout", self._concern(),
                             f"no answer from the controller for {self.cfg.timeout_s:g} s")
@@ -540,15 +590,18 @@ class Streamer:
                 self._skip_oks -= 1
                 return
             if self._expect_resend is not None:
-                idx, text = self._expect_resend
-                raise _Stop("error", idx, f"controller reported {text!r} without asking to resend the line")
+                if self.pending and self.pending[0][0] != self._expect_resend[0]:
+                    self._ack()  # the ok of a line before the refused one
+                raise self._no_resend()
             if not self.pending:
                 self.log(f"unexpected {a.text!r} with nothing outstanding")
                 return
             self._ack()
         elif k is Kind.ERROR:
             if self.cfg.checksums and self.link.resend and ("line" in a.text.lower() or "checksum" in a.text.lower()):
-                self._expect_resend = (self._concern(), a.text)  # Marlin follows with "Resend: N"
+                m = _LAST_LINE.search(a.text)  # Marlin: "…, Last Line: N" names the refused line N+1
+                idx = int(m.group(1)) if m and self.acked <= int(m.group(1)) < self.sent else self._concern()
+                self._expect_resend = (idx, a.text)  # Marlin follows with "Resend: N"
                 return
             idx = self.pending.popleft()[0] if self.pending else self._concern()
             self.rejected.add(idx)
@@ -574,6 +627,16 @@ class Streamer:
             self._on_status(a.text)
         else:
             self.log(a.text)
+
+    def _no_resend(self) -> _Stop:
+        """Marlin named a line it refused and asked for nothing: that line never runs."""
+        assert self._expect_resend is not None
+        idx, said = self._expect_resend
+        self._expect_resend = None
+        for entry in [e for e in self.pending if e[0] == idx]:
+            self.pending.remove(entry)
+        self.rejected.add(idx)
+        return _Stop("error", idx, f"controller reported {said!r} and did not ask to resend the line")
 
     def _resend(self, a: Answer) -> None:
         num = a.number
@@ -798,6 +861,12 @@ class Streamer:
         if where == "placed":
             self.job.moves_before = moves_before + 1  # this move's part is where the plan wants it
         self.job.facts = _with_released(self.job.facts, self.exec_idx)
+        if not held.certain:
+            notes.append(f"the settle dwell after the vacuum switch was rejected, so the head moved on at once: the "
+                         f"part of move {held.move} may not have been gripped; the gripper was set down at its "
+                         f"{'place' if where == 'placed' else 'pick'} cell and released — check where the part is")
+            return held, "uncertain", (f"stopped, gripper set down at the {'place' if where == 'placed' else 'pick'} "
+                                       "cell, vacuum off")
         return held, where, (f"stopped, the part of move {held.move} set down at its "
                              f"{'place' if where == 'placed' else 'pick'} cell {list(held.place if where == 'placed' else held.pick)}, vacuum off")
 
@@ -997,4 +1066,4 @@ class Streamer:
 def _with_released(f: Facts, idx: int) -> Facts:
     """``f`` with no part held from line ``idx`` on (a recovery set it down)."""
     held = tuple(h if i < idx else False for i, h in enumerate(f.held))
-    return Facts(f.kind, f.proves, f.pos_mm, held, f.barrier)
+    return Facts(f.kind, f.proves, f.pos_mm, held, f.barrier, f.fence)

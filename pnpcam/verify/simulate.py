@@ -21,6 +21,19 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
 * a dialect that needs a synchronisation line before a vacuum switch (Marlin ``M400``) must
   have it directly before.
 * at the end nothing is carried and the world equals the destination plus final stock.
+* a vacuum line repeated on the very next code line is a no-op (the streamer's guard lines).
+
+**Rejection hazards** (:class:`Hazard`, for the streamer): a firmware that rejects a line
+(GRBL ``error:N``) goes on with the lines behind it (grbl/grbl#817), so the run also records
+every line whose rejection alone would make what follows unsafe, with the *guard* line that
+undoes it: sent directly after the line, the guard is a no-op when the line ran and does the
+line's work when it was rejected.  Hazards: a motion whose successor, run from the motion's
+start, would sweep through a part (same exact sweep test, same world); the last motion (and
+the dialect's sync lines) before a vacuum switch, which would switch at the wrong place or
+while moving; every vacuum line; and every mode line (G21, G90 …).  Motion guards repeat
+the motion word, the changed axes and the feed (absolute mode only: relative motion has no
+guard).  A dwell's rejection only shortens a wait, so a dwell is not a hazard (the streamer
+reports a rejected settle dwell as an uncertain grip).
 
 Unknown codes: a code the firmware's default build does not accept is a violation; a code it
 accepts but the simulator cannot follow (arcs, G92 …) is a violation too (the program cannot
@@ -32,6 +45,7 @@ after every line (the streamer's journal uses it).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -40,7 +54,7 @@ import numpy.typing as npt
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
-from pnpcam.program_text import code_text
+from pnpcam.program_text import code_text, strip_comment
 from pnpcam.timing.chain import ChainTimer
 from pnpcam.verify.decode import signature
 from pnpcam.verify.interp import CONFIRM, HOME, SKIP, VAC_OFF, VAC_ON, Interpreter, Point, Step
@@ -60,6 +74,20 @@ class Violation:
 
 
 @dataclass(frozen=True)
+class Hazard:
+    """A line whose rejection would leave the program unsafe (see the module doc).
+
+    Attributes:
+        line: 1-based line number in the program text.
+        guard: the idempotent line that makes the rejection harmless when sent directly after
+            it, or None when there is none (relative motion, a code with side effects).
+    """
+
+    line: int
+    guard: str | None
+
+
+@dataclass(frozen=True)
 class Report:
     """Outcome of a dry run.
 
@@ -69,6 +97,7 @@ class Report:
         distance_mm: path length of all motion; est_time_s: motion time (the profile's
             firmware planner model, :mod:`pnpcam.timing.chain`) plus dwells.
         final_ok: the world at the end equals destination + final stock.
+        hazards: lines whose rejection alone would be unsafe, in program order.
     """
 
     violations: tuple[Violation, ...]
@@ -78,6 +107,7 @@ class Report:
     distance_mm: float
     est_time_s: float
     final_ok: bool
+    hazards: tuple[Hazard, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -114,6 +144,10 @@ class _Run:
         self.picks = self.places = 0
         self.dist_mm = 0.0
         self.timer = ChainTimer(prof)
+        self.hazards: list[Hazard] = []
+        # the last motion (line, start, code, absolute) with only non-motion, non-vacuum lines since
+        self.last_motion: tuple[int, Point | None, Point | None, str, bool] | None = None
+        self.syncs_since: list[tuple[int, str]] = []  # the dialect's sync lines since that motion
 
     def bad(self, n: int, msg: str) -> None:
         self.viol.append(Violation(n, self.move, msg))
@@ -187,7 +221,9 @@ class _Run:
                 what = "carried part" if self.carrying is not None else "gripper"
                 self.bad(n, f"{what} sweeps through occupied cell {list(hit)}")
 
-    def line(self, n: int, st: Step, tip: Point | None) -> None:
+    def line(self, n: int, st: Step, tip: Point | None, code: str = "", absolute: bool = True) -> None:
+        """Apply line ``n`` (its :class:`Step`, the tip before it, its code text, whether the
+        firmware is in absolute mode)."""
         if st.marker is not None:
             self.move = st.marker
             self.started = True
@@ -202,6 +238,7 @@ class _Run:
             if self.started or self.carrying is not None:
                 self.bad(n, "homing during the job: the head would leave the plan's path")
             self.homes_left.discard(st.sig[0])
+            self.last_motion, self.syncs_since = None, []
             return
         if self.ended:
             self.bad(n, "code after the program end")
@@ -209,6 +246,9 @@ class _Run:
         for e in st.errors:
             self.bad(n, e)
         if st.kind in (VAC_ON, VAC_OFF):
+            if st.sig == self.prev_sig:
+                return  # the same switch again: a no-op (a guard line)
+            self.hazards_before_vacuum(n, code)
             self.vacuum_switch(n, st.kind == VAC_ON, tip)
             self.prev_sig = st.sig
             return
@@ -220,7 +260,61 @@ class _Run:
             self.timer.sync()
             self.ended = True
         if st.moved:
+            self.hazard_of_skip(st)
             self.motion(n, st)
+            self.last_motion, self.syncs_since = (n, st.start, st.end, code, absolute), []
+        elif st.sig in self.sync:
+            self.syncs_since.append((n, code))
+        elif st.dwell_s is None and not st.ends and code:
+            self.hazards.append(Hazard(n, code))  # a mode line: sent twice it is the same
+
+    # -- rejection hazards (module doc) --------------------------------------------------
+    def hazard_of_skip(self, st: Step) -> None:
+        """The last motion is a hazard when this motion, run from its start, would hit."""
+        lm = self.last_motion
+        if lm is None:
+            return
+        n, start, end, code, absolute = lm
+        if start is not None and end is not None and start == end:
+            return  # a zero-length motion: its rejection changes nothing
+        if start is None or st.end is None or sweep_hit(self.world.top, self.world.geom, start, st.end,
+                                                        self.carrying is not None) is not None:
+            self.hazards.append(Hazard(n, _motion_guard(code, start, end, absolute)))
+
+    def hazards_before_vacuum(self, n: int, code: str) -> None:
+        """The motion and sync lines that place and time a vacuum switch, and the switch."""
+        lm = self.last_motion
+        if lm is not None and not (lm[1] is not None and lm[1] == lm[2]):
+            self.hazards.append(Hazard(lm[0], _motion_guard(lm[3], lm[1], lm[2], lm[4])))
+        self.hazards.extend(Hazard(k, c) for k, c in self.syncs_since)
+        self.hazards.append(Hazard(n, code))
+        self.last_motion, self.syncs_since = None, []
+
+
+_WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+
+
+def _motion_guard(code: str, start: Point | None, end: Point | None, absolute: bool) -> str | None:
+    """``G1 Z50 F600`` for ``G1 X10 Y20 Z50 F600`` from ``X10 Y20 Z54``: the motion word, the
+    axes that change and the feed; None when the line is not a plain absolute G0/G1."""
+    if not absolute:
+        return None
+    words = _WORD.findall(code.upper())
+    out: list[str] = []
+    for letter, value in words:
+        if letter == "G" and float(value) in (0.0, 1.0):
+            out.append(f"G{value}")
+        elif letter in "XYZ":
+            a = "XYZ".index(letter)
+            if start is None or end is None or start[a] != end[a]:
+                out.append(f"{letter}{value}")
+        elif letter == "F":
+            out.append(f"F{value}")
+        else:
+            return None  # another code on the line: not known to be idempotent
+    if not out or not out[0].startswith("G"):
+        return None
+    return " ".join(out)
 
 
 def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
@@ -231,7 +325,8 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
     lines = text.splitlines()
     for n, raw in enumerate(lines, start=1):
         tip = interp.tip()
-        run.line(n, interp.step(raw, n), tip)
+        absolute = interp.absolute
+        run.line(n, interp.step(raw, n), tip, strip_comment(raw), absolute)
     run.timer.sync()
     if run.carrying is not None:
         run.bad(len(lines), "program ends while carrying a part")
@@ -243,7 +338,8 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
         c0 = [int(x) for x in diff[0]]
         state = "filled" if occ[tuple(c0)] else "empty"
         run.bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
-    return Report(tuple(run.viol), len(lines), run.picks, run.places, run.dist_mm, run.timer.total_s, final)
+    return Report(tuple(run.viol), len(lines), run.picks, run.places, run.dist_mm, run.timer.total_s, final,
+                  tuple(run.hazards))
 
 
 def trace_program(text: str, prof: MachineProfile) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
