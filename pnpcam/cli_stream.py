@@ -241,7 +241,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
     resume exactly once."""
     from pnpcam.machine.profile import load_profile
     from pnpcam.stream.facts import facts
-    from pnpcam.stream.guards import by_file_line, guard
+    from pnpcam.stream.guards import by_file_line, guard_for
     from pnpcam.stream.preflight import preflight as run_preflight
     from pnpcam.stream.preflight import queries
     from pnpcam.stream.prepare import prepare
@@ -277,6 +277,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
             moves_done = start - 1
         out = prepare(text, start, (lift_line(prof),) if start > 1 else ())
         unguarded: frozenset[int] | None = None  # no proof: the blunt barriers
+        n_guards = 0
         if plan is not None and start == 1:
             rep = verify_program(text, prof, plan)
             if not rep.ok:
@@ -284,12 +285,12 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                     click.echo(str(v), err=True)
                 raise VerifyError(f"{program}: {len(rep.violations)} violations — not streamed "
                                   f"(`pnpcam verify {program} --all-violations` lists them)")
-            g = guard(out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
-            out, unguarded = g.out, g.unguarded
+            g = guard_for(prof, out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
+            out, unguarded, n_guards = g.out, g.unguarded, sum(g.is_guard)
         elif plan is not None:
             rep = verify_resume(out, prof, plan, moves_done)
-            g = guard(out, {h.line - 1: h.guard for h in rep.hazards})
-            out, unguarded = g.out, g.unguarded
+            g = guard_for(prof, out, {h.line - 1: h.guard for h in rep.hazards})
+            out, unguarded, n_guards = g.out, g.unguarded, sum(g.is_guard)
         s = prof.serial
         cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
@@ -322,7 +323,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                 res = streamer.check(out)
                 click.echo(f"checked: the controller accepted all {res.lines_acked} lines, {_hms(res.elapsed_s)}")
                 return
-            click.echo(f"streaming {len(out.text)} lines (moves {start}..{out.n_moves}) to {port} "
+            guards = f", {n_guards} of them guard lines" if n_guards else ""
+            click.echo(f"streaming {len(out.text)} lines{guards} (moves {start}..{out.n_moves}) to {port} "
                        f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
             try:
                 res = streamer.stream(job)

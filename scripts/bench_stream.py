@@ -40,7 +40,7 @@ from jobs import sample_job
 from pnpcam.cli_stream import cells_by_move
 from pnpcam.machine.profile import MachineProfile, load_profile
 from pnpcam.stream.facts import facts
-from pnpcam.stream.guards import by_file_line, guard
+from pnpcam.stream.guards import by_file_line, guard_for
 from pnpcam.stream.journal import Journal, JournalFile, program_hash
 from pnpcam.stream.prepare import Outgoing, prepare
 from pnpcam.stream.streamer import Job, StreamConfig, Streamer
@@ -131,7 +131,7 @@ def main() -> None:
     t_verify = time.perf_counter() - t0
     out = prepare(text)
     t0 = time.perf_counter()
-    g = guard(out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
+    g = guard_for(prof, out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
     facts(g.out, prof, unguarded=g.unguarded)
     t_guard = time.perf_counter() - t0
     n_guard = sum(g.is_guard)

@@ -8,7 +8,7 @@ from pnpcam.job import Job, build_job
 from pnpcam.machine.profile import MachineProfile, load_profile
 from pnpcam.plan.planner import plan
 from pnpcam.plan.scene import SceneOptions, make_scene
-from pnpcam.stream.guards import Guarded, by_file_line, guard
+from pnpcam.stream.guards import Guarded, by_file_line, guard_for
 from pnpcam.stream.prepare import prepare
 from pnpcam.verify.simulate import Report, Worlds, verify_program
 
@@ -57,10 +57,11 @@ def verify(job: Job, machine: str, text: str | None = None) -> Report:
     return verify_program(job.program.text if text is None else text, profile(machine), job.plan)
 
 
-def guarded(text: str, machine: str, plan: Worlds) -> Guarded:
+def guarded(text: str, machine: str | MachineProfile, plan: Worlds) -> Guarded:
     """What ``pnpcam stream`` sends for a whole program proven on ``plan``: its code lines, each
     rejection hazard followed by its guard (:mod:`pnpcam.stream.guards`)."""
-    rep = verify_program(text, profile(machine), plan)
+    prof = profile(machine) if isinstance(machine, str) else machine
+    rep = verify_program(text, prof, plan)
     assert rep.ok, rep.violations[:3]
     out = prepare(text)
-    return guard(out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
+    return guard_for(prof, out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))

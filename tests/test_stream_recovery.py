@@ -14,7 +14,6 @@ import re
 import signal
 from pathlib import Path
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 from fake_controllers import FakeController, Faults
@@ -79,24 +78,35 @@ def check_run(events, job, moves_from: int, moves_to: int, dropped: bool = False
         assert rep.ok, [str(v) for v in rep.violations]
 
 
-def carry_line(job) -> int:
-    """1-based received-line number of the first carry travel (a part held, moving in XY)."""
+def carry_line(job, prof=None, alone: bool = False) -> int:
+    """1-based received-line number of the first line sent while a part is carried, in the lines
+    the streamer sends (guards included).  With ``alone``, the first one so early in the carry
+    that the move's vacuum-off cannot be in flight with it (more than the receive buffer's bytes
+    from it): a stop when the controller rejects it leaves the part in the gripper."""
     from pnpcam.stream.facts import facts
-    from pnpcam.stream.prepare import prepare
 
-    out = prepare(job.program.text)
-    f = facts(out, load_profile(GRBL))
+    prof = prof or load_profile(GRBL)
+    g = guarded(job.program.text, prof, job.plan)
+    out = g.out
+    f = facts(out, prof, unguarded=g.unguarded)
     for i in range(1, len(out.text)):
-        if f.held[i] and f.kind[i] == "motion" and not np.allclose(f.pos_mm[i][:2], f.pos_mm[i - 1][:2]):
-            return i + 1
-    raise AssertionError("no carry")
+        if f.held[i] and f.kind[i] == "motion":
+            off = f.kind.index("vac_off", i)
+            if not alone or sum(len(x) + 1 for x in out.text[i:off + 1]) > prof.serial.rx_buffer_bytes - 1:
+                return i + 1
+    raise AssertionError("no such carry line")
 
 
 def test_error_while_carrying_sets_the_part_down_and_resume_finishes(job_files):
     prog, job = job_files
-    k = carry_line(job)
+    prof, mdir = small_rx_profile(prog.parent)
+    k = carry_line(job, prof, alone=True)
     fake = FakeController("grbl", Faults(error_at=k), time_scale=0.0005)
     fake.start()
+
+    def run_stream(prog: Path, fake: FakeController, *extra: str):  # the machine with the smaller window
+        return globals()["run_stream"](prog, fake, "--machine", "grbl-small", "--machines-dir", str(mdir), *extra)
+
     try:
         r = run_stream(prog, fake)
         assert r.exit_code == 9, r.output
@@ -117,6 +127,17 @@ def test_error_while_carrying_sets_the_part_down_and_resume_finishes(job_files):
         assert r.exit_code == 9 and "nothing to resume" in r.output
     finally:
         fake.close()
+
+
+def small_rx_profile(tmp_path: Path):
+    """grbl-gantry streaming into 48 of the 128 receive-buffer bytes: the tiny job's short
+    carries then never have the move's vacuum-off in flight with their first line, as a real
+    job's long carries do not (a stop there leaves the part in the gripper)."""
+    mdir = tmp_path / "machines"
+    mdir.mkdir(exist_ok=True)
+    (mdir / "grbl-small.toml").write_text('extends = "grbl-gantry"\n[machine]\nname = "grbl-small"\n'
+                                          '[serial]\nrx_buffer_bytes = 48\n')
+    return load_profile("grbl-small", (mdir,)), mdir
 
 
 def homing_job(tmp_path: Path):
@@ -143,7 +164,7 @@ def homing_job(tmp_path: Path):
 
 def test_reset_while_carrying_needs_the_operators_word(tmp_path: Path):
     prog, job, mdir = homing_job(tmp_path)
-    k = carry_line(job)
+    k = carry_line(job, load_profile("grbl-home", (mdir,)))
     fake = FakeController("grbl", Faults(reset_at=k), time_scale=0.0005)
     fake.start()
 
@@ -313,9 +334,7 @@ def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_facto
     the job; the executed lines of every run are collision-free, and every part is placed once."""
     tmp = tmp_path_factory.mktemp("prop")
     prog, job, mdir = homing_job(tmp)
-    from pnpcam.stream.prepare import prepare
-
-    n = len(prepare(job.program.text).text)
+    n = len(guarded(job.program.text, load_profile("grbl-home", (mdir,)), job.plan).out.text)
     k = 1 + int(where * (n - 1))
     fake = FakeController("grbl", _faults(kind, k), time_scale=0.0005)
     fake.start()

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from pnpcam.machine.profile import MachineProfile
 from pnpcam.stream.prepare import Outgoing
 
 
@@ -68,6 +69,16 @@ def guard(out: Outgoing, hazards: Mapping[int, str | None]) -> Guarded:
         is_guard.append(True)
     return Guarded(Outgoing(tuple(text), tuple(file_line), tuple(move), out.n_moves), tuple(is_guard),
                    frozenset(unguarded))
+
+
+def guard_for(prof: MachineProfile, out: Outgoing, hazards: Mapping[int, str | None]) -> Guarded:
+    """:func:`guard` where lines can be in flight behind a rejected one (character counting,
+    or ``serial.max_in_flight`` > 1); with one line at a time nothing runs behind a rejection,
+    and ``out`` goes as it is, with no barrier."""
+    s = prof.serial
+    if s.protocol == "char-count" or s.max_in_flight > 1:
+        return guard(out, hazards)
+    return Guarded(out, (False,) * len(out.text), frozenset())
 
 
 def by_file_line(out: Outgoing, hazards: Mapping[int, str | None]) -> dict[int, str | None]:

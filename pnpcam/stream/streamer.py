@@ -756,6 +756,9 @@ class Streamer:
         """The part whose vacuum line was sent but not proven executed, if any."""
         f = self.job.facts
         for i in range(self.exec_idx + 1, self.sent):
+            # a switch to the state already reached (a guard line after its vacuum line) changes nothing
+            if f.kind[i] in (VAC_ON, VAC_OFF) and i > 0 and f.held[i - 1] == (f.kind[i] == VAC_ON):
+                continue
             if f.kind[i] in (VAC_ON, VAC_OFF):
                 return self._part_of(self.job.out.move[i], certain=False)
         return None
