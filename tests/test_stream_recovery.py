@@ -8,10 +8,13 @@ collision anywhere, and at the end every part of the plan placed exactly once.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
 import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -378,5 +381,82 @@ def test_marlin_line_error_without_resend_is_reported_as_itself(tmp_path: Path):
         assert r.exit_code == 9 and "stopped: error" in r.output, r.output
         assert "did not ask to resend" in r.output and "Line Number" in r.output
         assert "stopped: timeout" not in r.output  # reported as itself, not as silence
+    finally:
+        fake.close()
+
+
+@pytest.mark.parametrize("small_rx", [False, True])
+def test_rejected_settle_dwell_makes_the_grip_uncertain(job_files, small_rx):
+    """The dwell after the pick's vacuum-on is rejected: the head moves on at once, so the part
+    may not have come along.  The stop says so and the resume waits for the operator's word.
+    With the whole carry in flight the program places the part itself; with a small window
+    pnpcam sets the gripper down at the pick cell (right whether or not the part came)."""
+    prog, job = job_files
+    prof, mdir = small_rx_profile(prog.parent)
+    extra = ["--machine", "grbl-small", "--machines-dir", str(mdir)] if small_rx else []
+    g = guarded(job.program.text, prof if small_rx else load_profile(GRBL), job.plan)
+    on = g.out.text.index("M8")
+    k = next(i for i in range(on, len(g.out.text)) if g.out.text[i].startswith("G4")) + 1
+    fake = FakeController("grbl", Faults(error_at=k), time_scale=0.0005)
+    fake.start()
+    try:
+        r = run_stream(prog, fake, *extra)
+        assert r.exit_code == 9 and "stopped: error" in r.output and "settle dwell" in r.output, r.output
+        j = read_journal(journal_path(prog))
+        assert j.held_part is not None and j.held_part.move == 1 and not j.held_part.certain
+        assert not fake.vacuum
+        check_run(list(fake.executed), job, 0, 0, dropped=True)  # collision-free (the settle is missing)
+        where = "returned" if "pick cell" in r.output.split("machine now:")[1].split("\n")[0] else "placed"
+        assert where == ("returned" if small_rx else "placed")
+        before = len(fake.received)
+        r = run_stream(prog, fake, *extra, "--resume")  # refused: the operator must look first
+        assert r.exit_code == 9 and "--held-part" in r.output and len(fake.received) == before
+        fake.faults.error_at = None
+        n0 = len(fake.executed)
+        r = run_stream(prog, fake, *extra, "--resume", "--held-part", where)
+        assert r.exit_code == 0, r.output
+        check_run(list(fake.executed)[n0:], job, 0 if where == "returned" else 1, 2)
+    finally:
+        fake.close()
+
+
+def test_a_crash_of_pnpcam_leaves_a_journal_the_resume_finishes_from(job_files):
+    """``kill -9`` of pnpcam in the middle of a carry on a board that resets when DTR rises: the
+    board runs on with what it had received (the port was closed with HUPCL cleared, so no
+    reset); the journal on disk is readable and says which part may be held; after the operator's
+    word the resume finishes — every part placed once, no collision, nothing run twice."""
+    prog, job = job_files
+    fake = FakeController("grbl", None, time_scale=0.01, reset_on_open=True)
+    fake.start()
+    try:
+        cmd = [sys.executable, "-m", "pnpcam", "stream", str(prog), "--port", fake.path, "--startup-wait", "0",
+               "--timeout", "3", "--no-preflight", "-q"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            assert fake.wait(lambda f: any(e.kind == "vacuum_on" for e in f.executed), timeout_s=30)
+        finally:
+            proc.kill()
+            proc.wait()
+        assert fake.wait(lambda f: f.state == "Idle" and not f.planner and not f._rx, timeout_s=10)
+        j = read_journal(journal_path(prog))
+        assert j.state == "streaming" and j.ended is None  # the run never ended: written ahead
+        first = list(fake.executed)
+        vac = [e.kind for e in first if e.kind in ("vacuum_on", "vacuum_off")]
+        placed = sum(a == "vacuum_on" and b == "vacuum_off" for a, b in itertools.pairwise(vac))
+        held_now = fake.vacuum
+        assert j.held_part is not None and not j.held_part.certain
+        # the operator looks: a part in the gripper goes back to its pick cell, a placed one stays
+        word = "returned" if held_now else "placed"
+        assert j.held_part.move == placed + (1 if held_now else 0)
+        check_run(first, job, 0, placed, dropped=held_now)
+        r = run_stream(prog, fake, "--resume")  # refused until the operator says what they did
+        assert r.exit_code == 9 and "--held-part" in r.output
+        n0 = len(fake.executed)
+        r = run_stream(prog, fake, "--resume", "--held-part", word)
+        assert r.exit_code == 0, r.output
+        assert fake.hupcl_at_close[0] is False  # the killed pnpcam's port closed with DTR kept
+        assert [e.cause for e in fake.executed if e.kind == "reset"] == ["dtr"]  # only the first open reset it
+        check_run(list(fake.executed)[n0:], job, placed, 2)
+        assert read_journal(journal_path(prog)).state == "done"
     finally:
         fake.close()

@@ -8,7 +8,8 @@ verified path is free), travel at that height, a vertical descent over the targe
 profile's approach, the vacuum-off lines, the settle dwell and a lift.  The target is the move's
 place cell (the move completes) or, when that cannot be proven safe, the pick cell (the move is
 undone).  Either way the lines are checked by the dry-run verifier on the live world — the
-program's executed prefix followed by the recovery — against the world the choice must produce.
+program's executed prefix followed by the recovery — against the world the choice must produce
+(what the prefix itself did is done: only the recovery's lines and the world they leave count).
 """
 
 from __future__ import annotations
@@ -102,6 +103,8 @@ def plan_recovery(prof: MachineProfile, executed: tuple[str, ...], world_start: 
     for where, cell, goal in (choices[::-1] if return_first else choices):
         lines = set_down_lines(prof, tip_xy_mm, cell)
         rep = verify_program("\n".join((*executed, *lines)) + "\n", prof, _World(world_start, goal))
-        if rep.ok:
+        # what already ran is done (a rejected settle dwell there is a fact, not a choice):
+        # the set-down lines and the world they leave must be right
+        if not [v for v in rep.violations if v.line > len(executed)]:
             return Recovery(lines, where, cell)
     return None

@@ -283,22 +283,24 @@ class Streamer:
         """Moves whose vacuum-off has run (this run's), plus those done before it."""
         return self.job.moves_before + self._effective(self.exec_idx)[1]
 
-    def _effective(self, idx: int) -> tuple[bool, int, bool]:
+    def _effective(self, idx: int) -> tuple[bool, int, int | None]:
         """After line ``idx`` ran, with the rejected lines skipped: (part held, releases this
-        run, grip uncertain — a settle dwell after a vacuum switch was rejected)."""
+        run, the move whose grip is uncertain — its settle dwell after a vacuum switch was
+        rejected, so the head moved on at once — or None)."""
         f = self.job.facts
         if idx < 0:
-            return False, 0, False
+            return False, 0, None
         first = min((r for r in self.rejected if r <= idx), default=None)
         if first is None:
-            return f.held[idx], self._off_prefix[idx + 1], False
+            return f.held[idx], self._off_prefix[idx + 1], None
         held = f.held[first - 1] if first > 0 else False
         offs = self._off_prefix[first]
-        uncertain = False
+        uncertain: int | None = None
         for i in range(first, idx + 1):
             k = f.kind[i]
             if i in self.rejected:
-                uncertain |= k == SYNC and i > 0 and f.kind[i - 1] in (VAC_ON, VAC_OFF)
+                if k == SYNC and i > 0 and f.kind[i - 1] in (VAC_ON, VAC_OFF):
+                    uncertain = self.job.out.move[i]
                 continue
             if k == VAC_ON:
                 held = True
@@ -327,7 +329,8 @@ class Streamer:
         held, _, uncertain = self._effective(self.exec_idx)
         if not held:
             return None
-        return self._part_of(self.job.out.move[self.exec_idx], not uncertain)
+        move = self.job.out.move[self.exec_idx]
+        return self._part_of(move, uncertain != move)
 
     def _part_of(self, move: int, certain: bool) -> HeldPart | None:
         cells = self.job.cells.get(move)
@@ -698,8 +701,14 @@ class Streamer:
                 else:
                     self._drain_sync()
                 held = self._held_part()
+                unsure = self._effective(self.exec_idx)[2]
                 if held is not None:
                     held, held_status, machine_now = self._set_down(held, notes)
+                elif unsure is not None:
+                    held, held_status = self._part_of(unsure, certain=False), "uncertain"
+                    machine_now = "stopped, nothing left to run, vacuum off"
+                    notes.append(f"the settle dwell of move {unsure} was rejected, so the head moved on at once: "
+                                 "its part may not have been carried — check where it is")
                 else:
                     machine_now = "stopped, nothing left to run, vacuum off"
             else:
