@@ -2,7 +2,8 @@
 
 Streams the castle -> starfish job on grbl-gantry (~19,000 program lines) to the fake GRBL of
 the tests (pty, 15-block planner, 127-byte receive buffer, execution at 1e-5 real s per
-machine s: an "instant" controller, so every microsecond of the sender shows), several ways:
+machine s: an "instant" controller, so every microsecond of the sender shows; run in a process
+of its own, as a controller is another device), several ways:
 
 * ``bare``: a minimal character-counting sender (the GRBL wiki's stream.py loop: send while the
   unanswered bytes fit in 127, pop one line per ``ok``) on the program's lines — no tracking, no
@@ -24,12 +25,16 @@ Run: ``python scripts/bench_stream.py`` (about a minute). Prints a Markdown tabl
 from __future__ import annotations
 
 import argparse
+import contextlib
+import multiprocessing
 import statistics
 import sys
 import tempfile
 import time
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
@@ -49,11 +54,36 @@ from pnpcam.verify.simulate import verify_program
 RX = 127
 
 
-def bare(lines: tuple[str, ...]) -> tuple[float, float, float]:
-    """The baseline sender: (streaming s, time-weighted fill, per-turn fill)."""
-    fake = FakeController("grbl", None, time_scale=1e-5)
+@contextlib.contextmanager
+def external_fake(time_scale: float) -> Iterator[str]:
+    """The fake GRBL in a process of its own (a controller is another device: in this process
+    its thread would take the GIL whenever the sender blocks in a system call); yields its port."""
+    ctx = multiprocessing.get_context("fork")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_serve, args=(child, time_scale), daemon=True)
+    proc.start()
+    try:
+        yield str(parent.recv())
+    finally:
+        parent.send("stop")
+        proc.join(timeout=10)
+
+
+def _serve(conn: Any, time_scale: float) -> None:
+    fake = FakeController("grbl", None, time_scale=time_scale)
     fake.start()
-    port = serial.Serial(fake.path, 115200, timeout=0.05)
+    conn.send(fake.path)
+    conn.recv()
+    fake.close()
+
+
+def bare(lines: tuple[str, ...], time_scale: float = 1e-5) -> tuple[float, float, float, float]:
+    """The baseline sender: (streaming s, its CPU s, time-weighted fill, per-turn fill)."""
+    with external_fake(time_scale) as path:
+        return _bare(serial.Serial(path, 115200, timeout=0.05), lines)
+
+
+def _bare(port: serial.Serial, lines: tuple[str, ...]) -> tuple[float, float, float, float]:
     try:
         time.sleep(0.1)
         port.reset_input_buffer()
@@ -63,6 +93,7 @@ def bare(lines: tuple[str, ...]) -> tuple[float, float, float]:
         n = len(data)
         area = turns_sum = 0.0
         turns = 0
+        c0 = time.process_time()
         t0 = last = time.perf_counter()
         while acked < n:
             while sent < n and used + len(data[sent]) <= RX:
@@ -82,46 +113,52 @@ def bare(lines: tuple[str, ...]) -> tuple[float, float, float]:
             elif answer.startswith(b"error") or answer.startswith(b"ALARM"):
                 raise SystemExit(f"bare sender: {answer!r} at line {acked + 1}")
         span = time.perf_counter() - t0
-        return span, area / span, turns_sum / turns
+        return span, time.process_time() - c0, area / span, turns_sum / turns
     finally:
         port.close()
-        fake.close()
 
 
 def shipped(prof: MachineProfile, out: Outgoing, unguarded: frozenset[int] | None, text: str,
-            journal_file: Path | None) -> tuple[float, float, float, int]:
-    """(streaming s, time-weighted fill, per-turn fill, journal writes)."""
+            journal_file: Path | None, time_scale: float = 1e-5) -> tuple[float, float, float, float, float, int]:
+    """(streaming s, CPU s of the whole run, time-weighted fill, per-turn fill, s in the journal
+    writes, journal writes)."""
     s = prof.serial
     cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, timeout_s=10, startup_wait_s=0.0,
                        messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
                        link=prof.dialect.link, status_s=0.25)
     writes = [0]
+    spent = [0.0]
     jf = JournalFile(journal_file) if journal_file is not None else None
 
     def sink(j: Journal) -> None:
         writes[0] += 1
         if jf is not None:
+            t = time.perf_counter()
             jf.write(j)
+            spent[0] += time.perf_counter() - t
 
     job = Job(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
               Journal("job.gcode", program_hash(text), prof.name, out.n_moves), sink)
-    fake = FakeController("grbl", None, time_scale=1e-5)
-    fake.start()
-    port = serial.Serial(fake.path, 115200, timeout=0.05)
-    try:
-        res = Streamer(port, cfg).stream(job)
-    finally:
-        port.close()
-        fake.close()
-        if jf is not None:
-            jf.close()
+    with external_fake(time_scale) as path:
+        port = serial.Serial(path, 115200, timeout=0.05)
+        try:
+            c0 = time.process_time()
+            res = Streamer(port, cfg).stream(job)
+            cpu = time.process_time() - c0
+        finally:
+            port.close()
+            if jf is not None:
+                jf.close()
     assert res.lines_acked == len(out.text), res
-    return res.streaming_s, res.time_fill_bytes, res.mean_fill_bytes, writes[0]
+    return res.streaming_s, cpu, res.time_fill_bytes, res.mean_fill_bytes, spent[0], writes[0]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--timed", type=float, default=0.0, metavar="SCALE",
+                    help="also stream once to a fake running at SCALE real s per machine s (e.g. 0.002): "
+                         "if the sender never starves the planner, both senders take the same time")
     args = ap.parse_args()
     prof = load_profile("grbl-gantry")
     job = sample_job("grbl-gantry", "castle", "starfish")
@@ -137,28 +174,45 @@ def main() -> None:
     n_guard = sum(g.is_guard)
     bytes_plain = sum(len(x) + 1 for x in out.text)
     bytes_guarded = sum(len(x) + 1 for x in g.out.text)
-    runs: dict[str, list[tuple[float, ...]]] = {k: [] for k in ("bare", "shipped", "memory", "unproven")}
+    rows: dict[str, list[tuple[float, ...]]] = {k: [] for k in ("bare", "bare+guards", "shipped", "unproven")}
     with tempfile.TemporaryDirectory() as d:
-        for _ in range(args.repeat):
-            runs["bare"].append((*bare(out.text), 0))
-            runs["shipped"].append(shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json"))
-            runs["memory"].append(shipped(prof, g.out, g.unguarded, text, None))
-            runs["unproven"].append(shipped(prof, out, None, text, None))
-    med = {k: tuple(statistics.median(r[i] for r in v) for i in range(4)) for k, v in runs.items()}
-    base = med["bare"][0]
+        for _ in range(args.repeat):  # interleaved, so that the load of the machine hits all alike
+            sp, cpu, tf, pf = bare(out.text)
+            rows["bare"].append((sp, cpu, tf, pf, 0.0, 0))
+            sp, cpu, tf, pf = bare(g.out.text)
+            rows["bare+guards"].append((sp, cpu, tf, pf, 0.0, 0))
+            rows["shipped"].append(shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json"))
+            rows["unproven"].append(shipped(prof, out, None, text, Path(d) / "unproven.stream.json"))
+    med = {k: tuple(statistics.median(r[i] for r in v) for i in range(6)) for k, v in rows.items()}
     print(f"# Streaming {len(out.text):,} program lines to the instant fake GRBL (median of {args.repeat})\n")
     print(f"guards: {n_guard:,} lines ({100 * n_guard / len(out.text):.0f} % more lines, "
-          f"{100 * (bytes_guarded - bytes_plain) / bytes_plain:.0f} % more bytes); verifier with hazards "
-          f"{t_verify:.2f} s (run before streaming in any case); guards + line facts {t_guard:.2f} s\n")
-    print("| sender | lines sent | streaming s | vs bare | fill, time (of 127) | fill, turns (of 127) | journal writes |")
+          f"{100 * (bytes_guarded - bytes_plain) / bytes_plain:.0f} % more bytes); before streaming (not timed "
+          f"below): the verifier with hazards {t_verify:.2f} s (run in any case), guards + line facts "
+          f"{t_guard:.2f} s\n")
+    print("| sender | lines sent | streaming s | sender CPU s | fill, time (of 127) | fill, turns (of 127) "
+          "| journal writes (s in them) |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    names = {"bare": "bare character counting (baseline)", "shipped": "pnpcam: guards + tracking + journal file",
-             "memory": "pnpcam, journal in memory", "unproven": "pnpcam unproven (--no-verify): blunt barriers"}
+    names = {"bare": "bare character counting, program lines (baseline)",
+             "bare+guards": "bare character counting, program + guard lines",
+             "shipped": "pnpcam: guards + tracking + journal file",
+             "unproven": "pnpcam unproven (--no-verify): blunt barriers, no guards"}
     for k, name in names.items():
-        sp, tf, pf, w = med[k]
+        sp, cpu, tf, pf, js, w = med[k]
         n = len(out.text) if k in ("bare", "unproven") else len(g.out.text)
-        print(f"| {name} | {n:,} | {sp:.2f} | {100 * (sp - base) / base:+.0f} % | {tf:.0f} ({100 * tf / RX:.0f} %) "
-              f"| {pf:.0f} ({100 * pf / RX:.0f} %) | {int(w):,} |")
+        print(f"| {name} | {n:,} | {sp:.2f} | {cpu:.2f} | {tf:.0f} ({100 * tf / RX:.0f} %) "
+              f"| {pf:.0f} ({100 * pf / RX:.0f} %) | {int(w):,} ({js:.3f} s) |")
+    b, bg, sh = med["bare"][0], med["bare+guards"][0], med["shipped"][0]
+    print(f"\n- tracking + journal: pnpcam {sh:.2f} s against {bg:.2f} s for a bare sender of the same lines "
+          f"({100 * (sh - bg) / bg:+.1f} %); of that the journal writes {med['shipped'][4]:.3f} s "
+          f"({100 * med['shipped'][4] / sh:.1f} % of pnpcam's streaming time)")
+    print(f"- guard lines: a bare sender takes {bg:.2f} s with them against {b:.2f} s without "
+          f"({100 * (bg - b) / b:+.0f} %): more lines for the link, no motion for the machine")
+    if args.timed > 0:
+        b_t = bare(out.text, args.timed)[0]
+        with tempfile.TemporaryDirectory() as d:
+            p_t = shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json", args.timed)[0]
+        print(f"- timed fake ({args.timed:g} real s per machine s): bare sender {b_t:.2f} s, pnpcam {p_t:.2f} s "
+              f"({100 * (p_t - b_t) / b_t:+.1f} %): the planner is kept fed")
 
 
 if __name__ == "__main__":

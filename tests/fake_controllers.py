@@ -222,15 +222,8 @@ class FakeController(threading.Thread):
         self.emergency_parser = emergency_parser
         self._ep_buf = bytearray()
         self.vacuum_output = vacuum_output
-        self.master, slave = os.openpty()
-        tty.setraw(slave)  # a serial line: no echo, no line editing (pyserial does the same)
-        attrs = termios.tcgetattr(slave)
-        attrs[2] |= termios.HUPCL  # a real serial port's default (a pty's is without it)
-        termios.tcsetattr(slave, termios.TCSANOW, attrs)
-        self.path = os.ttyname(slave)
-        os.close(slave)  # not kept open: the fake sees the client's open and close
+        self._new_pty()
         self.slave: int | None = None
-        fcntl.fcntl(self.master, fcntl.F_SETFL, fcntl.fcntl(self.master, fcntl.F_GETFL) | os.O_NONBLOCK)
         self._mx = threading.RLock()
         self.received: list[str] = []  # code lines, as received (numbers and checksums removed)
         self.realtime: list[str] = []  # GRBL realtime characters received (!, ~, ?, ctrl-x)
@@ -295,7 +288,33 @@ class FakeController(threading.Thread):
         self._greet_pending = True
         self._greet_when_booted()
 
+    def _new_pty(self) -> None:
+        self.master, slave = os.openpty()
+        tty.setraw(slave)  # a serial line: no echo, no line editing (pyserial does the same)
+        attrs = termios.tcgetattr(slave)
+        attrs[2] |= termios.HUPCL  # a real serial port's default (a pty's is without it)
+        termios.tcsetattr(slave, termios.TCSANOW, attrs)
+        self.path = os.ttyname(slave)
+        os.close(slave)  # not kept open: the fake sees the client's open and close
+        fcntl.fcntl(self.master, fcntl.F_SETFL, fcntl.fcntl(self.master, fcntl.F_GETFL) | os.O_NONBLOCK)
+
     # -- public ----------------------------------------------------------------------
+    def replug(self) -> None:
+        """The USB cable plugged back in after a port loss: a new port (``path``) and a board
+        reset as a USB-powered one is (motion stopped, outputs off, position lost), banner."""
+        with self._mx:
+            self._new_pty()
+            self.port_lost = False
+            self.attached = False
+            self._dtr = False
+            self._power_up("replug")
+
+    def unmute(self) -> None:
+        """The controller answers again after ``faults.silent_after`` (a loose TX wire fixed)."""
+        with self._mx:
+            self.faults.silent_after = None
+            self._silent = False
+
     @property
     def vacuum(self) -> bool:
         """The vacuum output (GRBL coolant or spindle, Marlin fan 0, Klipper pin)."""

@@ -314,7 +314,7 @@ def test_preflight_refuses_a_work_offset_outside_the_travel(job_files):
         fake.close()
 
 
-FAULTS = ("error", "reset", "alarm", "garbage", "sigint")
+FAULTS = ("error", "reset", "alarm", "garbage", "sigint", "port-loss", "silence")
 
 
 def _faults(kind: str, k: int) -> Faults:
@@ -323,14 +323,16 @@ def _faults(kind: str, k: int) -> Faults:
             if n == k:
                 os.kill(os.getpid(), signal.SIGINT)
         return Faults(on_execute=interrupt)
-    return Faults(**{{"error": "error_at", "reset": "reset_at", "alarm": "alarm_at",
-                      "garbage": "garbage_at"}[kind]: k})
+    return Faults(**{{"error": "error_at", "reset": "reset_at", "alarm": "alarm_at", "garbage": "garbage_at",
+                      "port-loss": "port_loss_at", "silence": "silent_after"}[kind]: k})
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(kind=st.sampled_from(FAULTS), where=st.floats(0.0, 1.0))
 @example(kind="error", where=1.0)  # the program's last line: every part already placed
 @example(kind="alarm", where=0.0)  # the first line: GRBL then waits for a soft reset
+@example(kind="port-loss", where=0.4)  # the cable yanked mid-job, plugged back (the board resets)
+@example(kind="silence", where=0.4)  # the controller stops answering, runs on, then answers again
 def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_factory, kind, where):
     """Wherever a fault strikes (while carrying included), the run stops with exit 9; following
     the printed next command (the operator puts a fallen part back at its pick cell) finishes
@@ -354,6 +356,11 @@ def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_facto
         start = (j.held_part.move - 1) if dropped else j.moves_done
         first = [e for e in fake.executed]
         check_run(first, job, 0, start, dropped=dropped)
+        if kind == "port-loss":
+            fake.replug()
+            base[3] = fake.path
+        elif kind == "silence":
+            fake.unmute()
         fake.faults = Faults()
         nxt = r.output.split("next:")[1]
         if j.moves_done == 2:  # the fault hit the program's end: every part is placed already

@@ -56,6 +56,8 @@ def _matches(text: str, prefix: str, exact_word: bool) -> bool:
 
 def classify(text: str, link: Link) -> Answer:
     """Classify one stripped, non-empty answer line with the dialect's ``[link]`` patterns."""
+    if text in link.ok:  # the answer to nearly every line, first
+        return Answer(Kind.OK, text)
     if not _PRINTABLE.match(text):
         return Answer(Kind.GARBLED, text)
     low = text.lower()

@@ -37,7 +37,7 @@ import hashlib
 import json
 import os
 import tempfile
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,11 +103,21 @@ def journal_path(program: Path) -> Path:
 
 
 def to_dict(j: Journal) -> dict[str, Any]:
-    d = asdict(j)
-    d["format"] = FORMAT
-    if j.tip_mm is not None:
-        d["tip_mm"] = [round(v, 4) for v in j.tip_mm]
-    return {"format": FORMAT, **{k: v for k, v in d.items() if k != "format"}}
+    """The journal as JSON data (by hand: ``dataclasses.asdict`` deep-copies, and this runs once
+    per move while streaming)."""
+    hp, en = j.held_part, j.ended
+    return {
+        "format": FORMAT, "program": j.program, "program_sha256": j.program_sha256, "machine": j.machine,
+        "n_moves": j.n_moves, "state": j.state, "executed_line": j.executed_line, "moves_done": j.moves_done,
+        "vacuum": j.vacuum,
+        "held_part": None if hp is None else {"move": hp.move, "pick": list(hp.pick), "place": list(hp.place),
+                                              "certain": hp.certain},
+        "tip_mm": None if j.tip_mm is None else [round(v, 4) for v in j.tip_mm],
+        "position_lost": j.position_lost,
+        "ended": None if en is None else {"reason": en.reason, "line": en.line, "move": en.move,
+                                          "detail": en.detail},
+        "runs": j.runs,
+    }
 
 
 def _cell(v: Any, where: str) -> tuple[int, int, int]:
@@ -152,7 +162,7 @@ def write_journal(path: Path, j: Journal, pad_to: int = 0) -> None:
 
     The rename is atomic, so a crash of pnpcam, Ctrl-C or a dead port leaves either the old or
     the new journal, never a torn one."""
-    data = (json.dumps(to_dict(j), indent=1, sort_keys=False) + "\n").encode("utf-8")
+    data = (json.dumps(to_dict(j)) + "\n").encode("utf-8")
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -176,7 +186,7 @@ class JournalFile:
         self._fd: int | None = None
 
     def write(self, j: Journal) -> None:
-        data = (json.dumps(to_dict(j), indent=1) + "\n").encode("utf-8")
+        data = (json.dumps(to_dict(j)) + "\n").encode("utf-8")
         if self._fd is None or j.state != "streaming" or len(data) > self.RECORD_BYTES:
             self.close()
             write_journal(self.path, j, pad_to=self.RECORD_BYTES)

@@ -210,6 +210,7 @@ class Streamer:
         self._last_journal = 0.0
         self._last_heard = 0.0
         self._off_prefix: list[int] = [0]
+        self._alone_at: frozenset[int] = frozenset()  # lines sent with nothing else in flight
         self._fill_sum = 0.0
         self._fill_n = 0
         self._area = 0.0  # byte-seconds of receive-buffer fill
@@ -281,6 +282,8 @@ class Streamer:
 
     def _moves_done(self) -> int:
         """Moves whose vacuum-off has run (this run's), plus those done before it."""
+        if not self.rejected:  # the common case, once per answer
+            return self.job.moves_before + self._off_prefix[self.exec_idx + 1]
         return self.job.moves_before + self._effective(self.exec_idx)[1]
 
     def _effective(self, idx: int) -> tuple[bool, int, int | None]:
@@ -398,6 +401,9 @@ class Streamer:
         for i, k in enumerate(f.kind):  # releases: a vacuum-off with a part held before it
             offs.append(offs[-1] + (k == VAC_OFF and i > 0 and f.held[i - 1]))
         self._off_prefix = offs
+        words = {w.upper() for w in self.cfg.stream_alone}
+        self._alone_at = frozenset(i for i, t in enumerate(out.text)
+                                   if ("$" in words and t[:1] == "$") or t.split(" ", 1)[0].upper() in words)
         self._fill_sum = 0.0
         self._fill_n = 0
         self._area, self._area_t0, self._area_t, self._area_bytes = 0.0, None, 0.0, 0
@@ -513,30 +519,34 @@ class Streamer:
     def _fill(self, n: int) -> None:
         out, f = self.job.out, self.job.facts
         cap = self.cfg.rx_buffer_bytes - 1
+        count = self.cfg.protocol == "char-count"
+        pending, alone = self.pending, self._alone_at
+        used = sum(s for _, s in pending)
         while self.sent < n:
             i = self.sent
-            if self.pending and (f.barrier[i] or self._alone(out.text[i]) or self._alone(out.text[self.pending[-1][0]])
-                                 or (f.fence[i] and any(f.kind[j] in (VAC_ON, VAC_OFF) for j, _ in self.pending))):
+            if pending and (f.barrier[i] or i in alone or pending[-1][0] in alone
+                            or (f.fence[i] and any(f.kind[j] in (VAC_ON, VAC_OFF) for j, _ in pending))):
                 break
             text = numbered(i + 1, out.text[i]) if self.cfg.checksums else out.text[i]
             size = len(text) + 1
-            if self.cfg.protocol == "char-count":
+            if count:
                 if size > cap:
                     raise _Stop("refused", i, f"a line of {size} bytes exceeds the {cap}-byte receive buffer")
-                if sum(s for _, s in self.pending) + size > cap:
+                if used + size > cap:
                     break
-            elif len(self.pending) >= self.cfg.max_in_flight:
+            elif len(pending) >= self.cfg.max_in_flight:
                 break
             if f.fence[i]:
                 self._journal_before_vacuum(i)
-            if not self.pending:
+            if not pending:
                 self._last_heard = self.clock.monotonic()  # silence counts from here
             self._send(text)
-            self.pending.append((i, size))
+            pending.append((i, size))
+            used += size
             self.sent += 1
-        if self.cfg.protocol == "char-count":
+        if count:
             now = self.clock.monotonic()
-            filled = sum(s for _, s in self.pending)
+            filled = used
             if self._area_t0 is None:
                 self._area_t0 = now
             else:
@@ -545,10 +555,6 @@ class Streamer:
             if filled:
                 self._fill_sum += filled
                 self._fill_n += 1
-
-    def _alone(self, line: str) -> bool:
-        word = line.split(" ", 1)[0].upper()
-        return any(word == w or (w == "$" and word.startswith("$")) for w in self.cfg.stream_alone)
 
     def _next(self) -> Answer | None:
         """The next answer, None after a quiet read; _Stop after ``timeout_s`` of silence
