@@ -467,3 +467,34 @@ def test_a_crash_of_pnpcam_leaves_a_journal_the_resume_finishes_from(job_files):
         assert read_journal(journal_path(prog)).state == "done"
     finally:
         fake.close()
+
+
+def test_a_homing_grbl_program_runs_from_the_power_up_alarm_by_itself(tmp_path: Path):
+    """GRBL with homing enabled powers up in alarm and answers every G-code line with error:9
+    until $H: the program homes first (dialect program.home_first), so even a plain sender that
+    knows nothing of pnpcam runs it from power-up."""
+    import serial
+
+    from pnpcam.program_text import strip_comment
+
+    _, job, _ = homing_job(tmp_path)
+    code = [c for c in (strip_comment(x) for x in job.program.text.splitlines()) if c]
+    assert code[0] == "$H"
+    fake = FakeController("grbl", None, time_scale=0.0005, locked=True)
+    fake.start()
+    try:
+        assert fake.alarm
+        port = serial.Serial(fake.path, 115200, timeout=5)
+        try:
+            for line in code:  # one line at a time, each answered before the next
+                port.write((line + "\n").encode())
+                while True:
+                    ans = port.readline().decode().strip()
+                    if ans == "ok" or ans.startswith(("error", "ALARM")):
+                        break
+                assert ans == "ok", (line, ans)
+        finally:
+            port.close()
+        check_run(list(fake.executed), job, 0, 2)
+    finally:
+        fake.close()

@@ -114,6 +114,7 @@ class Dialect:
     feed_required: bool  # a G1 before any F is an error in this firmware (GRBL error:22, LinuxCNC)
     one_command_per_line: bool  # the firmware runs only a line's first G/M code (Marlin, Klipper)
     home: tuple[str, ...]  # lines that home the machine (profiles with motion.home_at_start emit them)
+    home_first: bool  # the homing lines go before every other line (GRBL: G-code is locked until homed)
     stream_alone: tuple[str, ...]  # first words of lines streamed alone (GRBL: EEPROM writes stop its serial RX)
     dwell_word: str
     dwell_units: str  # "s" or "ms"
@@ -193,6 +194,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         feed_required=prog.bool_("feed_required", False),
         one_command_per_line=prog.bool_("one_command_per_line", False),
         home=prog.str_list("home", []),
+        home_first=prog.bool_("home_first", False),
         stream_alone=tuple(w.upper() for w in prog.str_list("stream_alone", [])),
         dwell_word=dwell.str_("word", "P", choices=("P", "S")),
         dwell_units=dwell.str_("units", choices=("s", "ms")),

@@ -51,6 +51,8 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     out: list[str] = []
     out.append(comment(d, header_text(__version__, prof.name, d.firmware)))
     out += [comment(d, h) for h in header]
+    if prof.home_at_start and d.home_first:
+        out += list(d.home)  # GRBL: nothing else is accepted before homing
     out += list(d.preamble)
     if prof.work_offset == "set":
         x, y, z = prof.work_offset_mm
@@ -61,7 +63,7 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     confirm = bool(prof.confirm_lines())  # wait for the vacuum sensor after each "vacuum on"
     off_lines = prof.vacuum_lines(False)
     out += off_lines  # start with the vacuum off whatever state the machine was left in
-    if prof.home_at_start:
+    if prof.home_at_start and not d.home_first:
         out += list(d.home)  # then home (nothing is held)
     rapid_f = f" F{fmt_num(prof.rapid_feed_mm_min, dec)}" if d.rapid_needs_feed else ""
     n_moves = tp.n_moves

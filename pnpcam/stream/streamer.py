@@ -487,11 +487,17 @@ class Streamer:
         homes = [self.job.out.text[i] for i in range(first_motion) if f.kind[i] == HOME]
         if homes:
             # GRBL refuses every G-code line in alarm (error:9), the preamble's modal codes
-            # included: home first (it clears the lock); the preamble homes once more
+            # included: home first (it clears the lock), before the check-mode pass
             self.log(f"the controller is in alarm: homing first ({' '.join(homes)})")
             for line in homes:
                 self._send(line)
                 self._await_ok(line)
+            lead = 0
+            while lead < len(f.kind) and f.kind[lead] == HOME:
+                lead += 1
+            if lead:  # the program homes first itself (GRBL dialect program.home_first): done already
+                self.sent = self.acked = lead
+                self._mark_executed(lead - 1)
             return
         if self.job.may_unlock and self.link.unlock:
             self.log(f"the controller is in alarm and the position is kept: {self.link.unlock}")
