@@ -207,6 +207,21 @@ def main() -> None:
           f"({100 * med['shipped'][4] / sh:.1f} % of pnpcam's streaming time)")
     print(f"- guard lines: a bare sender takes {bg:.2f} s with them against {b:.2f} s without "
           f"({100 * (bg - b) / b:+.0f} %): more lines for the link, no motion for the machine")
+    cfg = StreamConfig(protocol="char-count", rx_buffer_bytes=prof.serial.rx_buffer_bytes, timeout_s=10,
+                       startup_wait_s=0.0, messages=prof.dialect.messages, link=prof.dialect.link)
+    with external_fake(1e-5) as path:
+        port = serial.Serial(path, 115200, timeout=0.05)
+        try:
+            t0 = time.perf_counter()
+            Streamer(port, cfg).check(g.out)
+            t_check = time.perf_counter() - t0
+        finally:
+            port.close()
+    baud_s = bytes_guarded * 10 / prof.serial.baud  # 8N1: 10 bits a byte
+    print(f"- GRBL check-mode pass (pre-flight, default before a new job): {t_check:.2f} s here for "
+          f"{len(g.out.text):,} lines; on a real link at least {baud_s:.0f} s ({bytes_guarded:,} bytes at "
+          f"{prof.serial.baud:,} baud), {100 * baud_s / rep.est_time_s:.2f} % of the job's "
+          f"{rep.est_time_s / 3600:.2f} h")
     if args.timed > 0:
         b_t = bare(out.text, args.timed)[0]
         with tempfile.TemporaryDirectory() as d:

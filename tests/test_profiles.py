@@ -131,7 +131,9 @@ def test_home_at_start_needs_a_dialect_that_can_home(tmp_path: Path):
     job = build_job(tiny_job("grbl-gantry").plan, prof)
     lines = job.program.text.splitlines()
     assert lines.index("$H") < next(i for i, x in enumerate(lines) if "move 1/" in x)
-    assert lines.index("M9") < lines.index("$H")  # vacuum off before homing
+    # GRBL answers every G-code line with error:9 in its power-up alarm until $H: homing first
+    # (its outputs, the vacuum included, are off at power-up), then the vacuum off
+    assert next(x for x in lines if not x.startswith("(")) == "$H" and lines.index("$H") < lines.index("M9")
     assert verify_program(job.program.text, prof, job.plan).ok
 
 

@@ -197,6 +197,7 @@ class Streamer:
         self._in_flight = 0  # check mode: lines unanswered when it stopped
         # per run (reset by stream())
         self.pending: deque[tuple[int, int]] = deque()  # (index, bytes) sent, not yet answered
+        self._used = 0  # bytes of the pending lines
         self.sent = self.acked = 0
         self.exec_idx = -1  # last line known executed
         self.rejected: set[int] = set()
@@ -387,6 +388,7 @@ class Streamer:
         out, f = job.out, job.facts
         n = len(out.text)
         self.pending = deque()
+        self._used = 0
         self.sent = self.acked = 0
         self.exec_idx = -1
         self.rejected = set()
@@ -527,7 +529,7 @@ class Streamer:
         cap = self.cfg.rx_buffer_bytes - 1
         count = self.cfg.protocol == "char-count"
         pending, alone = self.pending, self._alone_at
-        used = sum(s for _, s in pending)
+        used = self._used
         while self.sent < n:
             i = self.sent
             if pending and (f.barrier[i] or i in alone or pending[-1][0] in alone
@@ -549,6 +551,7 @@ class Streamer:
             self._send(text)
             pending.append((i, size))
             used += size
+            self._used = used
             self.sent += 1
         if count:
             now = self.clock.monotonic()
@@ -591,7 +594,8 @@ class Streamer:
                 return None  # let the loop send its status query
 
     def _ack(self) -> int:
-        idx, _ = self.pending.popleft()
+        idx, size = self.pending.popleft()
+        self._used -= size
         self.acked = max(self.acked, idx + 1)
         f = self.job.facts
         if f.proves[idx] or (f.kind[idx] != MOTION and self.exec_idx == idx - 1):
@@ -619,6 +623,7 @@ class Streamer:
                 self._expect_resend = (idx, a.text)  # Marlin follows with "Resend: N"
                 return
             idx = self.pending.popleft()[0] if self.pending else self._concern()
+            self._used = sum(s for _, s in self.pending)
             self.rejected.add(idx)
             if self.link.error_ok:
                 self._skip_oks += 1  # Klipper answers ok after the error line too
@@ -650,6 +655,7 @@ class Streamer:
         self._expect_resend = None
         for entry in [e for e in self.pending if e[0] == idx]:
             self.pending.remove(entry)
+            self._used = sum(s for _, s in self.pending)
         self.rejected.add(idx)
         return _Stop("error", idx, f"controller reported {said!r} and did not ask to resend the line")
 
@@ -675,6 +681,7 @@ class Streamer:
         self._strays = max(0, len(self.pending) - 1)
         self.pending.clear()
         self.sent = num - 1
+        self._used = sum(s for _, s in self.pending)
 
     def _await_executed(self) -> None:
         """After the last ack: wait until the controller has run everything (journal done)."""
