@@ -8,17 +8,19 @@ Flow control (the send *window*, :mod:`pnpcam.stream.window`):
   with ``serial.checksums`` every line goes as ``N<n> <code>*<xor>`` after ``M110 N0`` and a
   ``Resend: N`` for the first unacknowledged line rewinds to it.
 
-On top of the window, **barriers** (:mod:`pnpcam.stream.facts`): a line that changes the
-direction of motion, switches the vacuum, dwells or syncs is sent only when every earlier line
-is acknowledged, so whatever is in the controller's buffers when a line is rejected is safe to
-run without it.
+Whatever is in the controller's buffers when a line is rejected must be safe to run without
+it.  A program the verifier proved comes with its rejection hazards guarded
+(:mod:`pnpcam.stream.guards`: an idempotent line right after each hazard), so the window stays
+full; only a hazard with no guard is a **barrier** (the next line waits for its ``ok``).  An
+unproven program (``--no-verify``) gets the blunt barriers of :mod:`pnpcam.stream.facts`.  A
+**fence** keeps one move's vacuum lines in flight at a time.
 
 **Executed, not acknowledged.**  An ``ok`` means a line entered the controller's planner.  The
 streamer counts a line *executed* when the firmware proves it: the ``ok`` of a sync line
 (GRBL M8/M9/G4, Marlin/Klipper M400 — the dialect's ``link.sync``), or a GRBL status report
 (``?`` → ``<Idle|…|Bf:15,…>``) with the planner empty.  From the executed line it knows the
-move, whether a part is held and where the tip is, and it journals that
-(:mod:`pnpcam.stream.journal`) before and after every vacuum switch.
+move, whether a part is held and where the tip is (a rejected line counts as not run), and it
+journals that (:mod:`pnpcam.stream.journal`) ahead of each move's first vacuum line.
 
 **Every stop ends the same way** (:meth:`Streamer._stop`): stop sending; where the link still
 works, feed hold (GRBL ``!``); drain (cycle start, wait until every accepted line ran — nothing
