@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import multiprocessing
 import statistics
 import sys
@@ -46,7 +47,7 @@ from pnpcam.cli_stream import cells_by_move
 from pnpcam.machine.profile import MachineProfile, load_profile
 from pnpcam.stream.facts import facts
 from pnpcam.stream.guards import by_file_line, guard_for
-from pnpcam.stream.journal import Journal, JournalFile, program_hash
+from pnpcam.stream.journal import Journal, JournalFile, program_hash, to_dict
 from pnpcam.stream.prepare import Outgoing, prepare
 from pnpcam.stream.streamer import Job, StreamConfig, Streamer
 from pnpcam.verify.simulate import verify_program
@@ -153,6 +154,61 @@ def shipped(prof: MachineProfile, out: Outgoing, unguarded: frozenset[int] | Non
     return res.streaming_s, cpu, res.time_fill_bytes, res.mean_fill_bytes, spent[0], writes[0]
 
 
+class _InstantPort:
+    """A port that answers ``ok`` to each line at once (and ``<Idle…>`` to ``?``): no pty, no
+    controller — what is left is the sender's own work."""
+
+    def __init__(self) -> None:
+        self.answers: deque[bytes] = deque()
+
+    def write(self, data: bytes) -> int:
+        self.answers.extend(b"ok\r\n" for _ in range(data.count(b"\n")))
+        if b"?" in data:
+            self.answers.append(b"<Idle|MPos:0.000,0.000,0.000|Bf:15,127|FS:0,0>\r\n")
+        return len(data)
+
+    def readline(self) -> bytes:
+        return self.answers.popleft() if self.answers else b""
+
+    def reset_input_buffer(self) -> None:
+        self.answers.clear()
+
+
+def in_process_cpu(lines: tuple[str, ...], prof: MachineProfile, g: Any, text: str) -> tuple[float, float]:
+    """µs a line of (the bare loop, pnpcam's streamer with tracking and a journal sink that
+    serialises each record) against :class:`_InstantPort`, best of 5."""
+    def bare_loop() -> float:
+        port = _InstantPort()
+        data = [(ln + "\n").encode("ascii") for ln in lines]
+        pending: deque[int] = deque()
+        used = sent = acked = 0
+        t0 = time.perf_counter()
+        while acked < len(data):
+            while sent < len(data) and used + len(data[sent]) <= RX:
+                port.write(data[sent])
+                pending.append(len(data[sent]))
+                used += len(data[sent])
+                sent += 1
+            if port.readline().strip() == b"ok":
+                used -= pending.popleft()
+                acked += 1
+        return time.perf_counter() - t0
+
+    s = prof.serial
+    cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, timeout_s=10, startup_wait_s=0.0,
+                       messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
+                       link=prof.dialect.link, status_s=0.25)
+
+    def pnpcam_loop() -> float:
+        job = Job(g.out, facts(g.out, prof, unguarded=g.unguarded), cells_by_move(text),
+                  Journal("job.gcode", program_hash(text), prof.name, g.out.n_moves),
+                  lambda j: json.dumps(to_dict(j)).encode())
+        return Streamer(_InstantPort(), cfg).stream(job).streaming_s
+
+    n = len(lines)
+    return (min(bare_loop() for _ in range(5)) / n * 1e6, min(pnpcam_loop() for _ in range(5)) / n * 1e6)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
@@ -202,9 +258,16 @@ def main() -> None:
         print(f"| {name} | {n:,} | {sp:.2f} | {cpu:.2f} | {tf:.0f} ({100 * tf / RX:.0f} %) "
               f"| {pf:.0f} ({100 * pf / RX:.0f} %) | {int(w):,} ({js:.3f} s) |")
     b, bg, sh = med["bare"][0], med["bare+guards"][0], med["shipped"][0]
+    paired = statistics.median(p[0] / q[0] - 1 for p, q in zip(rows["shipped"], rows["bare+guards"], strict=True))
+    cpu_bare, cpu_ship = in_process_cpu(g.out.text, prof, g, text)
+    extra = (cpu_ship - cpu_bare) * len(g.out.text) / 1e6
     print(f"\n- tracking + journal: pnpcam {sh:.2f} s against {bg:.2f} s for a bare sender of the same lines "
-          f"({100 * (sh - bg) / bg:+.1f} %); of that the journal writes {med['shipped'][4]:.3f} s "
+          f"(median of the paired runs' ratios {100 * paired:+.1f} %; the run-to-run spread on this shared machine "
+          f"is ±10 %); of that the journal writes {med['shipped'][4]:.3f} s "
           f"({100 * med['shipped'][4] / sh:.1f} % of pnpcam's streaming time)")
+    print(f"- the sender's own work, without a pty (a port object that answers ok at once): {cpu_ship:.1f} µs a line "
+          f"for pnpcam's streamer against {cpu_bare:.1f} µs for the bare loop: {extra:.2f} s on "
+          f"{len(g.out.text):,} lines, {100 * extra / sh:.1f} % of pnpcam's streaming time here")
     print(f"- guard lines: a bare sender takes {bg:.2f} s with them against {b:.2f} s without "
           f"({100 * (bg - b) / b:+.0f} %): more lines for the link, no motion for the machine")
     cfg = StreamConfig(protocol="char-count", rx_buffer_bytes=prof.serial.rx_buffer_bytes, timeout_s=10,

@@ -214,6 +214,8 @@ class Streamer:
         self._last_heard = 0.0
         self._off_prefix: list[int] = [0]
         self._alone_at: frozenset[int] = frozenset()  # lines sent with nothing else in flight
+        self._special: list[bool] = []
+        self._wire: list[bytes] = []
         self._fill_sum = 0.0
         self._fill_n = 0
         self._area = 0.0  # byte-seconds of receive-buffer fill
@@ -408,6 +410,10 @@ class Streamer:
         words = {w.upper() for w in self.cfg.stream_alone}
         self._alone_at = frozenset(i for i, t in enumerate(out.text)
                                    if ("$" in words and t[:1] == "$") or t.split(" ", 1)[0].upper() in words)
+        # per line, whether _fill must look closer (barrier, alone, fence), and its bytes on the wire
+        self._special = [b or fe or i in self._alone_at for i, (b, fe) in enumerate(zip(f.barrier, f.fence,
+                                                                                        strict=True))]
+        self._wire = [] if self.cfg.checksums else [(t + "\n").encode("ascii") for t in out.text]
         self._fill_sum = 0.0
         self._fill_n = 0
         self._area, self._area_t0, self._area_t, self._area_bytes = 0.0, None, 0.0, 0
@@ -527,18 +533,17 @@ class Streamer:
             self.progress(self._moves_done(), self.job.journal.n_moves, self.acked, n)
 
     def _fill(self, n: int) -> None:
-        out, f = self.job.out, self.job.facts
+        f = self.job.facts
         cap = self.cfg.rx_buffer_bytes - 1
         count = self.cfg.protocol == "char-count"
-        pending, alone = self.pending, self._alone_at
+        pending, special, wire = self.pending, self._special, self._wire
         used = self._used
         while self.sent < n:
             i = self.sent
-            if pending and (f.barrier[i] or i in alone or pending[-1][0] in alone
-                            or (f.fence[i] and any(f.kind[j] in (VAC_ON, VAC_OFF) for j, _ in pending))):
+            if pending and (special[i] or special[pending[-1][0]]) and self._held_back(i):
                 break
-            text = numbered(i + 1, out.text[i]) if self.cfg.checksums else out.text[i]
-            size = len(text) + 1
+            data = wire[i] if wire else (numbered(i + 1, self.job.out.text[i]) + "\n").encode("ascii")
+            size = len(data)
             if count:
                 if size > cap:
                     raise _Stop("refused", i, f"a line of {size} bytes exceeds the {cap}-byte receive buffer")
@@ -550,22 +555,28 @@ class Streamer:
                 self._journal_before_vacuum(i)
             if not pending:
                 self._last_heard = self.clock.monotonic()  # silence counts from here
-            self._send(text)
+            self._write(data)
             pending.append((i, size))
             used += size
             self._used = used
             self.sent += 1
         if count:
             now = self.clock.monotonic()
-            filled = used
             if self._area_t0 is None:
                 self._area_t0 = now
             else:
                 self._area += self._area_bytes * (now - self._area_t)
-            self._area_t, self._area_bytes = now, filled
-            if filled:
-                self._fill_sum += filled
+            self._area_t, self._area_bytes = now, used
+            if used:
+                self._fill_sum += used
                 self._fill_n += 1
+
+    def _held_back(self, i: int) -> bool:
+        """Line ``i`` waits while lines are in flight: a barrier, a line sent alone or after one
+        sent alone, or a fenced vacuum line while another vacuum line is unanswered."""
+        f, alone = self.job.facts, self._alone_at
+        return (f.barrier[i] or i in alone or self.pending[-1][0] in alone
+                or (f.fence[i] and any(f.kind[j] in (VAC_ON, VAC_OFF) for j, _ in self.pending)))
 
     def _next(self) -> Answer | None:
         """The next answer, None after a quiet read; _Stop after ``timeout_s`` of silence
