@@ -99,10 +99,20 @@ def test_prepare_and_checksums():
 
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
 def test_grbl_char_count_streams_everything_without_overflow(controller, grbl_program):
-    res = stream_to(controller, GRBL, grbl_program)
-    assert controller.received == code_lines(grbl_program)
+    """The program as ``pnpcam stream`` sends a proven one (guards, no barriers)."""
+    prof = load_profile("grbl-gantry")
+    g = guarded(grbl_program, prof, sample_job("grbl-gantry", "pyramid", "igloo").plan)
+    job = make_job(grbl_program, "grbl-gantry")
+    job.out, job.facts = g.out, facts(g.out, prof, unguarded=g.unguarded)
+    port = serial.Serial(controller.path, 115200, timeout=0.05)
+    try:
+        res = Streamer(port, GRBL).stream(job)
+    finally:
+        port.close()
+    assert controller.received == list(g.out.text)
     assert not controller.overflow and controller.max_buffered_bytes <= 128
-    assert controller.max_buffered_bytes > 40  # it really fills the buffer, not line by line
+    assert controller.max_buffered_bytes > 100  # it really fills the buffer, not line by line
+    assert res.time_fill_bytes > 100 and res.mean_fill_bytes > 100
     assert res.moves_done == prepare(grbl_program).n_moves
 
 
