@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from jobs import profile, sample_job, tiny_job, verify
 
 from pnpcam.errors import DialectError
+from pnpcam.machine.profile import load_profile
 from pnpcam.post.dialect import dialect_from_dict
 from pnpcam.verify.simulate import trace_program
 from pnpcam.verify.sweep import sweep_hit
@@ -19,13 +20,14 @@ from pnpcam.verify.world import GridGeometry, HeightWorld
 GEOM = GridGeometry(10.0, (0.0, 0.0, 0.0), 0.5)
 
 
-def brute_hit(top: np.ndarray, a, b, carrying: bool, grow: float, n: int = 4000) -> bool:
-    """Sample the segment at ``n`` points; a hit is the moving body grown by ``grow`` (shrunk when
-    negative) meeting a column's box shrunk by the tolerance."""
-    p, tol = GEOM.part_mm, GEOM.tol_mm
+def brute_hit(top: np.ndarray, a, b, carrying: bool, grow: float, n: int = 4000, geom: GridGeometry = GEOM) -> bool:
+    """Sample the segment at ``n`` points; a hit is the moving body (the carried cube, or the
+    empty gripper's footprint reaching up) grown by ``grow`` (shrunk when negative) meeting a
+    column's box shrunk by the tolerance."""
+    p, tol = geom.part_mm, geom.tol_mm
     t = np.linspace(0.0, 1.0, n)[:, None]
     pts = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
-    half = (p / 2 if carrying else 0.0) + grow
+    half = max(0.0, (p / 2 if carrying else geom.gripper_half_mm) + grow)
     below = (p if carrying else 0.0) + grow
     nx, ny = top.shape
     i = np.arange(nx)[None, :, None]
@@ -42,20 +44,21 @@ coord = st.floats(-5.0, 65.0, allow_nan=False)
 
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.integers(0, 4), min_size=36, max_size=36), coord, coord, st.floats(0, 60), coord, coord,
-       st.floats(0, 60), st.booleans(), st.booleans())
-def test_sweep_matches_brute_force(heights, ax, ay, az, bx, by, bz, carrying, snap):
+       st.floats(0, 60), st.booleans(), st.booleans(), st.sampled_from([0.0, 2.0, 5.0]))
+def test_sweep_matches_brute_force(heights, ax, ay, az, bx, by, bz, carrying, snap, gripper_half):
     top = np.asarray(heights, dtype=np.int64).reshape(6, 6)
     a, b = (ax, ay, az), (bx, by, bz)
     if snap:  # grid-aligned ends: vertical moves, moves along a row, corner contacts
         a = tuple(round(v / 5) * 5.0 for v in a)
         b = (a[0], a[1], b[2]) if b[2] > 30 else tuple(round(v / 5) * 5.0 for v in b)
-    exact = sweep_hit(top, GEOM, a, b, carrying) is not None
+    geom = GridGeometry(10.0, (0.0, 0.0, 0.0), 0.5, gripper_half)
+    exact = sweep_hit(top, geom, a, b, carrying) is not None
     length = float(np.linalg.norm(np.subtract(b, a)))
     eps = max(0.02, length / 4000)  # the sampling step: an exact hit is found by a body grown by it
-    if brute_hit(top, a, b, carrying, -eps):
+    if brute_hit(top, a, b, carrying, -eps, geom=geom):
         assert exact, "brute force (shrunk body) hits but the exact sweep does not"
     if exact:
-        assert brute_hit(top, a, b, carrying, +eps), "the exact sweep hits but brute force (grown body) does not"
+        assert brute_hit(top, a, b, carrying, +eps, geom=geom), "the exact sweep hits but brute force (grown body) does not"
 
 
 def test_sweep_reports_the_first_column_entered():
@@ -198,3 +201,30 @@ def test_dialect_in_relative_mode_exits_6_naming_it(tmp_path):
     assert r.exit_code == 6, r.output
     assert "grbl.toml" in r.output and "G91" in r.output and "relative" in r.output
     assert "pnpcam bug" not in r.output
+
+
+def test_the_empty_gripper_is_a_body_not_a_point(tmp_path):
+    """Between two tall columns there is only the 2 x 0.5 mm the tolerance leaves: a point passes,
+    a real gripper does not.  The verifier's empty gripper has the profile's tool.footprint_mm
+    (default: a part's width)."""
+    top = np.zeros((6, 6), dtype=np.int64)
+    top[1, 1] = top[2, 1] = 4  # two tall columns side by side: x 10..20 and 20..30, y 10..20
+    between = ((20.0, 0.0, 10.0), (20.0, 40.0, 10.0))  # along the grid line x = 20, between them
+    point = GridGeometry(10.0, (0.0, 0.0, 0.0), 0.5, 0.0)
+    body = GridGeometry(10.0, (0.0, 0.0, 0.0), 0.5, 5.0)
+    assert sweep_hit(top, point, (25.0, 0.0, 10.0), (25.0, 40.0, 10.0), False) is not None  # over one: hit
+    assert sweep_hit(top, point, *between, False) is None  # the point slips between them
+    assert sweep_hit(top, body, *between, False) is not None  # the gripper's body does not
+    # and a gripper as wide as a part still reaches down into a gap a part fits
+    top[:] = 0
+    top[1, 2] = top[3, 2] = top[2, 1] = top[2, 3] = 4
+    top[2, 2] = 1
+    assert sweep_hit(top, body, (25.0, 25.0, 60.0), (25.0, 25.0, 10.0), False) is None
+    # profiles: default footprint a part's width; never wider
+    from pnpcam.errors import ProfileError
+
+    assert load_profile("grbl-gantry").tool_footprint_mm == load_profile("grbl-gantry").part_mm
+    (tmp_path / "wide.toml").write_text('extends = "grbl-gantry"\n[machine]\nname = "wide"\n'
+                                        '[tool]\nfootprint_mm = 12.0\n')
+    with pytest.raises(ProfileError, match=r"tool\.footprint_mm.*wider than a part"):
+        load_profile("wide", (tmp_path,))

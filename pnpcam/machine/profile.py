@@ -86,6 +86,7 @@ class MachineProfile:
     lift: str  # overlap: "approach_feed" or "rapid" for the vertical lift off a pick or a place
     home_at_start: bool  # emit the dialect's homing lines before the first move
     tool_offset_mm: tuple[float, float, float]
+    tool_footprint_mm: float  # width of the gripper (cup and body) below the clearance plane
     pick_tolerance_mm: float
     vacuum_method: str
     vacuum_params: dict[str, str]
@@ -171,12 +172,13 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         raise wo.fail("mode", f"dialect {dialect.name} cannot set a work offset; use 'user' or 'none'")
     if wo_mode == "user" and not dialect.work_offset_select:
         raise wo.fail("mode", f"dialect {dialect.name} has no work coordinate systems; use 'none'")
+    part_mm = grid.float_("part_mm", lo=0.5, hi=500, lo_open=True)
     prof = MachineProfile(
         name=m.str_("name"),
         description=m.str_("description", ""),
         dialect=dialect,
         envelope_mm=((x[0], x[1]), (y[0], y[1]), (z[0], z[1])),
-        part_mm=grid.float_("part_mm", lo=0.5, hi=500, lo_open=True),
+        part_mm=part_mm,
         grid_origin_mm=_vec3(grid.vec("origin_mm", 3, lo=-10_000, hi=10_000)),
         stock=StockSpec(
             side=st.str_("side", "+y", choices=SIDES),
@@ -196,6 +198,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         lift=mo.str_("lift", "approach_feed", choices=("approach_feed", "rapid")),
         home_at_start=mo.bool_("home_at_start", False),
         tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
+        tool_footprint_mm=tool.float_("footprint_mm", part_mm, lo=0.0, hi=500),
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),
         vacuum_method=method,
         vacuum_params=params,
@@ -255,6 +258,12 @@ def _check_consistency(p: MachineProfile) -> None:
         raise ProfileError(
             f"{p.source}: key 'motion.clearance_mode' = 'overlap' climbs and travels on straight 3-D lines; "
             "it needs motion.travel = 'xy' (set it, or use clearance_mode 'adaptive')"
+        )
+    if p.tool_footprint_mm > p.part_mm + 1e-9:
+        raise ProfileError(
+            f"{p.source}: key 'tool.footprint_mm' = {p.tool_footprint_mm:g} is wider than a part "
+            f"(grid.part_mm = {p.part_mm:g}): a carried part would no longer shield the gripper above it, and the "
+            "gripper could not reach into a gap a part fits; use parts at least as wide as the gripper"
         )
     if p.home_at_start and not p.dialect.home:
         raise ProfileError(

@@ -91,7 +91,7 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
     below = p if carrying else 0.0
-    half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
+    half = (p / 2 if carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
     ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, (a[0], a[1]), (b[0], b[1]), half)
     req = o[2] + h[ii, jj] * p + below
     ends = _column_of(a, o, p), _column_of(b, o, p)

@@ -319,7 +319,7 @@ def _motion_guard(code: str, start: Point | None, end: Point | None, absolute: b
 
 def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
     """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure)."""
-    geom = GridGeometry(prof.part_mm, prof.grid_origin_mm, prof.pick_tolerance_mm)
+    geom = GridGeometry(prof.part_mm, prof.grid_origin_mm, prof.pick_tolerance_mm, prof.tool_footprint_mm / 2)
     run = _Run(prof, HeightWorld(plan.world_initial(), geom))
     interp = Interpreter(prof)
     lines = text.splitlines()

@@ -1,6 +1,8 @@
 """Exact sweep test of the gripper tip or the carried part along a straight 3-D segment.
 
-Geometry (work mm): the empty gripper is its tip point; a carried part is the cube of edge
+Geometry (work mm): the empty gripper is a square footprint of half-width
+``geom.gripper_half_mm`` at the tip, reaching up (the cup and the body above it: a column can only
+meet it below its top, so the footprint at the tip's height decides); a carried part is the cube of edge
 ``part_mm`` hanging below the tip (``x, y`` within ``part_mm / 2`` of the tip, ``z`` from
 ``tip_z - part_mm`` to ``tip_z``).  A column ``(i, j)`` of height ``h`` is the box over its
 cell square from the floor to ``origin_z + h·part_mm``.  Faces may touch or overlap by
@@ -40,7 +42,7 @@ def sweep_hit(top: npt.NDArray[np.int64], geom: GridGeometry, a: Point, b: Point
     """
     p, o, tol = geom.part_mm, geom.origin_mm, geom.tol_mm
     below = p if carrying else 0.0
-    half = p / 2 if carrying else 0.0  # footprint half-width
+    half = p / 2 if carrying else geom.gripper_half_mm  # footprint half-width
     nx, ny = top.shape
     x_lo, x_hi = min(a[0], b[0]) - half, max(a[0], b[0]) + half
     y_lo, y_hi = min(a[1], b[1]) - half, max(a[1], b[1]) + half
@@ -52,7 +54,7 @@ def sweep_hit(top: npt.NDArray[np.int64], geom: GridGeometry, a: Point, b: Point
     if i1 < i0 or j1 < j0:
         return None
     zlow = min(a[2], b[2]) - below
-    if i0 == i1 and j0 == j1:  # one candidate column (every vertical move over a cell centre)
+    if i0 == i1 and j0 == j1:  # one candidate column (a vertical move over a cell centre)
         h1 = int(top[i0, j0])
         if h1 == 0 or zlow >= o[2] + h1 * p - tol:
             return None

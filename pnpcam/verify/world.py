@@ -23,11 +23,14 @@ class GridGeometry:
         part_mm: edge of one cell (one part).
         origin_mm: work coordinates of the min corner of cell ``(0, 0, 0)``.
         tol_mm: faces may touch or overlap by this much (the pick tolerance).
+        gripper_half_mm: half the width of the empty gripper's square footprint (the profile's
+            ``tool.footprint_mm`` / 2): the gripper is a body that tall, not a point.
     """
 
     part_mm: float
     origin_mm: tuple[float, float, float]
     tol_mm: float
+    gripper_half_mm: float = 0.0
 
 
 class HeightWorld:

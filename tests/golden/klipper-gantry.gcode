@@ -1,7 +1,7 @@
 ; pnpcam 0.2.0 for machine klipper-gantry [Klipper]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 16.1 s [planner model square_corner], lower bound 5.0 s
+; estimated machine time 16.2 s [planner model square_corner], lower bound 5.0 s
 G90
 SET_PIN PIN=vacuum VALUE=0
 G28 Z
@@ -23,7 +23,9 @@ SET_PIN PIN=vacuum VALUE=0
 G4 P200
 G1 X45 Y35 Z23 F600
 ; move 2/2 pick [2, 1, 0] place [0, 0, 2]
-G0 X51 Y41 Z20 F12000
+G0 X45 Y35 Z24 F12000
+G0 X46 Y36 Z24 F12000
+G0 X55 Y45 Z20 F12000
 G0 X55 Y45 Z13 F12000
 G1 X55 Y45 Z10 F600
 SET_PIN PIN=vacuum VALUE=1

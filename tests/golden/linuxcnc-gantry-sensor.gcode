@@ -1,7 +1,7 @@
 (pnpcam 0.2.0 for machine linuxcnc-gantry-sensor [LinuxCNC 2.9])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 14.1 s [planner model stop], lower bound 4.5 s)
+(estimated machine time 14.2 s [planner model stop], lower bound 4.5 s)
 G21
 G90
 G94
@@ -33,7 +33,8 @@ M65 P0
 G4 P0.15
 G1 X65 Y55 Z25 F900
 (move 2/2 pick [2, 1, 0] place [0, 0, 2])
-G0 X71 Y61 Z20
+G0 X66 Y56 Z25
+G0 X75 Y65 Z20
 G0 X75 Y65 Z15
 G1 X75 Y65 Z10 F900
 M64 P0

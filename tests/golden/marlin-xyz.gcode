@@ -1,7 +1,7 @@
 ; pnpcam 0.2.0 for machine marlin-xyz [Marlin 2]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 22.6 s [planner model junction_deviation], lower bound 8.1 s
+; estimated machine time 22.8 s [planner model junction_deviation], lower bound 8.1 s
 G90
 M400
 M107 P0
@@ -24,7 +24,9 @@ M107 P0
 G4 P250
 G1 X35 Y25 Z23 F300
 ; move 2/2 pick [2, 1, 0] place [0, 0, 2]
-G0 X41 Y31 Z20 F9000
+G0 X35 Y25 Z24 F9000
+G0 X36 Y26 Z24 F9000
+G0 X45 Y35 Z20 F9000
 G0 X45 Y35 Z13 F9000
 G1 X45 Y35 Z10 F300
 M400
