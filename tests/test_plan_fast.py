@@ -57,7 +57,7 @@ def scenes(src, dst, side, layers, align):
 
 @settings(max_examples=80, deadline=None)
 @given(stable("a"), stable("b"), st.sampled_from(["+x", "-x", "+y", "-y"]), st.integers(1, 2), st.booleans())
-def test_ortools_flow_equals_the_highs_lp_and_opt_equals_0_2_0(src, dst, side, layers, align):
+def test_network_simplex_flow_equals_the_highs_lp_and_opt_equals_0_2_0(src, dst, side, layers, align):
     cols = columns(scenes(src, dst, side, layers, align))
     fl = column_flow(cols)
     a, b, amount = highs_flow(cols)

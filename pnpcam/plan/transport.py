@@ -1,11 +1,13 @@
-"""Min-cost flow on the 4-connected grid of columns (OR-Tools' cost-scaling push-relabel
-solver, ``ortools.graph.python.min_cost_flow``).
+"""Min-cost flow on the 4-connected grid of columns (LEMON's network simplex through
+``pylmcf``).
 
 L1 distance is the shortest-path length on the 4-connected grid, so moving parts between
 columns at L1 cost is one min-cost flow on that grid (≈ 4·NX·NY unit-cost arcs) instead of a
-dense columns × columns transport.  OR-Tools solves it in integers (no LP, no vertex
-rounding); the values equal the HiGHS network LP this replaces (tested), 2.7–3.7× faster at 250,000 parts
-(docs/benchmarks.md).  :func:`decompose` splits the optimal flow into source→sink amounts.
+dense columns × columns transport.  The network simplex solves it in integers (no LP, no
+vertex rounding); the values equal the HiGHS network LP of 0.2.0 (tested).  Measured on the
+207 × 200 grid of starfish -> eiger at 250,000 parts: 0.6–0.8 s against 6.3 s for OR-Tools'
+cost-scaling ``min_cost_flow`` and ~21 s for the HiGHS LP (docs/benchmarks.md).
+:func:`decompose` splits the optimal flow into source→sink amounts.
 """
 
 from __future__ import annotations
@@ -13,10 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ortools.graph.python import min_cost_flow
+import pylmcf
 
 from pnpcam.errors import PlanError
 from pnpcam.voxel.grid import IntArray
+
+#: LEMON's pivot rule: the candidate list was the fastest of LEMON's rules on the 250,000-part
+#: grids (0.60 s against 0.82 s for the block search on starfish -> eiger)
+PIVOT_RULE = "candidate_list"
 
 
 @dataclass(frozen=True)
@@ -53,19 +59,26 @@ def solve(g: GridGraph, supply: IntArray, extra_tails: IntArray | None = None, e
     grid arcs cost 1 per part and are uncapacitated; extra arcs (to or from the extra nodes
     ``NX·NY …``) have the capacities and costs given.
     """
-    smcf = min_cost_flow.SimpleMinCostFlow()
     m = len(g.tails)
     total = int(np.abs(supply).sum()) // 2 + 1
-    smcf.add_arcs_with_capacity_and_unit_cost(g.tails, g.heads, np.full(m, total, dtype=np.int64),
-                                              np.ones(m, dtype=np.int64))
+    tails, heads = g.tails, g.heads
+    caps, costs = np.full(m, total, dtype=np.int64), np.ones(m, dtype=np.int64)
     if extra_tails is not None and extra_heads is not None and extra_caps is not None and extra_costs is not None:
-        smcf.add_arcs_with_capacity_and_unit_cost(extra_tails, extra_heads, extra_caps, extra_costs)
+        tails, heads = np.concatenate([tails, extra_tails]), np.concatenate([heads, extra_heads])
+        caps, costs = np.concatenate([caps, extra_caps]), np.concatenate([costs, extra_costs])
     n_nodes = g.shape[0] * g.shape[1] + n_extra_nodes
-    smcf.set_nodes_supplies(np.arange(n_nodes, dtype=np.int64), supply)
-    status = smcf.solve()
-    if status != smcf.OPTIMAL:
-        raise PlanError(f"the column min-cost flow failed (OR-Tools status {status}); please report this input")
-    flows: IntArray = np.asarray(smcf.flows(np.arange(smcf.num_arcs(), dtype=np.int64)), dtype=np.int64)
+    order = np.lexsort((heads, tails))  # pylmcf takes the arcs sorted by (tail, head)
+    graph = pylmcf.Graph(n_nodes, tails[order].astype(np.int32), heads[order].astype(np.int32))
+    graph.set_node_supply(np.ascontiguousarray(supply, dtype=np.int64))
+    graph.set_edge_capacities(caps[order])
+    graph.set_edge_costs(costs[order])
+    graph.set_pivot_rule(PIVOT_RULE)
+    try:
+        graph.solve()
+    except (RuntimeError, ValueError) as e:
+        raise PlanError(f"the column min-cost flow failed ({e}); please report this input") from e
+    flows = np.empty(len(tails), dtype=np.int64)
+    flows[order] = graph.result()
     return flows
 
 
