@@ -1,0 +1,97 @@
+"""Compiled loops of the planners (numba, ``cache=True``): the sequential greedy steps that no
+numpy expression vectorizes — the nearest-neighbour order of a stage's moves and the
+decomposition of a grid flow into paths.
+
+Each kernel is a plain Python function compiled by :func:`numba.njit`; the same source runs
+uncompiled when ``PNPCAM_NO_JIT=1`` (slow; for debugging).  This module imports numba, so
+the planners import it lazily, only for inputs large enough to pay for it (~0.5 s import,
+a compile of a few seconds the first time, cached on disk after).  Every kernel is tested
+against the plain implementation it replaces.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, cast
+
+import numpy as np
+
+from pnpcam.voxel.grid import IntArray
+
+
+def _compile(fn: Callable[..., Any]) -> Callable[..., Any]:
+    if os.environ.get("PNPCAM_NO_JIT") == "1":
+        return fn
+    import numba
+
+    return cast(Callable[..., Any], numba.njit(cache=True, nogil=True)(fn))
+
+
+def _nn_order(px: IntArray, py: IntArray, qx: IntArray, qy: IntArray, ax: int, ay: int, ring_limit: int) -> IntArray:
+    n = len(px)
+    order = np.empty(n, dtype=np.int64)
+    x0, y0 = px.min(), py.min()
+    nx, ny = px.max() - x0 + 1, py.max() - y0 + 1
+    # moves per pick column, lowest index first: cell c holds by_cell[ptr[c]:end[c]]
+    cell = (px - x0) * ny + (py - y0)
+    by_cell = np.argsort(cell, kind="mergesort")
+    ptr = np.zeros(nx * ny, dtype=np.int64)
+    end = np.zeros(nx * ny, dtype=np.int64)
+    for t in range(n):
+        end[cell[by_cell[t]]] = t + 1
+    for t in range(n - 1, -1, -1):
+        ptr[cell[by_cell[t]]] = t
+    alive = np.ones(n, dtype=np.bool_)
+    big = np.iinfo(np.int64).max
+    for step in range(n):
+        x, y = ax - x0, ay - y0
+        left = n - step
+        # distance from the point to the grid box: rings below it are empty
+        r0 = max(0, -x, x - nx + 1) + max(0, -y, y - ny + 1)
+        best = -1
+        r = r0
+        # rings while they are cheaper than a scan of the moves left (both exact)
+        while r <= ring_limit and 2 * r * r <= left + 8:
+            for dx in range(-r, r + 1):
+                cx = x + dx
+                if cx < 0 or cx >= nx:
+                    continue
+                dy = r - abs(dx)
+                for sgn in (-1, 1):
+                    cy = y + sgn * dy
+                    if 0 <= cy < ny:
+                        c = cx * ny + cy
+                        if ptr[c] < end[c]:
+                            k = by_cell[ptr[c]]
+                            if best < 0 or k < best:
+                                best = k
+                    if dy == 0:
+                        break
+            if best >= 0:
+                break
+            r += 1
+        if best < 0:
+            d_best = big
+            for k in range(n):
+                if alive[k]:
+                    d = abs(px[k] - ax) + abs(py[k] - ay)
+                    if d < d_best:
+                        d_best = d
+                        best = k
+        order[step] = best
+        alive[best] = False
+        ptr[cell[best]] += 1  # best is its column's lowest index left: the greedy choice there
+        ax, ay = qx[best], qy[best]
+    return order
+
+
+_nn_order_jit = _compile(_nn_order)
+
+
+def nn_order(p: IntArray, q: IntArray, ax: int, ay: int, ring_limit: int) -> IntArray:
+    """The greedy nearest-neighbour order of moves ``p[n] -> q[n]`` (``int64 (n, ≥2)``, n ≥ 1)
+    from the point ``(ax, ay)``: see :func:`pnpcam.plan.order.nearest_neighbour_order`."""
+    px, py = np.ascontiguousarray(p[:, 0], dtype=np.int64), np.ascontiguousarray(p[:, 1], dtype=np.int64)
+    qx, qy = np.ascontiguousarray(q[:, 0], dtype=np.int64), np.ascontiguousarray(q[:, 1], dtype=np.int64)
+    return cast(IntArray, _nn_order_jit(px, py, qx, qy, ax, ay, ring_limit))
