@@ -147,3 +147,29 @@ def test_budget_stops_with_a_clear_message():
     assert seen and all(w == "gss moves" and 0 <= d < t for w, d, t in seen)
     with pytest.raises(PlanError, match="must be > 0 s"):
         Budget(max_s=0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(stable("a"), stable("b"), st.sampled_from(["+x", "-x", "+y", "-y"]), st.integers(1, 2), st.booleans())
+def test_compiled_flow_decomposition_equals_the_python_walk(src, dst, side, layers, align):
+    """The numba path walk (used above transport.JIT_ARCS arcs) gives the Python walk's pairs."""
+    import pnpcam.plan.transport as transport
+
+    cols = columns(scenes(src, dst, side, layers, align))
+    nx, ny = cols.h0.shape
+    supply = (cols.h0 - cols.hf).reshape(-1).astype(np.int64)
+    if not supply.any():
+        return
+    g = transport.grid_graph(nx, ny)
+    f = transport.solve(g, supply)
+    got = [transport.decompose(f, g.tails, g.heads, supply)]
+    old = transport.JIT_ARCS
+    try:
+        for limit in (-1, 10**9):  # compiled, then Python
+            transport.JIT_ARCS = limit
+            got.append(transport.decompose(f, g.tails, g.heads, supply))
+    finally:
+        transport.JIT_ARCS = old
+    assert all(a.tolist() == b.tolist() for r in got[1:] for a, b in zip(r, got[0], strict=True))
+    s, v, amount = got[1]
+    assert int((amount * (np.abs(s // ny - v // ny) + np.abs(s % ny - v % ny))).sum()) == int(f.sum())

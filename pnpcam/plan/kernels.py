@@ -95,3 +95,73 @@ def nn_order(p: IntArray, q: IntArray, ax: int, ay: int, ring_limit: int) -> Int
     px, py = np.ascontiguousarray(p[:, 0], dtype=np.int64), np.ascontiguousarray(p[:, 1], dtype=np.int64)
     qx, qy = np.ascontiguousarray(q[:, 0], dtype=np.int64), np.ascontiguousarray(q[:, 1], dtype=np.int64)
     return cast(IntArray, _nn_order_jit(px, py, qx, qy, ax, ay, ring_limit))
+
+
+def _decompose(f: IntArray, t: IntArray, h: IntArray, supply: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    n = len(supply)
+    # arcs with flow, by tail, in arc order: node v's are arcs[start[v]:start[v + 1]]; the walk
+    # takes the last one with flow left (top[v] moves down as they empty)
+    pos = np.nonzero(f > 0)[0]
+    cnt = np.zeros(n + 1, dtype=np.int64)
+    for e in pos:
+        cnt[t[e] + 1] += 1
+    start = np.cumsum(cnt)
+    arcs = np.empty(len(pos), dtype=np.int64)
+    fill = start[:-1].copy()
+    for e in pos:
+        arcs[fill[t[e]]] = e
+        fill[t[e]] += 1
+    top = start[1:] - 1
+    flow = f.copy()
+    remaining = supply.copy()
+    path = np.empty(n + 1, dtype=np.int64)
+    cap = 1024
+    out_s = np.empty(cap, dtype=np.int64)
+    out_v = np.empty(cap, dtype=np.int64)
+    out_a = np.empty(cap, dtype=np.int64)
+    m = 0
+    for s in range(n):
+        while remaining[s] > 0:
+            v = s
+            length = 0
+            while remaining[v] >= 0 or v == s:
+                while top[v] >= start[v] and flow[arcs[top[v]]] == 0:
+                    top[v] -= 1
+                if top[v] < start[v]:
+                    return out_s[:0], out_v[:0], out_a[:0]  # flow not conserved: the caller checks
+                e = arcs[top[v]]
+                path[length] = e
+                length += 1
+                v = h[e]
+            amount = min(remaining[s], -remaining[v])
+            for i in range(length):
+                amount = min(amount, flow[path[i]])
+            for i in range(length):
+                flow[path[i]] -= amount
+            remaining[s] -= amount
+            remaining[v] += amount
+            if m == cap:
+                cap *= 2
+                out_s, out_v, out_a = _grow(out_s, cap), _grow(out_v, cap), _grow(out_a, cap)
+            out_s[m], out_v[m], out_a[m] = s, v, amount
+            m += 1
+    return out_s[:m], out_v[:m], out_a[:m]
+
+
+def _grow_py(a: IntArray, cap: int) -> IntArray:
+    b = np.empty(cap, dtype=np.int64)
+    b[: len(a)] = a
+    return b
+
+
+_grow = _compile(_grow_py)
+_decompose_jit = _compile(_decompose)
+
+
+def decompose_paths(f: IntArray, t: IntArray, h: IntArray, supply: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    """Path decomposition of the flow ``f`` on arcs ``t -> h``: ``(s, v, amount)`` per walk, in
+    walk order (see :func:`pnpcam.plan.transport.decompose`); empty if the flow does not
+    carry ``supply`` (every ``int64``)."""
+    c = np.ascontiguousarray
+    r = _decompose_jit(c(f, dtype=np.int64), c(t, dtype=np.int64), c(h, dtype=np.int64), c(supply, dtype=np.int64))
+    return cast(tuple[IntArray, IntArray, IntArray], r)

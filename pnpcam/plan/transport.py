@@ -20,6 +20,10 @@ import pylmcf
 from pnpcam.errors import PlanError
 from pnpcam.voxel.grid import IntArray
 
+#: flows on more arcs than this are decomposed by the compiled kernel (numba), smaller ones
+#: in Python (no numba import for small jobs; both walk the same paths, tested)
+JIT_ARCS = 4096
+
 #: LEMON's pivot rule: the candidate list was the fastest of LEMON's rules on the 250,000-part
 #: grids (0.60 s against 0.82 s for the block search on starfish -> eiger)
 PIVOT_RULE = "candidate_list"
@@ -86,8 +90,23 @@ def decompose(f: IntArray, t: IntArray, h: IntArray, supply: IntArray) -> tuple[
     """Split a flow ``f`` on arcs ``t -> h`` with node ``supply`` into paths: ``(s, v, amount)``
     ``int64`` node arrays, sorted by ``(s, v)``, ``amount[r]`` units from ``s[r]`` to ``v[r]``.
 
-    Positive-cost arcs only (no flow cycles), so each path walk ends at a demand node.
+    Positive-cost arcs only (no flow cycles), so each path walk ends at a demand node.  Flows
+    on more than :data:`JIT_ARCS` arcs are walked by the compiled kernel
+    (:func:`pnpcam.plan.kernels.decompose_paths`, the same walks).
     """
+    if int(np.count_nonzero(f)) > JIT_ARCS:
+        from pnpcam.plan.kernels import decompose_paths  # numba: only for flows this large
+
+        ws, wv, wa = decompose_paths(f, t, h, supply)
+        if int(wa.sum()) != int(supply[supply > 0].sum()):
+            raise PlanError("column flow decomposition failed (flow not conserved)")
+        key = ws * len(supply) + wv
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        first = np.r_[True, key[1:] != key[:-1]] if len(key) else np.zeros(0, dtype=bool)
+        starts = np.nonzero(first)[0]
+        amounts = np.add.reduceat(wa[order], starts) if len(starts) else np.zeros(0, dtype=np.int64)
+        return ws[order][starts], wv[order][starts], amounts.astype(np.int64)
     out_edges: dict[int, list[int]] = {}
     for e in np.nonzero(f > 0)[0].tolist():
         out_edges.setdefault(int(t[e]), []).append(e)
