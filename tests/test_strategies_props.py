@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -129,6 +131,26 @@ def test_gss_grid_transform_path_equals_the_reference(src, dst, align):
         (tuple(a), tuple(b)) for a, b in gss_reference(cols)]
 
 
+@settings(max_examples=80, deadline=None)
+@given(stable("a"), stable("b"), st.booleans(), st.sampled_from([-1, 16, 10**9]))
+def test_compiled_gss_equals_the_reference(src, dst, align, factor):
+    """The numba kernel (used above GSS_JIT_MOVES moves) with the grid transform always, by
+    default or never."""
+    import pnpcam.plan.strategies as strat
+    from pnpcam.plan.planner import columns
+
+    cols = columns(make_scene(src, dst, SceneOptions(align=align)))
+    old = strat.GSS_TRANSFORM_FACTOR, strat.GSS_JIT_MOVES
+    strat.GSS_TRANSFORM_FACTOR, strat.GSS_JIT_MOVES = factor, -1
+    try:
+        seq = strat.gss(cols)
+    finally:
+        strat.GSS_TRANSFORM_FACTOR, strat.GSS_JIT_MOVES = old
+    assert list(zip(map(tuple, seq.picks.tolist()), map(tuple, seq.places.tolist()), strict=True)) == [
+        (tuple(a), tuple(b)) for a, b in gss_reference(cols)]
+    assert np.array_equal(seq.costs, pair_costs(seq.picks, seq.places, cols.z_max))
+
+
 def test_incremental_gss_equals_the_reference_on_samples():
     from conftest import sample_grid
 
@@ -139,12 +161,14 @@ def test_incremental_gss_equals_the_reference_on_samples():
     for a, b in (("pyramid", "igloo"), ("cube", "stairs")):
         cols = columns(make_scene(sample_grid(a), sample_grid(b), SceneOptions()))
         ref = gss_reference(cols)
-        for factor in (strat.GSS_TRANSFORM_FACTOR, -1, 10**9):  # default, always / never transform
-            old, strat.GSS_TRANSFORM_FACTOR = strat.GSS_TRANSFORM_FACTOR, factor
+        # default, always / never transform; numpy and the compiled kernel
+        for factor, jit in itertools.product((strat.GSS_TRANSFORM_FACTOR, -1, 10**9), (10**9, -1)):
+            old = strat.GSS_TRANSFORM_FACTOR, strat.GSS_JIT_MOVES
+            strat.GSS_TRANSFORM_FACTOR, strat.GSS_JIT_MOVES = factor, jit
             try:
                 seq = gss(cols)
             finally:
-                strat.GSS_TRANSFORM_FACTOR = old
+                strat.GSS_TRANSFORM_FACTOR, strat.GSS_JIT_MOVES = old
             assert [tuple(x) for x in seq.picks.tolist()] == [p for p, _ in ref]
             assert [tuple(x) for x in seq.places.tolist()] == [q for _, q in ref]
 

@@ -165,3 +165,137 @@ def decompose_paths(f: IntArray, t: IntArray, h: IntArray, supply: IntArray) -> 
     c = np.ascontiguousarray
     r = _decompose_jit(c(f, dtype=np.int64), c(t, dtype=np.int64), c(h, dtype=np.int64), c(supply, dtype=np.int64))
     return cast(tuple[IntArray, IntArray, IntArray], r)
+
+
+def _gss(ri: IntArray, rj: IntArray, zr: IntArray, ci: IntArray, cj: IntArray, zc: IntArray, rleft: IntArray,
+         cleft: IntArray, nx: int, ny: int, n: int, factor: int) -> tuple[IntArray, IntArray]:
+    # rows = shrinking columns (zr: layer of the accessible mover, rleft: movers left), cols =
+    # growing columns (zc: layer of the accessible void, cleft: voids left); the value of a pair
+    # is (D − z_c − z_r, canonical keys), compared lexicographically, as the numpy version's
+    # (D − z_c − z_r)·big + key
+    nr, nc = len(ri), len(ci)
+    plane = nx * ny
+    rkey = (zr * ny + rj) * nx + ri
+    ck = (zc * ny + cj) * nx + ci
+    r_on = rleft > 0
+    c_on = cleft > 0
+    r_arg = np.empty(nr, dtype=np.int64)
+    r_val = np.empty(nr, dtype=np.int64)
+    big = np.iinfo(np.int64).max
+
+    def best_col(r: int) -> None:
+        bv, bk, ba = big, big, -1
+        for c in range(nc):
+            if c_on[c]:
+                v = abs(ri[r] - ci[c]) + abs(rj[r] - cj[c]) - zc[c]
+                if v < bv or (v == bv and ck[c] < bk):
+                    bv, bk, ba = v, ck[c], c
+        r_arg[r], r_val[r] = ba, bv
+
+    tv = np.empty((nx, ny), dtype=np.int64)
+    tk = np.empty((nx, ny), dtype=np.int64)
+    ta = np.empty((nx, ny), dtype=np.int64)
+    for r in range(nr):
+        best_col(r)
+    pick = np.empty(n, dtype=np.int64)  # row of each step
+    place = np.empty(n, dtype=np.int64)  # column of each step
+    pz = np.empty(n, dtype=np.int64)
+    qz = np.empty(n, dtype=np.int64)
+    for step in range(n):
+        bs, bk, r = big, big, -1
+        for i in range(nr):
+            if r_on[i]:
+                s = r_val[i] - zr[i]
+                if s < bs or (s == bs and rkey[i] < bk):
+                    bs, bk, r = s, rkey[i], i
+        c = r_arg[r]
+        pick[step], place[step], pz[step], qz[step] = r, c, zr[r], zc[c]
+        zr[r] -= 1
+        rkey[r] -= plane
+        rleft[r] -= 1
+        r_on[r] = rleft[r] > 0
+        zc[c] += 1
+        ck[c] += plane
+        cleft[c] -= 1
+        if cleft[c] == 0:
+            c_on[c] = False
+            any_on = False
+            for k in range(nc):
+                if c_on[k]:
+                    any_on = True
+                    break
+            if any_on:
+                n_stale = 0
+                for i in range(nr):
+                    if r_on[i] and r_arg[i] == c:
+                        n_stale += 1
+                if n_stale * nc > factor * plane:
+                    # many rows: one L1 transform of the active columns over the grid gives
+                    # every cell's lexicographic min of (D − z_c, key) and its column
+                    _transform(tv, tk, ta, ci, cj, zc, ck, c_on, nx, ny)
+                    for i in range(nr):
+                        if r_on[i] and r_arg[i] == c:
+                            r_val[i], r_arg[i] = tv[ri[i], rj[i]], ta[ri[i], rj[i]]
+                else:
+                    for i in range(nr):
+                        if r_on[i] and r_arg[i] == c:
+                            best_col(i)
+        else:
+            # column c got one cheaper for every row: it may become (or stay) their best
+            for i in range(nr):
+                new = abs(ri[i] - ci[c]) + abs(rj[i] - cj[c]) - zc[c]
+                a = r_arg[i]
+                if a == c or new < r_val[i] or (new == r_val[i] and ck[c] < ck[a]):
+                    r_arg[i], r_val[i] = c, new
+    return np.stack((pick, pz)), np.stack((place, qz))
+
+
+def _transform_py(tv: IntArray, tk: IntArray, ta: IntArray, ci: IntArray, cj: IntArray, zc: IntArray, ck: IntArray,
+                  c_on: np.ndarray, nx: int, ny: int) -> None:
+    """``(tv, tk, ta)[x, y]`` = the lexicographic min over active columns c of
+    ``(|x − ci| + |y − cj| − zc, ck)`` and its c: forward and backward sweeps per axis (L1 is
+    separable; adding a distance keeps the lexicographic order)."""
+    big = np.iinfo(np.int64).max // 4
+    tv[:] = big
+    tk[:] = big
+    ta[:] = -1
+    for c in range(len(ci)):
+        if c_on[c]:
+            tv[ci[c], cj[c]], tk[ci[c], cj[c]], ta[ci[c], cj[c]] = -zc[c], ck[c], c
+    for y in range(ny):
+        for x in range(1, nx):
+            v = tv[x - 1, y] + 1
+            if v < tv[x, y] or (v == tv[x, y] and tk[x - 1, y] < tk[x, y]):
+                tv[x, y], tk[x, y], ta[x, y] = v, tk[x - 1, y], ta[x - 1, y]
+        for x in range(nx - 2, -1, -1):
+            v = tv[x + 1, y] + 1
+            if v < tv[x, y] or (v == tv[x, y] and tk[x + 1, y] < tk[x, y]):
+                tv[x, y], tk[x, y], ta[x, y] = v, tk[x + 1, y], ta[x + 1, y]
+    for x in range(nx):
+        for y in range(1, ny):
+            v = tv[x, y - 1] + 1
+            if v < tv[x, y] or (v == tv[x, y] and tk[x, y - 1] < tk[x, y]):
+                tv[x, y], tk[x, y], ta[x, y] = v, tk[x, y - 1], ta[x, y - 1]
+        for y in range(ny - 2, -1, -1):
+            v = tv[x, y + 1] + 1
+            if v < tv[x, y] or (v == tv[x, y] and tk[x, y + 1] < tk[x, y]):
+                tv[x, y], tk[x, y], ta[x, y] = v, tk[x, y + 1], ta[x, y + 1]
+
+
+_transform = _compile(_transform_py)
+_gss_jit = _compile(_gss)
+
+
+def gss_steps(ri: IntArray, rj: IntArray, zr: IntArray, ci: IntArray, cj: IntArray, zc: IntArray, rleft: IntArray,
+              cleft: IntArray, nx: int, ny: int, n: int, factor: int) -> tuple[IntArray, IntArray]:
+    """The ``n`` greedy GSS steps (see :func:`pnpcam.plan.strategies.gss`): ``(rows, mover
+    layers)`` and ``(columns, void layers)``, ``int64 (2, n)`` each, from the shrinking columns
+    ``(ri, rj)`` with accessible layer ``zr`` and ``rleft`` movers and the growing columns
+    ``(ci, cj)`` with ``zc`` and ``cleft`` voids (all ``int64``; the last four are modified).
+    Rows whose best column fills up re-search it by a scan of the columns, or, when that would
+    visit more than ``factor`` × the grid's cells, by one L1 transform of the grid."""
+    c = np.ascontiguousarray
+    r = _gss_jit(c(ri, dtype=np.int64), c(rj, dtype=np.int64), c(zr, dtype=np.int64), c(ci, dtype=np.int64),
+                 c(cj, dtype=np.int64), c(zc, dtype=np.int64), c(rleft, dtype=np.int64), c(cleft, dtype=np.int64),
+                 nx, ny, n, factor)
+    return cast(tuple[IntArray, IntArray], r)

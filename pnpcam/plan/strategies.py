@@ -51,6 +51,10 @@ GOS_MAX_PAIRS = 16_000
 #: exceeds this many times the grid's cells (both ways give the same moves; tested)
 GSS_TRANSFORM_FACTOR = 16  # measured: below it the dense search wins at 2,400 parts
 
+#: GSS runs compiled (:func:`pnpcam.plan.kernels.gss_steps`, the same steps) above this many
+#: moves; below, numpy (no numba import for small jobs)
+GSS_JIT_MOVES = 4096
+
 #: LOS solves a stage by a min-cost flow on the grid when it pairs more than this many
 #: movers with voids, min(rows, columns) (dense Hungarian below; both optimal, tested).
 #: Measured on starfish -> eiger: the Hungarian wins below ~1,200 pairs (0.44 s each way at
@@ -198,6 +202,11 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     No rows × columns matrix is kept: ``D`` is recomputed for the rows or the column at
     hand, and a re-search over more than ``GSS_TRANSFORM_FACTOR`` × grid cells pairs goes
     through the grid distance transform, so memory grows with the grid, not surface².
+
+    Above :data:`GSS_JIT_MOVES` moves the same steps run compiled
+    (:func:`pnpcam.plan.kernels.gss_steps`, numba): the O(rows + columns) work of a step is
+    then a few µs of scalar loops instead of a dozen numpy calls (starfish -> eiger at
+    250,000 parts: 20 s -> 7 s; the same moves, tested).
     """
     nx, ny = cols.h0.shape
     h = cols.h0.copy()
@@ -208,6 +217,14 @@ def gss(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     places = np.zeros((n, 3), dtype=np.int64)
     if n == 0:
         return Sequence(picks, places, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    if n > GSS_JIT_MOVES:
+        from pnpcam.plan.kernels import gss_steps  # numba: only for jobs this large
+
+        (row, pz), (col, qz) = gss_steps(ri, rj, h[ri, rj] - 1, ci, cj, h[ci, cj], (h - cols.hf)[ri, rj],
+                                         (cols.hf - h)[ci, cj], nx, ny, n, GSS_TRANSFORM_FACTOR)
+        picks = np.stack([ri[row], rj[row], pz], axis=1).astype(np.int64)
+        places = np.stack([ci[col], cj[col], qz], axis=1).astype(np.int64)
+        return Sequence(picks, places, np.arange(1, n + 1, dtype=np.int64), pair_costs(picks, places, cols.z_max))
     zr = h[ri, rj] - 1  # layer of each row's accessible mover
     zc = h[ci, cj].copy()  # layer of each column's accessible void
     r_on = np.ones(len(ri), dtype=bool)
