@@ -237,15 +237,6 @@ def machine_time() -> None:
     print("\n".join(lines))
 
 
-if __name__ == "__main__":
-    if "--machine-time" in sys.argv:
-        machine_time()
-        sys.exit(0)
-    table1()
-    if "--quick" not in sys.argv:
-        sweep()
-        throughput()
-        machine_time()
 # ---------------------------------------------------------------- large sweep (issue 11)
 
 LARGE_PAIRS = (("wall", "pyramid"), ("cube", "stairs"), ("castle", "igloo"), ("starfish", "eiger"))
@@ -482,6 +473,10 @@ if __name__ == "__main__":
     if "--large-child" in sys.argv:
         i = sys.argv.index("--large-child")
         large_child(sys.argv[i + 1], int(sys.argv[i + 2]), sys.argv[i + 3].split(","), float(sys.argv[i + 4]))
+    elif "--machine-time" in sys.argv:
+        machine_time()
+    elif "--help" in sys.argv or "-h" in sys.argv:
+        print(__doc__)
     elif "--large" in sys.argv:
         large_sweep([int(x) for x in _arg("--sizes", "2400,25000,80000,250000").split(",")],
                     _arg("--baseline", "") or None, float(_arg("--cap", "900")),
@@ -491,3 +486,4 @@ if __name__ == "__main__":
         if "--quick" not in sys.argv:
             sweep()
             throughput()
+            machine_time()
