@@ -19,8 +19,9 @@ from pnpcam.voxel.grid import IntArray
 #: stop once they would visit more cells than there are moves left
 RING_LIMIT = 64
 
-#: up to this many moves the plain O(n²) scan (vectorized) is faster than the buckets
-SCAN_MAX = 256
+#: up to this many moves the plain O(n²) scan (vectorized, ≤ 30 ms) is used: it needs no numba
+#: import (~0.3 s, paid once per process, and a one-time compile of a few seconds)
+SCAN_MAX = 2048
 
 
 def nearest_neighbour_order(p: IntArray, q: IntArray, start: IntArray | None) -> IntArray:

@@ -22,7 +22,7 @@ from pnpcam.voxel.grid import IntArray
 
 #: flows on more arcs than this are decomposed by the compiled kernel (numba), smaller ones
 #: in Python (no numba import for small jobs; both walk the same paths, tested)
-JIT_ARCS = 4096
+JIT_ARCS = 16384
 
 #: LEMON's pivot rule: the candidate list was the fastest of LEMON's rules on the 250,000-part
 #: grids (0.60 s against 0.82 s for the block search on starfish -> eiger)
