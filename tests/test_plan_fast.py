@@ -173,3 +173,13 @@ def test_compiled_flow_decomposition_equals_the_python_walk(src, dst, side, laye
     assert all(a.tolist() == b.tolist() for r in got[1:] for a, b in zip(r, got[0], strict=True))
     s, v, amount = got[1]
     assert int((amount * (np.abs(s // ny - v // ny) + np.abs(s % ny - v % ny))).sum()) == int(f.sum())
+
+
+def test_compiled_nearest_neighbour_order_on_a_large_stage():
+    """Above SCAN_MAX the compiled bucket/ring kernel runs (default ring limit): the same
+    order as the O(n²) scan on 3,000 moves with shared pick columns, far and near places."""
+    rng = np.random.default_rng(11)
+    p = rng.integers(0, 60, (3000, 3))
+    q = np.concatenate([rng.integers(0, 60, (1500, 3)), rng.integers(200, 260, (1500, 3))])
+    for start in (None, np.array([-40, 300, 0])):
+        assert nearest_neighbour_order(p, q, start).tolist() == nn_reference(p, q, start).tolist()
