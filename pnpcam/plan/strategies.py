@@ -63,8 +63,9 @@ LOS_FLOW_PAIRS = 1_200
 
 #: ... or when its dense matrix would exceed this many cells (8 bytes each: 8 MiB).  Measured
 #: with the network simplex: LOS on cube -> stairs at 250,000 parts (64 lopsided stages of
-#: ≤ 1,200 pairs against ~10,000 columns) 15.8 s at 2**20 cells, 33.6 s at 4·2**20 and ~40 s
-#: at 16·2**20 (the Hungarian ~0.75 s a stage, the grid flow ~0.1 s); at 25,000 parts no slower
+#: ≤ 1,200 pairs against ~10,000 columns, the Hungarian ~0.75 s a stage, the grid flow ~0.1 s)
+#: 15.8 s at 2**20 cells against 33.6 s at 4·2**20 on a loaded machine (benchmark: 18.0 s at
+#: 16·2**20 -> 8.2 s); wall -> pyramid unchanged (14.9 s), 25,000 parts no slower
 LOS_DENSE_MAX_CELLS = 2**20
 
 
