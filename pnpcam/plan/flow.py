@@ -10,7 +10,7 @@ Two facts about Eq. 1 on stable structures (see ``docs/algorithms.md``):
 
 L1 distance is the shortest-path length on the 4-connected grid of columns, so the whole
 problem is one min-cost flow on that grid (≈ 4·NX·NY unit-cost edges), solved exactly in
-integers by OR-Tools (:mod:`pnpcam.plan.transport`).  Decomposing the flow into paths pairs
+integers by LEMON's network simplex (:mod:`pnpcam.plan.transport`).  Decomposing the flow into paths pairs
 columns; the sequence then moves the top of each source column to the next cell of its
 paired column.  Its cost equals the GOS lower bound, with no O(n³) assignment and no
 deadlock.  :func:`column_flow` is solved once per plan: :class:`ColumnFlow` carries it to
