@@ -30,7 +30,7 @@ from pnpcam.errors import ToolpathError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import travel_path
+from pnpcam.toolpath.overlap import best_travel
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -186,7 +186,7 @@ def overlap_toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
             if here is None:  # first move: the head is at clearance somewhere
                 op(RAPID, m, (x, y, prof.clearance_mm))
                 here = (x, y, prof.clearance_mm)
-            for q in travel_path(h, prof, here, target, carrying):
+            for q in best_travel(h, prof, here, target, carrying):
                 op(RAPID, m, q)
             op(FEED, m, (x, y, z), fa)
             op(vac, m)

@@ -81,23 +81,45 @@ def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[t
     return out
 
 
-def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool) -> list[Point]:
+def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                via: tuple[tuple[float, float], ...] = ()) -> list[Point]:
     """Tip points after ``a`` up to ``b`` (tool-tip work mm): the taut path over the columns.
 
     ``h``: ``int64 (nx, ny)`` column heights (cells) at this moment; ``a``, ``b``: tip at the
-    approach points above the start and end columns.
+    approach points above the start and end columns; ``via``: horizontal waypoints ``(x, y)``
+    mm the path turns at (a detour around tall columns, :func:`detours`).  Seen along the
+    horizontal polyline ``a, *via, b`` unrolled (``s`` = horizontal distance along it), the path
+    is the taut string over every column the footprint meets; it gets a vertex at every
+    waypoint.
     """
     p = prof.part_mm
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
     below = p if carrying else 0.0
     half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
-    ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, (a[0], a[1]), (b[0], b[1]), half)
+    xy = [(a[0], a[1]), *via, (b[0], b[1])]
+    s_parts: list[npt.NDArray[np.float64]] = []
+    e_parts: list[npt.NDArray[np.float64]] = []
+    i_parts: list[npt.NDArray[np.intp]] = []
+    j_parts: list[npt.NDArray[np.intp]] = []
+    bends: list[float] = []
+    s0 = 0.0
+    for u, v in zip(xy[:-1], xy[1:], strict=True):
+        ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, u, v, half)
+        i_parts.append(ii)
+        j_parts.append(jj)
+        s_parts.append(s_in + s0)
+        e_parts.append(s_out + s0)
+        s0 += math.hypot(v[0] - u[0], v[1] - u[1])
+        bends.append(s0)
+    bends.pop()
+    length = s0
+    ii, jj = np.concatenate(i_parts), np.concatenate(j_parts)
+    s_in, s_out = np.concatenate(s_parts), np.concatenate(e_parts)
     req = o[2] + h[ii, jj] * p + below
     ends = _column_of(a, o, p), _column_of(b, o, p)
     own = ((ii == ends[0][0]) & (jj == ends[0][1])) | ((ii == ends[1][0]) & (jj == ends[1][1]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    length = math.hypot(b[0] - a[0], b[1] - a[1])
     # only corners above the straight chord from a to b can bend the path
     s_all = np.concatenate([s_in, s_out])
     r_all = np.concatenate([req, req])
@@ -107,18 +129,56 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
         top = float(r_all.max(initial=-np.inf))
         return ([(a[0], a[1], top)] if top > max(a[2], b[2]) else []) + [b]
     if not up.any():
-        return [b]
-    s_pts = np.concatenate([[0.0, length], s_all[up]])
-    z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
-    hull = upper_hull(s_pts, z_pts)
-    if hull[0] != (0.0, a[2]):
-        hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-    if hull[-1] != (length, b[2]):
-        hull.append((length, b[2]))  # descend vertically last
-    ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
-    pts = [(a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]]
+        hull = [(0.0, a[2]), (length, b[2])]
+    else:
+        s_pts = np.concatenate([[0.0, length], s_all[up]])
+        z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
+        hull = upper_hull(s_pts, z_pts)
+        if hull[0] != (0.0, a[2]):
+            hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
+        if hull[-1] != (length, b[2]):
+            hull.append((length, b[2]))  # descend vertically last
+    if not bends:
+        ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+        pts = [(a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]]
+        return [*pts, b]
+    hs = np.asarray([q[0] for q in hull])
+    hz = np.asarray([q[1] for q in hull])
+    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
+    inner += [(w, float(np.interp(w, hs, hz))) for w in bends]
+    inner.sort()
+    knots = np.asarray([0.0, *bends, length])
+    px = np.asarray([q[0] for q in xy])
+    py = np.asarray([q[1] for q in xy])
+    pts = [(float(np.interp(s, knots, px)), float(np.interp(s, knots, py)), z) for s, z in inner]
     return [*pts, b]
 
 
 def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int, int]:
     return math.floor((pt[0] - o[0]) / p), math.floor((pt[1] - o[1]) / p)
+
+
+def best_travel(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool) -> list[Point]:
+    """The fastest of the straight taut path and the detours (prototype)."""
+    from pnpcam.timing.planner import chain_durations_s
+
+    best = travel_path(h, prof, a, b, carrying)
+    if max(q[2] for q in best) <= max(a[2], b[2]) + 1e-9 or a[0] == b[0] or a[1] == b[1]:
+        return best
+    ap = prof.approach_mm
+    fa = prof.approach_feed_mm_min
+
+    def cost(path: list[Point]) -> float:
+        pts = np.asarray([a, *path, (b[0], b[1], b[2] - ap)])
+        feeds = np.zeros(len(pts) - 1)
+        feeds[-1] = fa
+        return float(chain_durations_s(pts, feeds, prof.timing, prof.limits).sum())
+
+    bc = cost(best)
+    for via in (((b[0], a[1]),), ((a[0], b[1]),)):
+        cand = travel_path(h, prof, a, b, carrying, via)
+        c = cost(cand)
+        if c < bc - 1e-9:
+            best, bc = cand, c
+    return best
+
