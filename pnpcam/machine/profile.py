@@ -193,7 +193,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         clearance_mode=mo.str_("clearance_mode", "fixed", choices=("fixed", "adaptive", "overlap")),
         clearance_margin_mm=mo.float_("clearance_margin_mm", 10.0, lo=0.0, hi=1000),
         side_margin_mm=mo.float_("side_margin_mm", 1.0, lo=0.0, hi=1000),
-        lift=mo.str_("lift", "approach_feed", choices=("approach_feed", "rapid")),
+        lift=mo.str_("lift", "approach_feed", choices=("approach_feed", "rapid", "path")),
         home_at_start=mo.bool_("home_at_start", False),
         tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),

@@ -29,8 +29,9 @@ import numpy as np
 from pnpcam.errors import ToolpathError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
+from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import best_travel
+from pnpcam.toolpath.overlap import Point, travel_candidates
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -152,60 +153,131 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
 
 
 def overlap_toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
-    """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked)."""
+    """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked).
+
+    Two passes: the first walks the moves over the live column heights and collects, per
+    travel, the candidate paths of :func:`~pnpcam.toolpath.overlap.travel_candidates`; all
+    candidates of all travels are then timed at once with the profile's planner model (each
+    travel is one chain: it starts at rest after a vacuum switch and ends at rest at the next),
+    and the second pass writes the fastest of each travel.
+    """
     seq = plan.sequence
     n = len(seq)
     off = np.asarray(prof.tool_offset_mm)
-    pick_tip = cell_top_mm(prof, seq.picks)
-    place_tip = cell_top_mm(prof, seq.places)
+    pick_tip = cell_top_mm(prof, seq.picks).tolist()
+    place_tip = cell_top_mm(prof, seq.places).tolist()
     ap = prof.approach_mm
     fa = prof.approach_feed_mm_min
+    path_lift = prof.lift == "path"
     h = column_heights(plan.world_initial()).astype(np.int64)
+    picks = seq.picks.tolist()
+    places = seq.places.tolist()
+    # per travel: (chain start, the vertical lift before it or None, contact point, candidates)
+    travels: list[tuple[Point, Point | None, Point, list[list[Point]]]] = []
+    here: Point | None = None  # tip where the travel starts (contact, or approach point after a lift)
+    for m in range(n):
+        for at, carrying in ((pick_tip[m], False), (place_tip[m], True)):
+            x, y, z = at
+            target = (x, y, z + ap)
+            if here is None:  # first move: the head is at clearance somewhere; go there first
+                here = (x, y, prof.clearance_mm)
+            first = m == 0 and not carrying
+            lifted = None if first or path_lift else here  # the approach point the vertical lift ends at
+            origin = here if lifted is None else (here[0], here[1], here[2] - ap)
+            lift_mm = ap if path_lift and not first else 0.0
+            travels.append((origin, lifted, (x, y, z), travel_candidates(h, prof, here, target, carrying, lift_mm)))
+            here = (x, y, z) if path_lift else target
+            if carrying:
+                h[places[m][0], places[m][1]] += 1
+            else:
+                h[picks[m][0], picks[m][1]] -= 1
+    chosen = _fastest_candidates(travels, prof)
     kind: list[int] = [RAPID]
-    xyz: list[tuple[float, float, float]] = [(NAN, NAN, prof.clearance_mm)]
+    xyz: list[Point] = [(NAN, NAN, prof.clearance_mm)]
     feed: list[float] = [0.0]
     dwell: list[float] = [0.0]
     move: list[int] = [-1]
 
-    def op(k: int, m: int, p: tuple[float, float, float] = (NAN, NAN, NAN), f: float = 0.0, d: float = 0.0) -> None:
+    def op(k: int, m: int, p: Point = (NAN, NAN, NAN), f: float = 0.0, d: float = 0.0) -> None:
         kind.append(k)
         xyz.append(p)
         feed.append(f)
         dwell.append(d)
         move.append(m)
 
-    picks = seq.picks.tolist()
-    places = seq.places.tolist()
-    here: tuple[float, float, float] | None = None  # tip position (approach point of the last place)
+    t = 0
     for m in range(n):
         op(MARK, m)
-        for at, vac, settle, carrying in ((pick_tip[m], VAC_ON, prof.settle_on_s, False),
-                                          (place_tip[m], VAC_OFF, prof.settle_off_s, True)):
-            x, y, z = (float(v) for v in at)
-            target = (x, y, z + ap)
-            if here is None:  # first move: the head is at clearance somewhere
-                op(RAPID, m, (x, y, prof.clearance_mm))
-                here = (x, y, prof.clearance_mm)
-            for q in best_travel(h, prof, here, target, carrying):
+        for vac, settle in ((VAC_ON, prof.settle_on_s), (VAC_OFF, prof.settle_off_s)):
+            start, _, contact, _ = travels[t]
+            if m == 0 and vac == VAC_ON:
+                op(RAPID, m, start)
+            for q in chosen[t]:
                 op(RAPID, m, q)
-            op(FEED, m, (x, y, z), fa)
+            t += 1
+            op(FEED, m, contact, fa)
             op(vac, m)
             op(DWELL, m, d=settle)
+            lift_to = (contact[0], contact[1], contact[2] + ap)
             if prof.lift == "rapid":
-                op(RAPID, m, target)
-            else:
-                op(FEED, m, target, fa)
-            here = target
-            if carrying:
-                h[places[m][0], places[m][1]] += 1
-            else:
-                h[picks[m][0], picks[m][1]] -= 1
+                op(RAPID, m, lift_to)
+            elif not path_lift:
+                op(FEED, m, lift_to, fa)
     pos = np.asarray(xyz, dtype=np.float64)
     pos[1:] -= off[None, :]  # commanded point = tip - tool offset
     pos[0, 2] -= off[2]
     tp = Toolpath(np.asarray(kind, dtype=np.int8), pos, np.asarray(feed), np.asarray(dwell),
                   np.asarray(move, dtype=np.int32), seq.picks, seq.places, seq.costs)
     return _without_null_moves(tp)
+
+
+def _fastest_candidates(travels: list[tuple[Point, Point | None, Point, list[list[Point]]]],
+                        prof: MachineProfile) -> list[list[Point]]:
+    """Per travel the candidate path the planner model runs fastest (the first one on ties).
+
+    Each candidate is timed as the chain it is part of: at rest at the travel's origin (after a
+    vacuum switch), the vertical lift to the approach point if the profile lifts separately,
+    the candidate's points, and the last ``approach_mm`` down to the contact point at approach
+    feed, where the machine stops for the next vacuum switch.
+    """
+    a_pts: list[Point] = []
+    b_pts: list[Point] = []
+    feeds: list[float] = []
+    rest: list[bool] = []
+    owner: list[int] = []
+    fa = prof.approach_feed_mm_min
+    lift_feed = 0.0 if prof.lift == "rapid" else fa
+    cand_of: list[tuple[int, int]] = []
+    for t, (origin, lifted, contact, cands) in enumerate(travels):
+        if len(cands) == 1:
+            continue
+        for c, path in enumerate(cands):
+            k = len(cand_of)
+            cand_of.append((t, c))
+            pts = [origin, *([lifted] if lifted is not None else []), *path, contact]
+            n_seg = len(pts) - 1
+            a_pts += pts[:-1]
+            b_pts += pts[1:]
+            f = [0.0] * n_seg
+            f[-1] = fa
+            if lifted is not None:
+                f[0] = lift_feed
+            feeds += f
+            rest += [True] + [False] * (n_seg - 1)
+            owner += [k] * n_seg
+    out = [cands[0] for *_, cands in travels]
+    if not cand_of:
+        return out
+    dur = segments_durations_s(np.asarray(a_pts), np.asarray(b_pts), np.asarray(feeds), np.asarray(rest),
+                               prof.timing, prof.limits)
+    tot = np.bincount(np.asarray(owner), weights=dur, minlength=len(cand_of))
+    best: dict[int, tuple[float, int]] = {}
+    for k, (t, c) in enumerate(cand_of):
+        if t not in best or tot[k] < best[t][0] - 1e-9:
+            best[t] = (float(tot[k]), c)
+    for t, (_, c) in best.items():
+        out[t] = travels[t][3][c]
+    return out
 
 
 def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:

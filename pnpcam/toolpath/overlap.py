@@ -20,6 +20,7 @@ with its exact sweep.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -82,7 +83,7 @@ def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[t
 
 
 def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
-                via: tuple[tuple[float, float], ...] = ()) -> list[Point]:
+                via: tuple[tuple[float, float], ...] = (), lift_mm: float = 0.0) -> list[Point]:
     """Tip points after ``a`` up to ``b`` (tool-tip work mm): the taut path over the columns.
 
     ``h``: ``int64 (nx, ny)`` column heights (cells) at this moment; ``a``, ``b``: tip at the
@@ -90,7 +91,9 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
     mm the path turns at (a detour around tall columns, :func:`detours`).  Seen along the
     horizontal polyline ``a, *via, b`` unrolled (``s`` = horizontal distance along it), the path
     is the taut string over every column the footprint meets; it gets a vertex at every
-    waypoint.
+    waypoint.  ``lift_mm``: the body rises at least this far above ``a`` before its footprint
+    leaves the start column (``motion.lift = "path"``: ``a`` is the contact point on the part's
+    top face and the lift is the start of the path).
     """
     p = prof.part_mm
     o = prof.grid_origin_mm
@@ -104,7 +107,7 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
     j_parts: list[npt.NDArray[np.intp]] = []
     bends: list[float] = []
     s0 = 0.0
-    for u, v in zip(xy[:-1], xy[1:], strict=True):
+    for u, v in itertools.pairwise(xy):
         ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, u, v, half)
         i_parts.append(ii)
         j_parts.append(jj)
@@ -123,6 +126,11 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
     # only corners above the straight chord from a to b can bend the path
     s_all = np.concatenate([s_in, s_out])
     r_all = np.concatenate([req, req])
+    if lift_mm > 0:  # the point where the footprint leaves the start column: lift_mm above a
+        leave = s_out[(ii == ends[0][0]) & (jj == ends[0][1])]
+        if len(leave):
+            s_all = np.append(s_all, float(leave.min()))
+            r_all = np.append(r_all, a[2] + lift_mm)
     chord = a[2] + (b[2] - a[2]) * (s_all / length if length > 0 else 0.0)
     up = r_all > chord + 1e-9
     if length == 0:  # same column: straight up or down, above every requirement on the way
@@ -158,27 +166,23 @@ def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int,
     return math.floor((pt[0] - o[0]) / p), math.floor((pt[1] - o[1]) / p)
 
 
-def best_travel(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool) -> list[Point]:
-    """The fastest of the straight taut path and the detours (prototype)."""
-    from pnpcam.timing.planner import chain_durations_s
 
-    best = travel_path(h, prof, a, b, carrying)
-    if max(q[2] for q in best) <= max(a[2], b[2]) + 1e-9 or a[0] == b[0] or a[1] == b[1]:
-        return best
-    ap = prof.approach_mm
-    fa = prof.approach_feed_mm_min
-
-    def cost(path: list[Point]) -> float:
-        pts = np.asarray([a, *path, (b[0], b[1], b[2] - ap)])
-        feeds = np.zeros(len(pts) - 1)
-        feeds[-1] = fa
-        return float(chain_durations_s(pts, feeds, prof.timing, prof.limits).sum())
-
-    bc = cost(best)
-    for via in (((b[0], a[1]),), ((a[0], b[1]),)):
-        cand = travel_path(h, prof, a, b, carrying, via)
-        c = cost(cand)
-        if c < bc - 1e-9:
-            best, bc = cand, c
-    return best
-
+def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                      lift_mm: float = 0.0) -> list[list[Point]]:
+    """The straight taut path first, then, when it climbs above both ends, detours around what it
+    climbs over: the two L-shaped paths (turning at ``(b.x, a.y)`` or ``(a.x, b.y)``) and the
+    two through a point beside the midpoint (half the distance to the left or right).  Each is
+    the taut path over the columns its own footprint meets, so each is as safe as the straight
+    one; the caller keeps the fastest.
+    """
+    straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
+    if max(q[2] for q in straight) <= max(a[2], b[2] + 1e-9, a[2] + lift_mm + 1e-9):
+        return [straight]
+    vias: list[tuple[tuple[float, float], ...]] = []
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    if dx and dy:
+        vias += [((b[0], a[1]),), ((a[0], b[1]),)]
+    if dx or dy:
+        mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
+        vias += [((mx - dy / 2, my + dx / 2),), ((mx + dy / 2, my - dx / 2),)]
+    return [straight, *(travel_path(h, prof, a, b, carrying, v, lift_mm) for v in vias)]
