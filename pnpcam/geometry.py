@@ -8,6 +8,16 @@ import numpy.typing as npt
 F64 = npt.NDArray[np.float64]
 
 
+def slab(s: float, d: float, lo: F64, hi: F64) -> tuple[F64, F64]:
+    """Parameters ``t`` in [0, 1] where ``s + t d`` lies in the open slabs ``(lo, hi)``:
+    ``(t0, t1)``, empty when ``t0 >= t1`` (``t0 = 1, t1 = 0`` when ``d = 0`` and ``s`` is outside)."""
+    if abs(d) < 1e-12:
+        inside = (lo < s) & (s < hi)
+        return np.where(inside, 0.0, 1.0), np.where(inside, 1.0, 0.0)
+    ta, tb = (lo - s) / d, (hi - s) / d
+    return np.maximum(0.0, np.minimum(ta, tb)), np.minimum(1.0, np.maximum(ta, tb))
+
+
 def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[np.intp], jj: npt.NDArray[np.intp],
                     origin_xy: tuple[float, ...], pitch_mm: float, grow_mm: float) -> tuple[F64, F64]:
     """Where the XY segment ``a -> b`` (mm) is inside each column's square, grown by ``grow_mm``
@@ -18,14 +28,19 @@ def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[
     t1 = np.ones(len(ii))
     for axis, idx in ((0, ii), (1, jj)):
         lo = origin_xy[axis] + idx * pitch_mm - grow_mm
-        hi = origin_xy[axis] + (idx + 1) * pitch_mm + grow_mm
-        s, d = a[axis], b[axis] - a[axis]
-        if abs(d) < 1e-12:
-            inside = (lo < s) & (s < hi)
-            t0 = np.where(inside, t0, 1.0)
-            t1 = np.where(inside, t1, 0.0)
-        else:
-            ta, tb = (lo - s) / d, (hi - s) / d
-            t0 = np.maximum(t0, np.minimum(ta, tb))
-            t1 = np.minimum(t1, np.maximum(ta, tb))
+        u0, u1 = slab(a[axis], b[axis] - a[axis], lo, lo + pitch_mm + 2 * grow_mm)
+        t0 = np.maximum(t0, u0)
+        t1 = np.minimum(t1, u1)
     return t0, t1
+
+
+def clip_to_block(a: tuple[float, ...], b: tuple[float, ...], i0: int, i1: int, j0: int, j1: int,
+                  origin_xy: tuple[float, ...], pitch_mm: float, grow_mm: float) -> tuple[F64, F64]:
+    """:func:`clip_to_columns` for every column of the block ``i0..i1 × j0..j1`` at once, one
+    slab per row and per column of the block: ``(t0, t1)``, ``float64 (i1 - i0 + 1, j1 - j0 + 1)``."""
+    out = []
+    for axis, k0, k1 in ((0, i0, i1), (1, j0, j1)):
+        lo = origin_xy[axis] + np.arange(k0, k1 + 1) * pitch_mm - grow_mm
+        out.append(slab(a[axis], b[axis] - a[axis], lo, lo + pitch_mm + 2 * grow_mm))
+    (x0, x1), (y0, y1) = out
+    return np.maximum(x0[:, None], y0[None, :]), np.minimum(x1[:, None], y1[None, :])

@@ -6,11 +6,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from jobs import MACHINES, profile, sample_job, tiny_job, verify
+from test_strategies_props import stable
 
 from pnpcam.cli import main
 from pnpcam.errors import ToolpathError
+from pnpcam.job import build_job
+from pnpcam.plan.planner import plan
+from pnpcam.plan.scene import SceneOptions, make_scene
 from pnpcam.toolpath.generate import check_fits
+from pnpcam.verify.simulate import verify_program
 
 GOLDEN = Path(__file__).parent / "golden"
 UPDATE = os.environ.get("PNPCAM_UPDATE_GOLDEN") == "1"
@@ -216,6 +223,67 @@ def test_machine_time_lower_bound_is_below_the_estimate(machine):
     assert b.total_s <= verify(job, machine).est_time_s
 
 
+@settings(max_examples=25, deadline=None)
+@given(stable("a"), stable("b"), st.sampled_from(["los", "opt"]),
+       st.sampled_from(["grbl-gantry", "grbl-gantry-adaptive", "klipper-gantry", "linuxcnc-gantry"]))
+def test_machine_time_lower_bound_never_exceeds_the_estimate(src, dst, strategy, machine):
+    """On random stable scenes, every machine's bound (with the pass heights over the live
+    columns and the ramps from rest) stays below the estimate of the program built for the
+    plan, and below the verifier's estimate of its text; each part is non-negative."""
+    prof = profile(machine)
+    p = plan(make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), strategy)
+    job = build_job(p, prof)
+    b = job.time_bound
+    assert min(b.fixed_s, b.carried_s, b.empty_s, b.empty_any_order_s) >= 0
+    assert b.any_order_s <= b.total_s <= job.timing.total_s + 1e-6
+    rep = verify_program(job.program.text, prof, p)
+    assert rep.ok, rep.violations[:3]
+    assert b.total_s <= rep.est_time_s + 1e-6
+
+
+def _minimax(h: np.ndarray, s: tuple[int, int], t: tuple[int, int]) -> int:
+    """Least over 4-connected paths from s to t of the highest column on the path (Dijkstra)."""
+    import heapq
+
+    best = {s: int(h[s])}
+    pq = [(int(h[s]), s)]
+    while pq:
+        v, u = heapq.heappop(pq)
+        if u == t:
+            return v
+        for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            w = (u[0] + di, u[1] + dj)
+            if 0 <= w[0] < h.shape[0] and 0 <= w[1] < h.shape[1] and max(v, int(h[w])) < best.get(w, 1 << 30):
+                best[w] = max(v, int(h[w]))
+                heapq.heappush(pq, (best[w], w))
+    raise AssertionError("unreachable")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 5), min_size=30, max_size=30),
+       st.lists(st.tuples(st.integers(0, 5), st.integers(0, 4), st.integers(0, 5), st.integers(0, 4)), min_size=1, max_size=8))
+def test_pass_levels_match_a_brute_force_minimax_search(heights, moves):
+    """The bisection on connected components gives, move after move (the heights updated by
+    each pick and place), the minimax level of a plain Dijkstra over the 4-connected grid
+    padded with empty columns."""
+    from pnpcam.timing.passheight import pass_levels
+
+    h0 = np.asarray(heights, dtype=np.int64).reshape(6, 5)
+    h = np.pad(h0, 1)
+    picks, places, want = [], [], []
+    for pi, pj, qi, qj in moves:
+        if h[pi + 1, pj + 1] == 0 or (pi, pj) == (qi, qj):
+            continue
+        h[pi + 1, pj + 1] -= 1
+        want.append(_minimax(h, (pi + 1, pj + 1), (qi + 1, qj + 1)))
+        h[qi + 1, qj + 1] += 1
+        picks.append((pi, pj, 0))
+        places.append((qi, qj, 0))
+    if picks:
+        got = pass_levels(h0, np.asarray(picks, dtype=np.int64), np.asarray(places, dtype=np.int64))
+        assert got.tolist() == want
+
+
 def test_overlap_is_faster_than_adaptive_and_the_paper():
     fast = sample_job("grbl-gantry", "pyramid", "igloo")
     adaptive = sample_job("grbl-gantry-adaptive", "pyramid", "igloo")
@@ -243,5 +311,6 @@ def test_large_job_bound_is_the_cheapest_predecessor_sum(monkeypatch):
     c = (np.abs(seat[:, None, :] - pick[None, :, :]) / np.asarray(prof.limits.max_velocity_mm_s)).max(axis=2)
     np.fill_diagonal(c, np.inf)
     assert not cheap.exact_assignment
-    assert cheap.empty_s == pytest.approx(np.sort(c.min(axis=0))[1:].sum())
-    assert cheap.empty_s <= exact.empty_s and cheap.fixed_s == exact.fixed_s
+    assert cheap.empty_any_order_s == pytest.approx(np.sort(c.min(axis=0))[1:].sum())
+    assert cheap.empty_any_order_s <= exact.empty_any_order_s <= exact.empty_s
+    assert cheap.fixed_s == exact.fixed_s and cheap.empty_s == exact.empty_s and cheap.carried_s == exact.carried_s

@@ -1,23 +1,32 @@
 """A lower bound on the machine time of a plan on a machine (any order of its moves, any path).
 
-Per move, whatever the path:
+It holds for every program the dry-run verifier accepts that follows the profile's motion rules
+(each descent ends with the vertical ``approach_mm`` at approach feed; the body rises
+``approach_mm`` above the contact before it leaves the column it was picked from or set on:
+a vertical lift, or with ``motion.lift = "path"`` the start of the path).  Per move:
 
 * the two settle dwells;
 * the two descents' last ``approach_mm`` at approach feed, each at most ``approach_feed`` fast;
-* the two lifts of ``approach_mm``, each from rest (after the dwell): at least
-  ``sqrt(2 d / a_z)`` (or ``v/(2a) + d/v`` when the speed limit is reached) — or at
-  approach feed when the profile lifts at that feed;
-* the carried travel from the approach point above the pick to the one above the seat: no axis
-  faster than its velocity limit, so at least ``max(|dx|/vx, |dy|/vy, |dz|/vz)``.
+* with a separate lift (``lift = "rapid"`` / ``"approach_feed"``), the two lifts of
+  ``approach_mm``, each from rest (after the dwell), along Z: at least ``sqrt(2 d / a_z)``
+  (or ``v/(2a) + d/v`` when the speed limit is reached), or at approach feed;
+* the carried travel from the contact on the pick (after the lift, when it is separate) to the
+  approach point above the seat: no axis faster than its velocity limit, so at least
+  ``max(|dx|/vx, |dy|/vy, Z/vz)``, where ``Z`` is the vertical distance the tip must cover: up
+  to the move's *pass height* and down again.  The pass height is the highest of the lift's
+  top, the approach point and the bottleneck of :mod:`pnpcam.timing.passheight` (the lowest
+  height any collision-free carried path between the two columns must reach, with the heights
+  of that moment, the part's edge below the tip and less the verifier's tolerance).
 
-Empty travel, from the approach point above one move's seat to the one above another move's
-pick, has the same per-axis bound; in any order each pick has one predecessor seat (the first
-none), so the sum is at least the cost of the best assignment of seats to picks (each seat
-followed by another move's pick), computed exactly with scipy's ``linear_sum_assignment`` up to
-``ASSIGN_MAX`` moves and as the sum of each pick's cheapest predecessor beyond (a k-d tree in
-the Chebyshev metric on coordinates scaled by ``1/v``).  Acceleration
-on the travels, corners and climbs over the structure are not counted, so the bound is below
-any real program's time.
+Empty travel, from the contact on one move's seat to the approach point above another move's
+pick, has the same per-axis bound with ``Z`` = the lift plus the height difference (the empty
+gripper is a point to the verifier: it can pass between columns, so no climb is counted); in
+any order each pick has one predecessor seat (the first none), so the sum is at least the cost
+of the best assignment of seats to picks (each seat followed by another move's pick), computed
+exactly with scipy's ``linear_sum_assignment`` up to ``ASSIGN_MAX`` moves and as the sum of
+each pick's cheapest predecessor beyond (a k-d tree in the Chebyshev metric on coordinates
+scaled by ``1/v``; there the empty ``Z`` is the height difference only).  Accelerations on the
+travels and corners are not counted, so the bound is below any real program's time.
 """
 
 from __future__ import annotations
@@ -32,24 +41,33 @@ from scipy.spatial import cKDTree
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
+from pnpcam.timing.passheight import pass_levels
+from pnpcam.voxel.grid import column_heights
 
 ASSIGN_MAX = 4000
 
 
 @dataclass(frozen=True)
 class TimeBound:
-    """Parts of the lower bound (s): ``fixed_s`` (dwells, approaches, lifts), ``carried_s``,
-    ``empty_s``; ``total_s`` their sum; ``exact_assignment``: the empty-travel part is the
-    optimal assignment (else the weaker cheapest-predecessor sum)."""
+    """Parts of the lower bound (s): ``fixed_s`` (dwells, approaches, separate lifts),
+    ``carried_s``, ``empty_s`` (empty travel in the plan's order); ``total_s`` their sum, the
+    bound for the plan.  ``empty_any_order_s``: the empty travel of the best order of the same
+    moves (an assignment; ``exact_assignment``: optimal, else the weaker cheapest-predecessor
+    sum), so ``any_order_s`` bounds every order of the plan's moves."""
 
     fixed_s: float
     carried_s: float
     empty_s: float
+    empty_any_order_s: float
     exact_assignment: bool
 
     @property
     def total_s(self) -> float:
         return self.fixed_s + self.carried_s + self.empty_s
+
+    @property
+    def any_order_s(self) -> float:
+        return self.fixed_s + self.carried_s + self.empty_any_order_s
 
 
 def _axis_time(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], vmax: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -64,6 +82,34 @@ def _from_rest_s(d: float, v: float, a: float) -> float:
     return math.sqrt(2 * d / a) if d <= v * v / (2 * a) else v / (2 * a) + d / v
 
 
+def _axis_s(d: npt.NDArray[np.float64], v: float, acc: float, v0: float, v1: float) -> npt.NDArray[np.float64]:
+    """Least time for one axis to cover ``d`` (mm, total variation) at most ``v`` fast, when the
+    path speed is ``v0`` at the start, at most ``v1`` at the end and changes at most ``acc``
+    (mm/s²): the axis is at most ``min(v, v0 + acc t, v1 + acc (T - t))`` fast, so
+    ``d <= v T - (v - v0)²/(2 acc) - (v - v1)²/(2 acc)`` once ``T`` covers both ramps; below
+    that the plain ``d / v``.  ``v0 = v`` or ``v1 = v``: no ramp there."""
+    ramps = (max(v - v0, 0.0) ** 2 + max(v - v1, 0.0) ** 2) / (2 * acc)
+    t1 = (d + ramps) / v
+    return np.where(t1 >= (max(v - v0, 0.0) + max(v - v1, 0.0)) / acc, t1, d / v)
+
+
+def _chain_s(dx: npt.NDArray[np.float64], dy: npt.NDArray[np.float64], dz: npt.NDArray[np.float64],
+             prof: MachineProfile, from_rest: bool) -> npt.NDArray[np.float64]:
+    """Least time of a travel whose axes cover ``dx, dy, dz`` mm (broadcast arrays), ending where
+    the approach at approach feed begins (path speed at most that feed), starting at rest when
+    ``from_rest``.  The path speed is continuous in every planner model and changes at most
+    ``sqrt(ax² + ay² + az²)`` (a segment's acceleration is the largest no axis exceeds)."""
+    v = prof.limits.max_velocity_mm_s
+    acc = math.sqrt(sum(a * a for a in prof.limits.max_accel_mm_s2))
+    v1 = prof.approach_feed_mm_min / 60.0
+    out = None
+    for d, vi in ((dx, v[0]), (dy, v[1]), (dz, v[2])):
+        t = _axis_s(np.asarray(d, dtype=np.float64), vi, acc, 0.0 if from_rest else vi, min(v1, vi))
+        out = t if out is None else np.maximum(out, t)
+    assert out is not None
+    return out
+
+
 def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     """The lower bound of the module docstring for ``plan`` on ``prof`` (pure)."""
     seq = plan.sequence
@@ -74,25 +120,42 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     fa_s = prof.approach_feed_mm_min / 60.0
     vmax = np.asarray(prof.limits.max_velocity_mm_s)
     vz, az = float(vmax[2]), float(prof.limits.max_accel_mm_s2[2])
-    lift_s = _from_rest_s(ap, vz, az) if prof.lift == "rapid" and prof.clearance_mode == "overlap" else ap / fa_s
+    separate = not (prof.clearance_mode == "overlap" and prof.lift == "path")
+    if not separate:
+        lift_s = 0.0  # the lift is part of the travel: its Z is counted there
+    elif prof.lift == "rapid" and prof.clearance_mode == "overlap":
+        lift_s = _from_rest_s(ap, vz, az)
+    else:
+        lift_s = ap / fa_s
     fixed = n * (prof.settle_on_s + prof.settle_off_s + 2 * ap / fa_s + 2 * lift_s)
+    # approach points (tip) above each pick and each seat
     pick_at = o + (seq.picks + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
     place_at = o + (seq.places + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
-    carried = float(_axis_time(pick_at, place_at, vmax).sum())
+    rise = 0.0 if separate else ap  # Z from the contact up to the approach point, when it is in the travel
+    levels = pass_levels(column_heights(plan.world_initial()).astype(np.int64), seq.picks, seq.places)
+    top = o[2] + levels * p + p - prof.pick_tolerance_mm  # the tip's lowest pass height
+    peak = np.maximum(np.maximum(top, pick_at[:, 2]), place_at[:, 2])
+    dxy = np.abs(place_at[:, :2] - pick_at[:, :2])
+    carried = float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * peak - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
     if n < 2:
-        return TimeBound(fixed, carried, 0.0, True)
+        return TimeBound(fixed, carried, 0.0, 0.0, True)
+    s, t = place_at[:-1], pick_at[1:]  # each seat to the next move's pick, in the plan's order
+    empty = float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + np.abs(t[:, 2] - s[:, 2]),
+                           prof, not separate).sum())
     if n <= ASSIGN_MAX:
-        c = _axis_time(place_at[:, None, :], pick_at[None, :, :], vmax)  # seat i -> pick j
+        c = _chain_s(np.abs(place_at[:, None, 0] - pick_at[None, :, 0]), np.abs(place_at[:, None, 1] - pick_at[None, :, 1]),
+                     rise + np.abs(place_at[:, None, 2] - pick_at[None, :, 2]), prof, not separate)  # seat i -> pick j
         np.fill_diagonal(c, 1e9)  # a move's own seat comes after its pick
         big = np.zeros((n + 1, n + 1))  # row n: the start (no predecessor); column n: the end
         big[:n, :n] = c
         rows, cols = linear_sum_assignment(big)
-        return TimeBound(fixed, carried, float(big[rows, cols].sum()), True)
-    # each pick's cheapest predecessor seat: the time is the L∞ distance after scaling each axis
-    # by 1/v, so a k-d tree (Chebyshev metric) finds it; k = 2 skips the move's own seat
+        return TimeBound(fixed, carried, empty, float(big[rows, cols].sum()), True)
+    # each pick's cheapest predecessor seat at velocity limits alone (below the chain time used
+    # above): the L∞ distance after scaling each axis by 1/v, so a k-d tree (Chebyshev metric)
+    # finds it; k = 2 skips the move's own seat
     tree = cKDTree(place_at / vmax)
     dist, idx = tree.query(pick_at / vmax, k=2, p=np.inf)
     own = idx[:, 0] == np.arange(n)
     best = np.where(own, dist[:, 1], dist[:, 0])
-    empty = float(np.sort(best)[1:].sum())  # the cheapest one may be the first move (none before it)
-    return TimeBound(fixed, carried, empty, False)
+    any_order = float(np.sort(best)[1:].sum())  # the cheapest one may be the first move (none before it)
+    return TimeBound(fixed, carried, empty, any_order, False)

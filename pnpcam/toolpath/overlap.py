@@ -20,13 +20,14 @@ with its exact sweep.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.geometry import clip_to_columns
+from pnpcam.geometry import clip_to_block
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
@@ -51,12 +52,10 @@ def column_intervals(h: npt.NDArray[np.int64], origin_xy: tuple[float, float], p
     empty = np.zeros(0, dtype=np.intp)
     if i1 < i0 or j1 < j0:
         return empty, empty, np.zeros(0), np.zeros(0)
-    gi, gj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-    ii, jj = gi.ravel(), gj.ravel()
     length = math.hypot(b[0] - a[0], b[1] - a[1])
-    t0, t1 = clip_to_columns(a, b, ii, jj, origin_xy, p, half_mm)
-    keep = t0 < t1 if length > 0 else t0 <= t1
-    return ii[keep], jj[keep], t0[keep] * length, t1[keep] * length
+    t0, t1 = clip_to_block(a, b, i0, i1, j0, j1, origin_xy, p, half_mm)
+    ki, kj = np.nonzero(t0 < t1 if length > 0 else t0 <= t1)
+    return ki + i0, kj + j0, t0[ki, kj] * length, t1[ki, kj] * length
 
 
 def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
@@ -150,16 +149,24 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
         pts = [(a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]]
         return [*pts, b]
-    hs = np.asarray([q[0] for q in hull])
-    hz = np.asarray([q[1] for q in hull])
     inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
-    inner += [(w, float(np.interp(w, hs, hz))) for w in bends]
+    inner += [(w, _interp(w, hull)) for w in bends]
     inner.sort()
-    knots = np.asarray([0.0, *bends, length])
-    px = np.asarray([q[0] for q in xy])
-    py = np.asarray([q[1] for q in xy])
-    pts = [(float(np.interp(s, knots, px)), float(np.interp(s, knots, py)), z) for s, z in inner]
+    knots = [0.0, *bends, length]
+    pts = []
+    for s, z in inner:  # back from the unrolled distance to the leg it is on
+        k = min(max(bisect.bisect_right(knots, s) - 1, 0), len(xy) - 2)
+        f = (s - knots[k]) / (knots[k + 1] - knots[k]) if knots[k + 1] > knots[k] else 0.0
+        pts.append((xy[k][0] + f * (xy[k + 1][0] - xy[k][0]), xy[k][1] + f * (xy[k + 1][1] - xy[k][1]), z))
     return [*pts, b]
+
+
+def _interp(s: float, hull: list[tuple[float, float]]) -> float:
+    """Height of the hull polyline at ``s`` (the last vertex at or before it, linearly on)."""
+    k = bisect.bisect_right([q[0] for q in hull], s) - 1
+    k = min(max(k, 0), len(hull) - 2)
+    (s0, z0), (s1, z1) = hull[k], hull[k + 1]
+    return z0 if s1 <= s0 else z0 + (z1 - z0) * (s - s0) / (s1 - s0)
 
 
 def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int, int]:
@@ -171,18 +178,39 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
                       lift_mm: float = 0.0) -> list[list[Point]]:
     """The straight taut path first, then, when it climbs above both ends, detours around what it
     climbs over: the two L-shaped paths (turning at ``(b.x, a.y)`` or ``(a.x, b.y)``) and the
-    two through a point beside the midpoint (half the distance to the left or right).  Each is
+    two through a point beside the midpoint (half the distance to the left or right, inside the
+    envelope).  Each is
     the taut path over the columns its own footprint meets, so each is as safe as the straight
-    one; the caller keeps the fastest.
+    one; the caller keeps the fastest.  A detour is not built when even its horizontal legs at
+    full speed, or the least climb any path needs, take longer than the straight path at each
+    axis' full speed (it cannot be faster).
     """
     straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
-    if max(q[2] for q in straight) <= max(a[2], b[2] + 1e-9, a[2] + lift_mm + 1e-9):
+    low = max(a[2] + lift_mm, b[2])
+    if max(q[2] for q in straight) <= low + 1e-9:
         return [straight]
+    v = prof.limits.max_velocity_mm_s
+    t_straight = _velocity_time_s([a, *straight], v)
+    t_climb = (2 * low - a[2] - b[2]) / v[2]
     vias: list[tuple[tuple[float, float], ...]] = []
     dx, dy = b[0] - a[0], b[1] - a[1]
     if dx and dy:
         vias += [((b[0], a[1]),), ((a[0], b[1]),)]
     if dx or dy:
         mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
-        vias += [((mx - dy / 2, my + dx / 2),), ((mx + dy / 2, my - dx / 2),)]
-    return [straight, *(travel_path(h, prof, a, b, carrying, v, lift_mm) for v in vias)]
+        (ex0, ex1), (ey0, ey1), _ = prof.envelope_mm  # the tip stays inside the machine
+        for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
+            vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
+    out = [straight]
+    for via in vias:
+        xy = [(a[0], a[1]), *via, (b[0], b[1])]
+        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
+        if max(t_xy, t_climb) < t_straight:
+            out.append(travel_path(h, prof, a, b, carrying, via, lift_mm))
+    return out
+
+
+def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
+    """Time of the polyline ``pts`` with every axis at its velocity limit and no acceleration."""
+    return sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1], abs(q[2] - u[2]) / v[2])
+               for u, q in itertools.pairwise(pts))

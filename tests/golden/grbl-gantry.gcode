@@ -1,7 +1,7 @@
 (pnpcam 0.2.0 for machine grbl-gantry [GRBL 1.1])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 14.7 s [planner model junction_deviation], lower bound 4.8 s)
+(estimated machine time 14.4 s [planner model junction_deviation], lower bound 4.4 s)
 G21
 G90
 G94
@@ -15,7 +15,6 @@ G0 X65 Y45 Z14
 G1 X65 Y45 Z10 F600
 M8
 G4 P0.3
-G0 X65 Y45 Z14
 G0 X65 Y45 Z24
 G0 X56 Y45 Z34
 G0 X55 Y45 Z34
@@ -23,19 +22,16 @@ G0 X55 Y45 Z24
 G1 X55 Y45 Z20 F600
 M9
 G4 P0.2
-G0 X55 Y45 Z24
 (move 2/2 pick [2, 1, 0] place [0, 0, 2])
-G0 X61 Y51 Z20
+G0 X61 Y51 Z24
 G0 X65 Y55 Z14
 G1 X65 Y55 Z10 F600
 M8
 G4 P0.3
-G0 X65 Y55 Z14
 G0 X65 Y55 Z34
 G0 X45 Y45 Z34
 G1 X45 Y45 Z30 F600
 M9
 G4 P0.2
-G0 X45 Y45 Z34
 (end of job)
 M2
