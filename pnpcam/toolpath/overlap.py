@@ -176,19 +176,20 @@ def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int,
 
 def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
                       lift_mm: float = 0.0) -> list[list[Point]]:
-    """The straight taut path first, then, when it climbs above both ends, detours around what it
+    """The straight taut path first, then, when it climbs over something higher than both ends
+    (more than ``clearance_margin_mm`` above them), detours around what it
     climbs over: the two L-shaped paths (turning at ``(b.x, a.y)`` or ``(a.x, b.y)``) and the
     two through a point beside the midpoint (half the distance to the left or right, inside the
     envelope).  Each is
     the taut path over the columns its own footprint meets, so each is as safe as the straight
     one; the caller keeps the fastest.  A detour is not built when even its horizontal legs at
-    full speed, or the least climb any path needs, take longer than the straight path at each
-    axis' full speed (it cannot be faster).
+    full speed, the least climb any path needs, or the climb over the column under its waypoint
+    take longer than the straight path with every axis at full speed (it would not be faster).
     """
     straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
     low = max(a[2] + lift_mm, b[2])
-    if max(q[2] for q in straight) <= low + 1e-9:
-        return [straight]
+    if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
+        return [straight]  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
     t_straight = _velocity_time_s([a, *straight], v)
     t_climb = (2 * low - a[2] - b[2]) / v[2]
@@ -202,10 +203,17 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
         for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
             vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
     out = [straight]
+    p, o = prof.part_mm, prof.grid_origin_mm
+    below = p if carrying else 0.0
+    nx, ny = h.shape
     for via in vias:
         xy = [(a[0], a[1]), *via, (b[0], b[1])]
         t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
-        if max(t_xy, t_climb) < t_straight:
+        # the detour passes over the column under its waypoint: at least that high
+        i, j = _column_of((via[0][0], via[0][1], 0.0), o, p)
+        over = o[2] + float(h[i, j]) * p + below if 0 <= i < nx and 0 <= j < ny else 0.0
+        t_via = (2 * max(low, over) - a[2] - b[2]) / v[2]
+        if max(t_xy, t_climb, t_via) < t_straight:
             out.append(travel_path(h, prof, a, b, carrying, via, lift_mm))
     return out
 
