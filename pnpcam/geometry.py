@@ -8,14 +8,15 @@ import numpy.typing as npt
 F64 = npt.NDArray[np.float64]
 
 
-def slab(s: float, d: float, lo: F64, hi: F64) -> tuple[F64, F64]:
+def slab(s: float, d: float, lo: npt.NDArray[np.floating], hi: npt.NDArray[np.floating]) -> tuple[F64, F64]:
     """Parameters ``t`` in [0, 1] where ``s + t d`` lies in the open slabs ``(lo, hi)``:
     ``(t0, t1)``, empty when ``t0 >= t1`` (``t0 = 1, t1 = 0`` when ``d = 0`` and ``s`` is outside)."""
     if abs(d) < 1e-12:
         inside = (lo < s) & (s < hi)
         return np.where(inside, 0.0, 1.0), np.where(inside, 1.0, 0.0)
     ta, tb = (lo - s) / d, (hi - s) / d
-    return np.maximum(0.0, np.minimum(ta, tb)), np.minimum(1.0, np.maximum(ta, tb))
+    return (np.maximum(0.0, np.minimum(ta, tb)).astype(np.float64, copy=False),
+            np.minimum(1.0, np.maximum(ta, tb)).astype(np.float64, copy=False))
 
 
 def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[np.intp], jj: npt.NDArray[np.intp],

@@ -231,7 +231,7 @@ def machine_time() -> None:
             t = job.timing.total_s
             bound = job.time_bound.total_s
             lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
-                         f"{t_ad / 3600:.2f} h | {t_order / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.0f} % | "
+                         f"{t_ad / 3600:.2f} h | {t_order / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.1f} % | "
                          f"{choice.plan.cost} | {bound / 3600:.2f} h | {t / bound:.2f} | yes ({rep.picks} picks) | {tp + tc + tb:.2f} |")
     (OUT / "machine-time.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -15,9 +15,12 @@ The program opens with a Z-only rapid to the clearance plane.
 With ``motion.clearance_mode = "overlap"`` steps 2–3 and 5–6 are instead the taut 3-D path of
 :mod:`pnpcam.toolpath.overlap` from the approach point above the previous column to the one
 above the next, over the column heights as they are at that moment (the first move goes at
-clearance to above its pick and down).  The last part of every descent stays the vertical
-approach at approach feed; the vertical lift off a pick or a place is at approach feed or, with
-``motion.lift = "rapid"``, a rapid.
+clearance to above its pick and down), or a detour round what it climbs over when that is
+faster (:func:`~pnpcam.toolpath.overlap.travel_candidates`, timed with the planner model).  The
+last part of every descent stays the vertical approach at approach feed; the vertical lift off a
+pick or a place is at approach feed or, with ``motion.lift = "rapid"``, a rapid; with
+``motion.lift = "path"`` the lift is the start of the travel (``approach_mm`` up before the
+footprint leaves the column).
 """
 
 from __future__ import annotations
