@@ -158,30 +158,41 @@ def test_trace_program_positions_and_held():
 
 @settings(max_examples=120, deadline=None)
 @given(st.lists(st.integers(0, 5), min_size=49, max_size=49), st.integers(0, 6), st.integers(0, 6),
-       st.integers(0, 6), st.integers(0, 6), st.booleans())
-def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying):
-    """The taut path over any height map: every segment clears it (exact sweep), it climbs then
-    descends (concave: never bends upward), and never goes above the clearance plane."""
+       st.integers(0, 6), st.integers(0, 6), st.booleans(), st.booleans())
+def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying, path_lift):
+    """Every candidate path over any height map — the straight taut path and each detour (L-shaped,
+    beside the midpoint, round the columns along grid lines), with the lift separate or part of
+    the path: every segment clears it (exact sweep), it climbs then descends (concave along its
+    unrolled length: never bends upward), never goes above the clearance plane, and with the
+    lift in the path it is ``approach_mm`` above the contact before it leaves the start column."""
     import dataclasses
 
-    from pnpcam.toolpath.overlap import travel_path
+    from pnpcam.toolpath.overlap import travel_candidates
 
     prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
     h = np.asarray(heights, dtype=np.int64).reshape(7, 7)
     p, ap = prof.part_mm, prof.approach_mm
     lift = p if carrying else 0.0  # a carried part hangs one part below the tip
     h[ai, aj] = max(0, h[ai, aj] - (1 if carrying else 0))
-    a = ((ai + 0.5) * p, (aj + 0.5) * p, (h[ai, aj] + (1 if carrying else 0)) * p + ap)
+    za = (h[ai, aj] + (1 if carrying else 0)) * p
+    a = ((ai + 0.5) * p, (aj + 0.5) * p, za if path_lift else za + ap)
     b = ((bi + 0.5) * p, (bj + 0.5) * p, h[bi, bj] * p + lift + ap)
-    pts = [a, *travel_path(h, prof, a, b, carrying)]
-    assert pts[-1] == b
     geom = GridGeometry(p, (0.0, 0.0, 0.0), prof.pick_tolerance_mm)
-    for u, v in itertools.pairwise(pts):
-        assert sweep_hit(h, geom, u, v, carrying) is None, (u, v)
-        assert v[2] <= prof.clearance_mm + 1e-9
-    z = [q[2] for q in pts]
-    top = int(np.argmax(z))
-    assert all(z[i] <= z[i + 1] + 1e-9 for i in range(top)) and all(z[i] >= z[i + 1] - 1e-9 for i in range(top, len(z) - 1))
+    for path in travel_candidates(h, prof, a, b, carrying, ap if path_lift else 0.0):
+        pts = [a, *path]
+        assert pts[-1] == b
+        for u, v in itertools.pairwise(pts):
+            assert sweep_hit(h, geom, u, v, carrying) is None, (u, v)
+            assert v[2] <= prof.clearance_mm + 1e-9
+        z = [q[2] for q in pts]
+        top = int(np.argmax(z))
+        assert all(z[i] <= z[i + 1] + 1e-9 for i in range(top)) and all(z[i] >= z[i + 1] - 1e-9 for i in range(top, len(z) - 1))
+        if path_lift and (ai, aj) != (bi, bj):
+            half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
+            for u, v in itertools.pairwise(pts):  # where the footprint leaves the start square
+                if max(abs(v[0] - a[0]), abs(v[1] - a[1])) >= p / 2 + half - 1e-9:
+                    assert v[2] >= a[2] + ap - 1e-9 or u[2] >= a[2] + ap - 1e-9
+                    break
 
 
 def test_dialect_in_relative_mode_exits_6_naming_it(tmp_path):

@@ -21,8 +21,10 @@ with its exact sweep.
 from __future__ import annotations
 
 import bisect
+import functools
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -206,6 +208,10 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     p, o = prof.part_mm, prof.grid_origin_mm
     below = p if carrying else 0.0
     nx, ny = h.shape
+    level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
+    route = route_via(h, prof, a, b, level)
+    if route:
+        vias.append(route)
     for via in vias:
         xy = [(a[0], a[1]), *via, (b[0], b[1])]
         t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
@@ -222,3 +228,130 @@ def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
     """Time of the polyline ``pts`` with every axis at its velocity limit and no acceleration."""
     return sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1], abs(q[2] - u[2]) / v[2])
                for u, q in itertools.pairwise(pts))
+
+
+def _corner_heights(h: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Per grid corner ``(i, j)`` (the corner at the min x, min y of cell ``(i, j)``), the highest
+    of the (up to) four columns round it, ``int64 (nx + 1, ny + 1)``: a footprint at most one
+    cell wide centred on a corner, or moving between two neighbouring corners, meets only those."""
+    nx, ny = h.shape
+    pad = np.zeros((nx + 2, ny + 2), dtype=np.int64)
+    pad[1:-1, 1:-1] = h
+    return np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
+
+
+BLOCKED = 1e9
+
+
+@functools.lru_cache(maxsize=8)
+def _corner_graph_cached(cx: int, cy: int) -> tuple[object, npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    from scipy.sparse import csr_matrix
+
+    idx = np.arange(cx * cy).reshape(cx, cy)
+    us, vs = [], []
+    for u, v in ((idx[:-1, :], idx[1:, :]), (idx[:, :-1], idx[:, 1:])):
+        us += [u.ravel(), v.ravel()]
+        vs += [v.ravel(), u.ravel()]
+    uu, vv = np.concatenate(us), np.concatenate(vs)
+    g = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(cx * cy, cx * cy))
+    g.sort_indices()
+    coo = g.tocoo()
+    return g, coo.row.astype(np.intp), coo.col.astype(np.intp)
+
+
+def _corner_graph(cx: int, cy: int) -> tuple[Any, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
+    """The 4-connected graph of the ``cx × cy`` grid corners (a fresh copy whose ``data`` the
+    caller sets) and each stored edge's two corners, in ``data`` order."""
+    g, u, v = _corner_graph_cached(cx, cy)
+    return g.copy(), (u, v)  # type: ignore[attr-defined]
+
+
+def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
+              below_cells: int, min_gain: int = 1) -> tuple[tuple[float, float], ...] | None:
+    """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
+    level of corner heights that joins a corner of the start column to one of the end column
+    (bisection with ``scipy.ndimage.label``), the shortest 4-connected corner path at that level
+    (``scipy.sparse.csgraph.dijkstra``), pulled taut where the straight line between two of its
+    corners stays at that level.  None when no route is lower than ``below_cells`` (cells)."""
+    from scipy import ndimage
+    from scipy.sparse.csgraph import dijkstra
+
+    p = prof.part_mm
+    o = prof.grid_origin_mm
+    r = _corner_heights(h)
+    cx, cy = r.shape
+    sa, sb = _column_of(a, o, p), _column_of(b, o, p)
+    src = [(sa[0] + di, sa[1] + dj) for di in (0, 1) for dj in (0, 1)]
+    dst = [(sb[0] + di, sb[1] + dj) for di in (0, 1) for dj in (0, 1)]
+    if not all(0 <= i < cx and 0 <= j < cy for i, j in src + dst):
+        return None
+    lo = max(min(int(r[c]) for c in src), min(int(r[c]) for c in dst))
+    hi = below_cells - 1
+    if lo > hi:
+        return None
+
+    def joined(level: int) -> bool:
+        lab, _ = ndimage.label(r <= level)
+        s = {int(lab[c]) for c in src} - {0}
+        return bool(s & ({int(lab[c]) for c in dst} - {0}))
+
+    if not joined(hi):
+        return None
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if joined(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    if below_cells - lo < min_gain:
+        return None
+    free = r <= lo
+    idx = np.arange(cx * cy).reshape(cx, cy)
+    graph, ends_uv = _corner_graph(cx, cy)
+    flat = free.ravel()
+    # a step into or out of a corner above the level is "blocked" (a length no route reaches)
+    graph.data = np.where(flat[ends_uv[0]] & flat[ends_uv[1]], 1.0, BLOCKED)
+    starts = [int(idx[c]) for c in src if free[c]]
+    dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
+    goals = [int(idx[c]) for c in dst if free[c] and dist[idx[c]] < BLOCKED]
+    if not goals:
+        return None
+    node = min(goals, key=lambda g: dist[g])
+    path = [node]
+    while pred[node] >= 0:
+        node = int(pred[node])
+        path.append(node)
+    path.reverse()
+    corners = [(k // cy, k % cy) for k in path]
+    # the corner path's turning points: only they can be waypoints of the taut route
+    turns = [c for c, before, after in zip(corners[1:-1], corners[:-2], corners[2:], strict=True)
+             if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
+    pts = [(sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [corners[0], *turns, corners[-1]]),
+           (sb[0] + 0.5, sb[1] + 0.5)]
+
+    q = np.asarray(pts)
+
+    def farthest_visible(k: int) -> int:
+        """The last point the straight line from point k reaches with every corner round it
+        at the level (sampled every half corner spacing), at least k + 1."""
+        v = q[k + 1 :]
+        n = (2 * np.abs(v - q[k]).sum(axis=1)).astype(np.intp) + 2
+        seg = np.repeat(np.arange(len(v)), n)
+        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+        f = q[k] + t[:, None] * (v[seg] - q[k])
+        bad = np.zeros(len(t), dtype=bool)
+        for ii in (np.floor(f[:, 0]), np.ceil(f[:, 0])):
+            for jj in (np.floor(f[:, 1]), np.ceil(f[:, 1])):
+                bad |= r[ii.astype(np.intp), jj.astype(np.intp)] > lo
+        blocked = np.bincount(seg, weights=bad, minlength=len(v)) > 0
+        ok = np.nonzero(~blocked)[0]
+        return k + 1 + int(ok.max()) if len(ok) else k + 1
+
+    via: list[tuple[float, float]] = []
+    k = 0
+    while k < len(pts) - 1:
+        j = farthest_visible(k)
+        if j < len(pts) - 1:
+            via.append(pts[j])
+        k = j
+    return tuple((o[0] + i * p, o[1] + j * p) for i, j in via)
