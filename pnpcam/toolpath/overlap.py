@@ -267,7 +267,7 @@ def _corner_graph(cx: int, cy: int) -> tuple[Any, tuple[npt.NDArray[np.intp], np
 
 
 def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
-              below_cells: int, min_gain: int = 1) -> tuple[tuple[float, float], ...] | None:
+              below_cells: int) -> tuple[tuple[float, float], ...] | None:
     """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
     level of corner heights that joins a corner of the start column to one of the end column
     (bisection with ``scipy.ndimage.label``), the shortest 4-connected corner path at that level
@@ -303,8 +303,6 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
             hi = mid
         else:
             lo = mid + 1
-    if below_cells - lo < min_gain:
-        return None
     free = r <= lo
     idx = np.arange(cx * cy).reshape(cx, cy)
     graph, ends_uv = _corner_graph(cx, cy)
