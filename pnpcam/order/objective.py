@@ -3,7 +3,10 @@
 Candidates: the strategy's own sequence (``--objective cost``) and the stage-wise re-pairing of
 :mod:`pnpcam.order.timepair`.  Each is turned into its toolpath and timed with the profile's
 planner model — the same estimate ``build`` prints — and the fastest is kept, so the time
-objective is never slower than the strategy's order by that estimate.  Measured: see
+objective is never slower than the strategy's order by that estimate.  With overlapped motion
+both are first made with straight travels only (no detours, a fifth of the work); when the
+re-pairing is not faster so, the strategy's sequence is kept and only its full toolpath is made
+(the re-pairing's entry in ``times_s`` is then its straight-travel time, named so).  Measured: see
 docs/benchmarks.md.
 """
 
@@ -39,7 +42,16 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
         paired = time_pairing(plan, prof)
         if paired.replay_violation() is None:  # never keep a sequence that breaks top access
             cands.append(("time pairing", paired))
+    start = start_position(prof)
+    if len(cands) > 1 and prof.clearance_mode == "overlap":
+        # first with straight travels only (quick); a re-pairing that is not faster so is not
+        # built in full, and the strategy's sequence is kept
+        quick = [time_toolpath(toolpath(p, prof, detours=False), prof, start).total_s for _, p in cands]
+        if quick[1] >= quick[0]:
+            tp = toolpath(plan, prof)
+            return Choice(plan, tp, cands[0][0], ((cands[0][0], time_toolpath(tp, prof, start).total_s),
+                                                  (f"{cands[1][0]} (straight travels)", quick[1])), plan.cost)
     tps = [toolpath(p, prof) for _, p in cands]
-    times = [(name, time_toolpath(tp, prof, start_position(prof)).total_s) for (name, _), tp in zip(cands, tps, strict=True)]
+    times = [(name, time_toolpath(tp, prof, start).total_s) for (name, _), tp in zip(cands, tps, strict=True)]
     best = min(range(len(cands)), key=lambda i: times[i][1])
     return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost)

@@ -34,7 +34,7 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import Point, travel_candidates
+from pnpcam.toolpath.overlap import Point, travel_candidates, travel_path
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -86,13 +86,16 @@ def check_grid_fits(prof: MachineProfile, grid_shape: tuple[int, int, int], pitc
         raise ToolpathError(f"the job needs Z {need:g} mm but machine {prof.name} reaches {z1:g} mm")
 
 
-def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
-    """The operations of ``plan`` on machine ``prof`` (pure).  Raises ToolpathError."""
+def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> Toolpath:
+    """The operations of ``plan`` on machine ``prof`` (pure).  Raises ToolpathError.
+
+    ``detours=False``: overlapped travels take the straight taut path only (a quicker toolpath,
+    used to compare sequences before building the kept one in full)."""
     if not plan.sequence.feasible:
         raise ToolpathError("the plan's moves have no feasible order (GOS deadlock); plan with opt (the same cost, always feasible) or los")
     check_fits(prof, plan)
     if prof.clearance_mode == "overlap":
-        return overlap_toolpath(plan, prof)
+        return overlap_toolpath(plan, prof, detours)
     seq = plan.sequence
     n = len(seq)
     off = np.asarray(prof.tool_offset_mm)
@@ -155,7 +158,7 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     return _without_null_moves(tp)
 
 
-def overlap_toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
+def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> Toolpath:
     """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked).
 
     Two passes: the first walks the moves over the live column heights and collects, per
@@ -188,7 +191,9 @@ def overlap_toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
             lifted = None if first or path_lift else here  # the approach point the vertical lift ends at
             origin = here if lifted is None else (here[0], here[1], here[2] - ap)
             lift_mm = ap if path_lift and not first else 0.0
-            travels.append((origin, lifted, (x, y, z), travel_candidates(h, prof, here, target, carrying, lift_mm)))
+            cands = (travel_candidates(h, prof, here, target, carrying, lift_mm) if detours
+                     else [travel_path(h, prof, here, target, carrying, (), lift_mm)])
+            travels.append((origin, lifted, (x, y, z), cands))
             here = (x, y, z) if path_lift else target
             if carrying:
                 h[places[m][0], places[m][1]] += 1
