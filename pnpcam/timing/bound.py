@@ -1,4 +1,5 @@
-"""A lower bound on the machine time of a plan on a machine (any order of its moves, any path).
+"""A lower bound on the machine time of a plan on a machine (its moves in its order, any safe path;
+``any_order_s``: in any order).
 
 It holds for every program the dry-run verifier accepts that follows the profile's motion rules
 (each descent ends with the vertical ``approach_mm`` at approach feed; the body rises
@@ -25,8 +26,10 @@ any order each pick has one predecessor seat (the first none), so the sum is at 
 of the best assignment of seats to picks (each seat followed by another move's pick), computed
 exactly with scipy's ``linear_sum_assignment`` up to ``ASSIGN_MAX`` moves and as the sum of
 each pick's cheapest predecessor beyond (a k-d tree in the Chebyshev metric on coordinates
-scaled by ``1/v``; there the empty ``Z`` is the height difference only).  Accelerations on the
-travels and corners are not counted, so the bound is below any real program's time.
+scaled by ``1/v``; there the empty ``Z`` is the height difference only).  Of the
+accelerations only the ramps a travel cannot avoid are counted (from rest after a vacuum
+switch, down to approach feed at its end: :func:`_chain_s`); corners and the top of a climb
+are not (every planner model turns at a junction without stopping), nor the profile's margins.
 """
 
 from __future__ import annotations
