@@ -35,13 +35,28 @@ def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[
     return t0, t1
 
 
-def clip_to_block(a: tuple[float, ...], b: tuple[float, ...], i0: int, i1: int, j0: int, j1: int,
-                  origin_xy: tuple[float, ...], pitch_mm: float, grow_mm: float) -> tuple[F64, F64]:
-    """:func:`clip_to_columns` for every column of the block ``i0..i1 × j0..j1`` at once, one
-    slab per row and per column of the block: ``(t0, t1)``, ``float64 (i1 - i0 + 1, j1 - j0 + 1)``."""
-    out = []
-    for axis, k0, k1 in ((0, i0, i1), (1, j0, j1)):
-        lo = origin_xy[axis] + np.arange(k0, k1 + 1) * pitch_mm - grow_mm
-        out.append(slab(a[axis], b[axis] - a[axis], lo, lo + pitch_mm + 2 * grow_mm))
-    (x0, x1), (y0, y1) = out
-    return np.maximum(x0[:, None], y0[None, :]), np.minimum(x1[:, None], y1[None, :])
+def clip_many_to_columns(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], ii: npt.NDArray[np.intp],
+                         jj: npt.NDArray[np.intp], origin_xy: tuple[float, ...], pitch_mm: float, grow_mm: float
+                         ) -> tuple[F64, F64]:
+    """:func:`clip_to_columns` for many segments at once, one column each: segment ``k`` from
+    ``a[k]`` to ``b[k]`` (``float64 (n, 2)`` mm) against column ``(ii[k], jj[k])``; the same
+    slab arithmetic, elementwise.  Returns ``(t0, t1)``, ``float64 (n,)``."""
+    t0 = np.zeros(len(ii))
+    t1 = np.ones(len(ii))
+    for axis, idx in ((0, ii), (1, jj)):
+        s = a[:, axis]
+        d = b[:, axis] - s
+        lo = origin_xy[axis] + idx * pitch_mm - grow_mm
+        hi = lo + pitch_mm + 2 * grow_mm
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo - s) / d, (hi - s) / d
+        u0 = np.maximum(0.0, np.minimum(ta, tb))
+        u1 = np.minimum(1.0, np.maximum(ta, tb))
+        flat = np.abs(d) < 1e-12  # parallel to the slab: all inside or all outside (as slab())
+        if flat.any():
+            inside = (lo < s) & (s < hi)
+            u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
+            u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
+        t0 = np.maximum(t0, u0)
+        t1 = np.minimum(t1, u1)
+    return t0, t1

@@ -29,35 +29,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.geometry import clip_to_block
+from pnpcam.geometry import clip_many_to_columns
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
-
-
-def column_intervals(h: npt.NDArray[np.int64], origin_xy: tuple[float, float], part_mm: float,
-                     a: tuple[float, float], b: tuple[float, float], half_mm: float
-                     ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Columns the square footprint of half-width ``half_mm`` meets moving from ``a`` to ``b``.
-
-    Returns ``(i, j, s_in, s_out)``: column indices and the horizontal distance (mm from ``a``)
-    at which the footprint enters and leaves each column's square (open overlap).
-    """
-    nx, ny = h.shape
-    p = part_mm
-    lo_x, hi_x = min(a[0], b[0]) - half_mm, max(a[0], b[0]) + half_mm
-    lo_y, hi_y = min(a[1], b[1]) - half_mm, max(a[1], b[1]) + half_mm
-    i0 = max(0, math.floor((lo_x - origin_xy[0]) / p))
-    i1 = min(nx - 1, math.floor((hi_x - origin_xy[0]) / p))
-    j0 = max(0, math.floor((lo_y - origin_xy[1]) / p))
-    j1 = min(ny - 1, math.floor((hi_y - origin_xy[1]) / p))
-    empty = np.zeros(0, dtype=np.intp)
-    if i1 < i0 or j1 < j0:
-        return empty, empty, np.zeros(0), np.zeros(0)
-    length = math.hypot(b[0] - a[0], b[1] - a[1])
-    t0, t1 = clip_to_block(a, b, i0, i1, j0, j1, origin_xy, p, half_mm)
-    ki, kj = np.nonzero(t0 < t1 if length > 0 else t0 <= t1)
-    return ki + i0, kj + j0, t0[ki, kj] * length, t1[ki, kj] * length
 
 
 def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
@@ -89,49 +64,107 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
 
     ``h``: ``int64 (nx, ny)`` column heights (cells) at this moment; ``a``, ``b``: tip at the
     approach points above the start and end columns; ``via``: horizontal waypoints ``(x, y)``
-    mm the path turns at (a detour around tall columns, :func:`detours`).  Seen along the
-    horizontal polyline ``a, *via, b`` unrolled (``s`` = horizontal distance along it), the path
-    is the taut string over every column the footprint meets; it gets a vertex at every
+    mm the path turns at (a detour around tall columns, :func:`travel_candidates`).  Seen along
+    the horizontal polyline ``a, *via, b`` unrolled (``s`` = horizontal distance along it), the
+    path is the taut string over every column the footprint meets; it gets a vertex at every
     waypoint.  ``lift_mm``: the body rises at least this far above ``a`` before its footprint
     leaves the start column (``motion.lift = "path"``: ``a`` is the contact point on the part's
     top face and the lift is the start of the path).
     """
+    return travel_paths(h, prof, a, b, carrying, [via], lift_mm)[0]
+
+
+def travel_paths(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                 vias: list[tuple[tuple[float, float], ...]], lift_mm: float = 0.0) -> list[list[Point]]:
+    """:func:`travel_path` along each of the horizontal polylines ``a, *via, b`` of ``vias`` at once
+    (one path per ``via``): the columns every leg's footprint meets are found for all legs in
+    one slab clip over the legs' bounding blocks, then each path is the upper hull of its own."""
     p = prof.part_mm
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
+    nx, ny = h.shape
     below = p if carrying else 0.0
     half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
-    xy = [(a[0], a[1]), *via, (b[0], b[1])]
-    s_parts: list[npt.NDArray[np.float64]] = []
-    e_parts: list[npt.NDArray[np.float64]] = []
-    i_parts: list[npt.NDArray[np.intp]] = []
-    j_parts: list[npt.NDArray[np.intp]] = []
-    bends: list[float] = []
-    s0 = 0.0
-    for u, v in itertools.pairwise(xy):
-        ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, u, v, half)
-        i_parts.append(ii)
-        j_parts.append(jj)
-        s_parts.append(s_in + s0)
-        e_parts.append(s_out + s0)
-        s0 += math.hypot(v[0] - u[0], v[1] - u[1])
-        bends.append(s0)
-    bends.pop()
-    length = s0
-    ii, jj = np.concatenate(i_parts), np.concatenate(j_parts)
-    s_in, s_out = np.concatenate(s_parts), np.concatenate(e_parts)
-    req = o[2] + h[ii, jj] * p + below
+    # every leg of every polyline: its ends, where it starts along its polyline, its block
+    xys: list[list[tuple[float, float]]] = []
+    legs: list[tuple[int, float, float, float, float, float, float]] = []  # (cand, ax, ay, bx, by, s0, length)
+    blocks: list[tuple[int, int, int, int]] = []
+    lengths: list[float] = []
+    bends_of: list[list[float]] = []
+    for c, via in enumerate(vias):
+        xy = [(a[0], a[1]), *via, (b[0], b[1])]
+        xys.append(xy)
+        s0 = 0.0
+        bends: list[float] = []
+        for u, v in itertools.pairwise(xy):
+            seg = math.hypot(v[0] - u[0], v[1] - u[1])
+            i0 = max(0, math.floor((min(u[0], v[0]) - half - o[0]) / p))
+            i1 = min(nx - 1, math.floor((max(u[0], v[0]) + half - o[0]) / p))
+            j0 = max(0, math.floor((min(u[1], v[1]) - half - o[1]) / p))
+            j1 = min(ny - 1, math.floor((max(u[1], v[1]) + half - o[1]) / p))
+            if i1 >= i0 and j1 >= j0:
+                legs.append((c, u[0], u[1], v[0], v[1], s0, seg))
+                blocks.append((i0, i1, j0, j1))
+            s0 += seg
+            bends.append(s0)
+        bends.pop()
+        lengths.append(s0)
+        bends_of.append(bends)
+    ii, jj, s_in, s_out, cand = _leg_columns(legs, blocks, o, p, half)
+    req = (o[2] + h[ii, jj] * p + below).astype(np.float64, copy=False)
     ends = _column_of(a, o, p), _column_of(b, o, p)
-    own = ((ii == ends[0][0]) & (jj == ends[0][1])) | ((ii == ends[1][0]) & (jj == ends[1][1]))
+    at_start = (ii == ends[0][0]) & (jj == ends[0][1])
+    own = at_start | ((ii == ends[1][0]) & (jj == ends[1][1]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    # only corners above the straight chord from a to b can bend the path
+    # per candidate, its columns' corners in one contiguous run (legs are in candidate order)
+    cuts = np.searchsorted(cand, np.arange(len(vias) + 1)).tolist()
+    out = []
+    for c in range(len(vias)):
+        k0, k1 = cuts[c], cuts[c + 1]
+        out.append(_taut(a, b, xys[c], bends_of[c], lengths[c], s_in[k0:k1], s_out[k0:k1], req[k0:k1],
+                         at_start[k0:k1], lift_mm))
+    return out
+
+
+def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
+                 o: tuple[float, float, float], p: float, half: float
+                 ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.intp]]:
+    """Every column each leg's footprint (half-width ``half``) meets, for all legs at once:
+    ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
+    footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
+    leg order."""
+    if not legs:
+        e = np.zeros(0, dtype=np.intp)
+        return e, e, np.zeros(0), np.zeros(0), e
+    bl = np.asarray(blocks, dtype=np.intp)
+    lg = np.asarray(legs, dtype=np.float64)
+    ni, nj = bl[:, 1] - bl[:, 0] + 1, bl[:, 3] - bl[:, 2] + 1
+    size = ni * nj
+    leg = np.repeat(np.arange(len(legs)), size)
+    local = np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
+    nj_l = nj[leg]
+    ii = bl[leg, 0] + local // nj_l
+    jj = bl[leg, 2] + local % nj_l
+    t0, t1 = clip_many_to_columns(lg[leg, 1:3], lg[leg, 3:5], ii, jj, o, p, half)
+    length = lg[leg, 6]
+    k = np.nonzero(np.where(length > 0, t0 < t1, t0 <= t1))[0]
+    s0, ln = lg[leg[k], 5], length[k]
+    return ii[k], jj[k], t0[k] * ln + s0, t1[k] * ln + s0, lg[leg[k], 0].astype(np.intp)
+
+
+def _taut(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float], length: float,
+          s_in: npt.NDArray[np.float64], s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
+          at_start: npt.NDArray[np.bool_], lift_mm: float) -> list[Point]:
+    """The taut path along the polyline ``xy`` (unrolled ``length`` mm, waypoints at ``bends``)
+    over the columns entered at ``s_in`` and left at ``s_out`` with requirement ``req`` (mm)."""
     s_all = np.concatenate([s_in, s_out])
     r_all = np.concatenate([req, req])
     if lift_mm > 0:  # the point where the footprint leaves the start column: lift_mm above a
-        leave = s_out[(ii == ends[0][0]) & (jj == ends[0][1])]
+        leave = s_out[at_start]
         if len(leave):
             s_all = np.append(s_all, float(leave.min()))
             r_all = np.append(r_all, a[2] + lift_mm)
+    # only corners above the straight chord from a to b can bend the path
     chord = a[2] + (b[2] - a[2]) * (s_all / length if length > 0 else 0.0)
     up = r_all > chord + 1e-9
     if length == 0:  # same column: straight up or down, above every requirement on the way
@@ -149,13 +182,12 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
             hull.append((length, b[2]))  # descend vertically last
     if not bends:
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
-        pts = [(a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]]
-        return [*pts, b]
+        return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
     inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
     inner += [(w, _interp(w, hull)) for w in bends]
     inner.sort()
     knots = [0.0, *bends, length]
-    pts = []
+    pts: list[Point] = []
     for s, z in inner:  # back from the unrolled distance to the leg it is on
         k = min(max(bisect.bisect_right(knots, s) - 1, 0), len(xy) - 2)
         f = (s - knots[k]) / (knots[k + 1] - knots[k]) if knots[k + 1] > knots[k] else 0.0
@@ -212,6 +244,7 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     route = route_via(h, prof, a, b, level)
     if route:
         vias.append(route)
+    kept = []
     for via in vias:
         xy = [(a[0], a[1]), *via, (b[0], b[1])]
         t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
@@ -220,8 +253,8 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
         over = o[2] + float(h[i, j]) * p + below if 0 <= i < nx and 0 <= j < ny else 0.0
         t_via = (2 * max(low, over) - a[2] - b[2]) / v[2]
         if max(t_xy, t_climb, t_via) < t_straight:
-            out.append(travel_path(h, prof, a, b, carrying, via, lift_mm))
-    return out
+            kept.append(via)
+    return out + travel_paths(h, prof, a, b, carrying, kept, lift_mm) if kept else out
 
 
 def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
@@ -240,7 +273,6 @@ def _corner_heights(h: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     return np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
 
 
-BLOCKED = 1e9
 
 
 @functools.lru_cache(maxsize=8)
@@ -307,11 +339,12 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
     idx = np.arange(cx * cy).reshape(cx, cy)
     graph, ends_uv = _corner_graph(cx, cy)
     flat = free.ravel()
-    # a step into or out of a corner above the level is "blocked" (a length no route reaches)
-    graph.data = np.where(flat[ends_uv[0]] & flat[ends_uv[1]], 1.0, BLOCKED)
+    # a step into or out of a corner above the level is not an edge (dropped before the search)
+    graph.data = (flat[ends_uv[0]] & flat[ends_uv[1]]).astype(np.float64)
+    graph.eliminate_zeros()
     starts = [int(idx[c]) for c in src if free[c]]
     dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
-    goals = [int(idx[c]) for c in dst if free[c] and dist[idx[c]] < BLOCKED]
+    goals = [int(idx[c]) for c in dst if free[c] and np.isfinite(dist[idx[c]])]
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
@@ -328,27 +361,25 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
            (sb[0] + 0.5, sb[1] + 0.5)]
 
     q = np.asarray(pts)
-
-    def farthest_visible(k: int) -> int:
-        """The last point the straight line from point k reaches with every corner round it
-        at the level (sampled every half corner spacing), at least k + 1."""
-        v = q[k + 1 :]
-        n = (2 * np.abs(v - q[k]).sum(axis=1)).astype(np.intp) + 2
-        seg = np.repeat(np.arange(len(v)), n)
-        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
-        f = q[k] + t[:, None] * (v[seg] - q[k])
-        bad = np.zeros(len(t), dtype=bool)
-        for ii in (np.floor(f[:, 0]), np.ceil(f[:, 0])):
-            for jj in (np.floor(f[:, 1]), np.ceil(f[:, 1])):
-                bad |= r[ii.astype(np.intp), jj.astype(np.intp)] > lo
-        blocked = np.bincount(seg, weights=bad, minlength=len(v)) > 0
-        ok = np.nonzero(~blocked)[0]
-        return k + 1 + int(ok.max()) if len(ok) else k + 1
-
+    # which point sees which later one: the straight line between them with every corner round
+    # it at the level (sampled every half corner spacing), all pairs at once
+    kk, jv = np.triu_indices(len(q), 1)
+    d = q[jv] - q[kk]
+    n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
+    seg = np.repeat(np.arange(len(kk)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+    f = q[kk[seg]] + t[:, None] * d[seg]
+    bad = np.zeros(len(t), dtype=bool)
+    for ii in (np.floor(f[:, 0]), np.ceil(f[:, 0])):
+        for jj in (np.floor(f[:, 1]), np.ceil(f[:, 1])):
+            bad |= r[ii.astype(np.intp), jj.astype(np.intp)] > lo
+    sees = np.zeros((len(q), len(q)), dtype=bool)
+    sees[kk, jv] = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
     via: list[tuple[float, float]] = []
     k = 0
-    while k < len(pts) - 1:
-        j = farthest_visible(k)
+    while k < len(pts) - 1:  # from each point on, the farthest later one it sees (at least the next)
+        ok = np.nonzero(sees[k, k + 1 :])[0]
+        j = k + 1 + int(ok.max()) if len(ok) else k + 1
         if j < len(pts) - 1:
             via.append(pts[j])
         k = j
