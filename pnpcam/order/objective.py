@@ -6,7 +6,8 @@ planner model — the same estimate ``build`` prints — and the fastest is kept
 objective is never slower than the strategy's order by that estimate.  With overlapped motion
 both are first made with straight travels only (no detours, a fifth of the work); when the
 re-pairing is not faster so, the strategy's sequence is kept and only its full toolpath is made
-(the re-pairing's entry in ``times_s`` is then its straight-travel time, named so).  Measured: see
+(the re-pairing's entry in ``times_s`` is then its straight-travel time, named so).  A full
+toolpath reuses the straight paths of its quick one and only adds the detours.  Measured: see
 docs/benchmarks.md.
 """
 
@@ -19,7 +20,7 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import time_toolpath
-from pnpcam.toolpath.generate import toolpath
+from pnpcam.toolpath.generate import check_fits, overlap_travels, toolpath, travels_toolpath
 from pnpcam.toolpath.ops import Toolpath
 
 
@@ -45,13 +46,21 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
     start = start_position(prof)
     if len(cands) > 1 and prof.clearance_mode == "overlap":
         # first with straight travels only (quick); a re-pairing that is not faster so is not
-        # built in full, and the strategy's sequence is kept
-        quick = [time_toolpath(toolpath(p, prof, detours=False), prof, start).total_s for _, p in cands]
-        if quick[1] >= quick[0]:
-            tp = toolpath(plan, prof)
+        # built in full, and the strategy's sequence is kept; the full toolpaths reuse the
+        # straight paths and add the detours
+        check_fits(prof, plan)
+        straight = [overlap_travels(p, prof, detours=False) for _, p in cands]
+        quick = [time_toolpath(travels_toolpath(p, prof, tr), prof, start).total_s
+                 for (_, p), tr in zip(cands, straight, strict=True)]
+        keep = [0] if quick[1] >= quick[0] else [0, 1]
+        full = [travels_toolpath(cands[i][1], prof, overlap_travels(cands[i][1], prof, True, straight[i])) for i in keep]
+        if keep == [0]:
+            tp = full[0]
             return Choice(plan, tp, cands[0][0], ((cands[0][0], time_toolpath(tp, prof, start).total_s),
                                                   (f"{cands[1][0]} (straight travels)", quick[1])), plan.cost)
-    tps = [toolpath(p, prof) for _, p in cands]
+        tps = full
+    else:
+        tps = [toolpath(p, prof) for _, p in cands]
     times = [(name, time_toolpath(tp, prof, start).total_s) for (name, _), tp in zip(cands, tps, strict=True)]
     best = min(range(len(cands)), key=lambda i: times[i][1])
     return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost)

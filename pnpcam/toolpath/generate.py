@@ -158,28 +158,42 @@ def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> Toolpath
     return _without_null_moves(tp)
 
 
+Travel = tuple[Point, Point | None, Point, list[list[Point]]]
+"""One overlapped travel: (chain start, the approach point the vertical lift before it ends at or
+None, the contact point it ends at, its candidate paths — the straight taut path first)."""
+
+
 def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> Toolpath:
     """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked).
 
-    Two passes: the first walks the moves over the live column heights and collects, per
-    travel, the candidate paths of :func:`~pnpcam.toolpath.overlap.travel_candidates`; all
-    candidates of all travels are then timed at once with the profile's planner model (each
-    travel is one chain: it starts at rest after a vacuum switch and ends at rest at the next),
-    and the second pass writes the fastest of each travel.
+    Two passes: :func:`overlap_travels` walks the moves over the live column heights and
+    collects, per travel, the candidate paths of
+    :func:`~pnpcam.toolpath.overlap.travel_candidates`; :func:`travels_toolpath` times all
+    candidates of all travels at once with the profile's planner model (each travel is one
+    chain: it starts at rest after a vacuum switch and ends at rest at the next) and writes the
+    fastest of each travel.
     """
+    return travels_toolpath(plan, prof, overlap_travels(plan, prof, detours))
+
+
+def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
+                    straight: list[Travel] | None = None) -> list[Travel]:
+    """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
+
+    ``detours=False``: the straight taut path only.  ``straight``: this plan's travels made
+    with ``detours=False`` before; their straight paths are reused (the same paths, not made
+    again) and only the detours are added."""
     seq = plan.sequence
     n = len(seq)
-    off = np.asarray(prof.tool_offset_mm)
     pick_tip = cell_top_mm(prof, seq.picks).tolist()
     place_tip = cell_top_mm(prof, seq.places).tolist()
     ap = prof.approach_mm
-    fa = prof.approach_feed_mm_min
     path_lift = prof.lift == "path"
     h = column_heights(plan.world_initial()).astype(np.int64)
     picks = seq.picks.tolist()
     places = seq.places.tolist()
     # per travel: (chain start, the vertical lift before it or None, contact point, candidates)
-    travels: list[tuple[Point, Point | None, Point, list[list[Point]]]] = []
+    travels: list[Travel] = []
     here: Point | None = None  # tip where the travel starts (contact, or approach point after a lift)
     for m in range(n):
         for at, carrying in ((pick_tip[m], False), (place_tip[m], True)):
@@ -191,14 +205,29 @@ def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> 
             lifted = None if first or path_lift else here  # the approach point the vertical lift ends at
             origin = here if lifted is None else (here[0], here[1], here[2] - ap)
             lift_mm = ap if path_lift and not first else 0.0
-            cands = (travel_candidates(h, prof, here, target, carrying, lift_mm) if detours
-                     else [travel_path(h, prof, here, target, carrying, (), lift_mm)])
+            known = straight[len(travels)][3][0] if straight is not None else None
+            if not detours:
+                cands = [known if known is not None else travel_path(h, prof, here, target, carrying, (), lift_mm)]
+            else:
+                cands = travel_candidates(h, prof, here, target, carrying, lift_mm, known)
             travels.append((origin, lifted, (x, y, z), cands))
             here = (x, y, z) if path_lift else target
             if carrying:
                 h[places[m][0], places[m][1]] += 1
             else:
                 h[picks[m][0], picks[m][1]] -= 1
+    return travels
+
+
+def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> Toolpath:
+    """The operations of ``plan`` with the fastest candidate of each of its ``travels``
+    (:func:`overlap_travels`) by the profile's planner model (pure)."""
+    seq = plan.sequence
+    n = len(seq)
+    off = np.asarray(prof.tool_offset_mm)
+    ap = prof.approach_mm
+    fa = prof.approach_feed_mm_min
+    path_lift = prof.lift == "path"
     chosen = _fastest_candidates(travels, prof)
     kind: list[int] = [RAPID]
     xyz: list[Point] = [(NAN, NAN, prof.clearance_mm)]
@@ -239,7 +268,7 @@ def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> 
     return _without_null_moves(tp)
 
 
-def _fastest_candidates(travels: list[tuple[Point, Point | None, Point, list[list[Point]]]],
+def _fastest_candidates(travels: list[Travel],
                         prof: MachineProfile) -> list[list[Point]]:
     """Per travel the candidate path the planner model runs fastest (the first one on ties).
 

@@ -209,7 +209,7 @@ def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int,
 
 
 def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
-                      lift_mm: float = 0.0) -> list[list[Point]]:
+                      lift_mm: float = 0.0, straight: list[Point] | None = None) -> list[list[Point]]:
     """The straight taut path first, then, when it climbs over something higher than both ends
     (more than ``clearance_margin_mm`` above them), detours around what it
     climbs over: the two L-shaped paths (turning at ``(b.x, a.y)`` or ``(a.x, b.y)``) and the
@@ -220,7 +220,8 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     full speed, the least climb any path needs, or the climb over the column under its waypoint
     take longer than the straight path with every axis at full speed (it would not be faster).
     """
-    straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
+    if straight is None:  # else: this travel's straight path, made before (travel_path)
+        straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
     low = max(a[2] + lift_mm, b[2])
     if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
         return [straight]  # it climbs over nothing higher than its ends: no detour is lower
