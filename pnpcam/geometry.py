@@ -36,11 +36,11 @@ def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[
 
 
 def clip_many_to_columns(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], ii: npt.NDArray[np.intp],
-                         jj: npt.NDArray[np.intp], origin_xy: tuple[float, ...], pitch_mm: float, grow_mm: float
-                         ) -> tuple[F64, F64]:
+                         jj: npt.NDArray[np.intp], origin_xy: tuple[float, ...], pitch_mm: float,
+                         grow_mm: float | npt.NDArray[np.float64]) -> tuple[F64, F64]:
     """:func:`clip_to_columns` for many segments at once, one column each: segment ``k`` from
     ``a[k]`` to ``b[k]`` (``float64 (n, 2)`` mm) against column ``(ii[k], jj[k])``; the same
-    slab arithmetic, elementwise.  Returns ``(t0, t1)``, ``float64 (n,)``."""
+    slab arithmetic, elementwise (``grow_mm`` a scalar or one per segment).  Returns ``(t0, t1)``, ``float64 (n,)``."""
     t0 = np.zeros(len(ii))
     t1 = np.ones(len(ii))
     for axis, idx in ((0, ii), (1, jj)):

@@ -34,7 +34,7 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import Point, travel_candidates, travel_path
+from pnpcam.toolpath.overlap import Point, TautJob, detour_vias, taut_paths
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -180,43 +180,79 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
                     straight: list[Travel] | None = None) -> list[Travel]:
     """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
 
-    ``detours=False``: the straight taut path only.  ``straight``: this plan's travels made
-    with ``detours=False`` before; their straight paths are reused (the same paths, not made
-    again) and only the detours are added."""
+    The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.overlap.taut_paths`
+    over the heights each travel sees, :class:`HeightLog`); then, with ``detours``, one walk over
+    the live heights picks each travel's detours
+    (:func:`~pnpcam.toolpath.overlap.detour_vias`), and all detours are made at once.
+    ``straight``: this plan's travels made with ``detours=False`` before; their straight paths
+    are reused (the same paths, not made again)."""
     seq = plan.sequence
     n = len(seq)
     pick_tip = cell_top_mm(prof, seq.picks).tolist()
     place_tip = cell_top_mm(prof, seq.places).tolist()
     ap = prof.approach_mm
     path_lift = prof.lift == "path"
-    h = column_heights(plan.world_initial()).astype(np.int64)
-    picks = seq.picks.tolist()
-    places = seq.places.tolist()
-    # per travel: (chain start, the vertical lift before it or None, contact point, candidates)
-    travels: list[Travel] = []
+    h0 = column_heights(plan.world_initial()).astype(np.int64)
+    # per travel: its straight job (from, to, carrying, lift) and (chain start, lift end, contact)
+    jobs: list[TautJob] = []
+    ends: list[tuple[Point, Point | None, Point]] = []
     here: Point | None = None  # tip where the travel starts (contact, or approach point after a lift)
     for m in range(n):
         for at, carrying in ((pick_tip[m], False), (place_tip[m], True)):
             x, y, z = at
-            target = (x, y, z + ap)
             if here is None:  # first move: the head is at clearance somewhere; go there first
                 here = (x, y, prof.clearance_mm)
             first = m == 0 and not carrying
             lifted = None if first or path_lift else here  # the approach point the vertical lift ends at
             origin = here if lifted is None else (here[0], here[1], here[2] - ap)
-            lift_mm = ap if path_lift and not first else 0.0
-            known = straight[len(travels)][3][0] if straight is not None else None
-            if not detours:
-                cands = [known if known is not None else travel_path(h, prof, here, target, carrying, (), lift_mm)]
-            else:
-                cands = travel_candidates(h, prof, here, target, carrying, lift_mm, known)
-            travels.append((origin, lifted, (x, y, z), cands))
-            here = (x, y, z) if path_lift else target
-            if carrying:
-                h[places[m][0], places[m][1]] += 1
-            else:
-                h[picks[m][0], picks[m][1]] -= 1
-    return travels
+            jobs.append(TautJob(here, (x, y, z + ap), carrying, (), ap if path_lift and not first else 0.0, len(jobs)))
+            ends.append((origin, lifted, (x, y, z)))
+            here = (x, y, z) if path_lift else (x, y, z + ap)
+    # the column each travel changes after it: the pick's (-1), then the place's (+1)
+    changed = np.empty((2 * n, 2), dtype=np.intp)
+    changed[0::2] = seq.picks[:, :2]
+    changed[1::2] = seq.places[:, :2]
+    delta = np.tile(np.array([-1, 1], dtype=np.int64), n)
+    log = HeightLog(h0, changed, delta)
+    if straight is not None:
+        paths = [tr[3][0] for tr in straight]
+    else:
+        paths = taut_paths(prof, h0.shape, jobs, log.at)
+    cands: list[list[list[Point]]] = [[q] for q in paths]
+    if detours:
+        more: list[TautJob] = []
+        h = h0.copy()
+        for t, job in enumerate(jobs):  # the live heights: detours depend on them
+            for via in detour_vias(h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm):
+                more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
+            h[changed[t, 0], changed[t, 1]] += delta[t]
+        for job, q in zip(more, taut_paths(prof, h0.shape, more, log.at), strict=True):
+            cands[job.key].append(q)
+    return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+
+
+class HeightLog:
+    """Column heights at every moment of a walk, without a copy per moment: ``h0`` (``int64
+    (nx, ny)`` cells) before the first travel, and after travel ``t`` column ``changed[t]``
+    (``intp (T, 2)``) changes by ``delta[t]`` (``int64 (T,)``)."""
+
+    def __init__(self, h0: np.ndarray, changed: np.ndarray, delta: np.ndarray) -> None:
+        self.h0 = h0
+        self.ny = h0.shape[1]
+        self.span = len(delta) + 1
+        cell = changed[:, 0] * self.ny + changed[:, 1]
+        key = cell * self.span + np.arange(len(delta))
+        order = np.argsort(key, kind="stable")
+        self.keys = key[order]
+        self.cum = np.concatenate([[0], np.cumsum(delta[order])])
+
+    def at(self, t: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
+        """Heights (cells) of columns ``(ii, jj)`` as travel ``t`` sees them (every change of an
+        earlier travel applied), ``int64 (n,)``."""
+        cell = ii * self.ny + jj
+        first = np.searchsorted(self.keys, cell * self.span, side="left")
+        upto = np.searchsorted(self.keys, cell * self.span + t, side="left")
+        return np.asarray(self.h0[ii, jj] + self.cum[upto] - self.cum[first], dtype=np.int64)
 
 
 def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> Toolpath:

@@ -24,6 +24,8 @@ import bisect
 import functools
 import itertools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -77,22 +79,47 @@ def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
 def travel_paths(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
                  vias: list[tuple[tuple[float, float], ...]], lift_mm: float = 0.0) -> list[list[Point]]:
     """:func:`travel_path` along each of the horizontal polylines ``a, *via, b`` of ``vias`` at once
-    (one path per ``via``): the columns every leg's footprint meets are found for all legs in
-    one slab clip over the legs' bounding blocks, then each path is the upper hull of its own."""
+    (one path per ``via``; :func:`taut_paths` over the heights ``h``)."""
+    return taut_paths(prof, h.shape, [TautJob(a, b, carrying, via, lift_mm, 0) for via in vias],
+                      lambda _, ii, jj: h[ii, jj])
+
+
+@dataclass(frozen=True)
+class TautJob:
+    """One taut path to make: from ``a`` to ``b`` along the polyline ``a, *via, b``, carrying or
+    not, with ``lift_mm`` (:func:`travel_path`), over the heights of moment ``key`` (a travel's
+    index, passed to the height lookup)."""
+
+    a: Point
+    b: Point
+    carrying: bool
+    via: tuple[tuple[float, float], ...]
+    lift_mm: float
+    key: int
+
+
+HeightLookup = Callable[[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.intp]], npt.NDArray[np.int64]]
+"""``(key, i, j) -> heights``: column heights (cells) of columns ``(i, j)`` at moment ``key``,
+all ``(n,)`` arrays."""
+
+
+def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup) -> list[list[Point]]:
+    """:func:`travel_path` of every job at once, over a grid of ``shape`` columns: the columns
+    every leg of every job's footprint meets are found in one slab clip over the legs' bounding
+    blocks and their heights in one lookup, then each path is the upper hull of its own."""
     p = prof.part_mm
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
-    nx, ny = h.shape
-    below = p if carrying else 0.0
-    half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
+    nx, ny = shape[0], shape[1]
     # every leg of every polyline: its ends, where it starts along its polyline, its block
     xys: list[list[tuple[float, float]]] = []
-    legs: list[tuple[int, float, float, float, float, float, float]] = []  # (cand, ax, ay, bx, by, s0, length)
+    legs: list[tuple[int, float, float, float, float, float, float, float]] = []  # (job, ax, ay, bx, by, s0, length, half)
     blocks: list[tuple[int, int, int, int]] = []
     lengths: list[float] = []
     bends_of: list[list[float]] = []
-    for c, via in enumerate(vias):
-        xy = [(a[0], a[1]), *via, (b[0], b[1])]
+    for c, job in enumerate(jobs):
+        half = (p / 2 if job.carrying else 0.0) + prof.side_margin_mm
+        xy = [(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])]
         xys.append(xy)
         s0 = 0.0
         bends: list[float] = []
@@ -103,33 +130,35 @@ def travel_paths(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
             j0 = max(0, math.floor((min(u[1], v[1]) - half - o[1]) / p))
             j1 = min(ny - 1, math.floor((max(u[1], v[1]) + half - o[1]) / p))
             if i1 >= i0 and j1 >= j0:
-                legs.append((c, u[0], u[1], v[0], v[1], s0, seg))
+                legs.append((c, u[0], u[1], v[0], v[1], s0, seg, half))
                 blocks.append((i0, i1, j0, j1))
             s0 += seg
             bends.append(s0)
         bends.pop()
         lengths.append(s0)
         bends_of.append(bends)
-    ii, jj, s_in, s_out, cand = _leg_columns(legs, blocks, o, p, half)
-    req = (o[2] + h[ii, jj] * p + below).astype(np.float64, copy=False)
-    ends = _column_of(a, o, p), _column_of(b, o, p)
-    at_start = (ii == ends[0][0]) & (jj == ends[0][1])
-    own = at_start | ((ii == ends[1][0]) & (jj == ends[1][1]))
+    ii, jj, s_in, s_out, cand = _leg_columns(legs, blocks, o, p)
+    below = np.asarray([p if job.carrying else 0.0 for job in jobs])[cand]
+    keys = np.asarray([job.key for job in jobs], dtype=np.intp)[cand]
+    req = (o[2] + heights(keys, ii, jj) * p + below).astype(np.float64, copy=False)
+    ends = np.asarray([(*_column_of(job.a, o, p), *_column_of(job.b, o, p)) for job in jobs], dtype=np.intp).reshape(-1, 4)[cand]
+    at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
+    own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    # per candidate, its columns' corners in one contiguous run (legs are in candidate order)
-    cuts = np.searchsorted(cand, np.arange(len(vias) + 1)).tolist()
+    # per job, its columns' corners in one contiguous run (legs are in job order)
+    cuts = np.searchsorted(cand, np.arange(len(jobs) + 1)).tolist()
     out = []
-    for c in range(len(vias)):
+    for c, job in enumerate(jobs):
         k0, k1 = cuts[c], cuts[c + 1]
-        out.append(_taut(a, b, xys[c], bends_of[c], lengths[c], s_in[k0:k1], s_out[k0:k1], req[k0:k1],
-                         at_start[k0:k1], lift_mm))
+        out.append(_taut(job.a, job.b, xys[c], bends_of[c], lengths[c], s_in[k0:k1], s_out[k0:k1], req[k0:k1],
+                         at_start[k0:k1], job.lift_mm))
     return out
 
 
-def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
-                 o: tuple[float, float, float], p: float, half: float
+def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
+                 o: tuple[float, float, float], p: float
                  ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.intp]]:
-    """Every column each leg's footprint (half-width ``half``) meets, for all legs at once:
+    """Every column each leg's footprint (half-width: the leg's last field) meets, for all legs at once:
     ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
     footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
     leg order."""
@@ -145,7 +174,7 @@ def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float]
     nj_l = nj[leg]
     ii = bl[leg, 0] + local // nj_l
     jj = bl[leg, 2] + local % nj_l
-    t0, t1 = clip_many_to_columns(lg[leg, 1:3], lg[leg, 3:5], ii, jj, o, p, half)
+    t0, t1 = clip_many_to_columns(lg[leg, 1:3], lg[leg, 3:5], ii, jj, o, p, lg[leg, 7])
     length = lg[leg, 6]
     k = np.nonzero(np.where(length > 0, t0 < t1, t0 <= t1))[0]
     s0, ln = lg[leg[k], 5], length[k]
@@ -222,9 +251,17 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     """
     if straight is None:  # else: this travel's straight path, made before (travel_path)
         straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
+    vias = detour_vias(h, prof, a, b, carrying, straight, lift_mm)
+    return [straight, *travel_paths(h, prof, a, b, carrying, vias, lift_mm)] if vias else [straight]
+
+
+def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                straight: list[Point], lift_mm: float = 0.0) -> list[tuple[tuple[float, float], ...]]:
+    """The waypoints of the detours :func:`travel_candidates` builds for the travel whose straight
+    taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing)."""
     low = max(a[2] + lift_mm, b[2])
     if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
-        return [straight]  # it climbs over nothing higher than its ends: no detour is lower
+        return []  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
     t_straight = _velocity_time_s([a, *straight], v)
     t_climb = (2 * low - a[2] - b[2]) / v[2]
@@ -237,7 +274,6 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
         (ex0, ex1), (ey0, ey1), _ = prof.envelope_mm  # the tip stays inside the machine
         for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
             vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
-    out = [straight]
     p, o = prof.part_mm, prof.grid_origin_mm
     below = p if carrying else 0.0
     nx, ny = h.shape
@@ -245,7 +281,7 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     route = route_via(h, prof, a, b, level)
     if route:
         vias.append(route)
-    kept = []
+    kept: list[tuple[tuple[float, float], ...]] = []
     for via in vias:
         xy = [(a[0], a[1]), *via, (b[0], b[1])]
         t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
@@ -255,7 +291,7 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
         t_via = (2 * max(low, over) - a[2] - b[2]) / v[2]
         if max(t_xy, t_climb, t_via) < t_straight:
             kept.append(via)
-    return out + travel_paths(h, prof, a, b, carrying, kept, lift_mm) if kept else out
+    return kept
 
 
 def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
