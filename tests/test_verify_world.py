@@ -209,3 +209,54 @@ def test_dialect_in_relative_mode_exits_6_naming_it(tmp_path):
     assert r.exit_code == 6, r.output
     assert "grbl.toml" in r.output and "G91" in r.output and "relative" in r.output
     assert "pnpcam bug" not in r.output
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=16, max_size=16),
+       st.lists(st.tuples(st.integers(0, 3), st.integers(0, 3), st.sampled_from([-1, 1])), min_size=1, max_size=12),
+       st.data())
+def test_height_log_is_the_replayed_heights(heights, changes, data):
+    """HeightLog.at gives, for every moment t and column, the heights after every change of the
+    travels before t (the walk's live heights), for all queries at once."""
+    from pnpcam.toolpath.generate import HeightLog
+
+    h0 = np.asarray(heights, dtype=np.int64).reshape(4, 4)
+    changed = np.asarray([c[:2] for c in changes], dtype=np.intp)
+    delta = np.asarray([c[2] for c in changes], dtype=np.int64)
+    log = HeightLog(h0, changed, delta)
+    t = np.asarray(data.draw(st.lists(st.integers(0, len(changes)), min_size=1, max_size=20)), dtype=np.intp)
+    ii = np.asarray(data.draw(st.lists(st.integers(0, 3), min_size=len(t), max_size=len(t))), dtype=np.intp)
+    jj = np.asarray(data.draw(st.lists(st.integers(0, 3), min_size=len(t), max_size=len(t))), dtype=np.intp)
+    want = []
+    for tk, ik, jk in zip(t.tolist(), ii.tolist(), jj.tolist(), strict=True):
+        h = h0.copy()
+        for (ci, cj), d in zip(changed[:tk].tolist(), delta[:tk].tolist(), strict=True):
+            h[ci, cj] += d
+        want.append(h[ik, jk])
+    assert log.at(t, ii, jj).tolist() == want
+
+
+def test_overlap_travels_at_once_are_the_per_travel_candidates():
+    """The batched walk (all straight paths, then all detours, over the HeightLog) gives exactly
+    the candidates travel_candidates makes travel by travel over the live heights."""
+    from pnpcam.toolpath.generate import overlap_travels
+    from pnpcam.toolpath.overlap import travel_candidates
+    from pnpcam.voxel.grid import column_heights
+
+    job = sample_job("grbl-gantry", "pyramid", "igloo")
+    prof = profile("grbl-gantry")
+    travels = overlap_travels(job.plan, prof)
+    h = column_heights(job.plan.world_initial()).astype(np.int64)
+    seq = job.plan.sequence
+    here = None
+    ap = prof.approach_mm
+    for t, (origin, lifted, contact, cands) in enumerate(travels):
+        m, carrying = divmod(t, 2)
+        a = origin if lifted is None else lifted
+        if t > 0:
+            assert prof.lift == "path" and a == here
+        lift = ap if t > 0 else 0.0
+        assert cands == travel_candidates(h, prof, a, (contact[0], contact[1], contact[2] + ap), bool(carrying), lift)
+        here = contact
+        cell = seq.places[m] if carrying else seq.picks[m]
+        h[cell[0], cell[1]] += 1 if carrying else -1
