@@ -335,6 +335,13 @@ def _corner_graph(cx: int, cy: int) -> tuple[Any, tuple[npt.NDArray[np.intp], np
     return g.copy(), (u, v)  # type: ignore[attr-defined]
 
 
+@functools.lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """Every pair ``k < j`` of ``n`` points (``np.triu_indices``), cached: routes have few lengths."""
+    kk, jj = np.triu_indices(n, 1)
+    return kk.astype(np.intp), jj.astype(np.intp)
+
+
 def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
               below_cells: int) -> tuple[tuple[float, float], ...] | None:
     """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
@@ -400,7 +407,7 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
     q = np.asarray(pts)
     # which point sees which later one: the straight line between them with every corner round
     # it at the level (sampled every half corner spacing), all pairs at once
-    kk, jv = np.triu_indices(len(q), 1)
+    kk, jv = _pairs(len(q))
     d = q[jv] - q[kk]
     n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
     seg = np.repeat(np.arange(len(kk)), n)
