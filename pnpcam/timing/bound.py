@@ -34,8 +34,10 @@ are not (every planner model turns at a junction without stopping), nor the prof
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -56,13 +58,26 @@ class TimeBound:
     ``carried_s``, ``empty_s`` (empty travel in the plan's order); ``total_s`` their sum, the
     bound for the plan.  ``empty_any_order_s``: the empty travel of the best order of the same
     moves (an assignment; ``exact_assignment``: optimal, else the weaker cheapest-predecessor
-    sum), so ``any_order_s`` bounds every order of the plan's moves."""
+    sum), so ``any_order_s`` bounds every order of the plan's moves.  The assignment is solved
+    when one of these is first asked for (``build`` prints only ``total_s``): ``any_order``
+    returns ``(empty_any_order_s, exact_assignment)``."""
 
     fixed_s: float
     carried_s: float
     empty_s: float
-    empty_any_order_s: float
-    exact_assignment: bool
+    any_order: Callable[[], tuple[float, bool]] = field(repr=False, compare=False)
+
+    @functools.cached_property
+    def _any_order(self) -> tuple[float, bool]:
+        return self.any_order()
+
+    @property
+    def empty_any_order_s(self) -> float:
+        return self._any_order[0]
+
+    @property
+    def exact_assignment(self) -> bool:
+        return self._any_order[1]
 
     @property
     def total_s(self) -> float:
@@ -141,18 +156,28 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     dxy = np.abs(place_at[:, :2] - pick_at[:, :2])
     carried = float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * peak - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
     if n < 2:
-        return TimeBound(fixed, carried, 0.0, 0.0, True)
+        return TimeBound(fixed, carried, 0.0, lambda: (0.0, True))
     s, t = place_at[:-1], pick_at[1:]  # each seat to the next move's pick, in the plan's order
     empty = float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + np.abs(t[:, 2] - s[:, 2]),
                            prof, not separate).sum())
-    if n <= ASSIGN_MAX:
+    return TimeBound(fixed, carried, empty,
+                     functools.partial(_any_order_s, pick_at, place_at, rise, separate, prof, n <= ASSIGN_MAX))
+
+
+def _any_order_s(pick_at: npt.NDArray[np.float64], place_at: npt.NDArray[np.float64], rise: float, separate: bool,
+                 prof: MachineProfile, exact: bool) -> tuple[float, bool]:
+    """Empty travel of the best order of the moves (module docstring): the optimal assignment
+    when ``exact``, else the cheapest-predecessor sum; and ``exact``."""
+    n = len(pick_at)
+    vmax = np.asarray(prof.limits.max_velocity_mm_s)
+    if exact:
         c = _chain_s(np.abs(place_at[:, None, 0] - pick_at[None, :, 0]), np.abs(place_at[:, None, 1] - pick_at[None, :, 1]),
                      rise + np.abs(place_at[:, None, 2] - pick_at[None, :, 2]), prof, not separate)  # seat i -> pick j
         np.fill_diagonal(c, 1e9)  # a move's own seat comes after its pick
         big = np.zeros((n + 1, n + 1))  # row n: the start (no predecessor); column n: the end
         big[:n, :n] = c
         rows, cols = linear_sum_assignment(big)
-        return TimeBound(fixed, carried, empty, float(big[rows, cols].sum()), True)
+        return float(big[rows, cols].sum()), True
     # each pick's cheapest predecessor seat at velocity limits alone (below the chain time used
     # above): the L∞ distance after scaling each axis by 1/v, so a k-d tree (Chebyshev metric)
     # finds it; k = 2 skips the move's own seat
@@ -161,4 +186,4 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     own = idx[:, 0] == np.arange(n)
     best = np.where(own, dist[:, 1], dist[:, 0])
     any_order = float(np.sort(best)[1:].sum())  # the cheapest one may be the first move (none before it)
-    return TimeBound(fixed, carried, empty, any_order, False)
+    return any_order, False
