@@ -8,6 +8,17 @@ import numpy.typing as npt
 F64 = npt.NDArray[np.float64]
 
 
+def slab(s: float, d: float, lo: npt.NDArray[np.floating], hi: npt.NDArray[np.floating]) -> tuple[F64, F64]:
+    """Parameters ``t`` in [0, 1] where ``s + t d`` lies in the open slabs ``(lo, hi)``:
+    ``(t0, t1)``, empty when ``t0 >= t1`` (``t0 = 1, t1 = 0`` when ``d = 0`` and ``s`` is outside)."""
+    if abs(d) < 1e-12:
+        inside = (lo < s) & (s < hi)
+        return np.where(inside, 0.0, 1.0), np.where(inside, 1.0, 0.0)
+    ta, tb = (lo - s) / d, (hi - s) / d
+    return (np.maximum(0.0, np.minimum(ta, tb)).astype(np.float64, copy=False),
+            np.minimum(1.0, np.maximum(ta, tb)).astype(np.float64, copy=False))
+
+
 def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[np.intp], jj: npt.NDArray[np.intp],
                     origin_xy: tuple[float, ...], pitch_mm: float, grow_mm: float) -> tuple[F64, F64]:
     """Where the XY segment ``a -> b`` (mm) is inside each column's square, grown by ``grow_mm``
@@ -18,14 +29,34 @@ def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[
     t1 = np.ones(len(ii))
     for axis, idx in ((0, ii), (1, jj)):
         lo = origin_xy[axis] + idx * pitch_mm - grow_mm
-        hi = origin_xy[axis] + (idx + 1) * pitch_mm + grow_mm
-        s, d = a[axis], b[axis] - a[axis]
-        if abs(d) < 1e-12:
-            inside = (lo < s) & (s < hi)
-            t0 = np.where(inside, t0, 1.0)
-            t1 = np.where(inside, t1, 0.0)
-        else:
+        u0, u1 = slab(a[axis], b[axis] - a[axis], lo, lo + pitch_mm + 2 * grow_mm)
+        t0 = np.maximum(t0, u0)
+        t1 = np.minimum(t1, u1)
+    return t0, t1
+
+
+def clip_many_to_columns(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], ii: npt.NDArray[np.intp],
+                         jj: npt.NDArray[np.intp], origin_xy: tuple[float, ...], pitch_mm: float,
+                         grow_mm: float | npt.NDArray[np.float64]) -> tuple[F64, F64]:
+    """:func:`clip_to_columns` for many segments at once, one column each: segment ``k`` from
+    ``a[k]`` to ``b[k]`` (``float64 (n, 2)`` mm) against column ``(ii[k], jj[k])``; the same
+    slab arithmetic, elementwise (``grow_mm`` a scalar or one per segment).  Returns ``(t0, t1)``, ``float64 (n,)``."""
+    t0 = np.zeros(len(ii))
+    t1 = np.ones(len(ii))
+    for axis, idx in ((0, ii), (1, jj)):
+        s = a[:, axis]
+        d = b[:, axis] - s
+        lo = origin_xy[axis] + idx * pitch_mm - grow_mm
+        hi = lo + pitch_mm + 2 * grow_mm
+        with np.errstate(divide="ignore", invalid="ignore"):
             ta, tb = (lo - s) / d, (hi - s) / d
-            t0 = np.maximum(t0, np.minimum(ta, tb))
-            t1 = np.minimum(t1, np.maximum(ta, tb))
+        u0 = np.maximum(0.0, np.minimum(ta, tb))
+        u1 = np.minimum(1.0, np.maximum(ta, tb))
+        flat = np.abs(d) < 1e-12  # parallel to the slab: all inside or all outside (as slab())
+        if flat.any():
+            inside = (lo < s) & (s < hi)
+            u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
+            u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
+        t0 = np.maximum(t0, u0)
+        t1 = np.minimum(t1, u1)
     return t0, t1

@@ -161,30 +161,41 @@ def test_trace_program_positions_and_held():
 
 @settings(max_examples=120, deadline=None)
 @given(st.lists(st.integers(0, 5), min_size=49, max_size=49), st.integers(0, 6), st.integers(0, 6),
-       st.integers(0, 6), st.integers(0, 6), st.booleans())
-def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying):
-    """The taut path over any height map: every segment clears it (exact sweep), it climbs then
-    descends (concave: never bends upward), and never goes above the clearance plane."""
+       st.integers(0, 6), st.integers(0, 6), st.booleans(), st.booleans())
+def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying, path_lift):
+    """Every candidate path over any height map — the straight taut path and each detour (L-shaped,
+    beside the midpoint, round the columns along grid lines), with the lift separate or part of
+    the path: every segment clears it (exact sweep), it climbs then descends (concave along its
+    unrolled length: never bends upward), never goes above the clearance plane, and with the
+    lift in the path it is ``approach_mm`` above the contact before it leaves the start column."""
     import dataclasses
 
-    from pnpcam.toolpath.overlap import travel_path
+    from pnpcam.toolpath.overlap import travel_candidates
 
     prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
     h = np.asarray(heights, dtype=np.int64).reshape(7, 7)
     p, ap = prof.part_mm, prof.approach_mm
     lift = p if carrying else 0.0  # a carried part hangs one part below the tip
     h[ai, aj] = max(0, h[ai, aj] - (1 if carrying else 0))
-    a = ((ai + 0.5) * p, (aj + 0.5) * p, (h[ai, aj] + (1 if carrying else 0)) * p + ap)
+    za = (h[ai, aj] + (1 if carrying else 0)) * p
+    a = ((ai + 0.5) * p, (aj + 0.5) * p, za if path_lift else za + ap)
     b = ((bi + 0.5) * p, (bj + 0.5) * p, h[bi, bj] * p + lift + ap)
-    pts = [a, *travel_path(h, prof, a, b, carrying)]
-    assert pts[-1] == b
     geom = GridGeometry(p, (0.0, 0.0, 0.0), prof.pick_tolerance_mm)
-    for u, v in itertools.pairwise(pts):
-        assert sweep_hit(h, geom, u, v, carrying) is None, (u, v)
-        assert v[2] <= prof.clearance_mm + 1e-9
-    z = [q[2] for q in pts]
-    top = int(np.argmax(z))
-    assert all(z[i] <= z[i + 1] + 1e-9 for i in range(top)) and all(z[i] >= z[i + 1] - 1e-9 for i in range(top, len(z) - 1))
+    for path in travel_candidates(h, prof, a, b, carrying, ap if path_lift else 0.0):
+        pts = [a, *path]
+        assert pts[-1] == b
+        for u, v in itertools.pairwise(pts):
+            assert sweep_hit(h, geom, u, v, carrying) is None, (u, v)
+            assert v[2] <= prof.clearance_mm + 1e-9
+        z = [q[2] for q in pts]
+        top = int(np.argmax(z))
+        assert all(z[i] <= z[i + 1] + 1e-9 for i in range(top)) and all(z[i] >= z[i + 1] - 1e-9 for i in range(top, len(z) - 1))
+        if path_lift and (ai, aj) != (bi, bj):
+            half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
+            for u, v in itertools.pairwise(pts):  # where the footprint leaves the start square
+                if max(abs(v[0] - a[0]), abs(v[1] - a[1])) >= p / 2 + half - 1e-9:
+                    assert v[2] >= a[2] + ap - 1e-9 or u[2] >= a[2] + ap - 1e-9
+                    break
 
 
 def test_dialect_in_relative_mode_exits_6_naming_it(tmp_path):
@@ -228,3 +239,52 @@ def test_the_empty_gripper_is_a_body_not_a_point(tmp_path):
                                         '[tool]\nfootprint_mm = 12.0\n')
     with pytest.raises(ProfileError, match=r"tool\.footprint_mm.*wider than a part"):
         load_profile("wide", (tmp_path,))
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=16, max_size=16),
+       st.lists(st.tuples(st.integers(0, 3), st.integers(0, 3), st.sampled_from([-1, 1])), min_size=1, max_size=12),
+       st.data())
+def test_height_log_is_the_replayed_heights(heights, changes, data):
+    """HeightLog.at gives, for every moment t and column, the heights after every change of the
+    travels before t (the walk's live heights), for all queries at once."""
+    from pnpcam.toolpath.generate import HeightLog
+
+    h0 = np.asarray(heights, dtype=np.int64).reshape(4, 4)
+    changed = np.asarray([c[:2] for c in changes], dtype=np.intp)
+    delta = np.asarray([c[2] for c in changes], dtype=np.int64)
+    log = HeightLog(h0, changed, delta)
+    t = np.asarray(data.draw(st.lists(st.integers(0, len(changes)), min_size=1, max_size=20)), dtype=np.intp)
+    ii = np.asarray(data.draw(st.lists(st.integers(0, 3), min_size=len(t), max_size=len(t))), dtype=np.intp)
+    jj = np.asarray(data.draw(st.lists(st.integers(0, 3), min_size=len(t), max_size=len(t))), dtype=np.intp)
+    want = []
+    for tk, ik, jk in zip(t.tolist(), ii.tolist(), jj.tolist(), strict=True):
+        h = h0.copy()
+        for (ci, cj), d in zip(changed[:tk].tolist(), delta[:tk].tolist(), strict=True):
+            h[ci, cj] += d
+        want.append(h[ik, jk])
+    assert log.at(t, ii, jj).tolist() == want
+
+
+def test_overlap_travels_at_once_are_the_per_travel_candidates():
+    """The batched walk (all straight paths, then all detours, over the HeightLog) gives exactly
+    the candidates travel_candidates makes travel by travel over the live heights."""
+    from pnpcam.toolpath.generate import overlap_travels
+    from pnpcam.toolpath.overlap import travel_candidates
+    from pnpcam.voxel.grid import column_heights
+
+    job = sample_job("grbl-gantry", "pyramid", "igloo")
+    prof = profile("grbl-gantry")
+    travels = overlap_travels(job.plan, prof)
+    h = column_heights(job.plan.world_initial()).astype(np.int64)
+    seq = job.plan.sequence
+    here = None
+    ap = prof.approach_mm
+    for t, (origin, lifted, contact, cands) in enumerate(travels):
+        m, carrying = divmod(t, 2)
+        a = origin if lifted is None else lifted
+        if t > 0:
+            assert prof.lift == "path" and a == here
+        lift = ap if t > 0 else 0.0
+        assert cands == travel_candidates(h, prof, a, (contact[0], contact[1], contact[2] + ap), bool(carrying), lift)
+        here = contact
+        cell = seq.places[m] if carrying else seq.picks[m]
+        h[cell[0], cell[1]] += 1 if carrying else -1

@@ -15,9 +15,12 @@ The program opens with a Z-only rapid to the clearance plane.
 With ``motion.clearance_mode = "overlap"`` steps 2–3 and 5–6 are instead the taut 3-D path of
 :mod:`pnpcam.toolpath.overlap` from the approach point above the previous column to the one
 above the next, over the column heights as they are at that moment (the first move goes at
-clearance to above its pick and down).  The last part of every descent stays the vertical
-approach at approach feed; the vertical lift off a pick or a place is at approach feed or, with
-``motion.lift = "rapid"``, a rapid.
+clearance to above its pick and down), or a detour round what it climbs over when that is
+faster (:func:`~pnpcam.toolpath.overlap.travel_candidates`, timed with the planner model).  The
+last part of every descent stays the vertical approach at approach feed; the vertical lift off a
+pick or a place is at approach feed or, with ``motion.lift = "rapid"``, a rapid; with
+``motion.lift = "path"`` the lift is the start of the travel (``approach_mm`` up before the
+footprint leaves the column).
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ import numpy as np
 from pnpcam.errors import ToolpathError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
+from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import travel_path
+from pnpcam.toolpath.overlap import Point, TautJob, detour_vias, taut_paths
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -82,13 +86,16 @@ def check_grid_fits(prof: MachineProfile, grid_shape: tuple[int, int, int], pitc
         raise ToolpathError(f"the job needs Z {need:g} mm but machine {prof.name} reaches {z1:g} mm")
 
 
-def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
-    """The operations of ``plan`` on machine ``prof`` (pure).  Raises ToolpathError."""
+def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> Toolpath:
+    """The operations of ``plan`` on machine ``prof`` (pure).  Raises ToolpathError.
+
+    ``detours=False``: overlapped travels take the straight taut path only (a quicker toolpath,
+    used to compare sequences before building the kept one in full)."""
     if not plan.sequence.feasible:
         raise ToolpathError("the plan's moves have no feasible order (GOS deadlock); plan with opt (the same cost, always feasible) or los")
     check_fits(prof, plan)
     if prof.clearance_mode == "overlap":
-        return overlap_toolpath(plan, prof)
+        return overlap_toolpath(plan, prof, detours)
     seq = plan.sequence
     n = len(seq)
     off = np.asarray(prof.tool_offset_mm)
@@ -151,61 +158,199 @@ def toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
     return _without_null_moves(tp)
 
 
-def overlap_toolpath(plan: Plan, prof: MachineProfile) -> Toolpath:
-    """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked)."""
+Travel = tuple[Point, Point | None, Point, list[list[Point]]]
+"""One overlapped travel: (chain start, the approach point the vertical lift before it ends at or
+None, the contact point it ends at, its candidate paths — the straight taut path first)."""
+
+
+def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> Toolpath:
+    """The operations of ``plan`` with overlapped 3-D travel (pure; the fit is already checked).
+
+    Two passes: :func:`overlap_travels` walks the moves over the live column heights and
+    collects, per travel, the candidate paths of
+    :func:`~pnpcam.toolpath.overlap.travel_candidates`; :func:`travels_toolpath` times all
+    candidates of all travels at once with the profile's planner model (each travel is one
+    chain: it starts at rest after a vacuum switch and ends at rest at the next) and writes the
+    fastest of each travel.
+    """
+    return travels_toolpath(plan, prof, overlap_travels(plan, prof, detours))
+
+
+def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
+                    straight: list[Travel] | None = None) -> list[Travel]:
+    """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
+
+    The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.overlap.taut_paths`
+    over the heights each travel sees, :class:`HeightLog`); then, with ``detours``, one walk over
+    the live heights picks each travel's detours
+    (:func:`~pnpcam.toolpath.overlap.detour_vias`), and all detours are made at once.
+    ``straight``: this plan's travels made with ``detours=False`` before; their straight paths
+    are reused (the same paths, not made again)."""
+    seq = plan.sequence
+    n = len(seq)
+    pick_tip = cell_top_mm(prof, seq.picks).tolist()
+    place_tip = cell_top_mm(prof, seq.places).tolist()
+    ap = prof.approach_mm
+    path_lift = prof.lift == "path"
+    h0 = column_heights(plan.world_initial()).astype(np.int64)
+    # per travel: its straight job (from, to, carrying, lift) and (chain start, lift end, contact)
+    jobs: list[TautJob] = []
+    ends: list[tuple[Point, Point | None, Point]] = []
+    here: Point | None = None  # tip where the travel starts (contact, or approach point after a lift)
+    for m in range(n):
+        for at, carrying in ((pick_tip[m], False), (place_tip[m], True)):
+            x, y, z = at
+            if here is None:  # first move: the head is at clearance somewhere; go there first
+                here = (x, y, prof.clearance_mm)
+            first = m == 0 and not carrying
+            lifted = None if first or path_lift else here  # the approach point the vertical lift ends at
+            origin = here if lifted is None else (here[0], here[1], here[2] - ap)
+            jobs.append(TautJob(here, (x, y, z + ap), carrying, (), ap if path_lift and not first else 0.0, len(jobs)))
+            ends.append((origin, lifted, (x, y, z)))
+            here = (x, y, z) if path_lift else (x, y, z + ap)
+    # the column each travel changes after it: the pick's (-1), then the place's (+1)
+    changed = np.empty((2 * n, 2), dtype=np.intp)
+    changed[0::2] = seq.picks[:, :2]
+    changed[1::2] = seq.places[:, :2]
+    delta = np.tile(np.array([-1, 1], dtype=np.int64), n)
+    log = HeightLog(h0, changed, delta)
+    if straight is not None:
+        paths = [tr[3][0] for tr in straight]
+    else:
+        paths = taut_paths(prof, h0.shape, jobs, log.at)
+    cands: list[list[list[Point]]] = [[q] for q in paths]
+    if detours:
+        more: list[TautJob] = []
+        h = h0.copy()
+        for t, job in enumerate(jobs):  # the live heights: detours depend on them
+            for via in detour_vias(h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm):
+                more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
+            h[changed[t, 0], changed[t, 1]] += delta[t]
+        for job, q in zip(more, taut_paths(prof, h0.shape, more, log.at), strict=True):
+            cands[job.key].append(q)
+    return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+
+
+class HeightLog:
+    """Column heights at every moment of a walk, without a copy per moment: ``h0`` (``int64
+    (nx, ny)`` cells) before the first travel, and after travel ``t`` column ``changed[t]``
+    (``intp (T, 2)``) changes by ``delta[t]`` (``int64 (T,)``)."""
+
+    def __init__(self, h0: np.ndarray, changed: np.ndarray, delta: np.ndarray) -> None:
+        self.h0 = h0
+        self.ny = h0.shape[1]
+        self.span = len(delta) + 1
+        cell = changed[:, 0] * self.ny + changed[:, 1]
+        key = cell * self.span + np.arange(len(delta))
+        order = np.argsort(key, kind="stable")
+        self.keys = key[order]
+        self.cum = np.concatenate([[0], np.cumsum(delta[order])])
+
+    def at(self, t: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
+        """Heights (cells) of columns ``(ii, jj)`` as travel ``t`` sees them (every change of an
+        earlier travel applied), ``int64 (n,)``."""
+        cell = ii * self.ny + jj
+        first = np.searchsorted(self.keys, cell * self.span, side="left")
+        upto = np.searchsorted(self.keys, cell * self.span + t, side="left")
+        return np.asarray(self.h0[ii, jj] + self.cum[upto] - self.cum[first], dtype=np.int64)
+
+
+def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> Toolpath:
+    """The operations of ``plan`` with the fastest candidate of each of its ``travels``
+    (:func:`overlap_travels`) by the profile's planner model (pure)."""
     seq = plan.sequence
     n = len(seq)
     off = np.asarray(prof.tool_offset_mm)
-    pick_tip = cell_top_mm(prof, seq.picks)
-    place_tip = cell_top_mm(prof, seq.places)
     ap = prof.approach_mm
     fa = prof.approach_feed_mm_min
-    h = column_heights(plan.world_initial()).astype(np.int64)
+    path_lift = prof.lift == "path"
+    chosen = _fastest_candidates(travels, prof)
     kind: list[int] = [RAPID]
-    xyz: list[tuple[float, float, float]] = [(NAN, NAN, prof.clearance_mm)]
+    xyz: list[Point] = [(NAN, NAN, prof.clearance_mm)]
     feed: list[float] = [0.0]
     dwell: list[float] = [0.0]
     move: list[int] = [-1]
 
-    def op(k: int, m: int, p: tuple[float, float, float] = (NAN, NAN, NAN), f: float = 0.0, d: float = 0.0) -> None:
+    def op(k: int, m: int, p: Point = (NAN, NAN, NAN), f: float = 0.0, d: float = 0.0) -> None:
         kind.append(k)
         xyz.append(p)
         feed.append(f)
         dwell.append(d)
         move.append(m)
 
-    picks = seq.picks.tolist()
-    places = seq.places.tolist()
-    here: tuple[float, float, float] | None = None  # tip position (approach point of the last place)
+    t = 0
     for m in range(n):
         op(MARK, m)
-        for at, vac, settle, carrying in ((pick_tip[m], VAC_ON, prof.settle_on_s, False),
-                                          (place_tip[m], VAC_OFF, prof.settle_off_s, True)):
-            x, y, z = (float(v) for v in at)
-            target = (x, y, z + ap)
-            if here is None:  # first move: the head is at clearance somewhere
-                op(RAPID, m, (x, y, prof.clearance_mm))
-                here = (x, y, prof.clearance_mm)
-            for q in travel_path(h, prof, here, target, carrying):
+        for vac, settle in ((VAC_ON, prof.settle_on_s), (VAC_OFF, prof.settle_off_s)):
+            start, _, contact, _ = travels[t]
+            if m == 0 and vac == VAC_ON:
+                op(RAPID, m, start)
+            for q in chosen[t]:
                 op(RAPID, m, q)
-            op(FEED, m, (x, y, z), fa)
+            t += 1
+            op(FEED, m, contact, fa)
             op(vac, m)
             op(DWELL, m, d=settle)
+            lift_to = (contact[0], contact[1], contact[2] + ap)
             if prof.lift == "rapid":
-                op(RAPID, m, target)
-            else:
-                op(FEED, m, target, fa)
-            here = target
-            if carrying:
-                h[places[m][0], places[m][1]] += 1
-            else:
-                h[picks[m][0], picks[m][1]] -= 1
+                op(RAPID, m, lift_to)
+            elif not path_lift:
+                op(FEED, m, lift_to, fa)
     pos = np.asarray(xyz, dtype=np.float64)
     pos[1:] -= off[None, :]  # commanded point = tip - tool offset
     pos[0, 2] -= off[2]
     tp = Toolpath(np.asarray(kind, dtype=np.int8), pos, np.asarray(feed), np.asarray(dwell),
                   np.asarray(move, dtype=np.int32), seq.picks, seq.places, seq.costs)
     return _without_null_moves(tp)
+
+
+def _fastest_candidates(travels: list[Travel],
+                        prof: MachineProfile) -> list[list[Point]]:
+    """Per travel the candidate path the planner model runs fastest (the first one on ties).
+
+    Each candidate is timed as the chain it is part of: at rest at the travel's origin (after a
+    vacuum switch), the vertical lift to the approach point if the profile lifts separately,
+    the candidate's points, and the last ``approach_mm`` down to the contact point at approach
+    feed, where the machine stops for the next vacuum switch.
+    """
+    a_pts: list[Point] = []
+    b_pts: list[Point] = []
+    feeds: list[float] = []
+    rest: list[bool] = []
+    owner: list[int] = []
+    fa = prof.approach_feed_mm_min
+    lift_feed = 0.0 if prof.lift == "rapid" else fa
+    cand_of: list[tuple[int, int]] = []
+    for t, (origin, lifted, contact, cands) in enumerate(travels):
+        if len(cands) == 1:
+            continue
+        for c, path in enumerate(cands):
+            k = len(cand_of)
+            cand_of.append((t, c))
+            pts = [origin, *([lifted] if lifted is not None else []), *path, contact]
+            n_seg = len(pts) - 1
+            a_pts += pts[:-1]
+            b_pts += pts[1:]
+            f = [0.0] * n_seg
+            f[-1] = fa
+            if lifted is not None:
+                f[0] = lift_feed
+            feeds += f
+            rest += [True] + [False] * (n_seg - 1)
+            owner += [k] * n_seg
+    out = [cands[0] for *_, cands in travels]
+    if not cand_of:
+        return out
+    dur = segments_durations_s(np.asarray(a_pts), np.asarray(b_pts), np.asarray(feeds), np.asarray(rest),
+                               prof.timing, prof.limits)
+    tot = np.bincount(np.asarray(owner), weights=dur, minlength=len(cand_of))
+    best: dict[int, tuple[float, int]] = {}
+    for k, (t, c) in enumerate(cand_of):
+        if t not in best or tot[k] < best[t][0] - 1e-9:
+            best[t] = (float(tot[k]), c)
+    for t, (_, c) in best.items():
+        out[t] = travels[t][3][c]
+    return out
 
 
 def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:

@@ -20,42 +20,21 @@ with its exact sweep.
 
 from __future__ import annotations
 
+import bisect
+import functools
+import itertools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.geometry import clip_to_columns
+from pnpcam.geometry import clip_many_to_columns
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
-
-
-def column_intervals(h: npt.NDArray[np.int64], origin_xy: tuple[float, float], part_mm: float,
-                     a: tuple[float, float], b: tuple[float, float], half_mm: float
-                     ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Columns the square footprint of half-width ``half_mm`` meets moving from ``a`` to ``b``.
-
-    Returns ``(i, j, s_in, s_out)``: column indices and the horizontal distance (mm from ``a``)
-    at which the footprint enters and leaves each column's square (open overlap).
-    """
-    nx, ny = h.shape
-    p = part_mm
-    lo_x, hi_x = min(a[0], b[0]) - half_mm, max(a[0], b[0]) + half_mm
-    lo_y, hi_y = min(a[1], b[1]) - half_mm, max(a[1], b[1]) + half_mm
-    i0 = max(0, math.floor((lo_x - origin_xy[0]) / p))
-    i1 = min(nx - 1, math.floor((hi_x - origin_xy[0]) / p))
-    j0 = max(0, math.floor((lo_y - origin_xy[1]) / p))
-    j1 = min(ny - 1, math.floor((hi_y - origin_xy[1]) / p))
-    empty = np.zeros(0, dtype=np.intp)
-    if i1 < i0 or j1 < j0:
-        return empty, empty, np.zeros(0), np.zeros(0)
-    gi, gj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-    ii, jj = gi.ravel(), gj.ravel()
-    length = math.hypot(b[0] - a[0], b[1] - a[1])
-    t0, t1 = clip_to_columns(a, b, ii, jj, origin_xy, p, half_mm)
-    keep = t0 < t1 if length > 0 else t0 <= t1
-    return ii[keep], jj[keep], t0[keep] * length, t1[keep] * length
 
 
 def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
@@ -81,44 +60,371 @@ def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[t
     return out
 
 
-def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool) -> list[Point]:
+def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                via: tuple[tuple[float, float], ...] = (), lift_mm: float = 0.0) -> list[Point]:
     """Tip points after ``a`` up to ``b`` (tool-tip work mm): the taut path over the columns.
 
     ``h``: ``int64 (nx, ny)`` column heights (cells) at this moment; ``a``, ``b``: tip at the
-    approach points above the start and end columns.
+    approach points above the start and end columns; ``via``: horizontal waypoints ``(x, y)``
+    mm the path turns at (a detour around tall columns, :func:`travel_candidates`).  Seen along
+    the horizontal polyline ``a, *via, b`` unrolled (``s`` = horizontal distance along it), the
+    path is the taut string over every column the footprint meets; it gets a vertex at every
+    waypoint.  ``lift_mm``: the body rises at least this far above ``a`` before its footprint
+    leaves the start column (``motion.lift = "path"``: ``a`` is the contact point on the part's
+    top face and the lift is the start of the path).
     """
+    return travel_paths(h, prof, a, b, carrying, [via], lift_mm)[0]
+
+
+def travel_paths(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                 vias: list[tuple[tuple[float, float], ...]], lift_mm: float = 0.0) -> list[list[Point]]:
+    """:func:`travel_path` along each of the horizontal polylines ``a, *via, b`` of ``vias`` at once
+    (one path per ``via``; :func:`taut_paths` over the heights ``h``)."""
+    return taut_paths(prof, h.shape, [TautJob(a, b, carrying, via, lift_mm, 0) for via in vias],
+                      lambda _, ii, jj: h[ii, jj])
+
+
+@dataclass(frozen=True)
+class TautJob:
+    """One taut path to make: from ``a`` to ``b`` along the polyline ``a, *via, b``, carrying or
+    not, with ``lift_mm`` (:func:`travel_path`), over the heights of moment ``key`` (a travel's
+    index, passed to the height lookup)."""
+
+    a: Point
+    b: Point
+    carrying: bool
+    via: tuple[tuple[float, float], ...]
+    lift_mm: float
+    key: int
+
+
+HeightLookup = Callable[[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.intp]], npt.NDArray[np.int64]]
+"""``(key, i, j) -> heights``: column heights (cells) of columns ``(i, j)`` at moment ``key``,
+all ``(n,)`` arrays."""
+
+
+def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup) -> list[list[Point]]:
+    """:func:`travel_path` of every job at once, over a grid of ``shape`` columns: the columns
+    every leg of every job's footprint meets are found in one slab clip over the legs' bounding
+    blocks and their heights in one lookup, then each path is the upper hull of its own."""
     p = prof.part_mm
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
-    below = p if carrying else 0.0
-    half = (p / 2 if carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
-    ii, jj, s_in, s_out = column_intervals(h, (o[0], o[1]), p, (a[0], a[1]), (b[0], b[1]), half)
-    req = o[2] + h[ii, jj] * p + below
-    ends = _column_of(a, o, p), _column_of(b, o, p)
-    own = ((ii == ends[0][0]) & (jj == ends[0][1])) | ((ii == ends[1][0]) & (jj == ends[1][1]))
+    nx, ny = shape[0], shape[1]
+    # every leg of every polyline: its ends, where it starts along its polyline, its block
+    xys: list[list[tuple[float, float]]] = []
+    legs: list[tuple[int, float, float, float, float, float, float, float]] = []  # (job, ax, ay, bx, by, s0, length, half)
+    blocks: list[tuple[int, int, int, int]] = []
+    lengths: list[float] = []
+    bends_of: list[list[float]] = []
+    for c, job in enumerate(jobs):
+        half = (p / 2 if job.carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
+        xy = [(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])]
+        xys.append(xy)
+        s0 = 0.0
+        bends: list[float] = []
+        for u, v in itertools.pairwise(xy):
+            seg = math.hypot(v[0] - u[0], v[1] - u[1])
+            i0 = max(0, math.floor((min(u[0], v[0]) - half - o[0]) / p))
+            i1 = min(nx - 1, math.floor((max(u[0], v[0]) + half - o[0]) / p))
+            j0 = max(0, math.floor((min(u[1], v[1]) - half - o[1]) / p))
+            j1 = min(ny - 1, math.floor((max(u[1], v[1]) + half - o[1]) / p))
+            if i1 >= i0 and j1 >= j0:
+                legs.append((c, u[0], u[1], v[0], v[1], s0, seg, half))
+                blocks.append((i0, i1, j0, j1))
+            s0 += seg
+            bends.append(s0)
+        bends.pop()
+        lengths.append(s0)
+        bends_of.append(bends)
+    ii, jj, s_in, s_out, cand = _leg_columns(legs, blocks, o, p)
+    below = np.asarray([p if job.carrying else 0.0 for job in jobs])[cand]
+    keys = np.asarray([job.key for job in jobs], dtype=np.intp)[cand]
+    req = (o[2] + heights(keys, ii, jj) * p + below).astype(np.float64, copy=False)
+    ends = np.asarray([(*_column_of(job.a, o, p), *_column_of(job.b, o, p)) for job in jobs], dtype=np.intp).reshape(-1, 4)[cand]
+    at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
+    own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    length = math.hypot(b[0] - a[0], b[1] - a[1])
-    # only corners above the straight chord from a to b can bend the path
+    # per job, its columns' corners in one contiguous run (legs are in job order)
+    cuts = np.searchsorted(cand, np.arange(len(jobs) + 1)).tolist()
+    out = []
+    for c, job in enumerate(jobs):
+        k0, k1 = cuts[c], cuts[c + 1]
+        out.append(_taut(job.a, job.b, xys[c], bends_of[c], lengths[c], s_in[k0:k1], s_out[k0:k1], req[k0:k1],
+                         at_start[k0:k1], job.lift_mm))
+    return out
+
+
+def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
+                 o: tuple[float, float, float], p: float
+                 ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.intp]]:
+    """Every column each leg's footprint (half-width: the leg's last field) meets, for all legs at once:
+    ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
+    footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
+    leg order."""
+    if not legs:
+        e = np.zeros(0, dtype=np.intp)
+        return e, e, np.zeros(0), np.zeros(0), e
+    bl = np.asarray(blocks, dtype=np.intp)
+    lg = np.asarray(legs, dtype=np.float64)
+    ni, nj = bl[:, 1] - bl[:, 0] + 1, bl[:, 3] - bl[:, 2] + 1
+    size = ni * nj
+    leg = np.repeat(np.arange(len(legs)), size)
+    local = np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
+    nj_l = nj[leg]
+    ii = bl[leg, 0] + local // nj_l
+    jj = bl[leg, 2] + local % nj_l
+    t0, t1 = clip_many_to_columns(lg[leg, 1:3], lg[leg, 3:5], ii, jj, o, p, lg[leg, 7])
+    length = lg[leg, 6]
+    k = np.nonzero(np.where(length > 0, t0 < t1, t0 <= t1))[0]
+    s0, ln = lg[leg[k], 5], length[k]
+    return ii[k], jj[k], t0[k] * ln + s0, t1[k] * ln + s0, lg[leg[k], 0].astype(np.intp)
+
+
+def _taut(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float], length: float,
+          s_in: npt.NDArray[np.float64], s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
+          at_start: npt.NDArray[np.bool_], lift_mm: float) -> list[Point]:
+    """The taut path along the polyline ``xy`` (unrolled ``length`` mm, waypoints at ``bends``)
+    over the columns entered at ``s_in`` and left at ``s_out`` with requirement ``req`` (mm)."""
     s_all = np.concatenate([s_in, s_out])
     r_all = np.concatenate([req, req])
+    if lift_mm > 0:  # the point where the footprint leaves the start column: lift_mm above a
+        leave = s_out[at_start]
+        if len(leave):
+            s_all = np.append(s_all, float(leave.min()))
+            r_all = np.append(r_all, a[2] + lift_mm)
+    # only corners above the straight chord from a to b can bend the path
     chord = a[2] + (b[2] - a[2]) * (s_all / length if length > 0 else 0.0)
     up = r_all > chord + 1e-9
     if length == 0:  # same column: straight up or down, above every requirement on the way
         top = float(r_all.max(initial=-np.inf))
         return ([(a[0], a[1], top)] if top > max(a[2], b[2]) else []) + [b]
     if not up.any():
-        return [b]
-    s_pts = np.concatenate([[0.0, length], s_all[up]])
-    z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
-    hull = upper_hull(s_pts, z_pts)
-    if hull[0] != (0.0, a[2]):
-        hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-    if hull[-1] != (length, b[2]):
-        hull.append((length, b[2]))  # descend vertically last
-    ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
-    pts = [(a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]]
+        hull = [(0.0, a[2]), (length, b[2])]
+    else:
+        s_pts = np.concatenate([[0.0, length], s_all[up]])
+        z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
+        hull = upper_hull(s_pts, z_pts)
+        if hull[0] != (0.0, a[2]):
+            hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
+        if hull[-1] != (length, b[2]):
+            hull.append((length, b[2]))  # descend vertically last
+    if not bends:
+        ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+        return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
+    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
+    inner += [(w, _interp(w, hull)) for w in bends]
+    inner.sort()
+    knots = [0.0, *bends, length]
+    pts: list[Point] = []
+    for s, z in inner:  # back from the unrolled distance to the leg it is on
+        k = min(max(bisect.bisect_right(knots, s) - 1, 0), len(xy) - 2)
+        f = (s - knots[k]) / (knots[k + 1] - knots[k]) if knots[k + 1] > knots[k] else 0.0
+        pts.append((xy[k][0] + f * (xy[k + 1][0] - xy[k][0]), xy[k][1] + f * (xy[k + 1][1] - xy[k][1]), z))
     return [*pts, b]
+
+
+def _interp(s: float, hull: list[tuple[float, float]]) -> float:
+    """Height of the hull polyline at ``s`` (the last vertex at or before it, linearly on)."""
+    k = bisect.bisect_right([q[0] for q in hull], s) - 1
+    k = min(max(k, 0), len(hull) - 2)
+    (s0, z0), (s1, z1) = hull[k], hull[k + 1]
+    return z0 if s1 <= s0 else z0 + (z1 - z0) * (s - s0) / (s1 - s0)
 
 
 def _column_of(pt: Point, o: tuple[float, float, float], p: float) -> tuple[int, int]:
     return math.floor((pt[0] - o[0]) / p), math.floor((pt[1] - o[1]) / p)
+
+
+
+def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                      lift_mm: float = 0.0, straight: list[Point] | None = None) -> list[list[Point]]:
+    """The straight taut path first, then, when it climbs over something higher than both ends
+    (more than ``clearance_margin_mm`` above them), detours around what it
+    climbs over: the two L-shaped paths (turning at ``(b.x, a.y)`` or ``(a.x, b.y)``) and the
+    two through a point beside the midpoint (half the distance to the left or right, inside the
+    envelope).  Each is
+    the taut path over the columns its own footprint meets, so each is as safe as the straight
+    one; the caller keeps the fastest.  A detour is not built when even its horizontal legs at
+    full speed, the least climb any path needs, or the climb over the column under its waypoint
+    take longer than the straight path with every axis at full speed (it would not be faster).
+    """
+    if straight is None:  # else: this travel's straight path, made before (travel_path)
+        straight = travel_path(h, prof, a, b, carrying, (), lift_mm)
+    vias = detour_vias(h, prof, a, b, carrying, straight, lift_mm)
+    return [straight, *travel_paths(h, prof, a, b, carrying, vias, lift_mm)] if vias else [straight]
+
+
+def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                straight: list[Point], lift_mm: float = 0.0) -> list[tuple[tuple[float, float], ...]]:
+    """The waypoints of the detours :func:`travel_candidates` builds for the travel whose straight
+    taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing)."""
+    low = max(a[2] + lift_mm, b[2])
+    if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
+        return []  # it climbs over nothing higher than its ends: no detour is lower
+    v = prof.limits.max_velocity_mm_s
+    t_straight = _velocity_time_s([a, *straight], v)
+    t_climb = (2 * low - a[2] - b[2]) / v[2]
+    vias: list[tuple[tuple[float, float], ...]] = []
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    if dx and dy:
+        vias += [((b[0], a[1]),), ((a[0], b[1]),)]
+    if dx or dy:
+        mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
+        (ex0, ex1), (ey0, ey1), _ = prof.envelope_mm  # the tip stays inside the machine
+        for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
+            vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
+    p, o = prof.part_mm, prof.grid_origin_mm
+    below = p if carrying else 0.0
+    nx, ny = h.shape
+    level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
+    route = route_via(h, prof, a, b, level)
+    if route:
+        vias.append(route)
+    kept: list[tuple[tuple[float, float], ...]] = []
+    for via in vias:
+        xy = [(a[0], a[1]), *via, (b[0], b[1])]
+        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
+        # the detour passes over the column under its waypoint: at least that high
+        i, j = _column_of((via[0][0], via[0][1], 0.0), o, p)
+        over = o[2] + float(h[i, j]) * p + below if 0 <= i < nx and 0 <= j < ny else 0.0
+        t_via = (2 * max(low, over) - a[2] - b[2]) / v[2]
+        if max(t_xy, t_climb, t_via) < t_straight:
+            kept.append(via)
+    return kept
+
+
+def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
+    """Time of the polyline ``pts`` with every axis at its velocity limit and no acceleration."""
+    return sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1], abs(q[2] - u[2]) / v[2])
+               for u, q in itertools.pairwise(pts))
+
+
+def _corner_heights(h: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Per grid corner ``(i, j)`` (the corner at the min x, min y of cell ``(i, j)``), the highest
+    of the (up to) four columns round it, ``int64 (nx + 1, ny + 1)``: a footprint at most one
+    cell wide centred on a corner, or moving between two neighbouring corners, meets only those."""
+    nx, ny = h.shape
+    pad = np.zeros((nx + 2, ny + 2), dtype=np.int64)
+    pad[1:-1, 1:-1] = h
+    return np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
+
+
+
+
+@functools.lru_cache(maxsize=8)
+def _corner_graph_cached(cx: int, cy: int) -> tuple[object, npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    from scipy.sparse import csr_matrix
+
+    idx = np.arange(cx * cy).reshape(cx, cy)
+    us, vs = [], []
+    for u, v in ((idx[:-1, :], idx[1:, :]), (idx[:, :-1], idx[:, 1:])):
+        us += [u.ravel(), v.ravel()]
+        vs += [v.ravel(), u.ravel()]
+    uu, vv = np.concatenate(us), np.concatenate(vs)
+    g = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(cx * cy, cx * cy))
+    g.sort_indices()
+    coo = g.tocoo()
+    return g, coo.row.astype(np.intp), coo.col.astype(np.intp)
+
+
+def _corner_graph(cx: int, cy: int) -> tuple[Any, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
+    """The 4-connected graph of the ``cx × cy`` grid corners (a fresh copy whose ``data`` the
+    caller sets) and each stored edge's two corners, in ``data`` order."""
+    g, u, v = _corner_graph_cached(cx, cy)
+    return g.copy(), (u, v)  # type: ignore[attr-defined]
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """Every pair ``k < j`` of ``n`` points (``np.triu_indices``), cached: routes have few lengths."""
+    kk, jj = np.triu_indices(n, 1)
+    return kk.astype(np.intp), jj.astype(np.intp)
+
+
+def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
+              below_cells: int) -> tuple[tuple[float, float], ...] | None:
+    """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
+    level of corner heights that joins a corner of the start column to one of the end column
+    (bisection with ``scipy.ndimage.label``), the shortest 4-connected corner path at that level
+    (``scipy.sparse.csgraph.dijkstra``), pulled taut where the straight line between two of its
+    corners stays at that level.  None when no route is lower than ``below_cells`` (cells)."""
+    from scipy import ndimage
+    from scipy.sparse.csgraph import dijkstra
+
+    p = prof.part_mm
+    o = prof.grid_origin_mm
+    r = _corner_heights(h)
+    cx, cy = r.shape
+    sa, sb = _column_of(a, o, p), _column_of(b, o, p)
+    src = [(sa[0] + di, sa[1] + dj) for di in (0, 1) for dj in (0, 1)]
+    dst = [(sb[0] + di, sb[1] + dj) for di in (0, 1) for dj in (0, 1)]
+    if not all(0 <= i < cx and 0 <= j < cy for i, j in src + dst):
+        return None
+    lo = max(min(int(r[c]) for c in src), min(int(r[c]) for c in dst))
+    hi = below_cells - 1
+    if lo > hi:
+        return None
+
+    def joined(level: int) -> bool:
+        lab, _ = ndimage.label(r <= level)
+        s = {int(lab[c]) for c in src} - {0}
+        return bool(s & ({int(lab[c]) for c in dst} - {0}))
+
+    if not joined(hi):
+        return None
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if joined(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    free = r <= lo
+    idx = np.arange(cx * cy).reshape(cx, cy)
+    graph, ends_uv = _corner_graph(cx, cy)
+    flat = free.ravel()
+    # a step into or out of a corner above the level is not an edge (dropped before the search)
+    graph.data = (flat[ends_uv[0]] & flat[ends_uv[1]]).astype(np.float64)
+    graph.eliminate_zeros()
+    starts = [int(idx[c]) for c in src if free[c]]
+    dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
+    goals = [int(idx[c]) for c in dst if free[c] and np.isfinite(dist[idx[c]])]
+    if not goals:
+        return None
+    node = min(goals, key=lambda g: dist[g])
+    path = [node]
+    while pred[node] >= 0:
+        node = int(pred[node])
+        path.append(node)
+    path.reverse()
+    corners = [(k // cy, k % cy) for k in path]
+    # the corner path's turning points: only they can be waypoints of the taut route
+    turns = [c for c, before, after in zip(corners[1:-1], corners[:-2], corners[2:], strict=True)
+             if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
+    pts = [(sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [corners[0], *turns, corners[-1]]),
+           (sb[0] + 0.5, sb[1] + 0.5)]
+
+    q = np.asarray(pts)
+    # which point sees which later one: the straight line between them with every corner round
+    # it at the level (sampled every half corner spacing), all pairs at once
+    kk, jv = _pairs(len(q))
+    d = q[jv] - q[kk]
+    n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
+    seg = np.repeat(np.arange(len(kk)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+    f = q[kk[seg]] + t[:, None] * d[seg]
+    bad = np.zeros(len(t), dtype=bool)
+    for ii in (np.floor(f[:, 0]), np.ceil(f[:, 0])):
+        for jj in (np.floor(f[:, 1]), np.ceil(f[:, 1])):
+            bad |= r[ii.astype(np.intp), jj.astype(np.intp)] > lo
+    sees = np.zeros((len(q), len(q)), dtype=bool)
+    sees[kk, jv] = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
+    via: list[tuple[float, float]] = []
+    k = 0
+    while k < len(pts) - 1:  # from each point on, the farthest later one it sees (at least the next)
+        ok = np.nonzero(sees[k, k + 1 :])[0]
+        j = k + 1 + int(ok.max()) if len(ok) else k + 1
+        if j < len(pts) - 1:
+            via.append(pts[j])
+        k = j
+    return tuple((o[0] + i * p, o[1] + j * p) for i, j in via)
