@@ -20,8 +20,9 @@ a vertical lift, or with ``motion.lift = "path"`` the start of the path).  Per m
   of that moment, the part's edge below the tip and less the verifier's tolerance).
 
 Empty travel, from the contact on one move's seat to the approach point above another move's
-pick, has the same per-axis bound with ``Z`` = the lift plus the height difference (the empty
-gripper is a point to the verifier: it can pass between columns, so no climb is counted); in
+pick, has the same per-axis bound with ``Z`` = the lift plus the height difference (no climb
+over the columns between is counted for the empty gripper: a lower bound still, if a weaker one
+now that the verifier sweeps the gripper as a body of ``tool.footprint_mm``); in
 any order each pick has one predecessor seat (the first none), so the sum is at least the cost
 of the best assignment of seats to picks (each seat followed by another move's pick), computed
 exactly with scipy's ``linear_sum_assignment`` up to ``ASSIGN_MAX`` moves and as the sum of
