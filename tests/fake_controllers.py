@@ -806,10 +806,14 @@ class FakeController(threading.Thread):
         """A limit switch (limits.c ISR): mc_reset(), ALARM:1, then only a reset helps."""
         self._stop_motion()
         self.position_lost = True
+        self._critical_alarm(n, 1, "hard-limit")
+
+    def _critical_alarm(self, n: int, code: int, cause: str) -> None:
+        """ALARM:code, outputs off; then the controller only answers realtime bytes until a reset."""
         self.state = "Alarm"
-        self._log("alarm", "ALARM:1", n, "hard-limit")
+        self._log("alarm", f"ALARM:{code}", n, cause)
         self._outputs_off("alarm")
-        self.send("ALARM:1")
+        self.send(f"ALARM:{code}")
         self.send("[MSG:Reset to continue]")
         self._critical = True
         self._epoch += 1
@@ -1149,14 +1153,7 @@ class FakeController(threading.Thread):
             while self._decel is not None:
                 yield
         self._stop_motion()
-        self.state = "Alarm"
-        self._log("alarm", "ALARM:2", n, "soft-limit")
-        self._outputs_off("alarm")
-        self.send("ALARM:2")
-        self.send("[MSG:Reset to continue]")
-        self._critical = True
-        self._epoch += 1
-        self._main = self._critical_loop()
+        self._critical_alarm(n, 2, "soft-limit")
         raise _Abort
 
     # -- Marlin 2 (gcode/queue.cpp, gcode.cpp, planner.cpp) ------------------------------------
