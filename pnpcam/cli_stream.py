@@ -93,7 +93,7 @@ def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: i
 
     s = plan.sequence
     w = world_after(plan.world_initial(), s.picks, s.places, moves_done)
-    rep = verify_program("\n".join(out.text) + "\n", prof, _World(w, plan.world_final()))
+    rep = verify_program("\n".join(out.text) + "\n", prof, _World(w, plan.world_final()), hazards=True)
     if not rep.ok:
         for v in rep.violations[:MAX_SHOWN]:
             click.echo(f"  resume: {v}", err=True)
@@ -279,7 +279,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         unguarded: frozenset[int] | None = None  # no proof: the blunt barriers
         n_guards = 0
         if plan is not None and start == 1:
-            rep = verify_program(text, prof, plan)
+            rep = verify_program(text, prof, plan, hazards=True)
             if not rep.ok:
                 for v in rep.violations[:MAX_SHOWN]:
                     click.echo(str(v), err=True)

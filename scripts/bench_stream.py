@@ -220,7 +220,7 @@ def main() -> None:
     job = sample_job("grbl-gantry", "castle", "starfish")
     text = job.program.text
     t0 = time.perf_counter()
-    rep = verify_program(text, prof, job.plan)
+    rep = verify_program(text, prof, job.plan, hazards=True)
     t_verify = time.perf_counter() - t0
     out = prepare(text)
     t0 = time.perf_counter()

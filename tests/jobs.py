@@ -61,7 +61,7 @@ def guarded(text: str, machine: str | MachineProfile, plan: Worlds) -> Guarded:
     """What ``pnpcam stream`` sends for a whole program proven on ``plan``: its code lines, each
     rejection hazard followed by its guard (:mod:`pnpcam.stream.guards`)."""
     prof = profile(machine) if isinstance(machine, str) else machine
-    rep = verify_program(text, prof, plan)
+    rep = verify_program(text, prof, plan, hazards=True)
     assert rep.ok, rep.violations[:3]
     out = prepare(text)
     return guard_for(prof, out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))

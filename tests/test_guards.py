@@ -68,7 +68,7 @@ def test_any_single_rejection_is_safe_with_the_guards(machine, sample):
     job = tiny_job(machine) if sample is None else sample_job(machine, sample[0], sample[1])
     text = job.program.text if sample is None else _prefix(job.program.text, sample[2])
     world = job.plan.world_initial()
-    rep = verify_program(text, prof, job.plan)
+    rep = verify_program(text, prof, job.plan, hazards=True)
     plain = prepare(text)
     # without guards, single rejections are unsafe, and each such line is a hazard the verifier names
     unsafe = dangers(plain.text, prof, world)

@@ -126,8 +126,9 @@ class Worlds(Protocol):
 class _Run:
     """The state of one dry run: the world, what is held, and the violations so far."""
 
-    def __init__(self, prof: MachineProfile, world: HeightWorld) -> None:
+    def __init__(self, prof: MachineProfile, world: HeightWorld, hazards: bool = False) -> None:
         self.prof = prof
+        self.want_hazards = hazards
         self.world = world
         sync = prof.dialect.vacuum[prof.vacuum_method].sync_before
         self.sync = [signature(" ".join(w)) for w in sync]
@@ -248,7 +249,8 @@ class _Run:
         if st.kind in (VAC_ON, VAC_OFF):
             if st.sig == self.prev_sig:
                 return  # the same switch again: a no-op (a guard line)
-            self.hazards_before_vacuum(n, code)
+            if self.want_hazards:
+                self.hazards_before_vacuum(n, code)
             self.vacuum_switch(n, st.kind == VAC_ON, tip)
             self.prev_sig = st.sig
             return
@@ -260,12 +262,13 @@ class _Run:
             self.timer.sync()
             self.ended = True
         if st.moved:
-            self.hazard_of_skip(st)
+            if self.want_hazards:
+                self.hazard_of_skip(st)
             self.motion(n, st)
             self.last_motion, self.syncs_since = (n, st.start, st.end, code, absolute), []
         elif st.sig in self.sync:
             self.syncs_since.append((n, code))
-        elif st.dwell_s is None and not st.ends and code:
+        elif st.dwell_s is None and not st.ends and code and self.want_hazards:
             self.hazards.append(Hazard(n, code))  # a mode line: sent twice it is the same
 
     # -- rejection hazards (module doc) --------------------------------------------------
@@ -277,9 +280,14 @@ class _Run:
         n, start, end, code, absolute = lm
         if start is not None and end is not None and start == end:
             return  # a zero-length motion: its rejection changes nothing
-        if start is None or st.end is None or sweep_hit(self.world.top, self.world.geom, start, st.end,
-                                                        self.carrying is not None) is not None:
-            self.hazards.append(Hazard(n, _motion_guard(code, start, end, absolute)))
+        w = self.world
+        if start is not None and st.end is not None:
+            below = self.prof.part_mm if self.carrying is not None else 0.0
+            if min(start[2], st.end[2]) - below >= w.top_max_mm - w.geom.tol_mm:
+                return  # above everything, whatever the path
+            if sweep_hit(w.top, w.geom, start, st.end, self.carrying is not None) is None:
+                return
+        self.hazards.append(Hazard(n, _motion_guard(code, start, end, absolute)))
 
     def hazards_before_vacuum(self, n: int, code: str) -> None:
         """The motion and sync lines that place and time a vacuum switch, and the switch."""
@@ -317,10 +325,12 @@ def _motion_guard(code: str, start: Point | None, end: Point | None, absolute: b
     return " ".join(out)
 
 
-def verify_program(text: str, prof: MachineProfile, plan: Worlds) -> Report:
-    """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure)."""
+def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool = False) -> Report:
+    """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure);
+    with ``hazards`` also list the rejection hazards (for the streamer's guards: about as much
+    work again as the dry run)."""
     geom = GridGeometry(prof.part_mm, prof.grid_origin_mm, prof.pick_tolerance_mm, prof.tool_footprint_mm / 2)
-    run = _Run(prof, HeightWorld(plan.world_initial(), geom))
+    run = _Run(prof, HeightWorld(plan.world_initial(), geom), hazards)
     interp = Interpreter(prof)
     lines = text.splitlines()
     for n, raw in enumerate(lines, start=1):
