@@ -183,3 +183,25 @@ def test_compiled_nearest_neighbour_order_on_a_large_stage():
     q = np.concatenate([rng.integers(0, 60, (1500, 3)), rng.integers(200, 260, (1500, 3))])
     for start in (None, np.array([-40, 300, 0])):
         assert nearest_neighbour_order(p, q, start).tolist() == nn_reference(p, q, start).tolist()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.integers(1, 40))
+def test_los_flow_stage_is_optimal_with_either_side_longer(seed, n_m, n_v):
+    """The grid flow of a stage (shorter side shipped whole, the longer side's columns drained
+    through per-layer nodes) against the dense assignment, movers or voids the longer side."""
+    rng = np.random.default_rng(seed)
+    cells = rng.choice(12 * 12, size=n_m + n_v, replace=False)  # one accessible cell per column
+    xy = np.stack(np.divmod(cells, 12), axis=1)
+    z = rng.integers(0, 6, size=n_m + n_v)
+    am = np.column_stack([xy[:n_m], z[:n_m]]).astype(np.int64)
+    av = np.column_stack([xy[n_m:], z[n_m:]]).astype(np.int64)
+    c = cost_matrix(am, av, 7)
+    r0, k0 = linear_sum_assignment(c)
+    old, strat.LOS_FLOW_PAIRS = strat.LOS_FLOW_PAIRS, -1
+    try:
+        r1, k1 = strat.stage_pairs(am, av, 7)
+    finally:
+        strat.LOS_FLOW_PAIRS = old
+    assert len(r1) == min(n_m, n_v) and len(set(r1.tolist())) == len(r1) and len(set(k1.tolist())) == len(k1)
+    assert int(c[r1, k1].sum()) == int(c[r0, k0].sum())

@@ -141,10 +141,12 @@ def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntAr
     Small stages: scipy's Hungarian on one float64 matrix, built in place with the shorter
     side as rows (scipy would copy a transposed or int64 matrix), so a stage holds one dense
     matrix of at most :data:`LOS_DENSE_MAX_CELLS` cells and row-block temporaries.
-    Large ones: a min-cost flow on the grid — a source feeds every mover column (arc cost
-    ``z_max − z``, capacity 1), every void column drains to a sink (cost ``z_max − z``), grid
-    arcs cost 1 — whose value is the assignment optimum (L1 = grid shortest path).  The grid
-    is cut to the bounding box of the accessible columns: L1 shortest paths stay inside it.
+    Large ones: a min-cost flow on the grid (arcs cost 1: L1 = grid shortest path) whose value
+    is the assignment optimum.  The shorter side is paired whole, so its ``z_max − z`` sum is
+    a constant: each of its columns supplies one part; each column of the longer side may
+    drain one, through an arc costing its ``z_max − z`` to one node per layer (demands that
+    may go unmet: LEMON's ``GEQ`` supply type).  The grid is cut to the bounding box of the
+    accessible columns: L1 shortest paths stay inside it.
     """
     if min(len(am), len(av)) <= LOS_FLOW_PAIRS and len(am) * len(av) <= LOS_DENSE_MAX_CELLS:
         flip = len(am) > len(av)
@@ -165,30 +167,35 @@ def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntAr
     lo = both.min(axis=0)
     nx, ny = (both.max(axis=0) - lo + 1).tolist()
     n = nx * ny
-    k = min(len(am), len(av))
     g = grid_graph(nx, ny)
     mnode = (am[:, 0] - lo[0]) * ny + am[:, 1] - lo[1]
     vnode = (av[:, 0] - lo[0]) * ny + av[:, 1] - lo[1]
-    s_node, t_node = n, n + 1
-    supply = np.zeros(n + 2, dtype=np.int64)
-    supply[s_node], supply[t_node] = k, -k
-    et = np.concatenate([np.full(len(am), s_node, dtype=np.int64), vnode])
-    eh = np.concatenate([mnode, np.full(len(av), t_node, dtype=np.int64)])
-    ecost = np.concatenate([z_max - am[:, 2], z_max - av[:, 2]]).astype(np.int64)
-    f = solve(g, supply, et, eh, np.ones(len(et), dtype=np.int64), ecost, n_extra_nodes=2)
+    # the shorter side is used whole, so its z part is a constant: it ships one part from each
+    # of its columns; the longer side's columns drain, each at most one, into one node per
+    # layer through arcs that cost its z part (fewer nodes than a source and a sink and an arc
+    # per column: 1.8 -> 1.1 s on the first stage of starfish -> eiger at 250,000 parts)
+    flip = len(am) > len(av)
+    snode, (dnode, d_cells) = (vnode, (mnode, am)) if flip else (mnode, (vnode, av))
+    layers, layer_of = np.unique(d_cells[:, 2], return_inverse=True)
+    supply = np.zeros(n + len(layers), dtype=np.int64)
+    supply[snode] = 1
+    supply[n:] = -np.bincount(layer_of, minlength=len(layers))
+    ecost = (z_max - d_cells[:, 2]).astype(np.int64)
+    f = solve(g, supply, dnode, n + layer_of.astype(np.int64), np.ones(len(dnode), dtype=np.int64), ecost,
+              n_extra_nodes=len(layers))
     m = len(g.tails)
-    used_m, used_v = f[m : m + len(am)] > 0, f[m + len(am) :] > 0
+    used = f[m:] > 0
     grid_supply = np.zeros(n, dtype=np.int64)
-    grid_supply[mnode[used_m]] = 1
-    grid_supply[vnode[used_v]] -= 1
+    grid_supply[snode] = 1
+    grid_supply[dnode[used]] -= 1
     s, v, amount = decompose(f[:m], g.tails, g.heads, grid_supply)
-    if len(s) != k or (amount != 1).any():
+    if len(s) != len(snode) or (amount != 1).any():
         raise PlanError("the LOS stage flow did not decompose into unit pairs; please report this input")
     row_of = np.full(n, -1, dtype=np.int64)
     row_of[mnode] = np.arange(len(am))
     col_of = np.full(n, -1, dtype=np.int64)
     col_of[vnode] = np.arange(len(av))
-    r, c = row_of[s], col_of[v]
+    r, c = (row_of[v], col_of[s]) if flip else (row_of[s], col_of[v])
     o = np.argsort(r)
     return r[o], c[o]
 

@@ -59,7 +59,8 @@ def solve(g: GridGraph, supply: IntArray, extra_tails: IntArray | None = None, e
     """Optimal flow: ``int64`` per arc (the grid arcs first, then the extra ones); its cost is
     ``(flow * costs).sum()`` (on the grid alone: ``flow.sum()``).
 
-    ``supply`` is ``int64 (NX·NY + n_extra_nodes,)`` (> 0 supply, < 0 demand, summing to 0);
+    ``supply`` is ``int64 (NX·NY + n_extra_nodes,)`` (> 0 supply, < 0 demand, summing to at
+    most 0: every supply is shipped, demands beyond it may go unmet — LEMON's ``GEQ`` type);
     grid arcs cost 1 per part and are uncapacitated; extra arcs (to or from the extra nodes
     ``NX·NY …``) have the capacities and costs given.
     """
