@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
-from pnpcam.timing.passheight import pass_levels
+from pnpcam.timing.passheight import travel_levels
 from pnpcam.voxel.grid import column_heights
 
 ASSIGN_MAX = 4000
@@ -101,6 +101,14 @@ def _from_rest_s(d: float, v: float, a: float) -> float:
     return math.sqrt(2 * d / a) if d <= v * v / (2 * a) else v / (2 * a) + d / v
 
 
+def _approach_s(d: float, v: float, a: float) -> float:
+    """Least time of the vertical approach: ``d`` mm at most ``v`` fast, ending at rest, its
+    speed changing at most ``a`` (a vertical segment's acceleration is Z's in every planner
+    model): cruise at ``v`` and brake, ``d / v + v / (2 a)``, or brake all the way when ``d`` is
+    shorter than the braking distance."""
+    return d / v + v / (2 * a) if d >= v * v / (2 * a) else math.sqrt(2 * d / a)
+
+
 def _axis_s(d: npt.NDArray[np.float64], v: float, acc: float, v0: float, v1: float) -> npt.NDArray[np.float64]:
     """Least time for one axis to cover ``d`` (mm, total variation) at most ``v`` fast, when the
     path speed is ``v0`` at the start, at most ``v1`` at the end and changes at most ``acc``
@@ -146,20 +154,24 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
         lift_s = _from_rest_s(ap, vz, az)
     else:
         lift_s = ap / fa_s
-    fixed = n * (prof.settle_on_s + prof.settle_off_s + 2 * ap / fa_s + 2 * lift_s)
+    fixed = n * (prof.settle_on_s + prof.settle_off_s + 2 * _approach_s(ap, min(fa_s, vz), az) + 2 * lift_s)
     # approach points (tip) above each pick and each seat
     pick_at = o + (seq.picks + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
     place_at = o + (seq.places + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
     rise = 0.0 if separate else ap  # Z from the contact up to the approach point, when it is in the travel
-    levels = pass_levels(column_heights(plan.world_initial()).astype(np.int64), seq.picks, seq.places)
-    top = o[2] + levels * p + p - prof.pick_tolerance_mm  # the tip's lowest pass height
+    tol = prof.pick_tolerance_mm
+    levels, empty_levels = travel_levels(column_heights(plan.world_initial()).astype(np.int64), seq.picks, seq.places)
+    top = o[2] + levels * p + p - tol  # the tip's lowest pass height, carrying
     peak = np.maximum(np.maximum(top, pick_at[:, 2]), place_at[:, 2])
     dxy = np.abs(place_at[:, :2] - pick_at[:, :2])
     carried = float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * peak - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
     if n < 2:
         return TimeBound(fixed, carried, 0.0, lambda: (0.0, True))
     s, t = place_at[:-1], pick_at[1:]  # each seat to the next move's pick, in the plan's order
-    empty = float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + np.abs(t[:, 2] - s[:, 2]),
+    peak_e = np.maximum(s[:, 2], t[:, 2])
+    if prof.tool_footprint_mm / 2 > tol:  # the gripper cannot slip between two columns
+        peak_e = np.maximum(peak_e, o[2] + empty_levels * p - tol)
+    empty = float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + 2 * peak_e - s[:, 2] - t[:, 2],
                            prof, not separate).sum())
     return TimeBound(fixed, carried, empty,
                      functools.partial(_any_order_s, pick_at, place_at, rise, separate, prof, n <= ASSIGN_MAX))

@@ -1,4 +1,4 @@
-"""The lowest height any carried part must reach between its pick and its seat (pure).
+"""The lowest height any carried part, and any empty gripper, must reach between two columns (pure).
 
 The verifier (:mod:`pnpcam.verify.sweep`) lets the carried cube (edge ``p``, centred under
 the tip) pass a column only with its lowest point at most ``tol`` below the column's top.
@@ -12,6 +12,16 @@ squares at once, so the chain always contains a 4-connected one.  Hence the high
 paths between the two columns over the heights of that moment (the grid padded with empty
 columns: a path may leave the grid).  Computed per move by bisection on the level with
 ``scipy.ndimage.label`` (the levels are the integer column heights).
+
+The empty gripper is a body too: a square footprint of half-width ``w/2`` at the tip, reaching
+up; the verifier lets it pass a column only where its footprint misses the column's square
+shrunk by ``tol`` or the tip is at most ``tol`` below the column's top.  When ``w/2 > tol``,
+a footprint centred anywhere in a column's closed square meets that shrunk square (it reaches
+more than ``tol`` into it from any point of the closed square), so the same chain argument
+holds with ``top - tol``: every safe empty path from a seat to the next pick reaches at least
+the bottleneck height of the 4-connected column paths between them, with the heights after
+the place and before the pick (:func:`travel_levels`).  With ``w/2 <= tol`` the gripper may
+slip between two columns and only its ends count.
 """
 
 from __future__ import annotations
@@ -23,38 +33,59 @@ from scipy import ndimage
 I64 = npt.NDArray[np.int64]
 
 
-def pass_levels(h0: I64, picks: I64, places: I64) -> I64:
-    """Per move, the least level ``L`` (cells) such that pick and place column are joined by a
-    4-connected path of columns no higher than ``L``, with the heights after the pick.
+def _bottleneck(h: I64, pi: int, pj: int, qi: int, qj: int) -> int:
+    """Least level ``L`` (cells) such that the columns ``(pi, pj)`` and ``(qi, qj)`` of the
+    padded heights ``h`` are joined by a 4-connected path of columns no higher than ``L``."""
+    lo = max(int(h[pi, pj]), int(h[qi, qj]))
+    # two 4-connected paths (x then y, y then x): the bottleneck is at most the lower one's top
+    i0, i1 = min(pi, qi), max(pi, qi)
+    j0, j1 = min(pj, qj), max(pj, qj)
+    hi = min(max(int(h[i0 : i1 + 1, pj].max()), int(h[qi, j0 : j1 + 1].max())),
+             max(int(h[pi, j0 : j1 + 1].max()), int(h[i0 : i1 + 1, qj].max())))
+    while lo < hi:  # invariant: the level hi joins them, every level below lo does not
+        mid = (lo + hi) // 2
+        lab, _ = ndimage.label(h <= mid)
+        if lab[pi, pj] == lab[qi, qj]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def travel_levels(h0: I64, picks: I64, places: I64) -> tuple[I64, I64]:
+    """Per move, the bottleneck levels (cells) of its two travels, with the heights of that moment.
 
     Args:
         h0: ``int64 (nx, ny)`` column heights (cells) before the first move.
         picks, places: ``int64 (n, ≥2)`` cells of each move, in program order.
 
     Returns:
-        ``int64 (n,)``: the bottleneck level of each move (at least both end columns' heights).
+        ``(carried, empty)``: ``int64 (n,)``, the least level ``L`` joining each move's pick and
+        place column by a 4-connected path of columns no higher than ``L``, with the heights
+        after the pick; ``int64 (n - 1,)`` (empty when ``n < 2``), the same between move ``m``'s
+        place and move ``m + 1``'s pick, with the heights after the place.  Each is at least both
+        end columns' heights.
     """
     nx, ny = h0.shape
     h = np.zeros((nx + 2, ny + 2), dtype=np.int64)  # a ring of empty columns round the grid
     h[1:-1, 1:-1] = h0
-    out = np.empty(len(picks), dtype=np.int64)
-    for m, (pc, qc) in enumerate(zip(picks[:, :2].tolist(), places[:, :2].tolist(), strict=True)):
-        pi, pj = pc[0] + 1, pc[1] + 1
-        qi, qj = qc[0] + 1, qc[1] + 1
+    n = len(picks)
+    carried = np.empty(n, dtype=np.int64)
+    empty = np.empty(max(n - 1, 0), dtype=np.int64)
+    pk = (picks[:, :2] + 1).tolist()
+    pc = (places[:, :2] + 1).tolist()
+    for m in range(n):
+        (pi, pj), (qi, qj) = pk[m], pc[m]
         h[pi, pj] -= 1
-        lo = max(int(h[pi, pj]), int(h[qi, qj]))
-        # two 4-connected paths (x then y, y then x): the bottleneck is at most the lower one's top
-        i0, i1 = min(pi, qi), max(pi, qi)
-        j0, j1 = min(pj, qj), max(pj, qj)
-        hi = min(max(int(h[i0 : i1 + 1, pj].max()), int(h[qi, j0 : j1 + 1].max())),
-                 max(int(h[pi, j0 : j1 + 1].max()), int(h[i0 : i1 + 1, qj].max())))
-        while lo < hi:  # invariant: the level hi joins them, every level below lo does not
-            mid = (lo + hi) // 2
-            lab, _ = ndimage.label(h <= mid)
-            if lab[pi, pj] == lab[qi, qj]:
-                hi = mid
-            else:
-                lo = mid + 1
-        out[m] = lo
+        carried[m] = _bottleneck(h, pi, pj, qi, qj)
         h[qi, qj] += 1
-    return out
+        if m + 1 < n:
+            empty[m] = _bottleneck(h, qi, qj, pk[m + 1][0], pk[m + 1][1])
+    return carried, empty
+
+
+def pass_levels(h0: I64, picks: I64, places: I64) -> I64:
+    """The carried levels of :func:`travel_levels`: per move, the least level ``L`` (cells) such
+    that pick and place column are joined by a 4-connected path of columns no higher than
+    ``L``, with the heights after the pick, ``int64 (n,)``."""
+    return travel_levels(h0, picks, places)[0]
