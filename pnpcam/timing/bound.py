@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
-from pnpcam.timing.passheight import travel_levels
+from pnpcam.timing.passheight import margin_levels, travel_levels
 from pnpcam.voxel.grid import column_heights
 
 ASSIGN_MAX = 4000
@@ -99,6 +99,22 @@ def _axis_time(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], vmax: npt
 
 def _from_rest_s(d: float, v: float, a: float) -> float:
     return math.sqrt(2 * d / a) if d <= v * v / (2 * a) else v / (2 * a) + d / v
+
+
+def _margins(prof: MachineProfile) -> bool:
+    """Whether the bound may count the profile's margins (:func:`~pnpcam.timing.passheight.margin_levels`):
+    overlapped motion keeps them on every path it makes, and both bodies grown by the side margin
+    are wider than a part."""
+    return (prof.clearance_mode == "overlap" and prof.side_margin_mm > 0
+            and prof.tool_footprint_mm / 2 + prof.side_margin_mm > prof.part_mm / 2)
+
+
+def _margin_height(levels: npt.NDArray[np.int64], prof: MachineProfile, below: float) -> npt.NDArray[np.float64]:
+    """Tip height (mm) over the margin levels: a column ``L`` cells high is kept
+    ``clearance_margin_mm`` below the body hanging ``below`` mm under the tip, capped at
+    ``clearance_mm`` as the toolpath caps it; level 0 (no column met): no height."""
+    z = np.minimum(prof.grid_origin_mm[2] + levels * prof.part_mm + below + prof.clearance_margin_mm, prof.clearance_mm)
+    return np.where(levels > 0, z, -np.inf)
 
 
 def _approach_s(d: float, v: float, a: float) -> float:
@@ -160,9 +176,14 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     place_at = o + (seq.places + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
     rise = 0.0 if separate else ap  # Z from the contact up to the approach point, when it is in the travel
     tol = prof.pick_tolerance_mm
-    levels, empty_levels = travel_levels(column_heights(plan.world_initial()).astype(np.int64), seq.picks, seq.places)
+    h0 = column_heights(plan.world_initial()).astype(np.int64)
+    levels, empty_levels = travel_levels(h0, seq.picks, seq.places)
     top = o[2] + levels * p + p - tol  # the tip's lowest pass height, carrying
     peak = np.maximum(np.maximum(top, pick_at[:, 2]), place_at[:, 2])
+    margins = _margins(prof)
+    if margins:
+        m_carried, m_empty = margin_levels(h0, seq.picks, seq.places)
+        peak = np.maximum(peak, _margin_height(m_carried, prof, p))
     dxy = np.abs(place_at[:, :2] - pick_at[:, :2])
     carried = float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * peak - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
     if n < 2:
@@ -171,6 +192,8 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     peak_e = np.maximum(s[:, 2], t[:, 2])
     if prof.tool_footprint_mm / 2 > tol:  # the gripper cannot slip between two columns
         peak_e = np.maximum(peak_e, o[2] + empty_levels * p - tol)
+    if margins:
+        peak_e = np.maximum(peak_e, _margin_height(m_empty, prof, 0.0))
     empty = float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + 2 * peak_e - s[:, 2] - t[:, 2],
                            prof, not separate).sum())
     return TimeBound(fixed, carried, empty,

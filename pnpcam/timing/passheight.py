@@ -89,3 +89,79 @@ def pass_levels(h0: I64, picks: I64, places: I64) -> I64:
     that pick and place column are joined by a 4-connected path of columns no higher than
     ``L``, with the heights after the pick, ``int64 (n,)``."""
     return travel_levels(h0, picks, places)[0]
+
+
+def _corner_levels(h: I64) -> I64:
+    """Per grid corner of the padded heights ``h`` (``(a, b)``: the corner at the min x, min y of
+    padded column ``(a, b)``), the highest of the (up to) four columns round it,
+    ``int64 (nx + 1, ny + 1)`` for ``h`` of shape ``(nx, ny)``."""
+    pp = np.pad(h, 1)
+    return np.maximum(np.maximum(pp[:-1, :-1], pp[1:, :-1]), np.maximum(pp[:-1, 1:], pp[1:, 1:]))
+
+
+def _margin_level(h: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
+    """The least level (cells) a body that always meets the four columns round its nearest grid
+    corner must pass between columns ``s`` and ``t`` of the padded heights ``h`` (the two own
+    columns left out, see :func:`margin_levels`): the highest neighbour of either end (the body
+    meets all eight as soon as it moves off the centre) and the bottleneck of the 4-connected
+    corner paths from a corner of ``s`` to one of ``t``."""
+    if s == t:
+        return 0
+    hh = h.copy()
+    hh[s] = 0
+    hh[t] = 0
+    lo = max(int(hh[s[0] - 1 : s[0] + 2, s[1] - 1 : s[1] + 2].max()), int(hh[t[0] - 1 : t[0] + 2, t[1] - 1 : t[1] + 2].max()))
+    c = _corner_levels(hh)
+    # the corners of column (i, j) of hh are (i .. i + 1, j .. j + 1) of c
+    src = [(s[0] + di, s[1] + dj) for di in (0, 1) for dj in (0, 1)]
+    dst = [(t[0] + di, t[1] + dj) for di in (0, 1) for dj in (0, 1)]
+
+    def joined(level: int) -> bool:
+        lab, _ = ndimage.label(c <= level)
+        a = {int(lab[q]) for q in src} - {0}
+        return bool(a & ({int(lab[q]) for q in dst} - {0}))
+
+    if joined(lo):
+        return lo
+    hi = int(c.max())  # every corner: joined
+    lo += 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if joined(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def margin_levels(h0: I64, picks: I64, places: I64) -> tuple[I64, I64]:
+    """The travel levels of a body grown by a side margin wider than a part (pure).
+
+    pnpcam's overlapped toolpath keeps every column the moving body's footprint, grown by
+    ``side_margin_mm`` on every side, meets ``clearance_margin_mm`` below the body (the start
+    and end columns without margin, the vertical lift and approach at the two ends excepted).  A
+    footprint of half-width more than ``p / 2`` centred anywhere meets the four columns round
+    its nearest grid corner; as the tip moves, the nearest corner changes to a 4-adjacent one
+    (at a cell centre the footprint meets all nine columns round it, so the chain of corners can
+    be taken 4-connected), and as soon as it leaves the centre of its start column it meets all
+    eight neighbours, and likewise just before it reaches the centre of the end column.  So the
+    body passes at least the level of :func:`_margin_level` (the own columns left out: their
+    requirement has no margin and is at most the ends).
+
+    Args / returns as :func:`travel_levels`; a level 0 means no column with a margin is met.
+    """
+    nx, ny = h0.shape
+    h = np.zeros((nx + 2, ny + 2), dtype=np.int64)
+    h[1:-1, 1:-1] = h0
+    n = len(picks)
+    carried = np.empty(n, dtype=np.int64)
+    empty = np.empty(max(n - 1, 0), dtype=np.int64)
+    pk = [(int(i) + 1, int(j) + 1) for i, j in picks[:, :2].tolist()]
+    pc = [(int(i) + 1, int(j) + 1) for i, j in places[:, :2].tolist()]
+    for m in range(n):
+        h[pk[m]] -= 1
+        carried[m] = _margin_level(h, pk[m], pc[m])
+        h[pc[m]] += 1
+        if m + 1 < n:
+            empty[m] = _margin_level(h, pc[m], pk[m + 1])
+    return carried, empty
