@@ -31,6 +31,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 I64 = npt.NDArray[np.int64]
+_CROSS = ndimage.generate_binary_structure(2, 1)  # 4-connected
 
 
 def _bottleneck(h: I64, pi: int, pj: int, qi: int, qj: int) -> int:
@@ -44,7 +45,7 @@ def _bottleneck(h: I64, pi: int, pj: int, qi: int, qj: int) -> int:
              max(int(h[pi, j0 : j1 + 1].max()), int(h[i0 : i1 + 1, qj].max())))
     while lo < hi:  # invariant: the level hi joins them, every level below lo does not
         mid = (lo + hi) // 2
-        lab, _ = ndimage.label(h <= mid)
+        lab, _ = ndimage.label(h <= mid, _CROSS)
         if lab[pi, pj] == lab[qi, qj]:
             hi = mid
         else:
@@ -95,37 +96,36 @@ def _corner_levels(h: I64) -> I64:
     """Per grid corner of the padded heights ``h`` (``(a, b)``: the corner at the min x, min y of
     padded column ``(a, b)``), the highest of the (up to) four columns round it,
     ``int64 (nx + 1, ny + 1)`` for ``h`` of shape ``(nx, ny)``."""
-    pp = np.pad(h, 1)
+    pp = np.pad(h, 1)  # (only corners of real columns matter; the outer ring is empty)
     return np.maximum(np.maximum(pp[:-1, :-1], pp[1:, :-1]), np.maximum(pp[:-1, 1:], pp[1:, 1:]))
 
 
-def _margin_level(h: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
+def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
     """The least level (cells) a body that always meets the four columns round its nearest grid
-    corner must pass between columns ``s`` and ``t`` of the padded heights ``h`` (the two own
-    columns left out, see :func:`margin_levels`): the highest neighbour of either end (the body
-    meets all eight as soon as it moves off the centre) and the bottleneck of the 4-connected
-    corner paths from a corner of ``s`` to one of ``t``."""
-    if s == t:
-        return 0
-    hh = h.copy()
-    hh[s] = 0
-    hh[t] = 0
+    corner must pass between columns ``s`` and ``t`` of the padded heights ``hh`` with corner
+    levels ``c`` (:func:`_corner_levels`; both with the two own columns left out, see
+    :func:`margin_levels`): the highest neighbour of either end (the body meets all eight as
+    soon as it moves off the centre) and the bottleneck of the 4-connected corner paths from a
+    corner of ``s`` to one of ``t``."""
     lo = max(int(hh[s[0] - 1 : s[0] + 2, s[1] - 1 : s[1] + 2].max()), int(hh[t[0] - 1 : t[0] + 2, t[1] - 1 : t[1] + 2].max()))
-    c = _corner_levels(hh)
-    # the corners of column (i, j) of hh are (i .. i + 1, j .. j + 1) of c
-    src = [(s[0] + di, s[1] + dj) for di in (0, 1) for dj in (0, 1)]
-    dst = [(t[0] + di, t[1] + dj) for di in (0, 1) for dj in (0, 1)]
+    # the corners of column (i, j) of hh are (i .. i + 1, j .. j + 1) of c; the two L-shaped
+    # corner paths from the start's low corner to the end's bound the bottleneck from above
+    (si, sj), (ti, tj) = s, t
+    i0, i1 = min(si, ti), max(si, ti) + 1
+    j0, j1 = min(sj, tj), max(sj, tj) + 1
+    hi = min(max(int(c[i0 : i1 + 1, sj].max()), int(c[ti, j0 : j1 + 1].max())),
+             max(int(c[si, j0 : j1 + 1].max()), int(c[i0 : i1 + 1, tj].max())))
+    if hi <= lo:
+        return lo
+    src = [(si + di, sj + dj) for di in (0, 1) for dj in (0, 1)]
+    dst = [(ti + di, tj + dj) for di in (0, 1) for dj in (0, 1)]
 
     def joined(level: int) -> bool:
-        lab, _ = ndimage.label(c <= level)
+        lab, _ = ndimage.label(c <= level, _CROSS)
         a = {int(lab[q]) for q in src} - {0}
         return bool(a & ({int(lab[q]) for q in dst} - {0}))
 
-    if joined(lo):
-        return lo
-    hi = int(c.max())  # every corner: joined
-    lo += 1
-    while lo < hi:
+    while lo < hi:  # invariant: the level hi joins them, every level below lo does not
         mid = (lo + hi) // 2
         if joined(mid):
             hi = mid
@@ -158,10 +158,46 @@ def margin_levels(h0: I64, picks: I64, places: I64) -> tuple[I64, I64]:
     empty = np.empty(max(n - 1, 0), dtype=np.int64)
     pk = [(int(i) + 1, int(j) + 1) for i, j in picks[:, :2].tolist()]
     pc = [(int(i) + 1, int(j) + 1) for i, j in places[:, :2].tolist()]
+    c = _corner_levels(h)
+
+    def level(a: tuple[int, int], b: tuple[int, int]) -> int:
+        if a == b:
+            return 0
+        keep = h[a], h[b]
+        h[a] = h[b] = 0  # the own columns: no margin
+        _refresh(h, c, a)
+        _refresh(h, c, b)
+        out = _margin_level(h, c, a, b)
+        h[a], h[b] = keep
+        _refresh(h, c, a)
+        _refresh(h, c, b)
+        return out
+
     for m in range(n):
         h[pk[m]] -= 1
-        carried[m] = _margin_level(h, pk[m], pc[m])
+        _refresh(h, c, pk[m])
+        carried[m] = level(pk[m], pc[m])
         h[pc[m]] += 1
+        _refresh(h, c, pc[m])
         if m + 1 < n:
-            empty[m] = _margin_level(h, pc[m], pk[m + 1])
+            empty[m] = level(pc[m], pk[m + 1])
     return carried, empty
+
+
+def margin_level(h: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
+    """One travel's level of :func:`margin_levels`, from scratch: between columns ``s`` and ``t``
+    (cells ``(i, j)``) of the heights ``h`` (``int64 (nx, ny)`` cells) of that moment."""
+    if s == t:
+        return 0
+    hh = np.pad(h.astype(np.int64), 1)
+    a, b = (s[0] + 1, s[1] + 1), (t[0] + 1, t[1] + 1)
+    hh[a] = hh[b] = 0
+    return _margin_level(hh, _corner_levels(hh), a, b)
+
+
+def _refresh(h: I64, c: I64, col: tuple[int, int]) -> None:
+    """Recompute the four corner levels ``c`` round column ``col`` of the padded heights ``h``
+    (:func:`_corner_levels`) after that column changed."""
+    i, j = col  # inside the ring of empty columns: its 3 × 3 block is in the array
+    sub = h[i - 1 : i + 2, j - 1 : j + 2]
+    c[i : i + 2, j : j + 2] = np.maximum(np.maximum(sub[:-1, :-1], sub[1:, :-1]), np.maximum(sub[:-1, 1:], sub[1:, 1:]))
