@@ -214,8 +214,8 @@ def machine_time() -> None:
     lines = ["# Estimated machine time (grbl-gantry limits: X/Y 100 mm/s 500 mm/s², Z 30 mm/s 200 mm/s²)", "",
              "| job | strategy | moves | paper cost | paper motion, 0.2.0 timing | adaptive, 0.2.0 timing | "
              "adaptive, GRBL junctions | overlap, strategy order | **overlap, objective time (default)** | vs 0.2.0 adaptive | "
-             "Eq. 1 cost kept | lower bound | estimate / bound | verified | plan + objective + build s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+             "Eq. 1 cost kept | lower bound | estimate / bound | estimate / bound without margins | verified | plan + objective + build s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
     for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
         for strategy in ("los", "opt"):
             pl, tp = timed(plan_fn, make_scene(grids[a], grids[b], SceneOptions()), strategy)
@@ -230,9 +230,10 @@ def machine_time() -> None:
             assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
             t = job.timing.total_s
             bound = job.time_bound.total_s
+            bare = bound - job.time_bound.margins_s  # any verified program, margins or not
             lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
                          f"{t_ad / 3600:.2f} h | {t_order / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.1f} % | "
-                         f"{choice.plan.cost} | {bound / 3600:.2f} h | {t / bound:.2f} | yes ({rep.picks} picks) | {tp + tc + tb:.2f} |")
+                         f"{choice.plan.cost} | {bound / 3600:.2f} h | {t / bound:.2f} | {t / bare:.2f} | yes ({rep.picks} picks) | {tp + tc + tb:.2f} |")
     (OUT / "machine-time.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

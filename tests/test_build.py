@@ -234,8 +234,9 @@ def test_machine_time_lower_bound_never_exceeds_the_estimate(src, dst, strategy,
     p = plan(make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), strategy)
     job = build_job(p, prof)
     b = job.time_bound
-    assert min(b.fixed_s, b.carried_s, b.empty_s, b.empty_any_order_s) >= 0
+    assert min(b.fixed_s, b.carried_s, b.empty_s, b.empty_any_order_s, b.margins_s) >= 0
     assert b.any_order_s <= b.total_s <= job.timing.total_s + 1e-6
+    assert b.margins_s <= b.carried_s + b.empty_s
     rep = verify_program(job.program.text, prof, p)
     assert rep.ok, rep.violations[:3]
     assert b.total_s <= rep.est_time_s + 1e-6

@@ -59,13 +59,17 @@ class TimeBound:
     ``carried_s``, ``empty_s`` (empty travel in the plan's order); ``total_s`` their sum, the
     bound for the plan.  ``empty_any_order_s``: the empty travel of the best order of the same
     moves (an assignment; ``exact_assignment``: optimal, else the weaker cheapest-predecessor
-    sum), so ``any_order_s`` bounds every order of the plan's moves.  The assignment is solved
+    sum), so ``any_order_s`` bounds every order of the plan's moves.  ``margins_s``: how much of
+    ``carried_s + empty_s`` the profile's margins add (overlapped motion keeps them on every path;
+    ``total_s - margins_s`` bounds every verified program with the same lift and approach,
+    margins or not).  The assignment is solved
     when one of these is first asked for (``build`` prints only ``total_s``): ``any_order``
     returns ``(empty_any_order_s, exact_assignment)``."""
 
     fixed_s: float
     carried_s: float
     empty_s: float
+    margins_s: float
     any_order: Callable[[], tuple[float, bool]] = field(repr=False, compare=False)
 
     @functools.cached_property
@@ -183,20 +187,29 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     margins = _margins(prof)
     if margins:
         m_carried, m_empty = margin_levels(h0, seq.picks, seq.places)
-        peak = np.maximum(peak, _margin_height(m_carried, prof, p))
     dxy = np.abs(place_at[:, :2] - pick_at[:, :2])
-    carried = float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * peak - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
+
+    def carried_s(pk: npt.NDArray[np.float64]) -> float:
+        return float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * pk - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
+
+    plain_carried = carried = carried_s(peak)
+    if margins:
+        carried = carried_s(np.maximum(peak, _margin_height(m_carried, prof, p)))
     if n < 2:
-        return TimeBound(fixed, carried, 0.0, lambda: (0.0, True))
+        return TimeBound(fixed, carried, 0.0, max(carried - plain_carried, 0.0), lambda: (0.0, True))
     s, t = place_at[:-1], pick_at[1:]  # each seat to the next move's pick, in the plan's order
     peak_e = np.maximum(s[:, 2], t[:, 2])
     if prof.tool_footprint_mm / 2 > tol:  # the gripper cannot slip between two columns
         peak_e = np.maximum(peak_e, o[2] + empty_levels * p - tol)
+
+    def empty_s(pk: npt.NDArray[np.float64]) -> float:
+        return float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + 2 * pk - s[:, 2] - t[:, 2],
+                              prof, not separate).sum())
+
+    plain_empty = empty = empty_s(peak_e)
     if margins:
-        peak_e = np.maximum(peak_e, _margin_height(m_empty, prof, 0.0))
-    empty = float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + 2 * peak_e - s[:, 2] - t[:, 2],
-                           prof, not separate).sum())
-    return TimeBound(fixed, carried, empty,
+        empty = empty_s(np.maximum(peak_e, _margin_height(m_empty, prof, 0.0)))
+    return TimeBound(fixed, carried, empty, max(carried + empty - plain_carried - plain_empty, 0.0),
                      functools.partial(_any_order_s, pick_at, place_at, rise, separate, prof, n <= ASSIGN_MAX))
 
 
