@@ -5,9 +5,10 @@ from __future__ import annotations
 import heapq
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from jobs import profile
+from jobs import profile, sample_job
 
 from pnpcam.timing.bound import _margin_height
 from pnpcam.timing.passheight import margin_level, margin_levels
@@ -68,7 +69,7 @@ def test_margin_levels_match_a_brute_force_corner_search(heights, moves):
         places.append((qi, qj, 0))
     if picks:
         args = (h0, np.asarray(picks, dtype=np.int64), np.asarray(places, dtype=np.int64))
-        got_c, got_e = margin_levels(*args)
+        got_c, got_e, _, _ = margin_levels(*args)
         assert got_c.tolist() == want_c and got_e.tolist() == want_e
 
 
@@ -93,3 +94,38 @@ def test_every_overlapped_path_reaches_the_margin_height(heights, si, sj, ti, tj
     need = float(_margin_height(np.asarray([margin_level(h, (si, sj), (ti, tj))]), prof, below)[0])
     for path in travel_candidates(h, prof, a, b, carrying, ap):
         assert max(q[2] for q in [a, *path]) >= need - 1e-9
+
+
+@pytest.mark.parametrize("machine", ["grbl-gantry", "klipper-gantry"])
+def test_every_candidate_travel_takes_at_least_its_bound(machine):
+    """Per travel of a sample job, every candidate path the toolpath considered (not only the
+    one kept), timed as its chain by the profile's planner model, takes at least that travel's
+    bound plus the approach's."""
+    from pnpcam.timing.bound import _approach_s, travel_bounds_s
+    from pnpcam.timing.planner import segments_durations_s
+    from pnpcam.toolpath.generate import overlap_travels
+
+    prof = profile(machine)
+    job = sample_job(machine, "pyramid", "igloo")
+    carried, empty = travel_bounds_s(job.plan, prof)
+    fa = prof.approach_feed_mm_min
+    approach = _approach_s(prof.approach_mm, min(fa / 60, prof.limits.max_velocity_mm_s[2]), prof.limits.max_accel_mm_s2[2])
+    travels = overlap_travels(job.plan, prof, True)
+    a, b, feed, rest, need, owner = [], [], [], [], [], []
+    for t, (origin, lifted, contact, cands) in enumerate(travels[1:], start=1):
+        for path in cands:
+            pts = [origin, *([lifted] if lifted is not None else []), *path, contact]
+            f = [0.0] * (len(pts) - 1)
+            f[-1] = fa
+            if lifted is not None:
+                f[0] = 0.0 if prof.lift == "rapid" else fa
+            a += pts[:-1]
+            b += pts[1:]
+            feed += f
+            rest += [True] + [False] * (len(pts) - 2)
+            owner += [len(need)] * (len(pts) - 1)
+            need.append((carried[t // 2] if t % 2 else empty[t // 2 - 1]) + approach)
+    d = segments_durations_s(np.asarray(a), np.asarray(b), np.asarray(feed), np.asarray(rest), prof.timing, prof.limits)
+    took = np.bincount(np.asarray(owner), weights=d, minlength=len(need))
+    assert len(need) > 2 * job.plan.n_moves - 1
+    assert (took >= np.asarray(need) - 1e-9).all()

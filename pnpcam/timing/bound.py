@@ -39,6 +39,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -129,15 +130,16 @@ def _approach_s(d: float, v: float, a: float) -> float:
     return d / v + v / (2 * a) if d >= v * v / (2 * a) else math.sqrt(2 * d / a)
 
 
-def _axis_s(d: npt.NDArray[np.float64], v: float, acc: float, v0: float, v1: float) -> npt.NDArray[np.float64]:
+def _axis_s(d: npt.NDArray[np.float64], v: float, acc: float, v0: float | npt.NDArray[np.float64],
+            v1: float | npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Least time for one axis to cover ``d`` (mm, total variation) at most ``v`` fast, when the
     path speed is ``v0`` at the start, at most ``v1`` at the end and changes at most ``acc``
     (mm/s²): the axis is at most ``min(v, v0 + acc t, v1 + acc (T - t))`` fast, so
     ``d <= v T - (v - v0)²/(2 acc) - (v - v1)²/(2 acc)`` once ``T`` covers both ramps; below
     that the plain ``d / v``.  ``v0 = v`` or ``v1 = v``: no ramp there."""
-    ramps = (max(v - v0, 0.0) ** 2 + max(v - v1, 0.0) ** 2) / (2 * acc)
-    t1 = (d + ramps) / v
-    return np.where(t1 >= (max(v - v0, 0.0) + max(v - v1, 0.0)) / acc, t1, d / v)
+    r0, r1 = np.maximum(v - np.asarray(v0), 0.0), np.maximum(v - np.asarray(v1), 0.0)
+    t1 = (d + (r0**2 + r1**2) / (2 * acc)) / v
+    return np.where(t1 >= (r0 + r1) / acc, t1, d / v)
 
 
 def _chain_s(dx: npt.NDArray[np.float64], dy: npt.NDArray[np.float64], dz: npt.NDArray[np.float64],
@@ -157,60 +159,114 @@ def _chain_s(dx: npt.NDArray[np.float64], dy: npt.NDArray[np.float64], dz: npt.N
     return out
 
 
-def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
-    """The lower bound of the module docstring for ``plan`` on ``prof`` (pure)."""
+def _travel_s(dx: npt.NDArray[np.float64], dy: npt.NDArray[np.float64], dz: npt.NDArray[np.float64],
+              up: npt.NDArray[np.float64], down: npt.NDArray[np.float64], prof: MachineProfile,
+              from_rest: bool) -> npt.NDArray[np.float64]:
+    """:func:`_chain_s` of a travel that first rises ``up`` mm and last descends ``down`` mm
+    vertically (``float64`` arrays, 0: no vertical part): the three phases do not overlap, the
+    vertical ones at most Z's speed and acceleration (a vertical segment's in every planner
+    model), the path speed at most Z's where a vertical phase meets the middle one, and the middle
+    covers the axes' distances less the vertical phases'.  With ``up = down = 0`` it is
+    :func:`_chain_s`."""
+    v = prof.limits.max_velocity_mm_s
+    vz, az = v[2], prof.limits.max_accel_mm_s2[2]
+    acc = math.sqrt(sum(a * a for a in prof.limits.max_accel_mm_s2))
+    vf = min(prof.approach_feed_mm_min / 60.0, vz)
+    rising, falling = up > 0, down > 0
+    if from_rest:
+        t_up = np.where(up <= vz * vz / (2 * az), np.sqrt(2 * np.maximum(up, 0.0) / az), vz / (2 * az) + up / vz)
+    else:
+        t_up = up / vz
+    # down to the approach: brake from Z's speed to the approach feed at Z's acceleration
+    w = np.sqrt(vf * vf + 2 * az * np.maximum(down, 0.0))
+    t_down = np.where(w >= vz, down / vz + (vz - vf) ** 2 / (2 * az * vz), (w - vf) / az)
+    out = np.where(rising, t_up, 0.0) + np.where(falling, t_down, 0.0)
+    mid = None
+    for d, vi in ((dx, v[0]), (dy, v[1]), (np.maximum(dz - up - down, 0.0), vz)):
+        v0 = np.where(rising, min(vz, vi), 0.0 if from_rest else vi)
+        v1 = np.where(falling, min(vz, vi), min(vf, vi))
+        t = _axis_s(np.asarray(d, dtype=np.float64), vi, acc, v0, v1)
+        mid = t if mid is None else np.maximum(mid, t)
+    assert mid is not None
+    return np.asarray(out + mid, dtype=np.float64)
+
+
+def _lift_s(prof: MachineProfile) -> float:
+    """Least time of a separate lift (0 when the lift is part of the travel: its Z is counted there)."""
+    vz, az = float(prof.limits.max_velocity_mm_s[2]), float(prof.limits.max_accel_mm_s2[2])
+    if prof.clearance_mode == "overlap" and prof.lift == "path":
+        return 0.0
+    if prof.lift == "rapid" and prof.clearance_mode == "overlap":
+        return _from_rest_s(prof.approach_mm, vz, az)
+    return prof.approach_mm / (prof.approach_feed_mm_min / 60.0)
+
+
+def _approach_points(plan: Plan, prof: MachineProfile) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The tip's approach points above each pick and each seat, ``float64 (n, 3)`` mm."""
+    seq = plan.sequence
+    o, p, ap = np.asarray(prof.grid_origin_mm), prof.part_mm, prof.approach_mm
+    half = np.array([0.5, 0.5, 1.0])
+    return o + (seq.picks + half) * p + np.array([0.0, 0.0, ap]), o + (seq.places + half) * p + np.array([0.0, 0.0, ap])
+
+
+def travel_bounds_s(plan: Plan, prof: MachineProfile, margins: bool = True
+                    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Per travel, the least time of the module docstring (without its approach at the end):
+    ``float64 (n,)`` carried travels, ``float64 (n - 1,)`` empty travels in the plan's order
+    (pure).  ``margins``: count the profile's margins where overlapped motion keeps them
+    (:func:`_margins`)."""
     seq = plan.sequence
     n = len(seq)
     p = prof.part_mm
-    o = np.asarray(prof.grid_origin_mm)
-    ap = prof.approach_mm
-    fa_s = prof.approach_feed_mm_min / 60.0
-    vmax = np.asarray(prof.limits.max_velocity_mm_s)
-    vz, az = float(vmax[2]), float(prof.limits.max_accel_mm_s2[2])
+    oz = prof.grid_origin_mm[2]
     separate = not (prof.clearance_mode == "overlap" and prof.lift == "path")
-    if not separate:
-        lift_s = 0.0  # the lift is part of the travel: its Z is counted there
-    elif prof.lift == "rapid" and prof.clearance_mode == "overlap":
-        lift_s = _from_rest_s(ap, vz, az)
-    else:
-        lift_s = ap / fa_s
-    fixed = n * (prof.settle_on_s + prof.settle_off_s + 2 * _approach_s(ap, min(fa_s, vz), az) + 2 * lift_s)
-    # approach points (tip) above each pick and each seat
-    pick_at = o + (seq.picks + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
-    place_at = o + (seq.places + np.array([0.5, 0.5, 1.0])) * p + np.array([0.0, 0.0, ap])
-    rise = 0.0 if separate else ap  # Z from the contact up to the approach point, when it is in the travel
+    rise = 0.0 if separate else prof.approach_mm  # Z from the contact up to the approach point, when it is in the travel
     tol = prof.pick_tolerance_mm
+    pick_at, place_at = _approach_points(plan, prof)
     h0 = column_heights(plan.world_initial()).astype(np.int64)
     levels, empty_levels = travel_levels(h0, seq.picks, seq.places)
-    top = o[2] + levels * p + p - tol  # the tip's lowest pass height, carrying
-    peak = np.maximum(np.maximum(top, pick_at[:, 2]), place_at[:, 2])
-    margins = _margins(prof)
-    if margins:
-        m_carried, m_empty = margin_levels(h0, seq.picks, seq.places)
-    dxy = np.abs(place_at[:, :2] - pick_at[:, :2])
+    margins = margins and _margins(prof)
+    ml = margin_levels(h0, seq.picks, seq.places) if margins else None
 
-    def carried_s(pk: npt.NDArray[np.float64]) -> float:
-        return float(_chain_s(dxy[:, 0], dxy[:, 1], rise + 2 * pk - pick_at[:, 2] - place_at[:, 2], prof, not separate).sum())
+    def bound(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], peak: npt.NDArray[np.floating[Any]],
+              lv: npt.NDArray[np.int64] | None, ends: npt.NDArray[np.int64] | None, below: float) -> npt.NDArray[np.float64]:
+        # from the contact below a (or a, after a separate lift) up to the peak and down to b
+        start = a[:, 2] - rise
+        up = down = np.zeros(len(a))
+        if lv is not None and ends is not None:  # with margins it leaves and reaches the centres vertically
+            peak = np.maximum(peak, _margin_height(lv, prof, below))
+            up = np.maximum(_margin_height(ends[:, 0], prof, below) - start, 0.0)
+            down = np.maximum(_margin_height(ends[:, 1], prof, below) - b[:, 2], 0.0)
+        peak = np.maximum(np.maximum(peak, a[:, 2]), b[:, 2])
+        d = np.abs(b - a)
+        return _travel_s(d[:, 0], d[:, 1], 2 * peak - start - b[:, 2], up, down, prof, not separate)
 
-    plain_carried = carried = carried_s(peak)
-    if margins:
-        carried = carried_s(np.maximum(peak, _margin_height(m_carried, prof, p)))
-    if n < 2:
-        return TimeBound(fixed, carried, 0.0, max(carried - plain_carried, 0.0), lambda: (0.0, True))
+    carried = bound(pick_at, place_at, oz + levels * p + p - tol, ml.carried if ml else None,
+                    ml.carried_ends if ml else None, p)
     s, t = place_at[:-1], pick_at[1:]  # each seat to the next move's pick, in the plan's order
-    peak_e = np.maximum(s[:, 2], t[:, 2])
-    if prof.tool_footprint_mm / 2 > tol:  # the gripper cannot slip between two columns
-        peak_e = np.maximum(peak_e, o[2] + empty_levels * p - tol)
+    # the empty gripper cannot slip between two columns when it is wider than the gaps
+    peak_e = oz + empty_levels * p - tol if prof.tool_footprint_mm / 2 > tol else np.full(max(n - 1, 0), -np.inf)
+    empty = bound(s, t, peak_e, ml.empty if ml else None, ml.empty_ends if ml else None, 0.0)
+    return carried, empty
 
-    def empty_s(pk: npt.NDArray[np.float64]) -> float:
-        return float(_chain_s(np.abs(t[:, 0] - s[:, 0]), np.abs(t[:, 1] - s[:, 1]), rise + 2 * pk - s[:, 2] - t[:, 2],
-                              prof, not separate).sum())
 
-    plain_empty = empty = empty_s(peak_e)
-    if margins:
-        empty = empty_s(np.maximum(peak_e, _margin_height(m_empty, prof, 0.0)))
-    return TimeBound(fixed, carried, empty, max(carried + empty - plain_carried - plain_empty, 0.0),
-                     functools.partial(_any_order_s, pick_at, place_at, rise, separate, prof, n <= ASSIGN_MAX))
+def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
+    """The lower bound of the module docstring for ``plan`` on ``prof`` (pure)."""
+    n = len(plan.sequence)
+    vz, az = float(prof.limits.max_velocity_mm_s[2]), float(prof.limits.max_accel_mm_s2[2])
+    ap, fa_s = prof.approach_mm, prof.approach_feed_mm_min / 60.0
+    fixed = n * (prof.settle_on_s + prof.settle_off_s + 2 * _approach_s(ap, min(fa_s, vz), az) + 2 * _lift_s(prof))
+    carried, empty = travel_bounds_s(plan, prof)
+    total = float(carried.sum() + empty.sum())
+    plain = total
+    if _margins(prof):
+        c0, e0 = travel_bounds_s(plan, prof, margins=False)
+        plain = float(c0.sum() + e0.sum())
+    separate = not (prof.clearance_mode == "overlap" and prof.lift == "path")
+    pick_at, place_at = _approach_points(plan, prof)
+    return TimeBound(fixed, float(carried.sum()), float(empty.sum()), max(total - plain, 0.0),
+                     functools.partial(_any_order_s, pick_at, place_at, 0.0 if separate else ap, separate, prof,
+                                       n <= ASSIGN_MAX))
 
 
 def _any_order_s(pick_at: npt.NDArray[np.float64], place_at: npt.NDArray[np.float64], rise: float, separate: bool,

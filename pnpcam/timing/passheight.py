@@ -26,6 +26,8 @@ slip between two columns and only its ends count.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
@@ -100,14 +102,15 @@ def _corner_levels(h: I64) -> I64:
     return np.maximum(np.maximum(pp[:-1, :-1], pp[1:, :-1]), np.maximum(pp[:-1, 1:], pp[1:, 1:]))
 
 
-def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
+def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> tuple[int, int, int]:
     """The least level (cells) a body that always meets the four columns round its nearest grid
     corner must pass between columns ``s`` and ``t`` of the padded heights ``hh`` with corner
     levels ``c`` (:func:`_corner_levels`; both with the two own columns left out, see
     :func:`margin_levels`): the highest neighbour of either end (the body meets all eight as
     soon as it moves off the centre) and the bottleneck of the 4-connected corner paths from a
-    corner of ``s`` to one of ``t``."""
-    lo = max(int(hh[s[0] - 1 : s[0] + 2, s[1] - 1 : s[1] + 2].max()), int(hh[t[0] - 1 : t[0] + 2, t[1] - 1 : t[1] + 2].max()))
+    corner of ``s`` to one of ``t``; and the highest neighbour of ``s`` and of ``t``."""
+    at_s, at_t = int(hh[s[0] - 1 : s[0] + 2, s[1] - 1 : s[1] + 2].max()), int(hh[t[0] - 1 : t[0] + 2, t[1] - 1 : t[1] + 2].max())
+    lo = max(at_s, at_t)
     # the corners of column (i, j) of hh are (i .. i + 1, j .. j + 1) of c; the two L-shaped
     # corner paths from the start's low corner to the end's bound the bottleneck from above
     (si, sj), (ti, tj) = s, t
@@ -116,7 +119,7 @@ def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> in
     hi = min(max(int(c[i0 : i1 + 1, sj].max()), int(c[ti, j0 : j1 + 1].max())),
              max(int(c[si, j0 : j1 + 1].max()), int(c[i0 : i1 + 1, tj].max())))
     if hi <= lo:
-        return lo
+        return lo, at_s, at_t
     src = [(si + di, sj + dj) for di in (0, 1) for dj in (0, 1)]
     dst = [(ti + di, tj + dj) for di in (0, 1) for dj in (0, 1)]
 
@@ -131,10 +134,23 @@ def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> in
             hi = mid
         else:
             lo = mid + 1
-    return lo
+    return lo, at_s, at_t
 
 
-def margin_levels(h0: I64, picks: I64, places: I64) -> tuple[I64, I64]:
+class MarginLevels(NamedTuple):
+    """:func:`margin_levels`: ``carried`` ``int64 (n,)`` and ``empty`` ``int64 (n - 1,)`` levels
+    (cells) of each move's two travels, and ``carried_ends`` ``int64 (n, 2)``, ``empty_ends``
+    ``int64 (n - 1, 2)``: the highest neighbour of the travel's start and of its end column (the
+    body meets all eight while it is off the centre, so it leaves and reaches the centre
+    vertically above them)."""
+
+    carried: I64
+    empty: I64
+    carried_ends: I64
+    empty_ends: I64
+
+
+def margin_levels(h0: I64, picks: I64, places: I64) -> MarginLevels:
     """The travel levels of a body grown by a side margin wider than a part (pure).
 
     pnpcam's overlapped toolpath keeps every column the moving body's footprint, grown by
@@ -148,21 +164,22 @@ def margin_levels(h0: I64, picks: I64, places: I64) -> tuple[I64, I64]:
     body passes at least the level of :func:`_margin_level` (the own columns left out: their
     requirement has no margin and is at most the ends).
 
-    Args / returns as :func:`travel_levels`; a level 0 means no column with a margin is met.
+    Args as :func:`travel_levels`; returns :class:`MarginLevels`, a level 0 means no column
+    with a margin is met.
     """
     nx, ny = h0.shape
     h = np.zeros((nx + 2, ny + 2), dtype=np.int64)
     h[1:-1, 1:-1] = h0
     n = len(picks)
-    carried = np.empty(n, dtype=np.int64)
-    empty = np.empty(max(n - 1, 0), dtype=np.int64)
+    carried = np.zeros((n, 3), dtype=np.int64)
+    empty = np.zeros((max(n - 1, 0), 3), dtype=np.int64)
     pk = [(int(i) + 1, int(j) + 1) for i, j in picks[:, :2].tolist()]
     pc = [(int(i) + 1, int(j) + 1) for i, j in places[:, :2].tolist()]
     c = _corner_levels(h)
 
-    def level(a: tuple[int, int], b: tuple[int, int]) -> int:
+    def level(a: tuple[int, int], b: tuple[int, int]) -> tuple[int, int, int]:
         if a == b:
-            return 0
+            return 0, 0, 0
         keep = h[a], h[b]
         h[a] = h[b] = 0  # the own columns: no margin
         _refresh(h, c, a)
@@ -181,7 +198,7 @@ def margin_levels(h0: I64, picks: I64, places: I64) -> tuple[I64, I64]:
         _refresh(h, c, pc[m])
         if m + 1 < n:
             empty[m] = level(pc[m], pk[m + 1])
-    return carried, empty
+    return MarginLevels(carried[:, 0], empty[:, 0], carried[:, 1:], empty[:, 1:])
 
 
 def margin_level(h: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
@@ -192,7 +209,7 @@ def margin_level(h: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
     hh = np.pad(h.astype(np.int64), 1)
     a, b = (s[0] + 1, s[1] + 1), (t[0] + 1, t[1] + 1)
     hh[a] = hh[b] = 0
-    return _margin_level(hh, _corner_levels(hh), a, b)
+    return _margin_level(hh, _corner_levels(hh), a, b)[0]
 
 
 def _refresh(h: I64, c: I64, col: tuple[int, int]) -> None:
