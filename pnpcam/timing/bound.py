@@ -4,10 +4,15 @@
 It holds for every program the dry-run verifier accepts that follows the profile's motion rules
 (each descent ends with the vertical ``approach_mm`` at approach feed; the body rises
 ``approach_mm`` above the contact before it leaves the column it was picked from or set on:
-a vertical lift, or with ``motion.lift = "path"`` the start of the path).  Per move:
+a vertical lift, or with ``motion.lift = "path"`` the start of the path) and, with overlapped
+motion, keeps the profile's margins as pnpcam's overlapped toolpath does (below; ``margins_s``
+is what they add, so ``total_s - margins_s`` holds for every verified program with the same
+lift and approach, margins or not).  Per move:
 
 * the two settle dwells;
-* the two descents' last ``approach_mm`` at approach feed, each at most ``approach_feed`` fast;
+* the two descents' last ``approach_mm`` at approach feed, each at most ``approach_feed`` fast
+  and ending at rest on a vertical segment, whose acceleration is Z's in every planner model:
+  ``d / v + v / (2 a_z)`` (:func:`_approach_s`);
 * with a separate lift (``lift = "rapid"`` / ``"approach_feed"``), the two lifts of
   ``approach_mm``, each from rest (after the dwell), along Z: at least ``sqrt(2 d / a_z)``
   (or ``v/(2a) + d/v`` when the speed limit is reached), or at approach feed;
@@ -19,18 +24,34 @@ a vertical lift, or with ``motion.lift = "path"`` the start of the path).  Per m
   height any collision-free carried path between the two columns must reach, with the heights
   of that moment, the part's edge below the tip and less the verifier's tolerance).
 
-Empty travel, from the contact on one move's seat to the approach point above another move's
-pick, has the same per-axis bound with ``Z`` = the lift plus the height difference (no climb
-over the columns between is counted for the empty gripper: a lower bound still, if a weaker one
-now that the verifier sweeps the gripper as a body of ``tool.footprint_mm``); in
-any order each pick has one predecessor seat (the first none), so the sum is at least the cost
-of the best assignment of seats to picks (each seat followed by another move's pick), computed
+Empty travel, from the contact on one move's seat to the approach point above the next move's
+pick, has the same bound with the empty gripper's pass height (the same bottleneck with the
+heights after the place, the tip at most ``tol`` below a column's top; counted when the
+gripper's footprint is wider than ``2 tol``, so it cannot slip between two columns).
+
+*Margins* (overlapped motion, :func:`_margins`): the toolpath keeps every column the body's
+footprint grown by ``side_margin_mm`` meets ``clearance_margin_mm`` below the body (capped at
+``clearance_mm``; the own start and end columns without margin), except on the vertical
+lift and approach.  With the grown footprint wider than a part,
+:func:`~pnpcam.timing.passheight.margin_levels` gives a higher pass height, and the body meets
+all eight neighbours of its start column as soon as it moves off the centre, and of its end
+column until it is back on it: the travel starts with a vertical climb above them and ends
+with a vertical descent from above them.  The three phases do not overlap in time; the
+vertical ones move at most at Z's speed and acceleration, the path speed is at most Z's where
+they meet the middle one, and the middle one covers the axes' distances less the vertical
+phases' (:func:`_travel_s`; moving Z distance from the middle into a vertical phase never
+lowers the sum, so the least vertical phases give the bound).
+
+In any order each pick has one predecessor seat (the first none), so the empty travel is at
+least the cost of the best assignment of seats to picks (each seat followed by another move's
+pick; its ``Z`` the lift plus the height difference, without pass heights), computed
 exactly with scipy's ``linear_sum_assignment`` up to ``ASSIGN_MAX`` moves and as the sum of
 each pick's cheapest predecessor beyond (a k-d tree in the Chebyshev metric on coordinates
 scaled by ``1/v``; there the empty ``Z`` is the height difference only).  Of the
 accelerations only the ramps a travel cannot avoid are counted (from rest after a vacuum
-switch, down to approach feed at its end: :func:`_chain_s`); corners and the top of a climb
-are not (every planner model turns at a junction without stopping), nor the profile's margins.
+switch, down to approach feed at its end, the vertical phases' at Z's acceleration:
+:func:`_chain_s`, :func:`_travel_s`); corners and the top of a climb are not (every planner
+model turns at a junction without stopping).
 """
 
 from __future__ import annotations
