@@ -1,13 +1,15 @@
-"""Re-pair the moves of each stage by estimated machine time (``--objective time``).
+"""Re-pair and re-order the moves of each stage by estimated machine time (``--objective time``).
 
 Within a LOS stage (an OPT round) the picks are the accessible parts and the places the
 accessible voids of that moment, and any pairing of them is executable in any order (the
-paper's stages; checked again here).  The strategy pairs them by Eq. 1 cost; this pairs them by
-estimated carried-travel time instead — an optimal assignment (scipy ``linear_sum_assignment``)
-on ``max(xy distance / v_xy, climb / v_z)``, the climb going over the tallest column under the
-straight line (sampled) plus the part and the clearance margin — and orders each stage by
-nearest neighbour as the strategies do.  Eq. 1 cost is recomputed for the new pairs (it may
-rise; ``build`` prints it).
+paper's stages; checked again here).  The strategy pairs them by Eq. 1 cost and orders them by
+nearest neighbour; this pairs them by estimated carried-travel time — an optimal assignment
+(scipy ``linear_sum_assignment``) — and orders them greedily by estimated empty-travel time
+from the last seat.  Both estimates follow the overlapped toolpath's rules (:func:`travel_s`):
+the body, grown by the side margin, clears the eight neighbours of either end before it moves
+aside (a vertical climb and descent), and passes over the corners of the straight line between
+(sampled) with the clearance margin.  Eq. 1 cost is recomputed for the new pairs (it may rise;
+``build`` prints it).
 """
 
 from __future__ import annotations
@@ -21,33 +23,106 @@ from scipy.optimize import linear_sum_assignment
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.planner import Plan
-from pnpcam.plan.strategies import Sequence, nearest_neighbour_order
+from pnpcam.plan.strategies import Sequence
+from pnpcam.timing.passheight import corner_levels
 from pnpcam.voxel.grid import column_heights
 
-SAMPLES = 9
+SAMPLES = 11
 MAX_STAGE = 3000  # larger stages keep the strategy's pairing (the matrix would be too big)
 
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
 
-def carried_time_s(h: npt.NDArray[np.int64], prof: MachineProfile, picks: npt.NDArray[np.int64],
-                   places: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+
+def _around(h: I64, cells: I64) -> I64:
+    """The highest of the eight neighbours of each column ``cells[:, :2]`` (outside the grid: 0)."""
+    pp = np.pad(h, 1)
+    i, j = cells[:, 0] + 1, cells[:, 1] + 1
+    out = np.zeros(len(cells), dtype=np.int64)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                np.maximum(out, pp[i + di, j + dj], out=out)
+    return out
+
+
+def _line_level(corners: I64, a: I64, b: I64) -> I64:
+    """The highest corner level (``corner_levels``) nearest to the straight line between the
+    centres of columns ``a`` and ``b`` (broadcast ``(..., 2)`` cells), sampled."""
+    t = np.linspace(0.0, 1.0, SAMPLES)
+    u = a[..., 0, None] + 0.5 + t * (b[..., 0, None] - a[..., 0, None])
+    v = a[..., 1, None] + 0.5 + t * (b[..., 1, None] - a[..., 1, None])
+    ci = np.clip(np.rint(u).astype(np.int64), 0, corners.shape[0] - 1)
+    cj = np.clip(np.rint(v).astype(np.int64), 0, corners.shape[1] - 1)
+    return np.asarray(corners[ci, cj].max(axis=-1), dtype=np.int64)
+
+
+def travel_s(prof: MachineProfile, level: I64, at_start: I64, at_end: I64, za: F64, zb: F64, dxy_mm: F64,
+             below: float) -> F64:
+    """Estimated time (s) of travels from tip height ``za`` to ``zb`` (mm above the grid origin),
+    ``dxy_mm`` apart (the larger axis distance): a vertical climb above the start's neighbours
+    (``at_start``, cells), a vertical descent from above the end's (``at_end``), and between, the
+    slower of the horizontal distance and the rest of the climb over ``level`` (cells), each
+    column kept ``clearance_margin_mm`` below the body hanging ``below`` mm under the tip.
+    Broadcast arrays."""
+    p, v = prof.part_mm, prof.limits.max_velocity_mm_s
+
+    def req(cells: I64) -> F64:
+        return np.where(cells > 0, cells * p + below + prof.clearance_margin_mm, -np.inf)
+
+    peak = np.maximum(np.maximum(req(level), za), zb)
+    up = np.maximum(req(at_start) - za, 0.0)
+    down = np.maximum(req(at_end) - zb, 0.0)
+    rest = np.maximum(2 * peak - za - zb - up - down, 0.0)
+    return np.asarray((up + down) / v[2] + np.maximum(dxy_mm / max(v[0], v[1]), rest / v[2]), dtype=np.float64)
+
+
+def _cheb_mm(a: I64, b: I64, p: float) -> F64:
+    return np.asarray(np.maximum(np.abs(a[..., 0] - b[..., 0]), np.abs(a[..., 1] - b[..., 1])) * p, dtype=np.float64)
+
+
+def carried_time_s(h: I64, prof: MachineProfile, picks: I64, places: I64) -> F64:
     """Estimated carried travel time of every pick × place pair, ``float64 (m, m)`` s.
 
     ``h``: column heights (cells) with the stage's picks already removed.
     """
-    p = prof.part_mm
-    v = prof.limits.max_velocity_mm_s
-    a = picks[:, None, :].astype(np.float64)
-    b = places[None, :, :].astype(np.float64)
-    t = np.linspace(0.0, 1.0, SAMPLES)
-    ii = np.rint(a[..., 0, None] + t * (b[..., 0, None] - a[..., 0, None])).astype(np.int64)
-    jj = np.rint(a[..., 1, None] + t * (b[..., 1, None] - a[..., 1, None])).astype(np.int64)
-    top = h[ii, jj].max(axis=-1).astype(np.float64)  # cells, under the straight line
-    za = a[..., 2] + 1.0  # tip above the pick (cells)
-    zb = b[..., 2] + 1.0
-    peak = np.maximum(np.maximum(top + 1.0 + prof.clearance_margin_mm / p, za), zb)
-    climb_mm = (2 * peak - za - zb) * p
-    dxy_mm = np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]) * p
-    return np.asarray(np.maximum(climb_mm / v[2], dxy_mm / min(v[0], v[1])), dtype=np.float64)
+    p, ap = prof.part_mm, prof.approach_mm
+    a, b = picks[:, None, :], places[None, :, :]
+    level = np.maximum(_line_level(corner_levels(h), a[..., :2], b[..., :2]),
+                       np.maximum(_around(h, picks)[:, None], _around(h, places)[None, :]))
+    za = np.asarray((a[..., 2] + 1.0) * p, dtype=np.float64)  # tip on the part's top
+    zb = np.asarray((b[..., 2] + 1.0) * p + ap, dtype=np.float64)  # the approach point above the seat
+    return travel_s(prof, level, _around(h, picks)[:, None], _around(h, places)[None, :], za, zb, _cheb_mm(a, b, p), p)
+
+
+def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 | None) -> I64:
+    """Greedy order of a stage's independent moves: next, the move whose pick the empty gripper
+    reaches soonest (:func:`travel_s`) from the last seat (``last``, or the first move first),
+    lowest index on ties; ``h``: the heights with the stage's seats filled and its picks still
+    there (the most the gripper meets).  ``int64 (m,)``."""
+    p, ap = prof.part_mm, prof.approach_mm
+    m = len(picks)
+    corners = corner_levels(h)
+    near_pick = _around(h, picks)
+    near_seat = _around(h, places)
+    zt = np.asarray((picks[:, 2] + 1.0) * p + ap, dtype=np.float64)
+    left = np.ones(m, dtype=bool)
+    order = np.empty(m, dtype=np.int64)
+    at, at_near = (None, 0) if last is None else (last, int(_around(h, last[None, :])[0]))
+    for k in range(m):
+        if at is None:
+            j = 0
+        else:
+            level = np.maximum(_line_level(corners, np.broadcast_to(at[:2], (m, 2)), picks[:, :2]),
+                               np.maximum(near_pick, at_near))
+            c = travel_s(prof, level, np.full(m, at_near), near_pick, np.full(m, (at[2] + 1.0) * p), zt,
+                         _cheb_mm(at[None, :], picks, p), 0.0)
+            c[~left] = np.inf
+            j = int(np.argmin(c))
+        order[k] = j
+        left[j] = False
+        at, at_near = places[j], int(near_seat[j])
+    return order
 
 
 def time_pairing(plan: Plan, prof: MachineProfile) -> Plan:
@@ -58,7 +133,7 @@ def time_pairing(plan: Plan, prof: MachineProfile) -> Plan:
         return plan
     h = column_heights(plan.world_initial()).astype(np.int64)
     out_p, out_q, out_s = [], [], []
-    last: npt.NDArray[np.int64] | None = None
+    last: I64 | None = None
     cuts = np.nonzero(np.diff(seq.stages))[0] + 1
     for stage in np.split(np.arange(n), cuts):
         p, q = seq.picks[stage], seq.places[stage]
@@ -67,10 +142,11 @@ def time_pairing(plan: Plan, prof: MachineProfile) -> Plan:
         if 1 < len(stage) <= MAX_STAGE and independent:
             h_after_picks = h.copy()
             np.subtract.at(h_after_picks, (p[:, 0], p[:, 1]), 1)
-            c = carried_time_s(h_after_picks, prof, p, q)
-            r, col = linear_sum_assignment(c)
+            r, col = linear_sum_assignment(carried_time_s(h_after_picks, prof, p, q))
             p, q = p[r], q[col]
-            order = nearest_neighbour_order(p, q, last)
+            h_most = h.copy()
+            np.add.at(h_most, (q[:, 0], q[:, 1]), 1)
+            order = time_order(h_most, prof, p, q, last)
             p, q = p[order], q[order]
         np.subtract.at(h, (p[:, 0], p[:, 1]), 1)
         np.add.at(h, (q[:, 0], q[:, 1]), 1)

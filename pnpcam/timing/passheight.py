@@ -94,7 +94,7 @@ def pass_levels(h0: I64, picks: I64, places: I64) -> I64:
     return travel_levels(h0, picks, places)[0]
 
 
-def _corner_levels(h: I64) -> I64:
+def corner_levels(h: I64) -> I64:
     """Per grid corner of the padded heights ``h`` (``(a, b)``: the corner at the min x, min y of
     padded column ``(a, b)``), the highest of the (up to) four columns round it,
     ``int64 (nx + 1, ny + 1)`` for ``h`` of shape ``(nx, ny)``."""
@@ -105,7 +105,7 @@ def _corner_levels(h: I64) -> I64:
 def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> tuple[int, int, int]:
     """The least level (cells) a body that always meets the four columns round its nearest grid
     corner must pass between columns ``s`` and ``t`` of the padded heights ``hh`` with corner
-    levels ``c`` (:func:`_corner_levels`; both with the two own columns left out, see
+    levels ``c`` (:func:`corner_levels`; both with the two own columns left out, see
     :func:`margin_levels`): the highest neighbour of either end (the body meets all eight as
     soon as it moves off the centre) and the bottleneck of the 4-connected corner paths from a
     corner of ``s`` to one of ``t``; and the highest neighbour of ``s`` and of ``t``."""
@@ -175,7 +175,7 @@ def margin_levels(h0: I64, picks: I64, places: I64) -> MarginLevels:
     empty = np.zeros((max(n - 1, 0), 3), dtype=np.int64)
     pk = [(int(i) + 1, int(j) + 1) for i, j in picks[:, :2].tolist()]
     pc = [(int(i) + 1, int(j) + 1) for i, j in places[:, :2].tolist()]
-    c = _corner_levels(h)
+    c = corner_levels(h)
 
     def level(a: tuple[int, int], b: tuple[int, int]) -> tuple[int, int, int]:
         if a == b:
@@ -209,12 +209,12 @@ def margin_level(h: I64, s: tuple[int, int], t: tuple[int, int]) -> int:
     hh = np.pad(h.astype(np.int64), 1)
     a, b = (s[0] + 1, s[1] + 1), (t[0] + 1, t[1] + 1)
     hh[a] = hh[b] = 0
-    return _margin_level(hh, _corner_levels(hh), a, b)[0]
+    return _margin_level(hh, corner_levels(hh), a, b)[0]
 
 
 def _refresh(h: I64, c: I64, col: tuple[int, int]) -> None:
     """Recompute the four corner levels ``c`` round column ``col`` of the padded heights ``h``
-    (:func:`_corner_levels`) after that column changed."""
+    (:func:`corner_levels`) after that column changed."""
     i, j = col  # inside the ring of empty columns: its 3 × 3 block is in the array
     sub = h[i - 1 : i + 2, j - 1 : j + 2]
     c[i : i + 2, j : j + 2] = np.maximum(np.maximum(sub[:-1, :-1], sub[1:, :-1]), np.maximum(sub[:-1, 1:], sub[1:, 1:]))
