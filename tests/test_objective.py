@@ -52,3 +52,28 @@ def test_time_objective_is_never_slower_than_the_strategy(pair):
     assert job.timing.total_s == pytest.approx(times[c.kept])
     assert verify_program(job.program.text, prof, c.plan).ok
     assert c.strategy_cost == p.cost
+
+
+def test_time_order_goes_round_a_wall_the_nearest_neighbour_order_ignores():
+    """Two picks equally near the last seat (L1), one behind a tall wall: the nearest-neighbour
+    order takes the first (lowest index), the time order the one the empty gripper reaches
+    without climbing; and the carried estimate of a pair over the wall exceeds one beside it."""
+    from pnpcam.order.timepair import carried_time_s, time_order
+    from pnpcam.plan.order import nearest_neighbour_order
+
+    prof = profile("grbl-gantry")
+    h = np.zeros((8, 8), dtype=np.int64)
+    h[2, 0:3] = 6  # a wall between the seat at (0, 0) and pick 0
+    picks = np.array([[4, 0, 0], [0, 4, 0]], dtype=np.int64)
+    places = np.array([[7, 7, 0], [7, 6, 0]], dtype=np.int64)
+    h[4, 0] = h[0, 4] = 1
+    h[7, 7] = h[7, 6] = 1
+    h[0, 0] = 1
+    last = np.array([0, 0, 0], dtype=np.int64)
+    assert nearest_neighbour_order(picks, places, last).tolist() == [0, 1]
+    assert time_order(h, prof, picks, places, last).tolist() == [1, 0]
+    h = np.zeros((8, 8), dtype=np.int64)
+    h[2, 0:2] = 6  # the picks are off their columns
+    rows = np.array([[0, 0, 0], [0, 6, 0]], dtype=np.int64)
+    c = carried_time_s(h, prof, rows, rows + np.array([4, 0, 0]))
+    assert c[0, 0] > c[1, 1] > 0  # over the wall, beside it

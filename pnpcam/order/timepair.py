@@ -28,6 +28,7 @@ from pnpcam.timing.passheight import corner_levels
 from pnpcam.voxel.grid import column_heights
 
 SAMPLES = 11
+_T = np.linspace(0.0, 1.0, SAMPLES)
 MAX_STAGE = 3000  # larger stages keep the strategy's pairing (the matrix would be too big)
 
 F64 = npt.NDArray[np.float64]
@@ -49,12 +50,10 @@ def _around(h: I64, cells: I64) -> I64:
 def _line_level(corners: I64, a: I64, b: I64) -> I64:
     """The highest corner level (``corner_levels``) nearest to the straight line between the
     centres of columns ``a`` and ``b`` (broadcast ``(..., 2)`` cells), sampled."""
-    t = np.linspace(0.0, 1.0, SAMPLES)
-    u = a[..., 0, None] + 0.5 + t * (b[..., 0, None] - a[..., 0, None])
-    v = a[..., 1, None] + 0.5 + t * (b[..., 1, None] - a[..., 1, None])
-    ci = np.clip(np.rint(u).astype(np.int64), 0, corners.shape[0] - 1)
-    cj = np.clip(np.rint(v).astype(np.int64), 0, corners.shape[1] - 1)
-    return np.asarray(corners[ci, cj].max(axis=-1), dtype=np.int64)
+    # between two centres, so every sample is inside the grid and its nearest corner exists
+    u = (a[..., 0, None] + 0.5) + _T * (b[..., 0, None] - a[..., 0, None])
+    v = (a[..., 1, None] + 0.5) + _T * (b[..., 1, None] - a[..., 1, None])
+    return np.asarray(corners[np.rint(u).astype(np.intp), np.rint(v).astype(np.intp)].max(axis=-1), dtype=np.int64)
 
 
 def travel_s(prof: MachineProfile, level: I64, at_start: I64, at_end: I64, za: F64, zb: F64, dxy_mm: F64,
@@ -106,21 +105,22 @@ def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 
     near_pick = _around(h, picks)
     near_seat = _around(h, places)
     zt = np.asarray((picks[:, 2] + 1.0) * p + ap, dtype=np.float64)
-    left = np.ones(m, dtype=bool)
+    rem = np.arange(m)  # the moves left, in index order (argmin keeps the lowest on ties)
     order = np.empty(m, dtype=np.int64)
     at, at_near = (None, 0) if last is None else (last, int(_around(h, last[None, :])[0]))
     for k in range(m):
         if at is None:
-            j = 0
+            r = 0
         else:
-            level = np.maximum(_line_level(corners, np.broadcast_to(at[:2], (m, 2)), picks[:, :2]),
-                               np.maximum(near_pick, at_near))
-            c = travel_s(prof, level, np.full(m, at_near), near_pick, np.full(m, (at[2] + 1.0) * p), zt,
-                         _cheb_mm(at[None, :], picks, p), 0.0)
-            c[~left] = np.inf
-            j = int(np.argmin(c))
+            pk = picks[rem]
+            level = np.maximum(_line_level(corners, np.broadcast_to(at[:2], (len(rem), 2)), pk[:, :2]),
+                               np.maximum(near_pick[rem], at_near))
+            c = travel_s(prof, level, np.full(len(rem), at_near), near_pick[rem], np.full(len(rem), (at[2] + 1.0) * p),
+                         zt[rem], _cheb_mm(at[None, :], pk, p), 0.0)
+            r = int(np.argmin(c))
+        j = int(rem[r])
         order[k] = j
-        left[j] = False
+        rem = np.delete(rem, r)
         at, at_near = places[j], int(near_seat[j])
     return order
 
