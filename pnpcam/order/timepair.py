@@ -5,7 +5,9 @@ accessible voids of that moment, and any pairing of them is executable in any or
 paper's stages; checked again here).  The strategy pairs them by Eq. 1 cost and orders them by
 nearest neighbour; this pairs them by estimated carried-travel time — an optimal assignment
 (scipy ``linear_sum_assignment``) — and orders them greedily by estimated empty-travel time
-from the last seat.  Both estimates follow the overlapped toolpath's rules (:func:`travel_s`):
+from the last seat.  A stage whose moves depend on each other (an OPT round that picks twice
+from a column, or fills a column it picks from) keeps its pairs and is only re-ordered, each
+next move one that is executable at that moment (else the strategy's order is kept).  Both estimates follow the overlapped toolpath's rules (:func:`travel_s`):
 the body, grown by the side margin, clears the eight neighbours of either end before it moves
 aside (a vertical climb and descent), and passes over the corners of the straight line between
 (sampled) with the clearance margin.  Eq. 1 cost is recomputed for the new pairs (it may rise;
@@ -94,13 +96,18 @@ def carried_time_s(h: I64, prof: MachineProfile, picks: I64, places: I64) -> F64
     return travel_s(prof, level, _around(h, picks)[:, None], _around(h, places)[None, :], za, zb, _cheb_mm(a, b, p), p)
 
 
-def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 | None) -> I64:
-    """Greedy order of a stage's independent moves: next, the move whose pick the empty gripper
-    reaches soonest (:func:`travel_s`) from the last seat (``last``, or the first move first),
-    lowest index on ties; ``h``: the heights with the stage's seats filled and its picks still
-    there (the most the gripper meets).  ``int64 (m,)``."""
+def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 | None,
+               live: I64 | None = None) -> I64 | None:
+    """Greedy order of a stage's moves: next, the move whose pick the empty gripper reaches
+    soonest (:func:`travel_s`) from the last seat (``last``, or the first move first), lowest
+    index on ties; ``h``: the heights with the stage's seats filled and its picks still there
+    (the most the gripper meets).  ``live``: the heights at the stage's start when its moves
+    depend on each other (an OPT round may pick twice from a column or fill a column it picks
+    from): then only a move whose pick is on top and whose seat is supported at that moment is
+    a candidate, and None is returned if none is left before the end.  ``int64 (m,)``."""
     p, ap = prof.part_mm, prof.approach_mm
     m = len(picks)
+    hl = None if live is None else live.copy()
     corners = corner_levels(h)
     near_pick = _around(h, picks)
     near_seat = _around(h, places)
@@ -109,16 +116,28 @@ def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 
     order = np.empty(m, dtype=np.int64)
     at, at_near = (None, 0) if last is None else (last, int(_around(h, last[None, :])[0]))
     for k in range(m):
+        ok = None
+        if hl is not None:  # on top, and supported once the part is off its column
+            pk, qk = picks[rem], places[rem]
+            same = (pk[:, 0] == qk[:, 0]) & (pk[:, 1] == qk[:, 1])
+            ok = (hl[pk[:, 0], pk[:, 1]] == pk[:, 2] + 1) & (hl[qk[:, 0], qk[:, 1]] - same == qk[:, 2])
+            if not ok.any():
+                return None
         if at is None:
-            r = 0
+            r = 0 if ok is None else int(np.argmax(ok))
         else:
             pk = picks[rem]
             level = np.maximum(_line_level(corners, np.broadcast_to(at[:2], (len(rem), 2)), pk[:, :2]),
                                np.maximum(near_pick[rem], at_near))
             c = travel_s(prof, level, np.full(len(rem), at_near), near_pick[rem], np.full(len(rem), (at[2] + 1.0) * p),
                          zt[rem], _cheb_mm(at[None, :], pk, p), 0.0)
+            if ok is not None:
+                c = np.where(ok, c, np.inf)
             r = int(np.argmin(c))
         j = int(rem[r])
+        if hl is not None:
+            hl[picks[j, 0], picks[j, 1]] -= 1
+            hl[places[j, 0], places[j, 1]] += 1
         order[k] = j
         rem = np.delete(rem, r)
         at, at_near = places[j], int(near_seat[j])
@@ -147,7 +166,14 @@ def time_pairing(plan: Plan, prof: MachineProfile) -> Plan:
             h_most = h.copy()
             np.add.at(h_most, (q[:, 0], q[:, 1]), 1)
             order = time_order(h_most, prof, p, q, last)
+            assert order is not None
             p, q = p[order], q[order]
+        elif 1 < len(stage) <= MAX_STAGE:  # dependent moves: the strategy's pairs, ordered where they may be
+            h_most = h.copy()
+            np.add.at(h_most, (q[:, 0], q[:, 1]), 1)
+            dep = time_order(h_most, prof, p, q, last, live=h)
+            if dep is not None:
+                p, q = p[dep], q[dep]
         np.subtract.at(h, (p[:, 0], p[:, 1]), 1)
         np.add.at(h, (q[:, 0], q[:, 1]), 1)
         out_p.append(p)
