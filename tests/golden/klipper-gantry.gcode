@@ -1,7 +1,7 @@
 ; pnpcam 0.2.0 for machine klipper-gantry [Klipper]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 16.2 s [planner model square_corner], lower bound 5.0 s
+; estimated machine time 16.2 s [planner model square_corner], lower bound 6.3 s
 G90
 SET_PIN PIN=vacuum VALUE=0
 G28 Z

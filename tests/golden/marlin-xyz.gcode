@@ -1,7 +1,7 @@
 ; pnpcam 0.2.0 for machine marlin-xyz [Marlin 2]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 22.8 s [planner model junction_deviation], lower bound 8.1 s
+; estimated machine time 22.8 s [planner model junction_deviation], lower bound 9.9 s
 G90
 M400
 M107 P0
