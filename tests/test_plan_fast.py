@@ -152,7 +152,7 @@ def test_budget_stops_with_a_clear_message():
 @settings(max_examples=60, deadline=None)
 @given(stable("a"), stable("b"), st.sampled_from(["+x", "-x", "+y", "-y"]), st.integers(1, 2), st.booleans())
 def test_compiled_flow_decomposition_equals_the_python_walk(src, dst, side, layers, align):
-    """The numba path walk (used above transport.JIT_ARCS arcs) gives the Python walk's pairs."""
+    """The numba path walk (used above transport.JIT_ARCS arcs or JIT_STEPS part-steps) gives the Python walk's pairs."""
     import pnpcam.plan.transport as transport
 
     cols = columns(scenes(src, dst, side, layers, align))
@@ -163,13 +163,13 @@ def test_compiled_flow_decomposition_equals_the_python_walk(src, dst, side, laye
     g = transport.grid_graph(nx, ny)
     f = transport.solve(g, supply)
     got = [transport.decompose(f, g.tails, g.heads, supply)]
-    old = transport.JIT_ARCS
+    old = transport.JIT_ARCS, transport.JIT_STEPS
     try:
         for limit in (-1, 10**9):  # compiled, then Python
-            transport.JIT_ARCS = limit
+            transport.JIT_ARCS = transport.JIT_STEPS = limit
             got.append(transport.decompose(f, g.tails, g.heads, supply))
     finally:
-        transport.JIT_ARCS = old
+        transport.JIT_ARCS, transport.JIT_STEPS = old
     assert all(a.tolist() == b.tolist() for r in got[1:] for a, b in zip(r, got[0], strict=True))
     s, v, amount = got[1]
     assert int((amount * (np.abs(s // ny - v // ny) + np.abs(s % ny - v % ny))).sum()) == int(f.sum())

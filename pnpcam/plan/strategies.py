@@ -145,8 +145,10 @@ def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntAr
     is the assignment optimum.  The shorter side is paired whole, so its ``z_max − z`` sum is
     a constant: each of its columns supplies one part; each column of the longer side may
     drain one, through an arc costing its ``z_max − z`` to one node per layer (demands that
-    may go unmet: LEMON's ``GEQ`` supply type).  The grid is cut to the bounding box of the
-    accessible columns: L1 shortest paths stay inside it.
+    may go unmet: LEMON's ``GEQ`` supply type).  The grid is the Hanan grid of the accessible
+    columns (only the lines through them, arcs costing the gaps: the same L1 shortest paths;
+    starfish -> eiger at 250,000 parts: 41,400 nodes on the first stages, a third of that
+    once half the columns are done).
     """
     if min(len(am), len(av)) <= LOS_FLOW_PAIRS and len(am) * len(av) <= LOS_DENSE_MAX_CELLS:
         flip = len(am) > len(av)
@@ -164,12 +166,13 @@ def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntAr
             r, c = c[order], r[order]
         return r.astype(np.int64), c.astype(np.int64)
     both = np.concatenate([am[:, :2], av[:, :2]])
-    lo = both.min(axis=0)
-    nx, ny = (both.max(axis=0) - lo + 1).tolist()
+    xs, xi = np.unique(both[:, 0], return_inverse=True)
+    ys, yi = np.unique(both[:, 1], return_inverse=True)
+    nx, ny = len(xs), len(ys)
     n = nx * ny
-    g = grid_graph(nx, ny)
-    mnode = (am[:, 0] - lo[0]) * ny + am[:, 1] - lo[1]
-    vnode = (av[:, 0] - lo[0]) * ny + av[:, 1] - lo[1]
+    g = grid_graph(nx, ny, xs, ys)
+    node = xi.reshape(-1).astype(np.int64) * ny + yi.reshape(-1)
+    mnode, vnode = node[: len(am)], node[len(am) :]
     # the shorter side is used whole, so its z part is a constant: it ships one part from each
     # of its columns; the longer side's columns drain, each at most one, into one node per
     # layer through arcs that cost its z part (fewer nodes than a source and a sink and an arc

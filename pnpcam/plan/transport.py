@@ -20,9 +20,15 @@ import pylmcf
 from pnpcam.errors import PlanError
 from pnpcam.voxel.grid import IntArray
 
-#: flows on more arcs than this are decomposed by the compiled kernel (numba), smaller ones
-#: in Python (no numba import for small jobs; both walk the same paths, tested)
+#: flows on more arcs than this, or carrying more than :data:`JIT_STEPS` part-steps, are
+#: decomposed by the compiled kernel (numba), smaller ones in Python (no numba import for
+#: small jobs; both walk the same paths, tested)
 JIT_ARCS = 16384
+
+#: ... the Python walk costs about a µs per part-step: a LOS stage of starfish -> eiger at
+#: 250,000 parts carries ~1.6 M on fewer than JIT_ARCS arcs (6.4 s of Python over its stages);
+#: paper-size jobs carry under 20,000
+JIT_STEPS = 2**17
 
 #: LEMON's pivot rule: the candidate list was the fastest of LEMON's rules on the 250,000-part
 #: grids (0.60 s against 0.82 s for the block search on starfish -> eiger)
@@ -36,38 +42,51 @@ class GridGraph:
     Attributes:
         shape: ``(NX, NY)``.
         tails, heads: ``int64 (m,)`` arc ends, both directions of every neighbour pair.
+        costs: ``int64 (m,)`` arc lengths in columns: 1 on the full grid; on a Hanan grid
+            (:func:`grid_graph` with coordinates) the gap between the neighbouring lines.
     """
 
     shape: tuple[int, int]
     tails: IntArray
     heads: IntArray
+    costs: IntArray
 
 
-def grid_graph(nx: int, ny: int) -> GridGraph:
-    """The 4-connected grid graph of ``nx × ny`` columns."""
+def grid_graph(nx: int, ny: int, xs: IntArray | None = None, ys: IntArray | None = None) -> GridGraph:
+    """The 4-connected grid graph of ``nx × ny`` columns, or with ``xs`` / ``ys`` (sorted
+    ``int64 (nx,)`` / ``(ny,)`` column coordinates) the Hanan grid on those lines: node
+    ``(a, b)`` stands for column ``(xs[a], ys[b])`` and an arc costs the gap it spans.
+
+    The Hanan grid of a set of points keeps their L1 distances as shortest paths (a monotone
+    staircase between two of them runs on their own lines), so a transport between them is
+    the same min-cost flow on it, on fewer nodes where the points leave lines empty.
+    """
     node = np.arange(nx * ny, dtype=np.int64).reshape(nx, ny)
-    tails, heads = [], []
-    for a, b in ((node[:-1, :], node[1:, :]), (node[:, :-1], node[:, 1:])):
+    dx = np.diff(xs).astype(np.int64) if xs is not None else np.ones(max(nx - 1, 0), dtype=np.int64)
+    dy = np.diff(ys).astype(np.int64) if ys is not None else np.ones(max(ny - 1, 0), dtype=np.int64)
+    tails, heads, costs = [], [], []
+    for (a, b), gap in (((node[:-1, :], node[1:, :]), np.repeat(dx, ny)), ((node[:, :-1], node[:, 1:]), np.tile(dy, nx))):
         tails += [a.ravel(), b.ravel()]
         heads += [b.ravel(), a.ravel()]
-    return GridGraph((nx, ny), np.concatenate(tails), np.concatenate(heads))
+        costs += [gap, gap]
+    return GridGraph((nx, ny), np.concatenate(tails), np.concatenate(heads), np.concatenate(costs))
 
 
 def solve(g: GridGraph, supply: IntArray, extra_tails: IntArray | None = None, extra_heads: IntArray | None = None,
           extra_caps: IntArray | None = None, extra_costs: IntArray | None = None,
           n_extra_nodes: int = 0) -> IntArray:
     """Optimal flow: ``int64`` per arc (the grid arcs first, then the extra ones); its cost is
-    ``(flow * costs).sum()`` (on the grid alone: ``flow.sum()``).
+    ``(flow * costs).sum()`` (on the full grid alone: ``flow.sum()``).
 
     ``supply`` is ``int64 (NX·NY + n_extra_nodes,)`` (> 0 supply, < 0 demand, summing to at
     most 0: every supply is shipped, demands beyond it may go unmet — LEMON's ``GEQ`` type);
-    grid arcs cost 1 per part and are uncapacitated; extra arcs (to or from the extra nodes
+    grid arcs cost ``g.costs`` per part (1 on the full grid) and are uncapacitated; extra arcs (to or from the extra nodes
     ``NX·NY …``) have the capacities and costs given.
     """
     m = len(g.tails)
     total = int(np.abs(supply).sum()) // 2 + 1
     tails, heads = g.tails, g.heads
-    caps, costs = np.full(m, total, dtype=np.int64), np.ones(m, dtype=np.int64)
+    caps, costs = np.full(m, total, dtype=np.int64), g.costs
     if extra_tails is not None and extra_heads is not None and extra_caps is not None and extra_costs is not None:
         tails, heads = np.concatenate([tails, extra_tails]), np.concatenate([heads, extra_heads])
         caps, costs = np.concatenate([caps, extra_caps]), np.concatenate([costs, extra_costs])
@@ -92,10 +111,11 @@ def decompose(f: IntArray, t: IntArray, h: IntArray, supply: IntArray) -> tuple[
     ``int64`` node arrays, sorted by ``(s, v)``, ``amount[r]`` units from ``s[r]`` to ``v[r]``.
 
     Positive-cost arcs only (no flow cycles), so each path walk ends at a demand node.  Flows
-    on more than :data:`JIT_ARCS` arcs are walked by the compiled kernel
+    on more than :data:`JIT_ARCS` arcs or of more than :data:`JIT_STEPS` part-steps are walked
+    by the compiled kernel
     (:func:`pnpcam.plan.kernels.decompose_paths`, the same walks).
     """
-    if int(np.count_nonzero(f)) > JIT_ARCS:
+    if int(np.count_nonzero(f)) > JIT_ARCS or int(f.sum()) > JIT_STEPS:
         from pnpcam.plan.kernels import decompose_paths  # numba: only for flows this large
 
         ws, wv, wa = decompose_paths(f, t, h, supply)
