@@ -47,7 +47,10 @@ def test_time_objective_is_never_slower_than_the_strategy(pair):
     c = fastest(p, prof)
     times = dict(c.times_s)
     assert c.plan.replay_violation() is None
-    assert times[c.kept] == min(times.values()) <= times["strategy order"]
+    # compared with straight travels; the kept one's detours only make it faster
+    straight = {k.removesuffix(" (straight travels)"): v for k, v in times.items() if k.endswith("(straight travels)")}
+    assert straight[c.kept] == min(straight.values()) <= straight["strategy order"]
+    assert times[c.kept] <= straight[c.kept] + 1e-6
     job = build_job(c.plan, prof)
     assert job.timing.total_s == pytest.approx(times[c.kept])
     assert verify_program(job.program.text, prof, c.plan).ok

@@ -4,11 +4,12 @@ Candidates: the strategy's own sequence (``--objective cost``) and the stage-wis
 :mod:`pnpcam.order.timepair`.  Each is turned into its toolpath and timed with the profile's
 planner model — the same estimate ``build`` prints — and the fastest is kept, so the time
 objective is never slower than the strategy's order by that estimate.  With overlapped motion
-both are first made with straight travels only (no detours, a fifth of the work); when the
-re-pairing is not faster so, the strategy's sequence is kept and only its full toolpath is made
-(the re-pairing's entry in ``times_s`` is then its straight-travel time, named so).  A full
-toolpath reuses the straight paths of its quick one and only adds the detours.  Measured: see
-docs/benchmarks.md.
+the candidates are compared with straight travels only (no detours, a fifth of the work, named
+so in ``times_s``), and only the kept one is then built in full: its detours reuse the straight
+paths and are only taken where they make a travel faster, so the kept program is never slower
+than the strategy's order with straight travels (the strategy's own detours are not built:
+they would cost a second full toolpath, ~1 s on a 2,400-part job, for a comparison the
+straight travels already make).  Measured: see docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -45,22 +46,18 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
             cands.append(("time pairing", paired))
     start = start_position(prof)
     if len(cands) > 1 and prof.clearance_mode == "overlap":
-        # first with straight travels only (quick); a re-pairing that is not faster so is not
-        # built in full, and the strategy's sequence is kept; the full toolpaths reuse the
-        # straight paths and add the detours
+        # compared with straight travels only (a fifth of the work); only the kept sequence is
+        # built in full: its detours reuse the straight paths and only ever make a travel faster
         check_fits(prof, plan)
         straight = [overlap_travels(p, prof, detours=False) for _, p in cands]
         quick = [time_toolpath(travels_toolpath(p, prof, tr), prof, start).total_s
                  for (_, p), tr in zip(cands, straight, strict=True)]
-        keep = [0] if quick[1] >= quick[0] else [0, 1]
-        full = [travels_toolpath(cands[i][1], prof, overlap_travels(cands[i][1], prof, True, straight[i])) for i in keep]
-        if keep == [0]:
-            tp = full[0]
-            return Choice(plan, tp, cands[0][0], ((cands[0][0], time_toolpath(tp, prof, start).total_s),
-                                                  (f"{cands[1][0]} (straight travels)", quick[1])), plan.cost)
-        tps = full
-    else:
-        tps = [toolpath(p, prof) for _, p in cands]
+        best = 0 if quick[0] <= quick[1] else 1
+        tp = travels_toolpath(cands[best][1], prof, overlap_travels(cands[best][1], prof, True, straight[best]))
+        quick_times = tuple((f"{name} (straight travels)", t) for (name, _), t in zip(cands, quick, strict=True))
+        return Choice(cands[best][1], tp, cands[best][0],
+                      (*quick_times, (cands[best][0], time_toolpath(tp, prof, start).total_s)), plan.cost)
+    tps = [toolpath(p, prof) for _, p in cands]
     times = [(name, time_toolpath(tp, prof, start).total_s) for (name, _), tp in zip(cands, tps, strict=True)]
     best = min(range(len(cands)), key=lambda i: times[i][1])
     return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost)
