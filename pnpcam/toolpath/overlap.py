@@ -145,14 +145,7 @@ def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob]
     at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
     own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    # per job, its columns' corners in one contiguous run (legs are in job order)
-    cuts = np.searchsorted(cand, np.arange(len(jobs) + 1)).tolist()
-    out = []
-    for c, job in enumerate(jobs):
-        k0, k1 = cuts[c], cuts[c + 1]
-        out.append(_taut(job.a, job.b, xys[c], bends_of[c], lengths[c], s_in[k0:k1], s_out[k0:k1], req[k0:k1],
-                         at_start[k0:k1], job.lift_mm))
-    return out
+    return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req, at_start)
 
 
 def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
@@ -161,54 +154,173 @@ def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float,
     """Every column each leg's footprint (half-width: the leg's last field) meets, for all legs at once:
     ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
     footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
-    leg order."""
+    leg order, then by ``i``, then by ``j``.
+
+    The slab clip is separable: where a leg is inside the slab of grid row ``i`` depends on ``i``
+    only, where it is inside the slab of column ``j`` on ``j`` only, so both are clipped once per
+    row and once per column of the leg's block (the arithmetic of
+    :func:`~pnpcam.geometry.clip_many_to_columns`, element for element) and a column's interval
+    is the intersection of its row's and its column's."""
     if not legs:
         e = np.zeros(0, dtype=np.intp)
         return e, e, np.zeros(0), np.zeros(0), e
     bl = np.asarray(blocks, dtype=np.intp)
     lg = np.asarray(legs, dtype=np.float64)
     ni, nj = bl[:, 1] - bl[:, 0] + 1, bl[:, 3] - bl[:, 2] + 1
-    size = ni * nj
-    leg = np.repeat(np.arange(len(legs)), size)
-    local = np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
-    nj_l = nj[leg]
-    ii = bl[leg, 0] + local // nj_l
-    jj = bl[leg, 2] + local % nj_l
-    t0, t1 = clip_many_to_columns(lg[leg, 1:3], lg[leg, 3:5], ii, jj, o, p, lg[leg, 7])
+    x0, x1 = _slab_runs(lg[:, 1], lg[:, 3], bl[:, 0], ni, o[0], p, lg[:, 7])  # per row of each block
+    y0, y1 = _slab_runs(lg[:, 2], lg[:, 4], bl[:, 2], nj, o[1], p, lg[:, 7])  # per column
+    # the block's (row, column) pairs, row-major: row r of the rows, column c of the columns
+    row_leg = np.repeat(np.arange(len(legs)), ni)
+    per_row = nj[row_leg]
+    row = np.repeat(np.arange(len(row_leg)), per_row)
+    col_first = np.cumsum(nj) - nj  # each leg's first entry in the columns
+    row_first = np.cumsum(per_row) - per_row  # each row's first entry in the pairs
+    col = np.arange(len(row)) + np.repeat(col_first[row_leg] - row_first, per_row)
+    t0 = np.maximum(x0[row], y0[col])
+    t1 = np.minimum(x1[row], y1[col])
+    leg = row_leg[row]
     length = lg[leg, 6]
     k = np.nonzero(np.where(length > 0, t0 < t1, t0 <= t1))[0]
-    s0, ln = lg[leg[k], 5], length[k]
-    return ii[k], jj[k], t0[k] * ln + s0, t1[k] * ln + s0, lg[leg[k], 0].astype(np.intp)
+    row, col, leg, ln = row[k], col[k], leg[k], length[k]
+    ii = bl[leg, 0] + (row - (np.cumsum(ni) - ni)[leg])
+    jj = bl[leg, 2] + (col - col_first[leg])
+    s0 = lg[leg, 5]
+    return ii, jj, t0[k] * ln + s0, t1[k] * ln + s0, lg[leg, 0].astype(np.intp)
 
 
-def _taut(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float], length: float,
-          s_in: npt.NDArray[np.float64], s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
-          at_start: npt.NDArray[np.bool_], lift_mm: float) -> list[Point]:
-    """The taut path along the polyline ``xy`` (unrolled ``length`` mm, waypoints at ``bends``)
-    over the columns entered at ``s_in`` and left at ``s_out`` with requirement ``req`` (mm)."""
+def _slab_runs(s: npt.NDArray[np.float64], e: npt.NDArray[np.float64], first: npt.NDArray[np.intp],
+               count: npt.NDArray[np.intp], origin: float, p: float, grow: npt.NDArray[np.float64]
+               ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Per leg ``k`` and each of its ``count[k]`` slabs ``first[k], first[k] + 1, ...`` along one
+    axis (leg from ``s[k]`` to ``e[k]`` on it, slabs ``origin + [idx, idx + 1] * p`` grown by
+    ``grow[k]``): the parameters ``(t0, t1)`` of the open overlap, clipped to [0, 1], leg-major
+    (:func:`~pnpcam.geometry.clip_many_to_columns` on one axis; ``t0 = 1, t1 = 0`` when the leg
+    is parallel to the slab and outside it)."""
+    leg = np.repeat(np.arange(len(count)), count)
+    idx = first[leg] + (np.arange(len(leg)) - np.repeat(np.cumsum(count) - count, count))
+    a, d, g = s[leg], (e - s)[leg], grow[leg]
+    lo = origin + idx * p - g
+    hi = lo + p + 2 * g
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta, tb = (lo - a) / d, (hi - a) / d
+    u0 = np.maximum(0.0, np.minimum(ta, tb))
+    u1 = np.minimum(1.0, np.maximum(ta, tb))
+    flat = np.abs(d) < 1e-12
+    if flat.any():
+        inside = (lo < a) & (a < hi)
+        u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
+        u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
+    return u0, u1
+
+
+def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_of: list[list[float]],
+              lengths: list[float], cand: npt.NDArray[np.intp], s_in: npt.NDArray[np.float64],
+              s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
+              at_start: npt.NDArray[np.bool_]) -> list[list[Point]]:
+    """The taut path of every job (``jobs[c]`` along the polyline ``xys[c]``, unrolled
+    ``lengths[c]`` mm, waypoints at ``bends_of[c]``) over its columns: column ``k`` belongs to job
+    ``cand[k]`` (sorted), is entered at ``s_in[k]`` and left at ``s_out[k]`` and needs ``req[k]``
+    mm.  The corners above each job's chord and the hull candidates among them (the running
+    maxima from either end, :func:`upper_hull`) are found for all jobs at once; the monotone
+    chain then runs over each job's few survivors."""
+    n = len(jobs)
+    az = np.asarray([job.a[2] for job in jobs], dtype=np.float64)
+    bz = np.asarray([job.b[2] for job in jobs], dtype=np.float64)
+    length = np.asarray(lengths, dtype=np.float64)
+    lift = np.asarray([job.lift_mm for job in jobs], dtype=np.float64)
+    # every corner: each column's entry and exit at its requirement, then each lifting job's
+    # point where the footprint leaves the start column, lift_mm above a
+    g = np.concatenate([cand, cand])
     s_all = np.concatenate([s_in, s_out])
     r_all = np.concatenate([req, req])
-    if lift_mm > 0:  # the point where the footprint leaves the start column: lift_mm above a
-        leave = s_out[at_start]
-        if len(leave):
-            s_all = np.append(s_all, float(leave.min()))
-            r_all = np.append(r_all, a[2] + lift_mm)
+    lifting = lift[cand[at_start]] > 0
+    if lifting.any():
+        lc, ls = cand[at_start][lifting], s_out[at_start][lifting]
+        first_leave = np.full(n, np.inf)
+        np.minimum.at(first_leave, lc, ls)
+        has = np.unique(lc)
+        g = np.concatenate([g, has])
+        s_all = np.concatenate([s_all, first_leave[has]])
+        r_all = np.concatenate([r_all, az[has] + lift[has]])
+    # a job that stays on its column: straight up to its highest requirement, or down
+    same = length[g] == 0
+    top = np.full(n, -np.inf)
+    if same.any():
+        np.maximum.at(top, g[same], r_all[same])
     # only corners above the straight chord from a to b can bend the path
-    chord = a[2] + (b[2] - a[2]) * (s_all / length if length > 0 else 0.0)
-    up = r_all > chord + 1e-9
-    if length == 0:  # same column: straight up or down, above every requirement on the way
-        top = float(r_all.max(initial=-np.inf))
-        return ([(a[0], a[1], top)] if top > max(a[2], b[2]) else []) + [b]
-    if not up.any():
-        hull = [(0.0, a[2]), (length, b[2])]
-    else:
-        s_pts = np.concatenate([[0.0, length], s_all[up]])
-        z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
-        hull = upper_hull(s_pts, z_pts)
-        if hull[0] != (0.0, a[2]):
-            hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-        if hull[-1] != (length, b[2]):
-            hull.append((length, b[2]))  # descend vertically last
+    ln = length[g]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        chord = az[g] + (bz[g] - az[g]) * (s_all / ln)
+    up = ~same & (r_all > chord + 1e-9)
+    # the ends of each job with a corner above its chord, then those corners, sorted by job, s, z
+    bent = np.unique(g[up])
+    gp = np.concatenate([bent, bent, g[up]])
+    sp = np.concatenate([np.zeros(len(bent)), length[bent], s_all[up]])
+    zp = np.concatenate([az[bent], bz[bent], r_all[up]])
+    order = np.lexsort((zp, sp, gp))
+    gp, sp, zp = gp[order], sp[order], zp[order]
+    keep = _running_max_survivors(gp, zp)
+    gk, sk, zk = gp[keep].tolist(), sp[keep].tolist(), zp[keep].tolist()
+    cut = np.searchsorted(gp[keep], np.arange(n + 1)).tolist()
+    out: list[list[Point]] = []
+    for c, job in enumerate(jobs):
+        a, b = job.a, job.b
+        if lengths[c] == 0:
+            t = float(top[c])
+            out.append(([(a[0], a[1], t)] if t > max(a[2], b[2]) else []) + [b])
+            continue
+        k0, k1 = cut[c], cut[c + 1]
+        if k0 == k1:
+            hull = [(0.0, a[2]), (lengths[c], b[2])]
+        else:
+            hull = _chain(sk[k0:k1], zk[k0:k1])
+            if hull[0] != (0.0, a[2]):
+                hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
+            if hull[-1] != (lengths[c], b[2]):
+                hull.append((lengths[c], b[2]))  # descend vertically last
+        out.append(_unroll(a, b, xys[c], bends_of[c], lengths[c], hull))
+    return out
+
+
+def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """Per group of equal ``g`` (contiguous, points sorted by ``s`` within it), which points can be
+    upper hull vertices: the first and the last, and any point higher than every point before
+    it or every point after it in its group (the filter of :func:`upper_hull`, for all groups at
+    once: the heights are ranked exactly and each group's ranks lifted above the groups before
+    it, so one running maximum each way never crosses a group)."""
+    m = len(z)
+    if m == 0:
+        return np.zeros(0, dtype=bool)
+    _, rank = np.unique(z, return_inverse=True)
+    span = int(rank.max()) + 1
+    up = rank + g.astype(np.int64) * span
+    down = rank + (int(g.max()) - g.astype(np.int64)) * span
+    left = np.maximum.accumulate(up)
+    right = np.maximum.accumulate(down[::-1])[::-1]
+    keep = np.ones(m, dtype=bool)
+    inner = (g[1:-1] == g[:-2]) & (g[1:-1] == g[2:])  # neither the first nor the last of its group
+    keep[1:-1] = ~inner | (up[1:-1] > left[:-2]) | (down[1:-1] > right[2:])
+    return keep
+
+
+def _chain(s: list[float], z: list[float]) -> list[tuple[float, float]]:
+    """The monotone chain of :func:`upper_hull` over points already sorted and filtered."""
+    out: list[tuple[float, float]] = []
+    for q in zip(s, z, strict=True):
+        while len(out) >= 2:
+            (s1, z1), (s2, z2) = out[-2], out[-1]
+            if (s2 - s1) * (q[1] - z1) - (z2 - z1) * (q[0] - s1) >= 0:  # out[-1] is not above the chord
+                out.pop()
+            else:
+                break
+        out.append(q)
+    return out
+
+
+def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float], length: float,
+            hull: list[tuple[float, float]]) -> list[Point]:
+    """The tip points after ``a`` of the hull ``(s, z)`` along the polyline ``xy`` (unrolled
+    ``length`` mm, waypoints at ``bends``): a vertex at every waypoint, back on its leg."""
     if not bends:
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
         return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
