@@ -35,28 +35,18 @@ def clip_to_columns(a: tuple[float, ...], b: tuple[float, ...], ii: npt.NDArray[
     return t0, t1
 
 
-def clip_many_to_columns(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], ii: npt.NDArray[np.intp],
-                         jj: npt.NDArray[np.intp], origin_xy: tuple[float, ...], pitch_mm: float,
-                         grow_mm: float | npt.NDArray[np.float64]) -> tuple[F64, F64]:
-    """:func:`clip_to_columns` for many segments at once, one column each: segment ``k`` from
-    ``a[k]`` to ``b[k]`` (``float64 (n, 2)`` mm) against column ``(ii[k], jj[k])``; the same
-    slab arithmetic, elementwise (``grow_mm`` a scalar or one per segment).  Returns ``(t0, t1)``, ``float64 (n,)``."""
-    t0 = np.zeros(len(ii))
-    t1 = np.ones(len(ii))
-    for axis, idx in ((0, ii), (1, jj)):
-        s = a[:, axis]
-        d = b[:, axis] - s
-        lo = origin_xy[axis] + idx * pitch_mm - grow_mm
-        hi = lo + pitch_mm + 2 * grow_mm
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ta, tb = (lo - s) / d, (hi - s) / d
-        u0 = np.maximum(0.0, np.minimum(ta, tb))
-        u1 = np.minimum(1.0, np.maximum(ta, tb))
-        flat = np.abs(d) < 1e-12  # parallel to the slab: all inside or all outside (as slab())
-        if flat.any():
-            inside = (lo < s) & (s < hi)
-            u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
-            u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
-        t0 = np.maximum(t0, u0)
-        t1 = np.minimum(t1, u1)
-    return t0, t1
+def slabs(s: F64, d: F64, lo: F64, hi: F64) -> tuple[F64, F64]:
+    """:func:`slab` elementwise, for many segments along one axis at once: segment ``k`` starts at
+    ``s[k]`` with direction ``d[k]`` against the open slab ``(lo[k], hi[k])`` (all ``float64 (n,)``,
+    mm).  Returns ``(t0, t1)``, ``float64 (n,)``, with the same arithmetic and the same
+    convention for segments parallel to their slab."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # where d ~ 0: replaced below
+        ta, tb = (lo - s) / d, (hi - s) / d
+    u0 = np.maximum(0.0, np.minimum(ta, tb))
+    u1 = np.minimum(1.0, np.maximum(ta, tb))
+    flat = np.abs(d) < 1e-12  # parallel to the slab: all inside or all outside (as slab())
+    if flat.any():
+        inside = (lo < s) & (s < hi)
+        u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
+        u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
+    return u0, u1

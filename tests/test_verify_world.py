@@ -288,3 +288,96 @@ def test_overlap_travels_at_once_are_the_per_travel_candidates():
         here = contact
         cell = seq.places[m] if carrying else seq.picks[m]
         h[cell[0], cell[1]] += 1 if carrying else -1
+
+
+def _taut_reference(h, prof, job):
+    """One job's taut path the plain way (the per-job code the batched taut_paths replaced): every
+    column of each leg's bounding block clipped on its own, the corners above the chord, the
+    upper hull of :func:`~pnpcam.toolpath.overlap.upper_hull`, vertical ends, back onto the legs."""
+    import bisect
+    import math
+
+    from pnpcam.geometry import clip_to_columns
+    from pnpcam.toolpath.overlap import upper_hull
+
+    p, o, zc = prof.part_mm, prof.grid_origin_mm, prof.clearance_mm
+    a, b = job.a, job.b
+    half = (p / 2 if job.carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
+    xy = [(a[0], a[1]), *job.via, (b[0], b[1])]
+    s_in, s_out, req, start = [], [], [], []
+    s0, bends = 0.0, []
+    col = lambda q: (math.floor((q[0] - o[0]) / p), math.floor((q[1] - o[1]) / p))  # noqa: E731
+    for u, v in itertools.pairwise(xy):
+        seg = math.hypot(v[0] - u[0], v[1] - u[1])
+        for i in range(max(0, math.floor((min(u[0], v[0]) - half - o[0]) / p)), min(h.shape[0] - 1, math.floor((max(u[0], v[0]) + half - o[0]) / p)) + 1):
+            for j in range(max(0, math.floor((min(u[1], v[1]) - half - o[1]) / p)), min(h.shape[1] - 1, math.floor((max(u[1], v[1]) + half - o[1]) / p)) + 1):
+                t0, t1 = clip_to_columns(u, v, np.array([i]), np.array([j]), o, p, half)
+                if (t0[0] < t1[0]) if seg > 0 else (t0[0] <= t1[0]):
+                    r = o[2] + h[i, j] * p + (p if job.carrying else 0.0)
+                    own = (i, j) in (col(a), col(b))
+                    req.append(min(r if own else r + prof.clearance_margin_mm, zc))
+                    s_in.append(t0[0] * seg + s0)
+                    s_out.append(t1[0] * seg + s0)
+                    start.append((i, j) == col(a))
+        s0 += seg
+        bends.append(s0)
+    bends.pop()
+    length = s0
+    s_all, r_all = s_in + s_out, req + req
+    leave = [s for s, st_ in zip(s_out, start, strict=True) if st_]
+    if job.lift_mm > 0 and leave:
+        s_all.append(min(leave))
+        r_all.append(a[2] + job.lift_mm)
+    if length == 0:
+        top = max(r_all, default=-math.inf)
+        return ([(a[0], a[1], top)] if top > max(a[2], b[2]) else []) + [b]
+    up = [(s, r) for s, r in zip(s_all, r_all, strict=True) if r > a[2] + (b[2] - a[2]) * (s / length) + 1e-9]
+    if not up:
+        hull = [(0.0, a[2]), (length, b[2])]
+    else:
+        hull = upper_hull(np.array([0.0, length, *(s for s, _ in up)]), np.array([a[2], b[2], *(r for _, r in up)]))
+        if hull[0] != (0.0, a[2]):
+            hull.insert(0, (0.0, a[2]))
+        if hull[-1] != (length, b[2]):
+            hull.append((length, b[2]))
+    if not bends:
+        ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+        return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
+
+    def at(s):
+        k = min(max(bisect.bisect_right([q[0] for q in hull], s) - 1, 0), len(hull) - 2)
+        (sa, za), (sb, zb) = hull[k], hull[k + 1]
+        return za if sb <= sa else za + (zb - za) * (s - sa) / (sb - sa)
+
+    inner = sorted([(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)] + [(w, at(w)) for w in bends])
+    knots = [0.0, *bends, length]
+    pts = []
+    for s, z in inner:
+        k = min(max(bisect.bisect_right(knots, s) - 1, 0), len(xy) - 2)
+        f = (s - knots[k]) / (knots[k + 1] - knots[k]) if knots[k + 1] > knots[k] else 0.0
+        pts.append((xy[k][0] + f * (xy[k + 1][0] - xy[k][0]), xy[k][1] + f * (xy[k + 1][1] - xy[k][1]), z))
+    return [*pts, b]
+
+
+xy_mm = st.one_of(st.integers(0, 12).map(lambda k: k * 5.0), st.floats(0.0, 60.0, allow_nan=False))
+
+
+@settings(max_examples=120, deadline=None)
+@given(st.lists(st.integers(0, 5), min_size=36, max_size=36),
+       st.lists(st.tuples(xy_mm, xy_mm, st.floats(0.0, 60.0), xy_mm, xy_mm, st.floats(0.0, 60.0), st.booleans(),
+                          st.lists(st.tuples(xy_mm, xy_mm), max_size=3), st.sampled_from([0.0, 5.0])),
+                min_size=1, max_size=6))
+def test_taut_paths_at_once_are_each_jobs_own(heights, specs):
+    """taut_paths of many jobs at once (separable slab clip, every job's hull candidates in one
+    pass) gives exactly, to the last bit, the path each job gets on its own the plain way: any
+    heights, ends on or off the column centres, detour waypoints, same-column jobs, lifts."""
+    import dataclasses
+
+    from pnpcam.toolpath.overlap import TautJob, taut_paths
+
+    prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
+    h = np.asarray(heights, dtype=np.int64).reshape(6, 6)
+    jobs = [TautJob((ax, ay, az), (bx, by, bz), carrying, tuple(via), lift, k)
+            for k, (ax, ay, az, bx, by, bz, carrying, via, lift) in enumerate(specs)]
+    got = taut_paths(prof, h.shape, jobs, lambda _, ii, jj: h[ii, jj])
+    assert got == [_taut_reference(h, prof, job) for job in jobs]

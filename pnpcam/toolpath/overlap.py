@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.geometry import clip_many_to_columns
+from pnpcam.geometry import slabs
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
@@ -47,17 +47,8 @@ def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[t
     right = np.maximum.accumulate(zs[::-1])[::-1]
     keep = np.ones(len(zs), dtype=bool)
     keep[1:-1] = (zs[1:-1] > left[:-2]) | (zs[1:-1] > right[2:])
-    out: list[tuple[float, float]] = []
-    for k in order[keep].tolist():
-        q = (float(s[k]), float(z[k]))
-        while len(out) >= 2:
-            (s1, z1), (s2, z2) = out[-2], out[-1]
-            if (s2 - s1) * (q[1] - z1) - (z2 - z1) * (q[0] - s1) >= 0:  # out[-1] is not above the chord
-                out.pop()
-            else:
-                break
-        out.append(q)
-    return out
+    kept = order[keep]
+    return _chain(s[kept].tolist(), z[kept].tolist())
 
 
 def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
@@ -158,9 +149,9 @@ def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float,
 
     The slab clip is separable: where a leg is inside the slab of grid row ``i`` depends on ``i``
     only, where it is inside the slab of column ``j`` on ``j`` only, so both are clipped once per
-    row and once per column of the leg's block (the arithmetic of
-    :func:`~pnpcam.geometry.clip_many_to_columns`, element for element) and a column's interval
-    is the intersection of its row's and its column's."""
+    row and once per column of the leg's block (:func:`~pnpcam.geometry.slabs`, the arithmetic
+    of :func:`~pnpcam.geometry.clip_to_columns` element for element) and a column's interval is
+    the intersection of its row's and its column's."""
     if not legs:
         e = np.zeros(0, dtype=np.intp)
         return e, e, np.zeros(0), np.zeros(0), e
@@ -194,23 +185,13 @@ def _slab_runs(s: npt.NDArray[np.float64], e: npt.NDArray[np.float64], first: np
     """Per leg ``k`` and each of its ``count[k]`` slabs ``first[k], first[k] + 1, ...`` along one
     axis (leg from ``s[k]`` to ``e[k]`` on it, slabs ``origin + [idx, idx + 1] * p`` grown by
     ``grow[k]``): the parameters ``(t0, t1)`` of the open overlap, clipped to [0, 1], leg-major
-    (:func:`~pnpcam.geometry.clip_many_to_columns` on one axis; ``t0 = 1, t1 = 0`` when the leg
+    (:func:`~pnpcam.geometry.slabs`; ``t0 = 1, t1 = 0`` when the leg
     is parallel to the slab and outside it)."""
     leg = np.repeat(np.arange(len(count)), count)
     idx = first[leg] + (np.arange(len(leg)) - np.repeat(np.cumsum(count) - count, count))
     a, d, g = s[leg], (e - s)[leg], grow[leg]
     lo = origin + idx * p - g
-    hi = lo + p + 2 * g
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ta, tb = (lo - a) / d, (hi - a) / d
-    u0 = np.maximum(0.0, np.minimum(ta, tb))
-    u1 = np.minimum(1.0, np.maximum(ta, tb))
-    flat = np.abs(d) < 1e-12
-    if flat.any():
-        inside = (lo < a) & (a < hi)
-        u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
-        u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
-    return u0, u1
+    return slabs(a, d, lo, lo + p + 2 * g)
 
 
 def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_of: list[list[float]],
@@ -260,7 +241,7 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
     order = np.lexsort((zp, sp, gp))
     gp, sp, zp = gp[order], sp[order], zp[order]
     keep = _running_max_survivors(gp, zp)
-    gk, sk, zk = gp[keep].tolist(), sp[keep].tolist(), zp[keep].tolist()
+    sk, zk = sp[keep].tolist(), zp[keep].tolist()
     cut = np.searchsorted(gp[keep], np.arange(n + 1)).tolist()
     out: list[list[Point]] = []
     for c, job in enumerate(jobs):
