@@ -381,3 +381,27 @@ def test_taut_paths_at_once_are_each_jobs_own(heights, specs):
             for k, (ax, ay, az, bx, by, bz, carrying, via, lift) in enumerate(specs)]
     got = taut_paths(prof, h.shape, jobs, lambda _, ii, jj: h[ii, jj])
     assert got == [_taut_reference(h, prof, job) for job in jobs]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=20, max_size=20),
+       st.lists(st.tuples(st.integers(0, 3), st.integers(0, 4), st.sampled_from([-1, 1]), st.integers(0, 5)),
+                min_size=1, max_size=15))
+def test_corner_map_follows_the_walk(heights, changes):
+    """CornerMap, changed one column at a time, has the corner heights made afresh from the live
+    heights, and its kept components at every level are the ones labelled afresh."""
+    from scipy import ndimage
+
+    from pnpcam.toolpath.overlap import CornerMap, _corner_heights
+
+    h = np.asarray(heights, dtype=np.int64).reshape(4, 5)
+    cm = CornerMap(h)
+    for i, j, d, level in changes:
+        if h[i, j] + d < 0:
+            continue
+        cm.labels(level)  # kept from before the change unless the change reaches its level
+        h[i, j] += d
+        cm.change(i, j, d)
+        assert (cm.h == h).all() and (cm.r == _corner_heights(h)).all()
+        for lv in range(6):
+            assert (cm.labels(lv) == ndimage.label(_corner_heights(h) <= lv)[0]).all()

@@ -34,7 +34,7 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import Point, TautJob, detour_vias, taut_paths
+from pnpcam.toolpath.overlap import CornerMap, Point, TautJob, detour_vias, taut_paths
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -221,11 +221,11 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
     cands: list[list[list[Point]]] = [[q] for q in paths]
     if detours:
         more: list[TautJob] = []
-        h = h0.copy()
-        for t, job in enumerate(jobs):  # the live heights: detours depend on them
-            for via in detour_vias(h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm):
+        corners = CornerMap(h0)  # the live heights (corners.h): detours depend on them
+        for t, job in enumerate(jobs):
+            for via in detour_vias(corners.h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm, corners):
                 more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
-            h[changed[t, 0], changed[t, 1]] += delta[t]
+            corners.change(int(changed[t, 0]), int(changed[t, 1]), int(delta[t]))
         for job, q in zip(more, taut_paths(prof, h0.shape, more, log.at), strict=True):
             cands[job.key].append(q)
     return [(*e, c) for e, c in zip(ends, cands, strict=True)]

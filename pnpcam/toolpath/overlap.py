@@ -349,9 +349,11 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
 
 
 def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
-                straight: list[Point], lift_mm: float = 0.0) -> list[tuple[tuple[float, float], ...]]:
+                straight: list[Point], lift_mm: float = 0.0,
+                corners: CornerMap | None = None) -> list[tuple[tuple[float, float], ...]]:
     """The waypoints of the detours :func:`travel_candidates` builds for the travel whose straight
-    taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing)."""
+    taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing).
+    ``corners``: the walk's :class:`CornerMap` of ``h`` for the grid route (kept across travels)."""
     low = max(a[2] + lift_mm, b[2])
     if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
         return []  # it climbs over nothing higher than its ends: no detour is lower
@@ -371,7 +373,7 @@ def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
     below = p if carrying else 0.0
     nx, ny = h.shape
     level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
-    route = route_via(h, prof, a, b, level)
+    route = route_via(h, prof, a, b, level, corners)
     if route:
         vias.append(route)
     kept: list[tuple[tuple[float, float], ...]] = []
@@ -403,29 +405,69 @@ def _corner_heights(h: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     return np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
 
 
+class CornerMap:
+    """The corner heights (:func:`_corner_heights`) of a walk's live column heights, kept up to
+    date one column change at a time, with the connected components of the corners at or below
+    each level (``scipy.ndimage.label``) made when first asked for and kept until a change
+    reaches that level.  A column changing by one changes the corners round it by at most one,
+    so it makes at most one level's components stale: along a walk most are reused."""
+
+    def __init__(self, h: npt.NDArray[np.int64]) -> None:
+        self.h = np.array(h, dtype=np.int64)  # ``int64 (nx, ny)`` column heights (cells), live
+        self.r = _corner_heights(self.h)  # ``int64 (nx + 1, ny + 1)`` corner heights (cells)
+        self._labels: dict[int, npt.NDArray[np.int32]] = {}
+
+    def change(self, i: int, j: int, delta: int) -> None:
+        """Column ``(i, j)`` changes by ``delta`` cells (a pick: -1, a place: +1)."""
+        self.h[i, j] += delta
+        old = self.r[i : i + 2, j : j + 2].copy()
+        near = self.h[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]  # the columns round the four corners
+        pad = np.zeros((3, 3), dtype=np.int64)
+        pad[max(1 - i, 0) : max(1 - i, 0) + near.shape[0], max(1 - j, 0) : max(1 - j, 0) + near.shape[1]] = near
+        new = np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
+        self.r[i : i + 2, j : j + 2] = new
+        moved = old != new
+        if moved.any():  # the corners at or below a level change for levels in [low, high)
+            for level in range(int(np.minimum(old, new)[moved].min()), int(np.maximum(old, new)[moved].max())):
+                self._labels.pop(level, None)
+
+    def labels(self, level: int) -> npt.NDArray[np.int32]:
+        """Component label of every corner at or below ``level`` (0 for the corners above it)."""
+        lab = self._labels.get(level)
+        if lab is None:
+            from scipy import ndimage
+
+            lab = ndimage.label(self.r <= level)[0]
+            self._labels[level] = lab
+        return lab
 
 
 @functools.lru_cache(maxsize=8)
-def _corner_graph_cached(cx: int, cy: int) -> tuple[object, npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+def _grid_steps(cx: int, cy: int) -> npt.NDArray[np.int32]:
+    """Per corner of a ``cx × cy`` grid (flat index ``i * cy + j``) its four neighbours' indices in
+    ascending order (``i - 1``, ``j - 1``, ``j + 1``, ``i + 1``), flat ``int32 (4 cx cy,)``."""
+    k = np.arange(cx * cy, dtype=np.int32)[:, None]
+    return (k + np.array([-cy, -1, 1, cy], dtype=np.int32)).ravel()
+
+
+def _free_graph(free: npt.NDArray[np.bool_]) -> Any:
+    """The 4-connected graph of the corners ``free`` (``bool (cx, cy)``) as a CSR matrix over all
+    corners (flat index ``i * cy + j``), unit edge lengths, each row's neighbours in ascending
+    order; a step into or out of a corner that is not free is no edge."""
     from scipy.sparse import csr_matrix
 
-    idx = np.arange(cx * cy).reshape(cx, cy)
-    us, vs = [], []
-    for u, v in ((idx[:-1, :], idx[1:, :]), (idx[:, :-1], idx[:, 1:])):
-        us += [u.ravel(), v.ravel()]
-        vs += [v.ravel(), u.ravel()]
-    uu, vv = np.concatenate(us), np.concatenate(vs)
-    g = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(cx * cy, cx * cy))
-    g.sort_indices()
-    coo = g.tocoo()
-    return g, coo.row.astype(np.intp), coo.col.astype(np.intp)
-
-
-def _corner_graph(cx: int, cy: int) -> tuple[Any, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
-    """The 4-connected graph of the ``cx × cy`` grid corners (a fresh copy whose ``data`` the
-    caller sets) and each stored edge's two corners, in ``data`` order."""
-    g, u, v = _corner_graph_cached(cx, cy)
-    return g.copy(), (u, v)  # type: ignore[attr-defined]
+    cx, cy = free.shape
+    n = cx * cy
+    step = np.zeros((cx, cy, 4), dtype=bool)  # to i - 1, j - 1, j + 1, i + 1
+    step[1:, :, 0] = free[1:] & free[:-1]
+    step[:, 1:, 1] = free[:, 1:] & free[:, :-1]
+    step[:, :-1, 2] = step[:, 1:, 1]
+    step[:-1, :, 3] = step[1:, :, 0]
+    per = step.reshape(n, 4).view(np.uint8)
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(per[:, 0] + per[:, 1] + per[:, 2] + per[:, 3], out=indptr[1:])
+    to = _grid_steps(cx, cy)[step.ravel()]
+    return csr_matrix((np.ones(len(to)), to, indptr), shape=(n, n))
 
 
 @functools.lru_cache(maxsize=64)
@@ -436,18 +478,21 @@ def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
 
 
 def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
-              below_cells: int) -> tuple[tuple[float, float], ...] | None:
+              below_cells: int, corners: CornerMap | None = None) -> tuple[tuple[float, float], ...] | None:
     """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
     level of corner heights that joins a corner of the start column to one of the end column
-    (bisection with ``scipy.ndimage.label``), the shortest 4-connected corner path at that level
-    (``scipy.sparse.csgraph.dijkstra``), pulled taut where the straight line between two of its
-    corners stays at that level.  None when no route is lower than ``below_cells`` (cells)."""
-    from scipy import ndimage
+    (bisection over the components of :class:`CornerMap`), the shortest 4-connected corner path
+    at that level (``scipy.sparse.csgraph.dijkstra``), pulled taut where the straight line
+    between two of its corners stays at that level.  None when no route is lower than
+    ``below_cells`` (cells).  ``corners``: the walk's corner map of the heights ``h``, kept across
+    travels (made here when not given)."""
     from scipy.sparse.csgraph import dijkstra
 
     p = prof.part_mm
     o = prof.grid_origin_mm
-    r = _corner_heights(h)
+    if corners is None:
+        corners = CornerMap(h)
+    r = corners.r
     cx, cy = r.shape
     sa, sb = _column_of(a, o, p), _column_of(b, o, p)
     src = [(sa[0] + di, sa[1] + dj) for di in (0, 1) for dj in (0, 1)]
@@ -460,7 +505,7 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         return None
 
     def joined(level: int) -> bool:
-        lab, _ = ndimage.label(r <= level)
+        lab = corners.labels(level)
         s = {int(lab[c]) for c in src} - {0}
         return bool(s & ({int(lab[c]) for c in dst} - {0}))
 
@@ -474,13 +519,8 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
             lo = mid + 1
     free = r <= lo
     idx = np.arange(cx * cy).reshape(cx, cy)
-    graph, ends_uv = _corner_graph(cx, cy)
-    flat = free.ravel()
-    # a step into or out of a corner above the level is not an edge (dropped before the search)
-    graph.data = (flat[ends_uv[0]] & flat[ends_uv[1]]).astype(np.float64)
-    graph.eliminate_zeros()
     starts = [int(idx[c]) for c in src if free[c]]
-    dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
+    dist, pred, _ = dijkstra(_free_graph(free), indices=starts, min_only=True, return_predecessors=True)
     goals = [int(idx[c]) for c in dst if free[c] and np.isfinite(dist[idx[c]])]
     if not goals:
         return None
@@ -490,11 +530,11 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         node = int(pred[node])
         path.append(node)
     path.reverse()
-    corners = [(k // cy, k % cy) for k in path]
+    corners_on = [(k // cy, k % cy) for k in path]
     # the corner path's turning points: only they can be waypoints of the taut route
-    turns = [c for c, before, after in zip(corners[1:-1], corners[:-2], corners[2:], strict=True)
+    turns = [c for c, before, after in zip(corners_on[1:-1], corners_on[:-2], corners_on[2:], strict=True)
              if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
-    pts = [(sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [corners[0], *turns, corners[-1]]),
+    pts = [(sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [corners_on[0], *turns, corners_on[-1]]),
            (sb[0] + 0.5, sb[1] + 0.5)]
 
     q = np.asarray(pts)
@@ -506,10 +546,11 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
     seg = np.repeat(np.arange(len(kk)), n)
     t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
     f = q[kk[seg]] + t[:, None] * d[seg]
-    bad = np.zeros(len(t), dtype=bool)
-    for ii in (np.floor(f[:, 0]), np.ceil(f[:, 0])):
-        for jj in (np.floor(f[:, 1]), np.ceil(f[:, 1])):
-            bad |= r[ii.astype(np.intp), jj.astype(np.intp)] > lo
+    # the corners round a sample: floor and ceil of each coordinate, one corner where it is
+    # whole; on the doubled grid (code floor + ceil) one lookup answers for all of them
+    blocked = _round_any(~free)
+    code = (np.floor(f) + np.ceil(f)).astype(np.intp)
+    bad = blocked[code[:, 0], code[:, 1]]
     sees = np.zeros((len(q), len(q)), dtype=bool)
     sees[kk, jv] = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
     via: list[tuple[float, float]] = []
@@ -521,3 +562,15 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
             via.append(pts[j])
         k = j
     return tuple((o[0] + i * p, o[1] + j * p) for i, j in via)
+
+
+def _round_any(blocked: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """``bool (2 cx - 1, 2 cy - 1)``: at ``(2i, 2j)`` whether corner ``(i, j)`` is blocked, at an odd
+    index whether either corner beside it (or any of the four round it, both odd) is: the
+    answer for a point whose coordinates have that ``floor + ceil``."""
+    cx, cy = blocked.shape
+    out = np.zeros((2 * cx - 1, 2 * cy - 1), dtype=bool)
+    out[::2, ::2] = blocked
+    out[1::2, ::2] = blocked[:-1] | blocked[1:]
+    out[:, 1::2] = out[:, :-1:2] | out[:, 2::2]
+    return out
