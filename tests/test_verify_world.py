@@ -389,10 +389,11 @@ def test_taut_paths_at_once_are_each_jobs_own(heights, specs):
                 min_size=1, max_size=15))
 def test_corner_map_follows_the_walk(heights, changes):
     """CornerMap, changed one column at a time, has the corner heights made afresh from the live
-    heights, and its kept components at every level are the ones labelled afresh."""
+    heights, and its kept components and free-corner graphs at every level are the ones made
+    afresh."""
     from scipy import ndimage
 
-    from pnpcam.toolpath.overlap import CornerMap, _corner_heights
+    from pnpcam.toolpath.overlap import CornerMap, _corner_heights, _free_graph
 
     h = np.asarray(heights, dtype=np.int64).reshape(4, 5)
     cm = CornerMap(h)
@@ -400,8 +401,29 @@ def test_corner_map_follows_the_walk(heights, changes):
         if h[i, j] + d < 0:
             continue
         cm.labels(level)  # kept from before the change unless the change reaches its level
+        cm.graph(level)
         h[i, j] += d
         cm.change(i, j, d)
         assert (cm.h == h).all() and (cm.r == _corner_heights(h)).all()
         for lv in range(6):
             assert (cm.labels(lv) == ndimage.label(_corner_heights(h) <= lv)[0]).all()
+            assert (cm.graph(lv) != _free_graph(_corner_heights(h) <= lv)).nnz == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 7), st.integers(1, 7), st.data())
+def test_free_graph_is_the_grid_graph_without_blocked_steps(cx, cy, data):
+    """The free-corner graph has exactly the unit steps between 4-neighbouring free corners, each
+    row's neighbours ascending (the CSR dijkstra reads)."""
+    from pnpcam.toolpath.overlap import _free_graph
+
+    free = np.asarray(data.draw(st.lists(st.booleans(), min_size=cx * cy, max_size=cx * cy))).reshape(cx, cy)
+    g = _free_graph(free)
+    want = set()
+    for i, j in itertools.product(range(cx), range(cy)):
+        for di, dj in ((-1, 0), (0, -1), (0, 1), (1, 0)):
+            if 0 <= i + di < cx and 0 <= j + dj < cy and free[i, j] and free[i + di, j + dj]:
+                want.add((i * cy + j, (i + di) * cy + j + dj))
+    rows = np.repeat(np.arange(cx * cy), np.diff(g.indptr))
+    assert set(zip(rows.tolist(), g.indices.tolist(), strict=True)) == want and (g.data == 1).all()
+    assert all((np.diff(g.indices[g.indptr[k]:g.indptr[k + 1]]) > 0).all() for k in range(cx * cy))

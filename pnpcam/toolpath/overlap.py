@@ -410,12 +410,14 @@ class CornerMap:
     date one column change at a time, with the connected components of the corners at or below
     each level (``scipy.ndimage.label``) made when first asked for and kept until a change
     reaches that level.  A column changing by one changes the corners round it by at most one,
-    so it makes at most one level's components stale: along a walk most are reused."""
+    so it makes at most one level's components stale: along a walk most are reused.  The same
+    holds for the graph of the free corners at a level, kept the same way."""
 
     def __init__(self, h: npt.NDArray[np.int64]) -> None:
         self.h = np.array(h, dtype=np.int64)  # ``int64 (nx, ny)`` column heights (cells), live
         self.r = _corner_heights(self.h)  # ``int64 (nx + 1, ny + 1)`` corner heights (cells)
         self._labels: dict[int, npt.NDArray[np.int32]] = {}
+        self._graphs: dict[int, Any] = {}
 
     def change(self, i: int, j: int, delta: int) -> None:
         """Column ``(i, j)`` changes by ``delta`` cells (a pick: -1, a place: +1)."""
@@ -430,6 +432,7 @@ class CornerMap:
         if moved.any():  # the corners at or below a level change for levels in [low, high)
             for level in range(int(np.minimum(old, new)[moved].min()), int(np.maximum(old, new)[moved].max())):
                 self._labels.pop(level, None)
+                self._graphs.pop(level, None)
 
     def labels(self, level: int) -> npt.NDArray[np.int32]:
         """Component label of every corner at or below ``level`` (0 for the corners above it)."""
@@ -440,6 +443,14 @@ class CornerMap:
             lab = ndimage.label(self.r <= level)[0]
             self._labels[level] = lab
         return lab
+
+    def graph(self, level: int) -> Any:
+        """The 4-connected graph of the corners at or below ``level`` (:func:`_free_graph`)."""
+        g = self._graphs.get(level)
+        if g is None:
+            g = _free_graph(self.r <= level)
+            self._graphs[level] = g
+        return g
 
 
 @functools.lru_cache(maxsize=8)
@@ -520,7 +531,7 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
     free = r <= lo
     idx = np.arange(cx * cy).reshape(cx, cy)
     starts = [int(idx[c]) for c in src if free[c]]
-    dist, pred, _ = dijkstra(_free_graph(free), indices=starts, min_only=True, return_predecessors=True)
+    dist, pred, _ = dijkstra(corners.graph(lo), indices=starts, min_only=True, return_predecessors=True)
     goals = [int(idx[c]) for c in dst if free[c] and np.isfinite(dist[idx[c]])]
     if not goals:
         return None
