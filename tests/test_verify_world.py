@@ -393,7 +393,7 @@ def test_corner_map_follows_the_walk(heights, changes):
     afresh."""
     from scipy import ndimage
 
-    from pnpcam.toolpath.overlap import CornerMap, _corner_heights, _free_graph
+    from pnpcam.toolpath.overlap import CornerMap, _corner_heights, _free_graph, _round_any
 
     h = np.asarray(heights, dtype=np.int64).reshape(4, 5)
     cm = CornerMap(h)
@@ -402,12 +402,14 @@ def test_corner_map_follows_the_walk(heights, changes):
             continue
         cm.labels(level)  # kept from before the change unless the change reaches its level
         cm.graph(level)
+        cm.blocked(level)
         h[i, j] += d
         cm.change(i, j, d)
         assert (cm.h == h).all() and (cm.r == _corner_heights(h)).all()
         for lv in range(6):
             assert (cm.labels(lv) == ndimage.label(_corner_heights(h) <= lv)[0]).all()
             assert (cm.graph(lv) != _free_graph(_corner_heights(h) <= lv)).nnz == 0
+            assert (cm.blocked(lv) == _round_any(_corner_heights(h) > lv)).all()
 
 
 @settings(max_examples=40, deadline=None)

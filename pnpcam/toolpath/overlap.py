@@ -411,13 +411,15 @@ class CornerMap:
     each level (``scipy.ndimage.label``) made when first asked for and kept until a change
     reaches that level.  A column changing by one changes the corners round it by at most one,
     so it makes at most one level's components stale: along a walk most are reused.  The same
-    holds for the graph of the free corners at a level, kept the same way."""
+    holds for the graph of the free corners at a level and for the table of corners above it,
+    kept the same way."""
 
     def __init__(self, h: npt.NDArray[np.int64]) -> None:
         self.h = np.array(h, dtype=np.int64)  # ``int64 (nx, ny)`` column heights (cells), live
         self.r = _corner_heights(self.h)  # ``int64 (nx + 1, ny + 1)`` corner heights (cells)
         self._labels: dict[int, npt.NDArray[np.int32]] = {}
         self._graphs: dict[int, Any] = {}
+        self._blocked: dict[int, npt.NDArray[np.bool_]] = {}
 
     def change(self, i: int, j: int, delta: int) -> None:
         """Column ``(i, j)`` changes by ``delta`` cells (a pick: -1, a place: +1)."""
@@ -433,6 +435,7 @@ class CornerMap:
             for level in range(int(np.minimum(old, new)[moved].min()), int(np.maximum(old, new)[moved].max())):
                 self._labels.pop(level, None)
                 self._graphs.pop(level, None)
+                self._blocked.pop(level, None)
 
     def labels(self, level: int) -> npt.NDArray[np.int32]:
         """Component label of every corner at or below ``level`` (0 for the corners above it)."""
@@ -443,6 +446,15 @@ class CornerMap:
             lab = ndimage.label(self.r <= level)[0]
             self._labels[level] = lab
         return lab
+
+    def blocked(self, level: int) -> npt.NDArray[np.bool_]:
+        """:func:`_round_any` of the corners above ``level``: whether a point with these
+        ``floor + ceil`` coordinates has a corner above ``level`` round it."""
+        b = self._blocked.get(level)
+        if b is None:
+            b = _round_any(self.r > level)
+            self._blocked[level] = b
+        return b
 
     def graph(self, level: int) -> Any:
         """The 4-connected graph of the corners at or below ``level`` (:func:`_free_graph`)."""
@@ -559,7 +571,7 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
     f = q[kk[seg]] + t[:, None] * d[seg]
     # the corners round a sample: floor and ceil of each coordinate, one corner where it is
     # whole; on the doubled grid (code floor + ceil) one lookup answers for all of them
-    blocked = _round_any(~free)
+    blocked = corners.blocked(lo)
     code = (np.floor(f) + np.ceil(f)).astype(np.intp)
     bad = blocked[code[:, 0], code[:, 1]]
     sees = np.zeros((len(q), len(q)), dtype=bool)
