@@ -34,7 +34,16 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.overlap import CornerMap, Point, TautJob, detour_vias, taut_paths
+from pnpcam.toolpath.overlap import (
+    CornerMap,
+    Detours,
+    Point,
+    TautJob,
+    _column_of,
+    plan_detours,
+    pull_taut,
+    taut_paths,
+)
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
@@ -182,8 +191,11 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
 
     The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.overlap.taut_paths`
     over the heights each travel sees, :class:`HeightLog`); then, with ``detours``, one walk over
-    the live heights picks each travel's detours
-    (:func:`~pnpcam.toolpath.overlap.detour_vias`), and all detours are made at once.
+    the live heights (a :class:`~pnpcam.toolpath.overlap.CornerMap`) picks each travel's
+    detours and finds its grid route's corner path (:func:`~pnpcam.toolpath.overlap.plan_detours`),
+    all grid routes are pulled taut at once (:func:`~pnpcam.toolpath.overlap.pull_taut`) and
+    judged over the heights of their moment, and all detours are made at once; the same
+    detours, in the same order, as :func:`~pnpcam.toolpath.overlap.detour_vias` travel by travel.
     ``straight``: this plan's travels made with ``detours=False`` before; their straight paths
     are reused (the same paths, not made again)."""
     seq = plan.sequence
@@ -220,15 +232,41 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
         paths = taut_paths(prof, h0.shape, jobs, log.at)
     cands: list[list[list[Point]]] = [[q] for q in paths]
     if detours:
-        more: list[TautJob] = []
         corners = CornerMap(h0)  # the live heights (corners.h): detours depend on them
+        planned: list[Detours | None] = []
         for t, job in enumerate(jobs):
-            for via in detour_vias(corners.h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm, corners):
-                more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
+            planned.append(plan_detours(corners.h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm, corners))
             corners.change(int(changed[t, 0]), int(changed[t, 1]), int(delta[t]))
+        # every grid route pulled taut at once, then judged over the heights of its moment
+        with_route = [(t, d, d.route) for t, d in enumerate(planned) if d is not None and d.route is not None]
+        pulled = pull_taut([r for *_, r in with_route], prof)
+        found = [(t, d, via) for (t, d, _), via in zip(with_route, pulled, strict=True) if via]
+        unders = _heights_under(prof, log, h0.shape, [(t, via[0]) for t, _, via in found])
+        route_of = {t: via for (t, d, via), under in zip(found, unders, strict=True) if d.passes(prof, via, under)}
+        more: list[TautJob] = []
+        for t, (job, d) in enumerate(zip(jobs, planned, strict=True)):
+            if d is None:
+                continue
+            for via in [*d.kept, *([route_of[t]] if t in route_of else [])]:
+                more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
         for job, q in zip(more, taut_paths(prof, h0.shape, more, log.at), strict=True):
             cands[job.key].append(q)
     return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+
+
+def _heights_under(prof: MachineProfile, log: HeightLog, shape: tuple[int, ...],
+                   at: list[tuple[int, tuple[float, float]]]) -> list[int | None]:
+    """Height (cells) of the column under each point ``(t, (x, y))`` as travel ``t`` sees it
+    (:meth:`HeightLog.at`), None off the grid."""
+    cols = [_column_of((xy[0], xy[1], 0.0), prof.grid_origin_mm, prof.part_mm) for _, xy in at]
+    on = [k for k, (i, j) in enumerate(cols) if 0 <= i < shape[0] and 0 <= j < shape[1]]
+    out: list[int | None] = [None] * len(at)
+    if on:
+        hs = log.at(np.asarray([at[k][0] for k in on], dtype=np.intp), np.asarray([cols[k][0] for k in on], dtype=np.intp),
+                    np.asarray([cols[k][1] for k in on], dtype=np.intp))
+        for k, v in zip(on, hs.tolist(), strict=True):
+            out[k] = v
+    return out
 
 
 class HeightLog:

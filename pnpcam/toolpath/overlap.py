@@ -348,18 +348,70 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     return [straight, *travel_paths(h, prof, a, b, carrying, vias, lift_mm)] if vias else [straight]
 
 
+@dataclass
+class Detours:
+    """A travel's detours before its grid route is pulled taut (:func:`plan_detours`): the
+    straight-path figures they are judged by, the L-shaped and midpoint detours that passed, and
+    the grid route, if any, still in corner units."""
+
+    a: Point
+    b: Point
+    below_mm: float
+    low_mm: float
+    t_climb_s: float
+    t_straight_s: float
+    kept: list[tuple[tuple[float, float], ...]]
+    route: CornerRoute | None
+
+    def passes(self, prof: MachineProfile, via: tuple[tuple[float, float], ...], over_cells: int | None) -> bool:
+        """Whether the detour through ``via`` can be faster than the straight path: its legs at
+        full speed, the least climb, and the climb over the column under its first waypoint
+        (``over_cells`` high; None off the grid) all take less than the straight path at full
+        speed."""
+        a, b, v = self.a, self.b, prof.limits.max_velocity_mm_s
+        xy = [(a[0], a[1]), *via, (b[0], b[1])]
+        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
+        # the detour passes over the column under its waypoint: at least that high
+        over = prof.grid_origin_mm[2] + float(over_cells) * prof.part_mm + self.below_mm if over_cells is not None else 0.0
+        t_via = (2 * max(self.low_mm, over) - a[2] - b[2]) / v[2]
+        return max(t_xy, self.t_climb_s, t_via) < self.t_straight_s
+
+
 def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
                 straight: list[Point], lift_mm: float = 0.0,
                 corners: CornerMap | None = None) -> list[tuple[tuple[float, float], ...]]:
     """The waypoints of the detours :func:`travel_candidates` builds for the travel whose straight
     taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing).
     ``corners``: the walk's :class:`CornerMap` of ``h`` for the grid route (kept across travels)."""
+    d = plan_detours(h, prof, a, b, carrying, straight, lift_mm, corners)
+    if d is None:
+        return []
+    if d.route is not None:
+        route = pull_taut([d.route], prof)[0]
+        if route and d.passes(prof, route, _height_under(h, prof, route[0])):
+            return [*d.kept, route]
+    return d.kept
+
+
+def _height_under(h: npt.NDArray[np.int64], prof: MachineProfile, xy: tuple[float, float]) -> int | None:
+    """Height (cells) of the column under the point ``xy`` (mm), None off the grid."""
+    i, j = _column_of((xy[0], xy[1], 0.0), prof.grid_origin_mm, prof.part_mm)
+    nx, ny = h.shape
+    return int(h[i, j]) if 0 <= i < nx and 0 <= j < ny else None
+
+
+def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                 straight: list[Point], lift_mm: float = 0.0, corners: CornerMap | None = None) -> Detours | None:
+    """:func:`detour_vias` up to the grid route's pull: the L-shaped and midpoint detours that
+    pass, and the grid route in corner units (its pull and its test are done for many travels
+    at once by the caller, :func:`pull_taut`).  None when the straight path climbs over nothing."""
     low = max(a[2] + lift_mm, b[2])
     if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
-        return []  # it climbs over nothing higher than its ends: no detour is lower
+        return None  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
-    t_straight = _velocity_time_s([a, *straight], v)
-    t_climb = (2 * low - a[2] - b[2]) / v[2]
+    p, o = prof.part_mm, prof.grid_origin_mm
+    below = p if carrying else 0.0
+    d = Detours(a, b, below, low, (2 * low - a[2] - b[2]) / v[2], _velocity_time_s([a, *straight], v), [], None)
     vias: list[tuple[tuple[float, float], ...]] = []
     dx, dy = b[0] - a[0], b[1] - a[1]
     if dx and dy:
@@ -369,24 +421,10 @@ def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
         (ex0, ex1), (ey0, ey1), _ = prof.envelope_mm  # the tip stays inside the machine
         for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
             vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
-    p, o = prof.part_mm, prof.grid_origin_mm
-    below = p if carrying else 0.0
-    nx, ny = h.shape
+    d.kept = [via for via in vias if d.passes(prof, via, _height_under(h, prof, via[0]))]
     level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
-    route = route_via(h, prof, a, b, level, corners)
-    if route:
-        vias.append(route)
-    kept: list[tuple[tuple[float, float], ...]] = []
-    for via in vias:
-        xy = [(a[0], a[1]), *via, (b[0], b[1])]
-        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
-        # the detour passes over the column under its waypoint: at least that high
-        i, j = _column_of((via[0][0], via[0][1], 0.0), o, p)
-        over = o[2] + float(h[i, j]) * p + below if 0 <= i < nx and 0 <= j < ny else 0.0
-        t_via = (2 * max(low, over) - a[2] - b[2]) / v[2]
-        if max(t_xy, t_climb, t_via) < t_straight:
-            kept.append(via)
-    return kept
+    d.route = route_corners(h, prof, a, b, level, corners)
+    return d
 
 
 def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
@@ -500,15 +538,33 @@ def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     return kk.astype(np.intp), jj.astype(np.intp)
 
 
+@dataclass(frozen=True)
+class CornerRoute:
+    """A grid route before it is pulled taut: its points in corner units (the start column's
+    centre, the corner path's first corner, its turning points, its last corner, the end
+    column's centre) and the :meth:`CornerMap.blocked` table of its level."""
+
+    pts: tuple[tuple[float, float], ...]
+    blocked: npt.NDArray[np.bool_]
+
+
 def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
               below_cells: int, corners: CornerMap | None = None) -> tuple[tuple[float, float], ...] | None:
-    """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
-    level of corner heights that joins a corner of the start column to one of the end column
-    (bisection over the components of :class:`CornerMap`), the shortest 4-connected corner path
-    at that level (``scipy.sparse.csgraph.dijkstra``), pulled taut where the straight line
-    between two of its corners stays at that level.  None when no route is lower than
+    """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines
+    (:func:`route_corners`, then :func:`pull_taut`).  None when no route is lower than
     ``below_cells`` (cells).  ``corners``: the walk's corner map of the heights ``h``, kept across
     travels (made here when not given)."""
+    route = route_corners(h, prof, a, b, below_cells, corners)
+    return None if route is None else pull_taut([route], prof)[0]
+
+
+def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
+                  below_cells: int, corners: CornerMap | None = None) -> CornerRoute | None:
+    """The grid route between ``a`` and ``b`` before it is pulled taut: the lowest level of
+    corner heights that joins a corner of the start column to one of the end column (bisection
+    over the components of :class:`CornerMap`), the shortest 4-connected corner path at that
+    level (``scipy.sparse.csgraph.dijkstra``) and its turning points.  None when no route is
+    lower than ``below_cells`` (cells)."""
     from scipy.sparse.csgraph import dijkstra
 
     p = prof.part_mm
@@ -541,10 +597,9 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         else:
             lo = mid + 1
     free = r <= lo
-    idx = np.arange(cx * cy).reshape(cx, cy)
-    starts = [int(idx[c]) for c in src if free[c]]
+    starts = [i * cy + j for i, j in src if free[i, j]]
     dist, pred, _ = dijkstra(corners.graph(lo), indices=starts, min_only=True, return_predecessors=True)
-    goals = [int(idx[c]) for c in dst if free[c] and np.isfinite(dist[idx[c]])]
+    goals = [i * cy + j for i, j in dst if free[i, j] and np.isfinite(dist[i * cy + j])]
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
@@ -553,38 +608,64 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         node = int(pred[node])
         path.append(node)
     path.reverse()
-    corners_on = [(k // cy, k % cy) for k in path]
+    on = [(k // cy, k % cy) for k in path]
     # the corner path's turning points: only they can be waypoints of the taut route
-    turns = [c for c, before, after in zip(corners_on[1:-1], corners_on[:-2], corners_on[2:], strict=True)
+    turns = [c for c, before, after in zip(on[1:-1], on[:-2], on[2:], strict=True)
              if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
-    pts = [(sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [corners_on[0], *turns, corners_on[-1]]),
-           (sb[0] + 0.5, sb[1] + 0.5)]
+    pts = ((sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [on[0], *turns, on[-1]]),
+           (sb[0] + 0.5, sb[1] + 0.5))
+    return CornerRoute(pts, corners.blocked(lo))
 
-    q = np.asarray(pts)
-    # which point sees which later one: the straight line between them with every corner round
-    # it at the level (sampled every half corner spacing), all pairs at once
-    kk, jv = _pairs(len(q))
-    d = q[jv] - q[kk]
-    n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
-    seg = np.repeat(np.arange(len(kk)), n)
-    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
-    f = q[kk[seg]] + t[:, None] * d[seg]
-    # the corners round a sample: floor and ceil of each coordinate, one corner where it is
-    # whole; on the doubled grid (code floor + ceil) one lookup answers for all of them
-    blocked = corners.blocked(lo)
-    code = (np.floor(f) + np.ceil(f)).astype(np.intp)
-    bad = blocked[code[:, 0], code[:, 1]]
-    sees = np.zeros((len(q), len(q)), dtype=bool)
-    sees[kk, jv] = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
-    via: list[tuple[float, float]] = []
-    k = 0
-    while k < len(pts) - 1:  # from each point on, the farthest later one it sees (at least the next)
-        ok = np.nonzero(sees[k, k + 1 :])[0]
-        j = k + 1 + int(ok.max()) if len(ok) else k + 1
-        if j < len(pts) - 1:
-            via.append(pts[j])
-        k = j
-    return tuple((o[0] + i * p, o[1] + j * p) for i, j in via)
+
+def pull_taut(routes: list[CornerRoute], prof: MachineProfile) -> list[tuple[tuple[float, float], ...]]:
+    """Each route's waypoints (work mm): from each of its points on, the farthest later one the
+    straight line reaches with every corner round it at the route's level (sampled every half
+    corner spacing), until the end.  All routes step together: each round tests, for every
+    route not yet at its end, the lines from its current point to all later ones at once."""
+    if not routes:
+        return []
+    sizes = np.asarray([len(r.pts) for r in routes], dtype=np.intp)
+    q = np.asarray([pt for r in routes for pt in r.pts], dtype=np.float64)
+    first = np.cumsum(sizes) - sizes
+    tables: dict[int, int] = {}
+    for r in routes:
+        tables.setdefault(id(r.blocked), len(tables))
+    uniq = {id(r.blocked): r.blocked for r in routes}
+    flat = np.concatenate([uniq[k].ravel() for k in tables])
+    w, hgt = routes[0].blocked.shape
+    base = np.asarray([tables[id(r.blocked)] for r in routes], dtype=np.intp) * (w * hgt)
+    at = np.zeros(len(routes), dtype=np.intp)  # each route's current point
+    vias: list[list[int]] = [[] for _ in routes]
+    live = np.nonzero(sizes > 1)[0]
+    while len(live):
+        k, m = at[live], sizes[live]
+        c = m - 1 - k  # the later points of each live route
+        owner = np.repeat(np.arange(len(live)), c)
+        later = k[owner] + 1 + (np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c))  # j > k
+        kk = first[live][owner] + k[owner]
+        jv = first[live][owner] + later
+        d = q[jv] - q[kk]
+        n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
+        seg = np.repeat(np.arange(len(kk)), n)
+        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+        f = q[kk[seg]] + t[:, None] * d[seg]
+        # the corners round a sample: floor and ceil of each coordinate, one corner where it is
+        # whole; on the doubled grid (code floor + ceil) one lookup answers for all of them
+        code = (np.floor(f) + np.ceil(f)).astype(np.intp)
+        bad = flat[base[live][owner][seg] + code[:, 0] * hgt + code[:, 1]]
+        sees = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
+        # the farthest later point each live route sees (at least the next)
+        far = np.full(len(live), -1, dtype=np.intp)
+        np.maximum.at(far, owner[sees], later[sees])
+        nxt = np.where(far >= 0, far, k + 1)
+        for ri, j, mr in zip(live.tolist(), nxt.tolist(), m.tolist(), strict=True):
+            if j < mr - 1:
+                vias[ri].append(j)
+        at[live] = nxt
+        live = live[nxt < m - 1]
+    p, o = prof.part_mm, prof.grid_origin_mm
+    return [tuple((o[0] + route.pts[j][0] * p, o[1] + route.pts[j][1] * p) for j in via)
+            for route, via in zip(routes, vias, strict=True)]
 
 
 def _round_any(blocked: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
