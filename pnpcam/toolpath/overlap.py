@@ -238,6 +238,7 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
     gp = np.concatenate([bent, bent, g[up]])
     sp = np.concatenate([np.zeros(len(bent)), length[bent], s_all[up]])
     zp = np.concatenate([az[bent], bz[bent], r_all[up]])
+    gp, sp, zp = _below_the_top(gp, sp, zp, n)
     order = np.lexsort((zp, sp, gp))
     gp, sp, zp = gp[order], sp[order], zp[order]
     keep = _running_max_survivors(gp, zp)
@@ -261,6 +262,24 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
                 hull.append((lengths[c], b[2]))  # descend vertically last
         out.append(_unroll(a, b, xys[c], bends_of[c], lengths[c], hull))
     return out
+
+
+def _below_the_top(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.NDArray[np.float64], n: int
+                   ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The points ``(s, z)`` of groups ``g`` (``0 <= g < n``) less those that cannot be upper hull
+    vertices for a reason found without sorting: lower than their group's highest point and
+    strictly between its first and its last highest point along ``s`` (a point at least as high
+    on each side; :func:`_running_max_survivors` would drop it, and dropping it changes no other
+    point's running maxima, since a highest point is nearer on either side)."""
+    top = np.full(n, -np.inf)
+    np.maximum.at(top, g, z)
+    at_top = z == top[g]
+    first = np.full(n, np.inf)
+    last = np.full(n, -np.inf)
+    np.minimum.at(first, g[at_top], s[at_top])
+    np.maximum.at(last, g[at_top], s[at_top])
+    keep = ~((z < top[g]) & (s > first[g]) & (s < last[g]))
+    return g[keep], s[keep], z[keep]
 
 
 def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
