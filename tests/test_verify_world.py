@@ -429,3 +429,28 @@ def test_free_graph_is_the_grid_graph_without_blocked_steps(cx, cy, data):
     rows = np.repeat(np.arange(cx * cy), np.diff(g.indptr))
     assert set(zip(rows.tolist(), g.indices.tolist(), strict=True)) == want and (g.data == 1).all()
     assert all((np.diff(g.indices[g.indptr[k]:g.indptr[k + 1]]) > 0).all() for k in range(cx * cy))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=64, max_size=64), st.integers(0, 7), st.integers(0, 7),
+       st.integers(0, 7), st.integers(0, 7), st.integers(1, 6), st.integers(0, 12))
+def test_bounded_route_search_is_the_full_one(heights, ai, aj, bi, bj, below, radius):
+    """The grid route's first Dijkstra stops at a radius (then, if the end is not reached, the
+    full search runs): any radius gives the route the full search gives."""
+    import dataclasses
+    from unittest import mock
+
+    from pnpcam.toolpath import overlap
+    from pnpcam.toolpath.overlap import route_corners
+
+    prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
+    h = np.asarray(heights, dtype=np.int64).reshape(8, 8)
+    p = prof.part_mm
+    a, b = ((ai + 0.5) * p, (aj + 0.5) * p, 0.0), ((bi + 0.5) * p, (bj + 0.5) * p, 0.0)
+    with mock.patch.object(overlap, "_search_radius", lambda near: 10**9):
+        full = route_corners(h, prof, a, b, below)
+    with mock.patch.object(overlap, "_search_radius", lambda near: radius):
+        bounded = route_corners(h, prof, a, b, below)
+    assert (full is None) == (bounded is None)
+    if full is not None and bounded is not None:
+        assert full.pts == bounded.pts and (full.blocked == bounded.blocked).all()

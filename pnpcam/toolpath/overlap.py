@@ -617,8 +617,18 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
             lo = mid + 1
     free = r <= lo
     starts = [i * cy + j for i, j in src if free[i, j]]
-    dist, pred, _ = dijkstra(corners.graph(lo), indices=starts, min_only=True, return_predecessors=True)
-    goals = [i * cy + j for i, j in dst if free[i, j] and np.isfinite(dist[i * cy + j])]
+    ends = [(i, j) for i, j in dst if free[i, j]]
+    graph = corners.graph(lo)
+    # Dijkstra settles nodes in order of distance, and with unit steps a node's predecessor is
+    # fixed when it is first reached, by a node one step nearer: so a search that stops at
+    # distance U gives every node within U the distance and predecessor the full search gives.
+    # First within a little more than the corner distance (most routes), else in full.
+    near = min(abs(i - si) + abs(j - sj) for si, sj in src if free[si, sj] for i, j in ends) if starts and ends else 0
+    dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True, limit=_search_radius(near))
+    goals = [i * cy + j for i, j in ends if np.isfinite(dist[i * cy + j])]
+    if not goals:
+        dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
+        goals = [i * cy + j for i, j in ends if np.isfinite(dist[i * cy + j])]
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
@@ -634,6 +644,11 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
     pts = ((sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [on[0], *turns, on[-1]]),
            (sb[0] + 0.5, sb[1] + 0.5))
     return CornerRoute(pts, corners.blocked(lo))
+
+
+def _search_radius(near: int) -> int:
+    """How far (unit steps) the first, bounded route search goes for ends ``near`` steps apart."""
+    return near + near // 4 + 6
 
 
 def pull_taut(routes: list[CornerRoute], prof: MachineProfile) -> list[tuple[tuple[float, float], ...]]:
