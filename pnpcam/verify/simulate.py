@@ -336,7 +336,7 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool 
     for n, raw in enumerate(lines, start=1):
         tip = interp.tip()
         absolute = interp.absolute
-        run.line(n, interp.step(raw, n), tip, strip_comment(raw), absolute)
+        run.line(n, interp.step(raw, n), tip, strip_comment(raw) if hazards else "", absolute)  # code text: hazards only
     run.timer.sync()
     if run.carrying is not None:
         run.bad(len(lines), "program ends while carrying a part")
