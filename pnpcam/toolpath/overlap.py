@@ -324,7 +324,11 @@ def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float
     if not bends:
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
         return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
-    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
+    if len(bends) == 1:  # an L-shaped or midpoint detour: one waypoint
+        w0 = bends[0]
+        inner = [(s, z) for s, z in hull[1:-1] if abs(s - w0) > 1e-9]
+    else:
+        inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
     inner += [(w, _interp(w, hull)) for w in bends]
     inner.sort()
     knots = [0.0, *bends, length]
