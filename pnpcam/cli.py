@@ -193,11 +193,24 @@ dialects_dir_option = click.option(
     help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _SubcommandsOnDemand(click.Group):
+    """The group whose subcommands are registered by :mod:`pnpcam.cli_commands`,
+    :mod:`pnpcam.cli_report` and :mod:`pnpcam.cli_stream` (they import the whole pipeline),
+    imported when a subcommand is looked up or listed: ``pnpcam --version`` does not pay for them."""
+
+    def _register(self) -> None:
+        from pnpcam import cli_commands, cli_report, cli_stream  # noqa: F401  (register the subcommands)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        self._register()
+        return super().get_command(ctx, cmd_name)
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        self._register()
+        return super().list_commands(ctx)
+
+
+@click.group(cls=_SubcommandsOnDemand, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", "-V", prog_name="pnpcam")
 def main() -> None:
     """Pick-and-place CAM: turn one voxel structure into another on a gantry with a vacuum gripper."""
-
-
-
-from pnpcam import cli_commands, cli_report, cli_stream  # noqa: E402,F401  (register the subcommands)
