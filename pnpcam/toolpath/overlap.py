@@ -571,16 +571,6 @@ class CornerRoute:
     blocked: npt.NDArray[np.bool_]
 
 
-def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
-              below_cells: int, corners: CornerMap | None = None) -> tuple[tuple[float, float], ...] | None:
-    """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines
-    (:func:`route_corners`, then :func:`pull_taut`).  None when no route is lower than
-    ``below_cells`` (cells).  ``corners``: the walk's corner map of the heights ``h``, kept across
-    travels (made here when not given)."""
-    route = route_corners(h, prof, a, b, below_cells, corners)
-    return None if route is None else pull_taut([route], prof)[0]
-
-
 def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
                   below_cells: int, corners: CornerMap | None = None) -> CornerRoute | None:
     """The grid route between ``a`` and ``b`` before it is pulled taut: the lowest level of
