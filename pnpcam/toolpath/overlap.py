@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.geometry import clip_many_to_columns
+from pnpcam.geometry import slabs
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
@@ -47,17 +47,8 @@ def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[t
     right = np.maximum.accumulate(zs[::-1])[::-1]
     keep = np.ones(len(zs), dtype=bool)
     keep[1:-1] = (zs[1:-1] > left[:-2]) | (zs[1:-1] > right[2:])
-    out: list[tuple[float, float]] = []
-    for k in order[keep].tolist():
-        q = (float(s[k]), float(z[k]))
-        while len(out) >= 2:
-            (s1, z1), (s2, z2) = out[-2], out[-1]
-            if (s2 - s1) * (q[1] - z1) - (z2 - z1) * (q[0] - s1) >= 0:  # out[-1] is not above the chord
-                out.pop()
-            else:
-                break
-        out.append(q)
-    return out
+    kept = order[keep]
+    return _chain(s[kept].tolist(), z[kept].tolist())
 
 
 def travel_path(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
@@ -145,14 +136,7 @@ def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob]
     at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
     own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    # per job, its columns' corners in one contiguous run (legs are in job order)
-    cuts = np.searchsorted(cand, np.arange(len(jobs) + 1)).tolist()
-    out = []
-    for c, job in enumerate(jobs):
-        k0, k1 = cuts[c], cuts[c + 1]
-        out.append(_taut(job.a, job.b, xys[c], bends_of[c], lengths[c], s_in[k0:k1], s_out[k0:k1], req[k0:k1],
-                         at_start[k0:k1], job.lift_mm))
-    return out
+    return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req, at_start)
 
 
 def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
@@ -161,58 +145,190 @@ def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float,
     """Every column each leg's footprint (half-width: the leg's last field) meets, for all legs at once:
     ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
     footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
-    leg order."""
+    leg order, then by ``i``, then by ``j``.
+
+    The slab clip is separable: where a leg is inside the slab of grid row ``i`` depends on ``i``
+    only, where it is inside the slab of column ``j`` on ``j`` only, so both are clipped once per
+    row and once per column of the leg's block (:func:`~pnpcam.geometry.slabs`, the arithmetic
+    of :func:`~pnpcam.geometry.clip_to_columns` element for element) and a column's interval is
+    the intersection of its row's and its column's."""
     if not legs:
         e = np.zeros(0, dtype=np.intp)
         return e, e, np.zeros(0), np.zeros(0), e
     bl = np.asarray(blocks, dtype=np.intp)
     lg = np.asarray(legs, dtype=np.float64)
     ni, nj = bl[:, 1] - bl[:, 0] + 1, bl[:, 3] - bl[:, 2] + 1
-    size = ni * nj
-    leg = np.repeat(np.arange(len(legs)), size)
-    local = np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
-    nj_l = nj[leg]
-    ii = bl[leg, 0] + local // nj_l
-    jj = bl[leg, 2] + local % nj_l
-    t0, t1 = clip_many_to_columns(lg[leg, 1:3], lg[leg, 3:5], ii, jj, o, p, lg[leg, 7])
+    x0, x1 = _slab_runs(lg[:, 1], lg[:, 3], bl[:, 0], ni, o[0], p, lg[:, 7])  # per row of each block
+    y0, y1 = _slab_runs(lg[:, 2], lg[:, 4], bl[:, 2], nj, o[1], p, lg[:, 7])  # per column
+    # the block's (row, column) pairs, row-major: row r of the rows, column c of the columns
+    row_leg = np.repeat(np.arange(len(legs)), ni)
+    per_row = nj[row_leg]
+    row = np.repeat(np.arange(len(row_leg)), per_row)
+    col_first = np.cumsum(nj) - nj  # each leg's first entry in the columns
+    row_first = np.cumsum(per_row) - per_row  # each row's first entry in the pairs
+    col = np.arange(len(row)) + np.repeat(col_first[row_leg] - row_first, per_row)
+    t0 = np.maximum(x0[row], y0[col])
+    t1 = np.minimum(x1[row], y1[col])
+    leg = row_leg[row]
     length = lg[leg, 6]
     k = np.nonzero(np.where(length > 0, t0 < t1, t0 <= t1))[0]
-    s0, ln = lg[leg[k], 5], length[k]
-    return ii[k], jj[k], t0[k] * ln + s0, t1[k] * ln + s0, lg[leg[k], 0].astype(np.intp)
+    row, col, leg, ln = row[k], col[k], leg[k], length[k]
+    ii = bl[leg, 0] + (row - (np.cumsum(ni) - ni)[leg])
+    jj = bl[leg, 2] + (col - col_first[leg])
+    s0 = lg[leg, 5]
+    return ii, jj, t0[k] * ln + s0, t1[k] * ln + s0, lg[leg, 0].astype(np.intp)
 
 
-def _taut(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float], length: float,
-          s_in: npt.NDArray[np.float64], s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
-          at_start: npt.NDArray[np.bool_], lift_mm: float) -> list[Point]:
-    """The taut path along the polyline ``xy`` (unrolled ``length`` mm, waypoints at ``bends``)
-    over the columns entered at ``s_in`` and left at ``s_out`` with requirement ``req`` (mm)."""
+def _slab_runs(s: npt.NDArray[np.float64], e: npt.NDArray[np.float64], first: npt.NDArray[np.intp],
+               count: npt.NDArray[np.intp], origin: float, p: float, grow: npt.NDArray[np.float64]
+               ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Per leg ``k`` and each of its ``count[k]`` slabs ``first[k], first[k] + 1, ...`` along one
+    axis (leg from ``s[k]`` to ``e[k]`` on it, slabs ``origin + [idx, idx + 1] * p`` grown by
+    ``grow[k]``): the parameters ``(t0, t1)`` of the open overlap, clipped to [0, 1], leg-major
+    (:func:`~pnpcam.geometry.slabs`; ``t0 = 1, t1 = 0`` when the leg
+    is parallel to the slab and outside it)."""
+    leg = np.repeat(np.arange(len(count)), count)
+    idx = first[leg] + (np.arange(len(leg)) - np.repeat(np.cumsum(count) - count, count))
+    a, d, g = s[leg], (e - s)[leg], grow[leg]
+    lo = origin + idx * p - g
+    return slabs(a, d, lo, lo + p + 2 * g)
+
+
+def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_of: list[list[float]],
+              lengths: list[float], cand: npt.NDArray[np.intp], s_in: npt.NDArray[np.float64],
+              s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
+              at_start: npt.NDArray[np.bool_]) -> list[list[Point]]:
+    """The taut path of every job (``jobs[c]`` along the polyline ``xys[c]``, unrolled
+    ``lengths[c]`` mm, waypoints at ``bends_of[c]``) over its columns: column ``k`` belongs to job
+    ``cand[k]`` (sorted), is entered at ``s_in[k]`` and left at ``s_out[k]`` and needs ``req[k]``
+    mm.  The corners above each job's chord and the hull candidates among them (the running
+    maxima from either end, :func:`upper_hull`) are found for all jobs at once; the monotone
+    chain then runs over each job's few survivors."""
+    n = len(jobs)
+    az = np.asarray([job.a[2] for job in jobs], dtype=np.float64)
+    bz = np.asarray([job.b[2] for job in jobs], dtype=np.float64)
+    length = np.asarray(lengths, dtype=np.float64)
+    lift = np.asarray([job.lift_mm for job in jobs], dtype=np.float64)
+    # every corner: each column's entry and exit at its requirement, then each lifting job's
+    # point where the footprint leaves the start column, lift_mm above a
+    g = np.concatenate([cand, cand])
     s_all = np.concatenate([s_in, s_out])
     r_all = np.concatenate([req, req])
-    if lift_mm > 0:  # the point where the footprint leaves the start column: lift_mm above a
-        leave = s_out[at_start]
-        if len(leave):
-            s_all = np.append(s_all, float(leave.min()))
-            r_all = np.append(r_all, a[2] + lift_mm)
+    lifting = lift[cand[at_start]] > 0
+    if lifting.any():
+        lc, ls = cand[at_start][lifting], s_out[at_start][lifting]
+        first_leave = np.full(n, np.inf)
+        np.minimum.at(first_leave, lc, ls)
+        has = np.unique(lc)
+        g = np.concatenate([g, has])
+        s_all = np.concatenate([s_all, first_leave[has]])
+        r_all = np.concatenate([r_all, az[has] + lift[has]])
+    # a job that stays on its column: straight up to its highest requirement, or down
+    same = length[g] == 0
+    top = np.full(n, -np.inf)
+    if same.any():
+        np.maximum.at(top, g[same], r_all[same])
     # only corners above the straight chord from a to b can bend the path
-    chord = a[2] + (b[2] - a[2]) * (s_all / length if length > 0 else 0.0)
-    up = r_all > chord + 1e-9
-    if length == 0:  # same column: straight up or down, above every requirement on the way
-        top = float(r_all.max(initial=-np.inf))
-        return ([(a[0], a[1], top)] if top > max(a[2], b[2]) else []) + [b]
-    if not up.any():
-        hull = [(0.0, a[2]), (length, b[2])]
-    else:
-        s_pts = np.concatenate([[0.0, length], s_all[up]])
-        z_pts = np.concatenate([[a[2], b[2]], r_all[up]])
-        hull = upper_hull(s_pts, z_pts)
-        if hull[0] != (0.0, a[2]):
-            hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-        if hull[-1] != (length, b[2]):
-            hull.append((length, b[2]))  # descend vertically last
+    ln = length[g]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        chord = az[g] + (bz[g] - az[g]) * (s_all / ln)
+    up = ~same & (r_all > chord + 1e-9)
+    # the ends of each job with a corner above its chord, then those corners, sorted by job, s, z
+    bent = np.unique(g[up])
+    gp = np.concatenate([bent, bent, g[up]])
+    sp = np.concatenate([np.zeros(len(bent)), length[bent], s_all[up]])
+    zp = np.concatenate([az[bent], bz[bent], r_all[up]])
+    gp, sp, zp = _below_the_top(gp, sp, zp, n)
+    order = np.lexsort((zp, sp, gp))
+    gp, sp, zp = gp[order], sp[order], zp[order]
+    keep = _running_max_survivors(gp, zp)
+    sk, zk = sp[keep].tolist(), zp[keep].tolist()
+    cut = np.searchsorted(gp[keep], np.arange(n + 1)).tolist()
+    out: list[list[Point]] = []
+    for c, job in enumerate(jobs):
+        a, b = job.a, job.b
+        if lengths[c] == 0:
+            t = float(top[c])
+            out.append(([(a[0], a[1], t)] if t > max(a[2], b[2]) else []) + [b])
+            continue
+        k0, k1 = cut[c], cut[c + 1]
+        if k0 == k1:
+            hull = [(0.0, a[2]), (lengths[c], b[2])]
+        else:
+            hull = _chain(sk[k0:k1], zk[k0:k1])
+            if hull[0] != (0.0, a[2]):
+                hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
+            if hull[-1] != (lengths[c], b[2]):
+                hull.append((lengths[c], b[2]))  # descend vertically last
+        out.append(_unroll(a, b, xys[c], bends_of[c], lengths[c], hull))
+    return out
+
+
+def _below_the_top(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.NDArray[np.float64], n: int
+                   ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The points ``(s, z)`` of groups ``g`` (``0 <= g < n``) less those that cannot be upper hull
+    vertices for a reason found without sorting: lower than their group's highest point and
+    strictly between its first and its last highest point along ``s`` (a point at least as high
+    on each side; :func:`_running_max_survivors` would drop it, and dropping it changes no other
+    point's running maxima, since a highest point is nearer on either side)."""
+    top = np.full(n, -np.inf)
+    np.maximum.at(top, g, z)
+    at_top = z == top[g]
+    first = np.full(n, np.inf)
+    last = np.full(n, -np.inf)
+    np.minimum.at(first, g[at_top], s[at_top])
+    np.maximum.at(last, g[at_top], s[at_top])
+    keep = ~((z < top[g]) & (s > first[g]) & (s < last[g]))
+    return g[keep], s[keep], z[keep]
+
+
+def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """Per group of equal ``g`` (contiguous, points sorted by ``s`` within it), which points can be
+    upper hull vertices: the first and the last, and any point higher than every point before
+    it or every point after it in its group (the filter of :func:`upper_hull`, for all groups at
+    once: the heights are ranked exactly and each group's ranks lifted above the groups before
+    it, so one running maximum each way never crosses a group)."""
+    m = len(z)
+    if m == 0:
+        return np.zeros(0, dtype=bool)
+    _, rank = np.unique(z, return_inverse=True)
+    span = int(rank.max()) + 1
+    up = rank + g.astype(np.int64) * span
+    down = rank + (int(g.max()) - g.astype(np.int64)) * span
+    left = np.maximum.accumulate(up)
+    right = np.maximum.accumulate(down[::-1])[::-1]
+    keep = np.ones(m, dtype=bool)
+    inner = (g[1:-1] == g[:-2]) & (g[1:-1] == g[2:])  # neither the first nor the last of its group
+    keep[1:-1] = ~inner | (up[1:-1] > left[:-2]) | (down[1:-1] > right[2:])
+    return keep
+
+
+def _chain(s: list[float], z: list[float]) -> list[tuple[float, float]]:
+    """The monotone chain of :func:`upper_hull` over points already sorted and filtered."""
+    out: list[tuple[float, float]] = []
+    for q in zip(s, z, strict=True):
+        while len(out) >= 2:
+            (s1, z1), (s2, z2) = out[-2], out[-1]
+            if (s2 - s1) * (q[1] - z1) - (z2 - z1) * (q[0] - s1) >= 0:  # out[-1] is not above the chord
+                out.pop()
+            else:
+                break
+        out.append(q)
+    return out
+
+
+def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float], length: float,
+            hull: list[tuple[float, float]]) -> list[Point]:
+    """The tip points after ``a`` of the hull ``(s, z)`` along the polyline ``xy`` (unrolled
+    ``length`` mm, waypoints at ``bends``): a vertex at every waypoint, back on its leg."""
     if not bends:
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
         return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
-    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
+    if len(bends) == 1:  # an L-shaped or midpoint detour: one waypoint
+        w0 = bends[0]
+        inner = [(s, z) for s, z in hull[1:-1] if abs(s - w0) > 1e-9]
+    else:
+        inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
     inner += [(w, _interp(w, hull)) for w in bends]
     inner.sort()
     knots = [0.0, *bends, length]
@@ -255,16 +371,70 @@ def travel_candidates(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, 
     return [straight, *travel_paths(h, prof, a, b, carrying, vias, lift_mm)] if vias else [straight]
 
 
+@dataclass
+class Detours:
+    """A travel's detours before its grid route is pulled taut (:func:`plan_detours`): the
+    straight-path figures they are judged by, the L-shaped and midpoint detours that passed, and
+    the grid route, if any, still in corner units."""
+
+    a: Point
+    b: Point
+    below_mm: float
+    low_mm: float
+    t_climb_s: float
+    t_straight_s: float
+    kept: list[tuple[tuple[float, float], ...]]
+    route: CornerRoute | None
+
+    def passes(self, prof: MachineProfile, via: tuple[tuple[float, float], ...], over_cells: int | None) -> bool:
+        """Whether the detour through ``via`` can be faster than the straight path: its legs at
+        full speed, the least climb, and the climb over the column under its first waypoint
+        (``over_cells`` high; None off the grid) all take less than the straight path at full
+        speed."""
+        a, b, v = self.a, self.b, prof.limits.max_velocity_mm_s
+        xy = [(a[0], a[1]), *via, (b[0], b[1])]
+        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
+        # the detour passes over the column under its waypoint: at least that high
+        over = prof.grid_origin_mm[2] + float(over_cells) * prof.part_mm + self.below_mm if over_cells is not None else 0.0
+        t_via = (2 * max(self.low_mm, over) - a[2] - b[2]) / v[2]
+        return max(t_xy, self.t_climb_s, t_via) < self.t_straight_s
+
+
 def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
-                straight: list[Point], lift_mm: float = 0.0) -> list[tuple[tuple[float, float], ...]]:
+                straight: list[Point], lift_mm: float = 0.0,
+                corners: CornerMap | None = None) -> list[tuple[tuple[float, float], ...]]:
     """The waypoints of the detours :func:`travel_candidates` builds for the travel whose straight
-    taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing)."""
+    taut path over the heights ``h`` is ``straight`` (none when it climbs over nothing).
+    ``corners``: the walk's :class:`CornerMap` of ``h`` for the grid route (kept across travels)."""
+    d = plan_detours(h, prof, a, b, carrying, straight, lift_mm, corners)
+    if d is None:
+        return []
+    if d.route is not None:
+        route = pull_taut([d.route], prof)[0]
+        if route and d.passes(prof, route, _height_under(h, prof, route[0])):
+            return [*d.kept, route]
+    return d.kept
+
+
+def _height_under(h: npt.NDArray[np.int64], prof: MachineProfile, xy: tuple[float, float]) -> int | None:
+    """Height (cells) of the column under the point ``xy`` (mm), None off the grid."""
+    i, j = _column_of((xy[0], xy[1], 0.0), prof.grid_origin_mm, prof.part_mm)
+    nx, ny = h.shape
+    return int(h[i, j]) if 0 <= i < nx and 0 <= j < ny else None
+
+
+def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
+                 straight: list[Point], lift_mm: float = 0.0, corners: CornerMap | None = None) -> Detours | None:
+    """:func:`detour_vias` up to the grid route's pull: the L-shaped and midpoint detours that
+    pass, and the grid route in corner units (its pull and its test are done for many travels
+    at once by the caller, :func:`pull_taut`).  None when the straight path climbs over nothing."""
     low = max(a[2] + lift_mm, b[2])
     if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
-        return []  # it climbs over nothing higher than its ends: no detour is lower
+        return None  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
-    t_straight = _velocity_time_s([a, *straight], v)
-    t_climb = (2 * low - a[2] - b[2]) / v[2]
+    p, o = prof.part_mm, prof.grid_origin_mm
+    below = p if carrying else 0.0
+    d = Detours(a, b, below, low, (2 * low - a[2] - b[2]) / v[2], _velocity_time_s([a, *straight], v), [], None)
     vias: list[tuple[tuple[float, float], ...]] = []
     dx, dy = b[0] - a[0], b[1] - a[1]
     if dx and dy:
@@ -274,24 +444,10 @@ def detour_vias(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Poi
         (ex0, ex1), (ey0, ey1), _ = prof.envelope_mm  # the tip stays inside the machine
         for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
             vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
-    p, o = prof.part_mm, prof.grid_origin_mm
-    below = p if carrying else 0.0
-    nx, ny = h.shape
+    d.kept = [via for via in vias if d.passes(prof, via, _height_under(h, prof, via[0]))]
     level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
-    route = route_via(h, prof, a, b, level)
-    if route:
-        vias.append(route)
-    kept: list[tuple[tuple[float, float], ...]] = []
-    for via in vias:
-        xy = [(a[0], a[1]), *via, (b[0], b[1])]
-        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
-        # the detour passes over the column under its waypoint: at least that high
-        i, j = _column_of((via[0][0], via[0][1], 0.0), o, p)
-        over = o[2] + float(h[i, j]) * p + below if 0 <= i < nx and 0 <= j < ny else 0.0
-        t_via = (2 * max(low, over) - a[2] - b[2]) / v[2]
-        if max(t_xy, t_climb, t_via) < t_straight:
-            kept.append(via)
-    return kept
+    d.route = route_corners(h, prof, a, b, level, corners)
+    return d
 
 
 def _velocity_time_s(pts: list[Point], v: tuple[float, float, float]) -> float:
@@ -310,29 +466,92 @@ def _corner_heights(h: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     return np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
 
 
+class CornerMap:
+    """The corner heights (:func:`_corner_heights`) of a walk's live column heights, kept up to
+    date one column change at a time, with the connected components of the corners at or below
+    each level (``scipy.ndimage.label``) made when first asked for and kept until a change
+    reaches that level.  A column changing by one changes the corners round it by at most one,
+    so it makes at most one level's components stale: along a walk most are reused.  The same
+    holds for the graph of the free corners at a level and for the table of corners above it,
+    kept the same way."""
+
+    def __init__(self, h: npt.NDArray[np.int64]) -> None:
+        self.h = np.array(h, dtype=np.int64)  # ``int64 (nx, ny)`` column heights (cells), live
+        self.r = _corner_heights(self.h)  # ``int64 (nx + 1, ny + 1)`` corner heights (cells)
+        self._labels: dict[int, npt.NDArray[np.int32]] = {}
+        self._graphs: dict[int, Any] = {}
+        self._blocked: dict[int, npt.NDArray[np.bool_]] = {}
+
+    def change(self, i: int, j: int, delta: int) -> None:
+        """Column ``(i, j)`` changes by ``delta`` cells (a pick: -1, a place: +1)."""
+        self.h[i, j] += delta
+        old = self.r[i : i + 2, j : j + 2].copy()
+        near = self.h[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]  # the columns round the four corners
+        pad = np.zeros((3, 3), dtype=np.int64)
+        pad[max(1 - i, 0) : max(1 - i, 0) + near.shape[0], max(1 - j, 0) : max(1 - j, 0) + near.shape[1]] = near
+        new = np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
+        self.r[i : i + 2, j : j + 2] = new
+        moved = old != new
+        if moved.any():  # the corners at or below a level change for levels in [low, high)
+            for level in range(int(np.minimum(old, new)[moved].min()), int(np.maximum(old, new)[moved].max())):
+                self._labels.pop(level, None)
+                self._graphs.pop(level, None)
+                self._blocked.pop(level, None)
+
+    def labels(self, level: int) -> npt.NDArray[np.int32]:
+        """Component label of every corner at or below ``level`` (0 for the corners above it)."""
+        lab = self._labels.get(level)
+        if lab is None:
+            from scipy import ndimage
+
+            lab = ndimage.label(self.r <= level)[0]
+            self._labels[level] = lab
+        return lab
+
+    def blocked(self, level: int) -> npt.NDArray[np.bool_]:
+        """:func:`_round_any` of the corners above ``level``: whether a point with these
+        ``floor + ceil`` coordinates has a corner above ``level`` round it."""
+        b = self._blocked.get(level)
+        if b is None:
+            b = _round_any(self.r > level)
+            self._blocked[level] = b
+        return b
+
+    def graph(self, level: int) -> Any:
+        """The 4-connected graph of the corners at or below ``level`` (:func:`_free_graph`)."""
+        g = self._graphs.get(level)
+        if g is None:
+            g = _free_graph(self.r <= level)
+            self._graphs[level] = g
+        return g
 
 
 @functools.lru_cache(maxsize=8)
-def _corner_graph_cached(cx: int, cy: int) -> tuple[object, npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+def _grid_steps(cx: int, cy: int) -> npt.NDArray[np.int32]:
+    """Per corner of a ``cx × cy`` grid (flat index ``i * cy + j``) its four neighbours' indices in
+    ascending order (``i - 1``, ``j - 1``, ``j + 1``, ``i + 1``), flat ``int32 (4 cx cy,)``."""
+    k = np.arange(cx * cy, dtype=np.int32)[:, None]
+    return (k + np.array([-cy, -1, 1, cy], dtype=np.int32)).ravel()
+
+
+def _free_graph(free: npt.NDArray[np.bool_]) -> Any:
+    """The 4-connected graph of the corners ``free`` (``bool (cx, cy)``) as a CSR matrix over all
+    corners (flat index ``i * cy + j``), unit edge lengths, each row's neighbours in ascending
+    order; a step into or out of a corner that is not free is no edge."""
     from scipy.sparse import csr_matrix
 
-    idx = np.arange(cx * cy).reshape(cx, cy)
-    us, vs = [], []
-    for u, v in ((idx[:-1, :], idx[1:, :]), (idx[:, :-1], idx[:, 1:])):
-        us += [u.ravel(), v.ravel()]
-        vs += [v.ravel(), u.ravel()]
-    uu, vv = np.concatenate(us), np.concatenate(vs)
-    g = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(cx * cy, cx * cy))
-    g.sort_indices()
-    coo = g.tocoo()
-    return g, coo.row.astype(np.intp), coo.col.astype(np.intp)
-
-
-def _corner_graph(cx: int, cy: int) -> tuple[Any, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
-    """The 4-connected graph of the ``cx × cy`` grid corners (a fresh copy whose ``data`` the
-    caller sets) and each stored edge's two corners, in ``data`` order."""
-    g, u, v = _corner_graph_cached(cx, cy)
-    return g.copy(), (u, v)  # type: ignore[attr-defined]
+    cx, cy = free.shape
+    n = cx * cy
+    step = np.zeros((cx, cy, 4), dtype=bool)  # to i - 1, j - 1, j + 1, i + 1
+    step[1:, :, 0] = free[1:] & free[:-1]
+    step[:, 1:, 1] = free[:, 1:] & free[:, :-1]
+    step[:, :-1, 2] = step[:, 1:, 1]
+    step[:-1, :, 3] = step[1:, :, 0]
+    per = step.reshape(n, 4).view(np.uint8)
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(per[:, 0] + per[:, 1] + per[:, 2] + per[:, 3], out=indptr[1:])
+    to = _grid_steps(cx, cy)[step.ravel()]
+    return csr_matrix((np.ones(len(to)), to, indptr), shape=(n, n))
 
 
 @functools.lru_cache(maxsize=64)
@@ -342,19 +561,30 @@ def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     return kk.astype(np.intp), jj.astype(np.intp)
 
 
-def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
-              below_cells: int) -> tuple[tuple[float, float], ...] | None:
-    """Waypoints of a route round the columns between ``a`` and ``b`` along grid lines: the lowest
-    level of corner heights that joins a corner of the start column to one of the end column
-    (bisection with ``scipy.ndimage.label``), the shortest 4-connected corner path at that level
-    (``scipy.sparse.csgraph.dijkstra``), pulled taut where the straight line between two of its
-    corners stays at that level.  None when no route is lower than ``below_cells`` (cells)."""
-    from scipy import ndimage
+@dataclass(frozen=True)
+class CornerRoute:
+    """A grid route before it is pulled taut: its points in corner units (the start column's
+    centre, the corner path's first corner, its turning points, its last corner, the end
+    column's centre) and the :meth:`CornerMap.blocked` table of its level."""
+
+    pts: tuple[tuple[float, float], ...]
+    blocked: npt.NDArray[np.bool_]
+
+
+def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point,
+                  below_cells: int, corners: CornerMap | None = None) -> CornerRoute | None:
+    """The grid route between ``a`` and ``b`` before it is pulled taut: the lowest level of
+    corner heights that joins a corner of the start column to one of the end column (bisection
+    over the components of :class:`CornerMap`), the shortest 4-connected corner path at that
+    level (``scipy.sparse.csgraph.dijkstra``) and its turning points.  None when no route is
+    lower than ``below_cells`` (cells)."""
     from scipy.sparse.csgraph import dijkstra
 
     p = prof.part_mm
     o = prof.grid_origin_mm
-    r = _corner_heights(h)
+    if corners is None:
+        corners = CornerMap(h)
+    r = corners.r
     cx, cy = r.shape
     sa, sb = _column_of(a, o, p), _column_of(b, o, p)
     src = [(sa[0] + di, sa[1] + dj) for di in (0, 1) for dj in (0, 1)]
@@ -367,7 +597,7 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         return None
 
     def joined(level: int) -> bool:
-        lab, _ = ndimage.label(r <= level)
+        lab = corners.labels(level)
         s = {int(lab[c]) for c in src} - {0}
         return bool(s & ({int(lab[c]) for c in dst} - {0}))
 
@@ -380,15 +610,19 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         else:
             lo = mid + 1
     free = r <= lo
-    idx = np.arange(cx * cy).reshape(cx, cy)
-    graph, ends_uv = _corner_graph(cx, cy)
-    flat = free.ravel()
-    # a step into or out of a corner above the level is not an edge (dropped before the search)
-    graph.data = (flat[ends_uv[0]] & flat[ends_uv[1]]).astype(np.float64)
-    graph.eliminate_zeros()
-    starts = [int(idx[c]) for c in src if free[c]]
-    dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
-    goals = [int(idx[c]) for c in dst if free[c] and np.isfinite(dist[idx[c]])]
+    starts = [i * cy + j for i, j in src if free[i, j]]
+    ends = [(i, j) for i, j in dst if free[i, j]]
+    graph = corners.graph(lo)
+    # Dijkstra settles nodes in order of distance, and with unit steps a node's predecessor is
+    # fixed when it is first reached, by a node one step nearer: so a search that stops at
+    # distance U gives every node within U the distance and predecessor the full search gives.
+    # First within a little more than the corner distance (most routes), else in full.
+    near = min(abs(i - si) + abs(j - sj) for si, sj in src if free[si, sj] for i, j in ends) if starts and ends else 0
+    dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True, limit=_search_radius(near))
+    goals = [i * cy + j for i, j in ends if np.isfinite(dist[i * cy + j])]
+    if not goals:
+        dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True)
+        goals = [i * cy + j for i, j in ends if np.isfinite(dist[i * cy + j])]
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
@@ -397,34 +631,78 @@ def route_via(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point
         node = int(pred[node])
         path.append(node)
     path.reverse()
-    corners = [(k // cy, k % cy) for k in path]
+    on = [(k // cy, k % cy) for k in path]
     # the corner path's turning points: only they can be waypoints of the taut route
-    turns = [c for c, before, after in zip(corners[1:-1], corners[:-2], corners[2:], strict=True)
+    turns = [c for c, before, after in zip(on[1:-1], on[:-2], on[2:], strict=True)
              if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
-    pts = [(sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [corners[0], *turns, corners[-1]]),
-           (sb[0] + 0.5, sb[1] + 0.5)]
+    pts = ((sa[0] + 0.5, sa[1] + 0.5), *((float(i), float(j)) for i, j in [on[0], *turns, on[-1]]),
+           (sb[0] + 0.5, sb[1] + 0.5))
+    return CornerRoute(pts, corners.blocked(lo))
 
-    q = np.asarray(pts)
-    # which point sees which later one: the straight line between them with every corner round
-    # it at the level (sampled every half corner spacing), all pairs at once
-    kk, jv = _pairs(len(q))
-    d = q[jv] - q[kk]
-    n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
-    seg = np.repeat(np.arange(len(kk)), n)
-    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
-    f = q[kk[seg]] + t[:, None] * d[seg]
-    bad = np.zeros(len(t), dtype=bool)
-    for ii in (np.floor(f[:, 0]), np.ceil(f[:, 0])):
-        for jj in (np.floor(f[:, 1]), np.ceil(f[:, 1])):
-            bad |= r[ii.astype(np.intp), jj.astype(np.intp)] > lo
-    sees = np.zeros((len(q), len(q)), dtype=bool)
-    sees[kk, jv] = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
-    via: list[tuple[float, float]] = []
-    k = 0
-    while k < len(pts) - 1:  # from each point on, the farthest later one it sees (at least the next)
-        ok = np.nonzero(sees[k, k + 1 :])[0]
-        j = k + 1 + int(ok.max()) if len(ok) else k + 1
-        if j < len(pts) - 1:
-            via.append(pts[j])
-        k = j
-    return tuple((o[0] + i * p, o[1] + j * p) for i, j in via)
+
+def _search_radius(near: int) -> int:
+    """How far (unit steps) the first, bounded route search goes for ends ``near`` steps apart."""
+    return near + near // 4 + 6
+
+
+def pull_taut(routes: list[CornerRoute], prof: MachineProfile) -> list[tuple[tuple[float, float], ...]]:
+    """Each route's waypoints (work mm): from each of its points on, the farthest later one the
+    straight line reaches with every corner round it at the route's level (sampled every half
+    corner spacing), until the end.  All routes step together: each round tests, for every
+    route not yet at its end, the lines from its current point to all later ones at once."""
+    if not routes:
+        return []
+    sizes = np.asarray([len(r.pts) for r in routes], dtype=np.intp)
+    q = np.asarray([pt for r in routes for pt in r.pts], dtype=np.float64)
+    first = np.cumsum(sizes) - sizes
+    tables: dict[int, int] = {}
+    for r in routes:
+        tables.setdefault(id(r.blocked), len(tables))
+    uniq = {id(r.blocked): r.blocked for r in routes}
+    flat = np.concatenate([uniq[k].ravel() for k in tables])
+    w, hgt = routes[0].blocked.shape
+    base = np.asarray([tables[id(r.blocked)] for r in routes], dtype=np.intp) * (w * hgt)
+    at = np.zeros(len(routes), dtype=np.intp)  # each route's current point
+    vias: list[list[int]] = [[] for _ in routes]
+    live = np.nonzero(sizes > 1)[0]
+    while len(live):
+        k, m = at[live], sizes[live]
+        c = m - 1 - k  # the later points of each live route
+        owner = np.repeat(np.arange(len(live)), c)
+        later = k[owner] + 1 + (np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c))  # j > k
+        kk = first[live][owner] + k[owner]
+        jv = first[live][owner] + later
+        d = q[jv] - q[kk]
+        n = (2 * np.abs(d).sum(axis=1)).astype(np.intp) + 2
+        seg = np.repeat(np.arange(len(kk)), n)
+        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+        f = q[kk[seg]] + t[:, None] * d[seg]
+        # the corners round a sample: floor and ceil of each coordinate, one corner where it is
+        # whole; on the doubled grid (code floor + ceil) one lookup answers for all of them
+        code = (np.floor(f) + np.ceil(f)).astype(np.intp)
+        bad = flat[base[live][owner][seg] + code[:, 0] * hgt + code[:, 1]]
+        sees = np.bincount(seg, weights=bad, minlength=len(kk)) == 0
+        # the farthest later point each live route sees (at least the next)
+        far = np.full(len(live), -1, dtype=np.intp)
+        np.maximum.at(far, owner[sees], later[sees])
+        nxt = np.where(far >= 0, far, k + 1)
+        for ri, j, mr in zip(live.tolist(), nxt.tolist(), m.tolist(), strict=True):
+            if j < mr - 1:
+                vias[ri].append(j)
+        at[live] = nxt
+        live = live[nxt < m - 1]
+    p, o = prof.part_mm, prof.grid_origin_mm
+    return [tuple((o[0] + route.pts[j][0] * p, o[1] + route.pts[j][1] * p) for j in via)
+            for route, via in zip(routes, vias, strict=True)]
+
+
+def _round_any(blocked: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """``bool (2 cx - 1, 2 cy - 1)``: at ``(2i, 2j)`` whether corner ``(i, j)`` is blocked, at an odd
+    index whether either corner beside it (or any of the four round it, both odd) is: the
+    answer for a point whose coordinates have that ``floor + ceil``."""
+    cx, cy = blocked.shape
+    out = np.zeros((2 * cx - 1, 2 * cy - 1), dtype=bool)
+    out[::2, ::2] = blocked
+    out[1::2, ::2] = blocked[:-1] | blocked[1:]
+    out[:, 1::2] = out[:, :-1:2] | out[:, 2::2]
+    return out
