@@ -6,8 +6,10 @@ KLIPPER_DIR is a Klipper checkout (https://github.com/Klipper3d/klipper) with th
 micro-controller's data dictionary built (``printf 'CONFIG_MACH_LINUX=y\\n' > .config && make
 olddefconfig && make``: ``out/klipper.dict``) and klippy's Python dependencies installed for
 the interpreter given by ``$KLIPPY_PYTHON`` (default ``python3``: cffi, greenlet, pyserial,
-jinja2, markupsafe).  For each job the script builds the program for ``klipper-gantry``,
-replaces the homing lines by ``SET_KINEMATIC_POSITION`` at the start position pnpcam's timing
+jinja2, markupsafe).  For each job (default: wall → pyramid, castle → starfish, eiger → stairs)
+the script builds the program as a user does (``python -m pnpcam build SOURCE DEST --machine
+klipper-gantry -o job.gcode``: default strategy and objective), reads pnpcam's estimate from the
+program's header, replaces the homing lines by ``SET_KINEMATIC_POSITION`` at the start position pnpcam's timing
 assumes, runs ``klippy.py printer.cfg -i job.gcode -o job.serial -d out/klipper.dict`` (Klipper
 plans every move with its own look-ahead and ends with "Exiting (print time …s)"), and prints
 both times.  The printer.cfg carries the profile's limits; ``minimum_cruise_ratio`` is run at
@@ -23,12 +25,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from pnpcam.job import build_job, start_position
+from pnpcam.job import start_position
 from pnpcam.machine.profile import load_profile
-from pnpcam.plan.planner import plan
-from pnpcam.plan.scene import SceneOptions, make_scene
-from pnpcam.resources import sample_path
-from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
 
 CFG = """[mcu]
 serial: /tmp/klipper_host_mcu
@@ -77,21 +75,27 @@ pin: gpio20
 
 def main() -> None:
     kdir = Path(sys.argv[1])
-    pairs = sys.argv[2:] or ["pyramid", "igloo", "castle", "starfish"]
+    pairs = sys.argv[2:] or ["wall", "pyramid", "castle", "starfish", "eiger", "stairs"]
     py = os.environ.get("KLIPPY_PYTHON", "python3")
     prof = load_profile("klipper-gantry")
     lim = prof.limits
     print("| job | moves | pnpcam estimate | Klipper, minimum_cruise_ratio 0 | difference | Klipper, 0.5 (default) | difference |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for a, b in zip(pairs[::2], pairs[1::2], strict=True):
-        grids = [voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=prof.part_mm)) for n in (a, b)]
-        job = build_job(plan(make_scene(*grids, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), "los"), prof)
-        x, y, z = start_position(prof)
-        lines = [ln for ln in job.program.text.splitlines() if ln not in prof.dialect.home]
-        first = next(i for i, ln in enumerate(lines) if ln.startswith("G0"))
-        lines.insert(first, f"SET_KINEMATIC_POSITION X={x:g} Y={y:g} Z={z:g}")
-        row = [f"{a} -> {b}", str(job.plan.n_moves), f"{job.timing.total_s:.1f} s"]
         with tempfile.TemporaryDirectory() as tmp:
+            built = Path(tmp) / "built.gcode"
+            subprocess.run([sys.executable, "-m", "pnpcam", "build", a, b, "--machine", prof.name, "-o", str(built)],
+                           check=True, capture_output=True)
+            text = built.read_text()
+            est = re.search(r"^; estimated machine time ([\d.]+) s", text, re.M)
+            moves = re.search(r"^; moves (\d+),", text, re.M)
+            assert est and moves, "the program's header has no estimate"
+            total_s = float(est.group(1))
+            x, y, z = start_position(prof)
+            lines = [ln for ln in text.splitlines() if ln not in prof.dialect.home]
+            first = next(i for i, ln in enumerate(lines) if ln.startswith("G0"))
+            lines.insert(first, f"SET_KINEMATIC_POSITION X={x:g} Y={y:g} Z={z:g}")
+            row = [f"{a} -> {b}", moves.group(1), f"{total_s:.1f} s"]
             g = Path(tmp) / "job.gcode"
             g.write_text("\n".join(lines) + "\n")
             for mcr in (0.0, 0.5):
@@ -106,7 +110,7 @@ def main() -> None:
                 m = re.search(r"Exiting \(print time ([\d.]+)s\)", log.read_text())
                 assert m, "klippy did not report a print time"
                 t = float(m.group(1))
-                row += [f"{t:.1f} s", f"{(job.timing.total_s / t - 1) * 100:+.2f} %"]
+                row += [f"{t:.1f} s", f"{(total_s / t - 1) * 100:+.2f} %"]
         print("| " + " | ".join(row) + " |")
 
 
