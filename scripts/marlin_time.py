@@ -16,7 +16,9 @@ times the blocks from the trapezoids Marlin planned (in steps, as ``stepper.cpp`
 Marlin's settings are Configuration.h's defaults (what M502 loads: 80/80/400/500 steps/mm,
 M204 T3000, M205 B20000, SLOWDOWN's 20 ms minimum segment time) with the profile's limits
 (M203, M201, M205 J) for X, Y and Z; the run is done with M205 B0 (no slowdown: what pnpcam
-models) and with the default B20000.  Marlin's
+models), with the default B20000, and, as a diagnostic, with M205 B0 and every G0 at F1e7 (so
+only the axes' M203 limits bound a rapid, which is what pnpcam's junction-deviation model
+assumes; the program's own G0 F is a path-speed limit in Marlin).  Marlin's
 S_CURVE_ACCELERATION (off by default, and off in this profile) keeps each block's
 acceleration time, so it would not change these figures.  Nothing here runs in the tests.
 """
@@ -36,8 +38,12 @@ MIN_SEGMENT_TIME_US = 20000       # Marlin Configuration_adv.h DEFAULT_MINSEGMEN
 WORD = re.compile(r"([A-Z])(-?[\d.]+)")
 
 
-def harness_input(text: str, start: tuple[float, float, float]) -> tuple[str, float]:
-    """The harness's ``L x y z F`` / ``S`` lines for a Marlin program, and its dwells in s."""
+def harness_input(text: str, start: tuple[float, float, float], g0_feed_mm_min: float | None = None) -> tuple[str, float]:
+    """The harness's ``L x y z F`` / ``S`` lines for a Marlin program, and its dwells in s.
+
+    ``g0_feed_mm_min``: if given, every G0 runs at this feed instead of the program's (a
+    diagnostic: a huge value leaves only the axes' limits, what pnpcam assumes for a rapid).
+    """
     pos = dict(zip("XYZ", start, strict=True))
     feed = 0.0
     out: list[str] = []
@@ -52,7 +58,8 @@ def harness_input(text: str, start: tuple[float, float, float]) -> tuple[str, fl
             for k in "XYZ":
                 pos[k] = words.get(k, pos[k])
             feed = words.get("F", feed)
-            out.append(f"L {pos['X']:.4f} {pos['Y']:.4f} {pos['Z']:.4f} {feed:g}")
+            f = g0_feed_mm_min if code == "G0" and g0_feed_mm_min is not None else feed
+            out.append(f"L {pos['X']:.4f} {pos['Y']:.4f} {pos['Z']:.4f} {f:g}")
         elif code == "G4":
             dwell_s += words.get("P", 0.0) / 1000.0 + words.get("S", 0.0)
             out.append("S")
@@ -70,8 +77,8 @@ def main() -> None:
     lim = prof.limits
     start = start_position(prof)
     print("| job | moves | pnpcam estimate | Marlin planner.cpp, M205 B0 | difference "
-          "| Marlin, M205 B20000 (default, SLOWDOWN) | difference |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+          "| Marlin, M205 B20000 (default, SLOWDOWN) | difference | Marlin, G0 at the axes' limits (diagnostic) | difference |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for a, b in zip(pairs[::2], pairs[1::2], strict=True):
         with tempfile.TemporaryDirectory() as tmp:
             built = Path(tmp) / "job.gcode"
@@ -82,17 +89,17 @@ def main() -> None:
         moves = re.search(r"^; moves (\d+),", text, re.M)
         assert est and moves, "the program's header has no estimate"
         total_s = float(est.group(1))
-        lines, dwell_s = harness_input(text, start)
         row = [f"{a} -> {b}", moves.group(1), f"{total_s:.1f} s"]
         notes = []
-        for seg_us in (0, MIN_SEGMENT_TIME_US):
+        for seg_us, g0_feed in ((0, None), (MIN_SEGMENT_TIME_US, None), (0, 1e7)):
+            lines, dwell_s = harness_input(text, start, g0_feed)
             args = [lim.max_velocity_mm_s[0], lim.max_velocity_mm_s[2], lim.max_accel_mm_s2[0], lim.max_accel_mm_s2[2],
                     prof.timing.junction_deviation_mm, seg_us, *start]
             res = subprocess.run([exe, *map(str, args)], input=lines, capture_output=True, text=True, check=True)
             motion_s, blocks, delay_ms = res.stdout.split()
             t = float(motion_s) + dwell_s + int(delay_ms) / 1000.0
             row += [f"{t:.1f} s", f"{(total_s / t - 1) * 100:+.2f} %"]
-            notes.append(f"B{seg_us}: {blocks} blocks, motion {float(motion_s):.1f} s, first-move delays {delay_ms} ms")
+            notes.append(f"B{seg_us}{' G0 F1e7' if g0_feed else ''}: {blocks} blocks, motion {float(motion_s):.1f} s, first-move delays {delay_ms} ms")
         print("| " + " | ".join(row) + " |")
         print(f"  ({a} -> {b}: dwells {dwell_s:.1f} s; " + "; ".join(notes) + ")", file=sys.stderr)
 
