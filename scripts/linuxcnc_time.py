@@ -1,6 +1,7 @@
 """pnpcam's machine-time estimate against LinuxCNC's own trajectory planner (a headless sim).
 
     python scripts/linuxcnc_time.py [SOURCE DEST [BUILD OPTIONS ...]]
+    python scripts/linuxcnc_time.py --program JOB.ngc   (a linuxcnc-gantry program built before)
 
 Needs LinuxCNC 2.9 (Debian ``linuxcnc-uspace``: ``linuxcnc``, ``milltask``, ``rtapi_app`` and the
 ``linuxcnc`` / ``hal`` Python modules of ``/usr/bin/python3``).  The script builds the program as
@@ -14,7 +15,10 @@ small ``linuxcnc``-module script that homes, moves (MDI) to the start position p
 assumes, runs the program in auto mode and waits until the interpreter is idle.  The time is
 counted by an ``integ`` HAL component in the servo thread (input 1 while the program runs): it
 adds the nominal servo period every cycle, so it is LinuxCNC's own motion time even where the
-host's scheduling makes a cycle late; the wall-clock time is printed next to it.  Nothing here
+host's scheduling makes a cycle late; the wall-clock time is printed next to it.  Run it on a
+quiet machine: once, under a parallel test run (servo cycles up to 68 ms late), the non-realtime
+sim stopped moving at line 1,012 of 7,137 while its task waited for motion; the display now
+gives up after 60 s without motion and says where.  Nothing here
 runs in the tests.
 """
 
@@ -88,7 +92,16 @@ try:
     t0 = time.monotonic()
     c.auto(linuxcnc.AUTO_RUN, 0)
     wait(lambda: s.interp_state != linuxcnc.INTERP_IDLE, 10)
-    wait(lambda: s.interp_state == linuxcnc.INTERP_IDLE and s.queue == 0, 24 * 3600)
+    last = [None, time.monotonic()]
+
+    def done():
+        if s.position != last[0]:
+            last[:] = [s.position, time.monotonic()]
+        elif time.monotonic() - last[1] > 60:  # no dwell is that long
+            raise RuntimeError(f"motion stalled at program line {s.motion_line}")
+        return s.interp_state == linuxcnc.INTERP_IDLE and s.queue == 0
+
+    wait(done, 24 * 3600)
     wall = time.monotonic() - t0
     hal.set_p("pnpcam-run-f.in", "0")
     hal.set_p("pnpcam-gate.in1", "0")
@@ -180,8 +193,11 @@ def main() -> None:
             tmpd = tempfile.mkdtemp(prefix="linuxcnc-time-")
         tmp = Path(tmpd)
         prog = tmp / "job.ngc"
-        subprocess.run([sys.executable, "-m", "pnpcam", "build", *args, "--machine", prof.name, "-o", str(prog)],
-                       check=True, capture_output=True)
+        if args[0] == "--program":
+            prog.write_text(Path(args[1]).read_text())
+        else:
+            subprocess.run([sys.executable, "-m", "pnpcam", "build", *args, "--machine", prof.name, "-o", str(prog)],
+                           check=True, capture_output=True)
         text = prog.read_text()
         est = re.search(r"^\(estimated machine time ([\d.]+) s", text, re.M)
         moves = re.search(r"^\(moves (\d+),", text, re.M)
