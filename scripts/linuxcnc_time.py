@@ -6,8 +6,8 @@
 Needs LinuxCNC 2.9 (Debian ``linuxcnc-uspace``: ``linuxcnc``, ``milltask``, ``rtapi_app`` and the
 ``linuxcnc`` / ``hal`` Python modules of ``/usr/bin/python3``).  The script builds the program as
 a user does (``python -m pnpcam build SOURCE DEST --machine linuxcnc-gantry -o job.ngc`` plus
-BUILD OPTIONS; default ``pyramid igloo``, 407 moves: LinuxCNC runs in real time, so that takes
-about 45 min; ``pyramid igloo --voxels 30`` takes 45 s), writes a simulator configuration with the profile's settings (trivkins XYZ,
+BUILD OPTIONS; default ``pyramid igloo --voxels 200``, 46 moves, about 5 min: LinuxCNC runs in
+real time, so the full ``pyramid igloo`` takes about 45 min and ``--voxels 30`` 45 s), writes a simulator configuration with the profile's settings (trivkins XYZ,
 [TRAJ] MAX_LINEAR_VELOCITY 120 mm/s as the profile assumes, each axis' MAX_VELOCITY and
 MAX_ACCELERATION from the profile, default trapezoidal planner, 1 ms servo period, the sim
 HAL of LinuxCNC's ``basic_sim.tcl``) and starts ``linuxcnc`` on it with a display of its own: a
@@ -183,7 +183,7 @@ TRAJ_MAX_VELOCITY_MM_S = 120.0  # machines/linuxcnc-gantry.toml: [TRAJ] MAX_LINE
 
 
 def main() -> None:
-    args = sys.argv[1:] or ["pyramid", "igloo"]
+    args = sys.argv[1:] or ["pyramid", "igloo", "--voxels", "200"]
     prof = load_profile("linuxcnc-gantry")
     lim = prof.limits
     wx, wy, wz = prof.work_offset_mm
