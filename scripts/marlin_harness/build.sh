@@ -2,7 +2,8 @@
 # Build the host harness around Marlin 2's unchanged src/module/planner.cpp (for
 # scripts/marlin_time.py).
 #   sh scripts/marlin_harness/build.sh MARLIN_CHECKOUT [OUT_DIR]
-# MARLIN_CHECKOUT: a checkout of https://github.com/MarlinFirmware/Marlin (2.1.x).  Its Marlin/src
+# MARLIN_CHECKOUT: a checkout of https://github.com/MarlinFirmware/Marlin (2.1.x; used with
+# bugfix-2.1.x at 3c929ab18: later versions may rename what main.cpp calls).  Its Marlin/src
 # and its default Configuration.h / Configuration_adv.h are copied into OUT_DIR (default
 # /tmp/marlin-harness), never into pnpcam; the one change to the configuration is the board,
 # BOARD_LINUX_RAMPS, whose HAL (src/HAL/LINUX) compiles on the host.  Every motion setting the
