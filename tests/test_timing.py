@@ -155,3 +155,29 @@ def _lim(a, b):
     v = min(lim / x for lim, x in zip(LIM.max_velocity_mm_s, u, strict=True) if x > 1e-12)
     acc = min(lim / x for lim, x in zip(LIM.max_accel_mm_s2, u, strict=True) if x > 1e-12)
     return v, acc
+
+
+# ------------------------------------------------------------ stop model without jerk control
+
+TRAP = TimingModel("stop", 0.01, 5.0, "", stop_segments="trapezoid")
+LCNC = Limits((120.0, 120.0, 40.0), (800.0, 800.0, 300.0), (10000.0, 10000.0, 5000.0))
+
+
+@pytest.mark.parametrize(("disp", "feed", "cap", "want_s"), [
+    ((100.0, 0.0, 0.0), 0.0, 0.0, 100 / 120 + 120 / 800),  # cruise: L/v + v/a (LinuxCNC's sim: 0.98 s)
+    ((5.0, 0.0, 0.0), 0.0, 0.0, 2 * math.sqrt(5 / 800)),  # too short to cruise: a triangle
+    ((0.0, 0.0, 30.0), 600.0, 0.0, 30 / 10 + 10 / 300),  # a feed move under its feed rate
+    # a diagonal rapid: the axes would allow 120·√2 mm/s; [TRAJ] MAX_LINEAR_VELOCITY holds it at 120
+    ((100.0, 100.0, 0.0), 0.0, 120.0, math.hypot(100, 100) / 120 + 120 / (800 * math.sqrt(2))),
+    ((100.0, 100.0, 0.0), 0.0, 0.0, math.hypot(100, 100) / (120 * math.sqrt(2)) + 120 / 800),
+])
+def test_stop_trapezoid_is_the_closed_form_rest_to_rest_time(disp, feed, cap, want_s):
+    from pnpcam.timing.planner import segments_durations_s
+
+    model = dataclasses.replace(TRAP, max_path_velocity_mm_s=cap)
+    got = segments_durations_s(np.zeros((1, 3)), np.array([disp]), np.array([feed]), np.array([True]), model, LCNC)
+    assert got[0] == pytest.approx(want_s, rel=1e-12)
+    # ruckig's jerk-limited profile of the same move is never faster
+    jerk = segments_durations_s(np.zeros((1, 3)), np.array([disp]), np.array([feed]), np.array([True]),
+                                dataclasses.replace(model, stop_segments="jerk_limited"), LCNC)
+    assert jerk[0] >= got[0] - 1e-9

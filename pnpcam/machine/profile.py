@@ -44,12 +44,19 @@ class TimingModel:
         junction_deviation_mm: δ of the junction-deviation model.
         square_corner_velocity_mm_s: Klipper's ``square_corner_velocity``.
         source: where the setting comes from (firmware default or the machine's configuration).
+        stop_segments: the ``stop`` model's rest-to-rest profile: ``"jerk_limited"`` (ruckig,
+            with the profile's jerk limits) or ``"trapezoid"`` (constant acceleration: a planner
+            without jerk control, such as LinuxCNC 2.9's).
+        max_path_velocity_mm_s: the firmware's cap on the path speed of every move, rapids
+            included (LinuxCNC ``[TRAJ] MAX_LINEAR_VELOCITY``); 0: none.
     """
 
     planner: str
     junction_deviation_mm: float
     square_corner_velocity_mm_s: float
     source: str
+    stop_segments: str = "jerk_limited"
+    max_path_velocity_mm_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -215,6 +222,8 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             junction_deviation_mm=tim.float_("junction_deviation_mm", 0.01, lo=0.0, hi=10, lo_open=True),
             square_corner_velocity_mm_s=tim.float_("square_corner_velocity_mm_s", 5.0, lo=0.0, hi=1000, lo_open=True),
             source=tim.str_("source", ""),
+            stop_segments=tim.str_("stop_segments", "jerk_limited", choices=("jerk_limited", "trapezoid")),
+            max_path_velocity_mm_s=tim.float_("max_path_velocity_mm_s", 0.0, lo=0.0, hi=5_000),
         ),
         work_offset=wo_mode,
         work_offset_mm=_vec3(wo.vec("machine_mm", 3, [0.0, 0.0, 0.0], lo=-10_000, hi=10_000)),

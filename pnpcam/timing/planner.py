@@ -6,8 +6,15 @@ profile's ``[timing] planner`` (``docs/machines.md``):
 ``stop``
     The machine stops at every vertex; each segment is a rest-to-rest, time-optimal,
     jerk-limited profile computed by ruckig (Berscheid & Kröger, RSS 2021) with the per-axis
-    velocity, acceleration and jerk limits.  This is LinuxCNC under ``G61`` (exact path: it
-    stops at every corner that is not colinear) and any firmware without look-ahead.
+    velocity, acceleration and jerk limits — or, with ``stop_segments = "trapezoid"``, a
+    constant-acceleration trapezoid at the speed and acceleration no axis exceeds (a planner
+    without jerk control: LinuxCNC 2.9's trajectory planner, measured in its own simulator,
+    docs/benchmarks.md).  This is LinuxCNC under ``G61`` (exact path: it stops at every corner
+    that is not colinear) and any firmware without look-ahead.
+
+Every model caps a move's path speed at ``max_path_velocity_mm_s`` where the profile gives it
+(LinuxCNC's ``[TRAJ] MAX_LINEAR_VELOCITY`` holds rapids too: a diagonal rapid is not the
+axes' combined speed).
 
 ``junction_deviation``
     GRBL 1.1 and Marlin 2 (``CLASSIC_JERK`` off): constant-acceleration trapezoids planned over
@@ -69,6 +76,18 @@ def segments_durations_s(a_mm: npt.NDArray[np.float64], b_mm: npt.NDArray[np.flo
     """
     d = b_mm - a_mm
     m = len(d)
+    if model.max_path_velocity_mm_s > 0:  # the firmware's path speed cap, as a feed
+        cap = model.max_path_velocity_mm_s * 60.0
+        feeds_mm_min = np.where(feeds_mm_min > 0, np.minimum(feeds_mm_min, cap), cap)
+    if model.planner == "stop" and model.stop_segments == "trapezoid":
+        length = np.linalg.norm(d, axis=1)
+        out = np.zeros(m)
+        on = length > 1e-9  # a zero-length move takes no time
+        lk = length[on]
+        vel, acc = _segment_limits(d[on] / lk[:, None], lk, feeds_mm_min[on], model, limits)
+        # rest to rest: accelerate, cruise, brake; or a triangle when too short to cruise
+        out[on] = np.where(lk * acc >= vel**2, lk / vel + vel / acc, 2.0 * np.sqrt(lk / acc))
+        return out
     if model.planner == "stop":
         key = np.column_stack([np.round(np.abs(d), 6), feeds_mm_min]) if m else np.zeros((0, 4))
         uniq, inv = np.unique(key, axis=0, return_inverse=True)

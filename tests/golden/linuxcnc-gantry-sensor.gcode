@@ -1,7 +1,7 @@
 (pnpcam 0.2.0 for machine linuxcnc-gantry-sensor [LinuxCNC 2.9])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 14.2 s [planner model stop], lower bound 5.3 s)
+(estimated machine time 13.0 s [planner model stop], lower bound 5.3 s)
 G21
 G90
 G94
