@@ -141,8 +141,8 @@ def stage_pairs(am: IntArray, av: IntArray, z_max: int) -> tuple[IntArray, IntAr
     Small stages: scipy's Hungarian on one float64 matrix, built in place with the shorter
     side as rows (scipy would copy a transposed or int64 matrix), so a stage holds one dense
     matrix of at most :data:`LOS_DENSE_MAX_CELLS` cells and row-block temporaries.
-    Large ones: a min-cost flow on the grid (arcs cost 1: L1 = grid shortest path) whose value
-    is the assignment optimum.  The shorter side is paired whole, so its ``z_max − z`` sum is
+    Large ones: a min-cost flow on the grid of columns (L1 = the grid's shortest path) whose
+    value is the assignment optimum.  The shorter side is paired whole, so its ``z_max − z`` sum is
     a constant: each of its columns supplies one part; each column of the longer side may
     drain one, through an arc costing its ``z_max − z`` to one node per layer (demands that
     may go unmet: LEMON's ``GEQ`` supply type).  The grid is the Hanan grid of the accessible
