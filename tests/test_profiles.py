@@ -169,3 +169,20 @@ def test_vacuum_confirm_on_fail_allows_only_the_move_number():
     bad = {**base, "vacuum_confirm": {**base["vacuum_confirm"], "on_fail": ["o$input if [1]"]}}
     with pytest.raises(DialectError, match=r"only substitution here is \$move"):
         dialect_from_dict(bad, "linuxcnc.toml")
+
+
+def test_timing_quirks_are_validated(tmp_path: Path):
+    """``[timing]``: the new choices are checked, and G0 at the rapid feed needs a dialect that
+    writes F on G0 (GRBL's does not: its G0 runs at the axes' limits)."""
+    write(tmp_path, "m", BASE.replace("[timing]", "[timing]\nrapids_at_feed = true"))
+    with pytest.raises(ProfileError, match=r"m.toml: .*timing.rapids_at_feed.*writes G0 without F"):
+        load_profile("m", (tmp_path,))
+    write(tmp_path, "m", BASE.replace("[timing]", '[timing]\njunction_acceleration = "block-ish"'))
+    with pytest.raises(ProfileError, match=r"timing\.junction_acceleration"):
+        load_profile("m", (tmp_path,))
+    write(tmp_path, "m", BASE.replace("[timing]", '[timing]\nstop_segments = "scurve"'))
+    with pytest.raises(ProfileError, match=r"timing\.stop_segments"):
+        load_profile("m", (tmp_path,))
+    marlin, lcnc = load_profile("marlin-xyz").timing, load_profile("linuxcnc-gantry").timing
+    assert marlin.rapid_path_mm_min == load_profile("marlin-xyz").rapid_feed_mm_min and marlin.junction_acceleration == "block"
+    assert lcnc.stop_segments == "trapezoid" and lcnc.max_path_velocity_mm_s == 120.0 and lcnc.rapid_path_mm_min == 0.0

@@ -181,3 +181,29 @@ def test_stop_trapezoid_is_the_closed_form_rest_to_rest_time(disp, feed, cap, wa
     jerk = segments_durations_s(np.zeros((1, 3)), np.array([disp]), np.array([feed]), np.array([True]),
                                 dataclasses.replace(model, stop_segments="jerk_limited"), LCNC)
     assert jerk[0] >= got[0] - 1e-9
+
+
+# ------------------------------------------------------------ Marlin's departures from GRBL
+
+MARLIN = dataclasses.replace(JD, junction_acceleration="block", rapid_path_mm_min=6000.0)
+
+
+@pytest.mark.parametrize(("model", "a_j"), [(JD, 200 * math.sqrt(2)), (MARLIN, 200.0)])
+def test_junction_acceleration_from_the_axes_or_from_the_next_block(model, a_j):
+    # X then Z at 90°: along the junction vector (−1, 0, 1)/√2 the axes allow min(500, 200)·√2
+    # (GRBL); Marlin starts from the next block's own acceleration, Z's 200 mm/s²
+    s = math.sqrt(0.5)
+    vj = math.sqrt(a_j * 0.01 * s / (1 - s))
+    ref = trapezoid_s(200.0, 100.0, 500.0, 0.0, vj) + trapezoid_s(50.0, 30.0, 200.0, vj, 0.0)
+    assert chain([(0, 0, 0), (200, 0, 0), (200, 0, 50)], model=model).sum() == pytest.approx(ref)
+
+
+def test_a_rapid_runs_at_the_rapid_feed_where_g0_takes_f():
+    # a diagonal rapid: the axes allow 100·√2 mm/s; Marlin's G0 runs at the line's F (100 mm/s)
+    length = math.hypot(100.0, 100.0)
+    assert chain([(0, 0, 0), (100, 100, 0)]).sum() == pytest.approx(trapezoid_s(length, 100 * math.sqrt(2), 500 * math.sqrt(2)))
+    assert chain([(0, 0, 0), (100, 100, 0)], model=MARLIN).sum() == pytest.approx(
+        trapezoid_s(length, 100.0, 500 * math.sqrt(2)))
+    # a feed move keeps its own F
+    assert chain([(0, 0, 0), (100, 0, 0)], feeds=[1200.0], model=MARLIN).sum() == pytest.approx(
+        trapezoid_s(100.0, 20.0, 500.0))

@@ -49,6 +49,12 @@ class TimingModel:
             without jerk control, such as LinuxCNC 2.9's).
         max_path_velocity_mm_s: the firmware's cap on the path speed of every move, rapids
             included (LinuxCNC ``[TRAJ] MAX_LINEAR_VELOCITY``); 0: none.
+        rapid_path_mm_min: the path speed limit of a rapid (G0), mm/min: the profile's
+            ``motion.rapid_feed_mm_min`` where the firmware runs G0 at the program's F
+            (``[timing] rapids_at_feed``, Marlin), else 0 (as fast as the axes allow, GRBL).
+        junction_acceleration: the junction-deviation model's corner acceleration: ``"axes"``
+            (the largest the axes allow along the corner, GRBL) or ``"block"`` (also at most the
+            next block's own acceleration, Marlin).
     """
 
     planner: str
@@ -57,6 +63,8 @@ class TimingModel:
     source: str
     stop_segments: str = "jerk_limited"
     max_path_velocity_mm_s: float = 0.0
+    rapid_path_mm_min: float = 0.0
+    junction_acceleration: str = "axes"
 
 
 @dataclass(frozen=True)
@@ -180,6 +188,10 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
     if wo_mode == "user" and not dialect.work_offset_select:
         raise wo.fail("mode", f"dialect {dialect.name} has no work coordinate systems; use 'none'")
     part_mm = grid.float_("part_mm", lo=0.5, hi=500, lo_open=True)
+    rapid_feed = mo.float_("rapid_feed_mm_min", lo=1.0, hi=200_000)
+    if tim.bool_("rapids_at_feed", False) and not dialect.rapid_needs_feed:
+        raise tim.fail("rapids_at_feed", f"dialect {dialect.name} ({dialect.path}) writes G0 without F, so the "
+                                         "firmware cannot run it at the profile's rapid feed; set it to false")
     prof = MachineProfile(
         name=m.str_("name"),
         description=m.str_("description", ""),
@@ -197,7 +209,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         clearance_mm=mo.float_("clearance_mm", lo=-10_000, hi=10_000),
         approach_mm=mo.float_("approach_mm", 5.0, lo=0.0, hi=100, lo_open=True),
         approach_feed_mm_min=mo.float_("approach_feed_mm_min", lo=1.0, hi=100_000),
-        rapid_feed_mm_min=mo.float_("rapid_feed_mm_min", lo=1.0, hi=200_000),
+        rapid_feed_mm_min=rapid_feed,
         travel=mo.str_("travel", "x_then_y", choices=("x_then_y", "xy")),
         clearance_mode=mo.str_("clearance_mode", "fixed", choices=("fixed", "adaptive", "overlap")),
         clearance_margin_mm=mo.float_("clearance_margin_mm", 10.0, lo=0.0, hi=1000),
@@ -224,6 +236,8 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             source=tim.str_("source", ""),
             stop_segments=tim.str_("stop_segments", "jerk_limited", choices=("jerk_limited", "trapezoid")),
             max_path_velocity_mm_s=tim.float_("max_path_velocity_mm_s", 0.0, lo=0.0, hi=5_000),
+            rapid_path_mm_min=rapid_feed if tim.bool_("rapids_at_feed", False) else 0.0,
+            junction_acceleration=tim.str_("junction_acceleration", "axes", choices=("axes", "block")),
         ),
         work_offset=wo_mode,
         work_offset_mm=_vec3(wo.vec("machine_mm", 3, [0.0, 0.0, 0.0], lo=-10_000, hi=10_000)),

@@ -21,8 +21,11 @@ axes' combined speed).
     the chain with look-ahead.  The speed through a vertex is limited by the junction
     deviation ``δ`` (GRBL ``$11``, Marlin ``JUNCTION_DEVIATION_MM``):
     ``v² = a_j · δ · sin(θ/2) / (1 − sin(θ/2))`` with ``cos θ = −u₁·u₂`` and ``a_j`` the
-    acceleration allowed along ``u₂ − u₁`` (grbl ``planner.c`` ``plan_buffer_line``), and by
-    both segments' nominal speeds.  A segment's nominal speed and acceleration are the largest
+    acceleration allowed along ``u₂ − u₁`` (grbl ``planner.c`` ``plan_buffer_line``) — with
+    ``junction_acceleration = "block"`` also at most the next block's own acceleration
+    (Marlin ``planner.cpp``: ``limit_value_by_axis_maximum(block->acceleration, …)``) — and by
+    both segments' nominal speeds.  With ``rapids_at_feed`` a rapid's path speed is the
+    profile's rapid feed (Marlin's G0 runs at the program's F, which pnpcam writes on every G0).  A segment's nominal speed and acceleration are the largest
     that no axis exceeds (grbl ``limit_value_by_axis_maximum``); a feed move's speed is also
     limited by its feed rate.
 
@@ -76,6 +79,8 @@ def segments_durations_s(a_mm: npt.NDArray[np.float64], b_mm: npt.NDArray[np.flo
     """
     d = b_mm - a_mm
     m = len(d)
+    if model.rapid_path_mm_min > 0:  # the firmware runs G0 at the program's F (Marlin)
+        feeds_mm_min = np.where(feeds_mm_min > 0, feeds_mm_min, model.rapid_path_mm_min)
     if model.max_path_velocity_mm_s > 0:  # the firmware's path speed cap, as a feed
         cap = model.max_path_velocity_mm_s * 60.0
         feeds_mm_min = np.where(feeds_mm_min > 0, np.minimum(feeds_mm_min, cap), cap)
@@ -154,6 +159,8 @@ def _junction_v2(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], ve
             ju = c - p
             ju = np.abs(ju / np.maximum(np.linalg.norm(ju, axis=1), 1e-300)[:, None])
             aj = np.min(np.where(ju > 1e-12, amax / np.maximum(ju, 1e-300), np.inf), axis=1)
+            if model.junction_acceleration == "block":  # Marlin: from the next block's own
+                aj = np.minimum(aj, acc[1:])
             v2 = aj * model.junction_deviation_mm * r_jd
     # a reversal stops (grbl MINIMUM_JUNCTION_SPEED = 0); straight on runs at the nominal speeds
     vj2[1:-1] = np.where(cos_t < -0.999999, cap, np.where(cos_t > 0.999999, 0.0, np.minimum(v2, cap)))
