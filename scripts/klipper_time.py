@@ -25,6 +25,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from built_program import build_program
+
 from pnpcam.job import start_position
 from pnpcam.machine.profile import load_profile
 
@@ -83,19 +85,13 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|")
     for a, b in zip(pairs[::2], pairs[1::2], strict=True):
         with tempfile.TemporaryDirectory() as tmp:
-            built = Path(tmp) / "built.gcode"
-            subprocess.run([sys.executable, "-m", "pnpcam", "build", a, b, "--machine", prof.name, "-o", str(built)],
-                           check=True, capture_output=True)
-            text = built.read_text()
-            est = re.search(r"^; estimated machine time ([\d.]+) s", text, re.M)
-            moves = re.search(r"^; moves (\d+),", text, re.M)
-            assert est and moves, "the program's header has no estimate"
-            total_s = float(est.group(1))
+            built = build_program([a, b], prof.name, Path(tmp) / "built.gcode")
+            text, total_s = built.text, built.total_s
             x, y, z = start_position(prof)
             lines = [ln for ln in text.splitlines() if ln not in prof.dialect.home]
             first = next(i for i, ln in enumerate(lines) if ln.startswith("G0"))
             lines.insert(first, f"SET_KINEMATIC_POSITION X={x:g} Y={y:g} Z={z:g}")
-            row = [f"{a} -> {b}", moves.group(1), f"{total_s:.1f} s"]
+            row = [f"{a} -> {b}", str(built.moves), f"{total_s:.1f} s"]
             g = Path(tmp) / "job.gcode"
             g.write_text("\n".join(lines) + "\n")
             for mcr in (0.0, 0.5):

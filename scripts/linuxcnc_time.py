@@ -32,6 +32,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from built_program import build_program, read_program
+
 from pnpcam.job import start_position
 from pnpcam.machine.profile import load_profile
 
@@ -195,13 +197,10 @@ def main() -> None:
         prog = tmp / "job.ngc"
         if args[0] == "--program":
             prog.write_text(Path(args[1]).read_text())
+            built = read_program(prog.read_text())
         else:
-            subprocess.run([sys.executable, "-m", "pnpcam", "build", *args, "--machine", prof.name, "-o", str(prog)],
-                           check=True, capture_output=True)
-        text = prog.read_text()
-        est = re.search(r"^\(estimated machine time ([\d.]+) s", text, re.M)
-        moves = re.search(r"^\(moves (\d+),", text, re.M)
-        assert est and moves, "the program's header has no estimate"
+            built = build_program(args, prof.name, prog)
+        text = built.text
         runner = tmp / "runner.py"
         runner.write_text(RUNNER)
         runner.chmod(0o755)
@@ -234,13 +233,13 @@ def main() -> None:
         res = json.loads(out.read_text())
         if "failed" in res or res["errors"]:
             raise SystemExit(f"the sim run failed: {res}\n" + log.read_text()[-3000:])
-    total_s = float(est.group(1))
+    total_s = built.total_s
     dwell_s = sum(float(m) for m in re.findall(r"^G4 P([\d.]+)", text, re.M))
     t, moving = float(res["sim_s"]), float(res["moving_s"])
     print("| job | moves | pnpcam estimate | LinuxCNC, program run | difference | pnpcam motion (estimate − G4 dwells) "
           "| LinuxCNC, tool moving | difference | wall clock |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    print(f"| {' '.join(args)} | {moves.group(1)} | {total_s:.1f} s | {t:.2f} s | {(total_s / t - 1) * 100:+.2f} % "
+    print(f"| {' '.join(args)} | {built.moves} | {total_s:.1f} s | {t:.2f} s | {(total_s / t - 1) * 100:+.2f} % "
           f"| {total_s - dwell_s:.1f} s | {moving:.2f} s | {((total_s - dwell_s) / moving - 1) * 100:+.2f} % "
           f"| {res['wall_s']:.1f} s |")
 

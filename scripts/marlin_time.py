@@ -31,6 +31,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from built_program import build_program
+
 from pnpcam.job import start_position
 from pnpcam.machine.profile import load_profile
 
@@ -81,15 +83,9 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for a, b in zip(pairs[::2], pairs[1::2], strict=True):
         with tempfile.TemporaryDirectory() as tmp:
-            built = Path(tmp) / "job.gcode"
-            subprocess.run([sys.executable, "-m", "pnpcam", "build", a, b, "--machine", prof.name, "-o", str(built)],
-                           check=True, capture_output=True)
-            text = built.read_text()
-        est = re.search(r"^; estimated machine time ([\d.]+) s", text, re.M)
-        moves = re.search(r"^; moves (\d+),", text, re.M)
-        assert est and moves, "the program's header has no estimate"
-        total_s = float(est.group(1))
-        row = [f"{a} -> {b}", moves.group(1), f"{total_s:.1f} s"]
+            built = build_program([a, b], prof.name, Path(tmp) / "job.gcode")
+        text, total_s = built.text, built.total_s
+        row = [f"{a} -> {b}", str(built.moves), f"{total_s:.1f} s"]
         notes = []
         for seg_us, g0_feed in ((0, None), (MIN_SEGMENT_TIME_US, None), (0, 1e7)):
             lines, dwell_s = harness_input(text, start, g0_feed)
