@@ -236,6 +236,15 @@ def travel_bounds_s(plan: Plan, prof: MachineProfile, margins: bool = True
     ``float64 (n,)`` carried travels, ``float64 (n - 1,)`` empty travels in the plan's order
     (pure).  ``margins``: count the profile's margins where overlapped motion keeps them
     (:func:`_margins`)."""
+    return _travel_bounds(plan, prof, margins)[0]
+
+
+Bounds = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]
+
+
+def _travel_bounds(plan: Plan, prof: MachineProfile, margins: bool) -> tuple[Bounds, Bounds]:
+    """:func:`travel_bounds_s` with the margins as asked, and without them (the same arrays
+    when no margins are counted): the pass heights over the live columns found once."""
     seq = plan.sequence
     n = len(seq)
     p = prof.part_mm
@@ -262,13 +271,15 @@ def travel_bounds_s(plan: Plan, prof: MachineProfile, margins: bool = True
         d = np.abs(b - a)
         return _travel_s(d[:, 0], d[:, 1], 2 * peak - start - b[:, 2], up, down, prof, not separate)
 
-    carried = bound(pick_at, place_at, oz + levels * p + p - tol, ml.carried if ml else None,
-                    ml.carried_ends if ml else None, p)
+    peak_c = oz + levels * p + p - tol
     s, t = place_at[:-1], pick_at[1:]  # each seat to the next move's pick, in the plan's order
     # the empty gripper cannot slip between two columns when it is wider than the gaps
     peak_e = oz + empty_levels * p - tol if prof.tool_footprint_mm / 2 > tol else np.full(max(n - 1, 0), -np.inf)
-    empty = bound(s, t, peak_e, ml.empty if ml else None, ml.empty_ends if ml else None, 0.0)
-    return carried, empty
+    plain = bound(pick_at, place_at, peak_c, None, None, p), bound(s, t, peak_e, None, None, 0.0)
+    if ml is None:
+        return plain, plain
+    return (bound(pick_at, place_at, peak_c, ml.carried, ml.carried_ends, p),
+            bound(s, t, peak_e, ml.empty, ml.empty_ends, 0.0)), plain
 
 
 def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
@@ -277,12 +288,9 @@ def machine_time_lower_bound(plan: Plan, prof: MachineProfile) -> TimeBound:
     vz, az = float(prof.limits.max_velocity_mm_s[2]), float(prof.limits.max_accel_mm_s2[2])
     ap, fa_s = prof.approach_mm, prof.approach_feed_mm_min / 60.0
     fixed = n * (prof.settle_on_s + prof.settle_off_s + 2 * _approach_s(ap, min(fa_s, vz), az) + 2 * _lift_s(prof))
-    carried, empty = travel_bounds_s(plan, prof)
+    (carried, empty), (c0, e0) = _travel_bounds(plan, prof, True)
     total = float(carried.sum() + empty.sum())
-    plain = total
-    if _margins(prof):
-        c0, e0 = travel_bounds_s(plan, prof, margins=False)
-        plain = float(c0.sum() + e0.sum())
+    plain = float(c0.sum() + e0.sum())
     separate = not (prof.clearance_mode == "overlap" and prof.lift == "path")
     pick_at, place_at = _approach_points(plan, prof)
     return TimeBound(fixed, float(carried.sum()), float(empty.sum()), max(total - plain, 0.0),
