@@ -89,9 +89,8 @@ def segments_durations_s(a_mm: npt.NDArray[np.float64], b_mm: npt.NDArray[np.flo
         out = np.zeros(m)
         on = length > 1e-9  # a zero-length move takes no time
         lk = length[on]
-        vel, acc = _segment_limits(d[on] / lk[:, None], lk, feeds_mm_min[on], model, limits)
-        # rest to rest: accelerate, cruise, brake; or a triangle when too short to cruise
-        out[on] = np.where(lk * acc >= vel**2, lk / vel + vel / acc, 2.0 * np.sqrt(lk / acc))
+        vel, acc = _segment_limits(d[on] / lk[:, None], feeds_mm_min[on], model, limits)
+        out[on] = _trapezoids(lk, vel, acc, np.zeros(len(lk) + 1))  # rest at every vertex
         return out
     if model.planner == "stop":
         key = np.column_stack([np.round(np.abs(d), 6), feeds_mm_min]) if m else np.zeros((0, 4))
@@ -110,7 +109,7 @@ def segments_durations_s(a_mm: npt.NDArray[np.float64], b_mm: npt.NDArray[np.flo
     rb[1:] = brk[idx[1:]] != brk[idx[:-1]]
     lk, fk = length[idx], feeds_mm_min[idx]
     u = d[idx] / lk[:, None]
-    vel, acc = _segment_limits(u, lk, fk, model, limits)
+    vel, acc = _segment_limits(u, fk, model, limits)
     vj2 = _junction_v2(u, lk, vel, acc, model, limits)  # (n + 1,): between kept segments
     vj2[:-1][rb] = 0.0  # rest at every chain start ...
     vj2[1:][np.append(rb[1:], True)] = 0.0  # ... and at every chain end
@@ -118,7 +117,7 @@ def segments_durations_s(a_mm: npt.NDArray[np.float64], b_mm: npt.NDArray[np.flo
     return out
 
 
-def _segment_limits(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], feed: npt.NDArray[np.float64], model: TimingModel,
+def _segment_limits(u: npt.NDArray[np.float64], feed: npt.NDArray[np.float64], model: TimingModel,
                     limits: Limits) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     vmax = np.asarray(limits.max_velocity_mm_s)
     amax = np.asarray(limits.max_accel_mm_s2)
