@@ -1,4 +1,5 @@
-"""Segment against column squares (pure): the slab clip the toolpath and the verifier share."""
+"""Segment against column squares (pure): the slab clip the toolpath and the verifier share; the
+column heights of every moment of a walk (:class:`HeightLog`), which both look up too."""
 
 from __future__ import annotations
 
@@ -6,6 +7,10 @@ import numpy as np
 import numpy.typing as npt
 
 F64 = npt.NDArray[np.float64]
+
+# how far the written program may fall short of the profile's margins (its coordinates are rounded
+# to 0.001 mm or finer); the verifier allows it and the machine-time bound subtracts it
+MARGIN_TOL_MM = 1e-3
 
 
 def slab(s: float, d: float, lo: npt.NDArray[np.floating], hi: npt.NDArray[np.floating]) -> tuple[F64, F64]:
@@ -50,3 +55,27 @@ def slabs(s: F64, d: F64, lo: F64, hi: F64) -> tuple[F64, F64]:
         u0 = np.where(flat, np.where(inside, 0.0, 1.0), u0)
         u1 = np.where(flat, np.where(inside, 1.0, 0.0), u1)
     return u0, u1
+
+
+class HeightLog:
+    """Column heights at every moment of a walk, without a copy per moment: ``h0`` (``int64
+    (nx, ny)`` cells) before the first travel, and after travel ``t`` column ``changed[t]``
+    (``intp (T, 2)``) changes by ``delta[t]`` (``int64 (T,)``)."""
+
+    def __init__(self, h0: np.ndarray, changed: np.ndarray, delta: np.ndarray) -> None:
+        self.h0 = h0
+        self.ny = h0.shape[1]
+        self.span = len(delta) + 1
+        cell = changed[:, 0] * self.ny + changed[:, 1]
+        key = cell * self.span + np.arange(len(delta))
+        order = np.argsort(key, kind="stable")
+        self.keys = key[order]
+        self.cum = np.concatenate([[0], np.cumsum(delta[order])])
+
+    def at(self, t: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
+        """Heights (cells) of columns ``(ii, jj)`` as travel ``t`` sees them (every change of an
+        earlier travel applied), ``int64 (n,)``."""
+        cell = ii * self.ny + jj
+        first = np.searchsorted(self.keys, cell * self.span, side="left")
+        upto = np.searchsorted(self.keys, cell * self.span + t, side="left")
+        return np.asarray(self.h0[ii, jj] + self.cum[upto] - self.cum[first], dtype=np.int64)

@@ -230,7 +230,7 @@ def machine_time() -> None:
             assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
             t = job.timing.total_s
             bound = job.time_bound.total_s
-            bare = bound - job.time_bound.margins_s  # any verified program, margins or not
+            bare = bound - job.time_bound.margins_s  # what the bound would be if the verifier did not prove the margins
             lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
                          f"{t_ad / 3600:.2f} h | {t_order / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.1f} % | "
                          f"{choice.plan.cost} | {bound / 3600:.2f} h | {t / bound:.2f} | {t / bare:.2f} | yes ({rep.picks} picks) | {tp + tc + tb:.2f} |")

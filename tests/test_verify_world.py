@@ -246,7 +246,7 @@ def test_the_empty_gripper_is_a_body_not_a_point(tmp_path):
 def test_height_log_is_the_replayed_heights(heights, changes, data):
     """HeightLog.at gives, for every moment t and column, the heights after every change of the
     travels before t (the walk's live heights), for all queries at once."""
-    from pnpcam.toolpath.generate import HeightLog
+    from pnpcam.geometry import HeightLog
 
     h0 = np.asarray(heights, dtype=np.int64).reshape(4, 4)
     changed = np.asarray([c[:2] for c in changes], dtype=np.intp)

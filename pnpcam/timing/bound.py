@@ -4,10 +4,10 @@
 It holds for every program the dry-run verifier accepts that follows the profile's motion rules
 (each descent ends with the vertical ``approach_mm`` at approach feed; the body rises
 ``approach_mm`` above the contact before it leaves the column it was picked from or set on:
-a vertical lift, or with ``motion.lift = "path"`` the start of the path) and, with overlapped
-motion, keeps the profile's margins as pnpcam's overlapped toolpath does (below; ``margins_s``
-is what they add, so ``total_s - margins_s`` holds for every verified program with the same
-lift and approach, margins or not).  Per move:
+a vertical lift, or with ``motion.lift = "path"`` the start of the path).  With overlapped
+motion the verifier also proves that the program keeps the profile's margins
+(:mod:`pnpcam.verify.margins`), and the bound counts them (below; ``margins_s`` is what they
+add, so ``total_s - margins_s`` would hold for a program that kept no margins).  Per move:
 
 * the two settle dwells;
 * the two descents' last ``approach_mm`` at approach feed, each at most ``approach_feed`` fast
@@ -29,10 +29,10 @@ pick, has the same bound with the empty gripper's pass height (the same bottlene
 heights after the place, the tip at most ``tol`` below a column's top; counted when the
 gripper's footprint is wider than ``2 tol``, so it cannot slip between two columns).
 
-*Margins* (overlapped motion, :func:`_margins`): the toolpath keeps every column the body's
-footprint grown by ``side_margin_mm`` meets ``clearance_margin_mm`` below the body (capped at
-``clearance_mm``; the own start and end columns without margin), except on the vertical
-lift and approach.  With the grown footprint wider than a part,
+*Margins* (overlapped motion, :func:`_margins`): every verified program keeps every column
+the body's footprint grown by ``side_margin_mm`` meets ``clearance_margin_mm`` below the body
+(capped at ``clearance_mm``; the own start and end columns without margin; both short by at
+most ``MARGIN_TOL_MM``, which the bound subtracts), except on vertical motion.  With the grown footprint wider than a part,
 :func:`~pnpcam.timing.passheight.margin_levels` gives a higher pass height, and the body meets
 all eight neighbours of its start column as soon as it moves off the centre, and of its end
 column until it is back on it: the travel starts with a vertical climb above them and ends
@@ -67,6 +67,7 @@ import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
+from pnpcam.geometry import MARGIN_TOL_MM
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.passheight import margin_levels, travel_levels
@@ -131,15 +132,16 @@ def _margins(prof: MachineProfile) -> bool:
     """Whether the bound may count the profile's margins (:func:`~pnpcam.timing.passheight.margin_levels`):
     overlapped motion keeps them on every path it makes, and both bodies grown by the side margin
     are wider than a part."""
-    return (prof.clearance_mode == "overlap" and prof.side_margin_mm > 0
-            and prof.tool_footprint_mm / 2 + prof.side_margin_mm > prof.part_mm / 2)
+    grow = prof.side_margin_mm - MARGIN_TOL_MM  # the verifier lets the margins fall short by the tolerance
+    return prof.clearance_mode == "overlap" and grow > 0 and prof.tool_footprint_mm / 2 + grow > prof.part_mm / 2
 
 
 def _margin_height(levels: npt.NDArray[np.int64], prof: MachineProfile, below: float) -> npt.NDArray[np.float64]:
     """Tip height (mm) over the margin levels: a column ``L`` cells high is kept
     ``clearance_margin_mm`` below the body hanging ``below`` mm under the tip, capped at
-    ``clearance_mm`` as the toolpath caps it; level 0 (no column met): no height."""
-    z = np.minimum(prof.grid_origin_mm[2] + levels * prof.part_mm + below + prof.clearance_margin_mm, prof.clearance_mm)
+    ``clearance_mm`` as the toolpath caps it, less the tolerance the verifier allows
+    (:mod:`pnpcam.verify.margins`); level 0 (no column met): no height."""
+    z = np.minimum(prof.grid_origin_mm[2] + levels * prof.part_mm + below + prof.clearance_margin_mm, prof.clearance_mm) - MARGIN_TOL_MM
     return np.where(levels > 0, z, -np.inf)
 
 

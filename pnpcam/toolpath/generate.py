@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from pnpcam.errors import ToolpathError
+from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
@@ -267,30 +268,6 @@ def _heights_under(prof: MachineProfile, log: HeightLog, shape: tuple[int, ...],
         for k, v in zip(on, hs.tolist(), strict=True):
             out[k] = v
     return out
-
-
-class HeightLog:
-    """Column heights at every moment of a walk, without a copy per moment: ``h0`` (``int64
-    (nx, ny)`` cells) before the first travel, and after travel ``t`` column ``changed[t]``
-    (``intp (T, 2)``) changes by ``delta[t]`` (``int64 (T,)``)."""
-
-    def __init__(self, h0: np.ndarray, changed: np.ndarray, delta: np.ndarray) -> None:
-        self.h0 = h0
-        self.ny = h0.shape[1]
-        self.span = len(delta) + 1
-        cell = changed[:, 0] * self.ny + changed[:, 1]
-        key = cell * self.span + np.arange(len(delta))
-        order = np.argsort(key, kind="stable")
-        self.keys = key[order]
-        self.cum = np.concatenate([[0], np.cumsum(delta[order])])
-
-    def at(self, t: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
-        """Heights (cells) of columns ``(ii, jj)`` as travel ``t`` sees them (every change of an
-        earlier travel applied), ``int64 (n,)``."""
-        cell = ii * self.ny + jj
-        first = np.searchsorted(self.keys, cell * self.span, side="left")
-        upto = np.searchsorted(self.keys, cell * self.span + t, side="left")
-        return np.asarray(self.h0[ii, jj] + self.cum[upto] - self.cum[first], dtype=np.int64)
 
 
 def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> Toolpath:

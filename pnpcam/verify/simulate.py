@@ -16,6 +16,11 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
   anywhere along the straight 3-D segment (exact sweep, :mod:`pnpcam.verify.sweep`; faces may
   touch within the tolerance), against the world as it is at that moment; the tip stays
   inside the envelope.
+* with overlapped motion (``motion.clearance_mode = "overlap"``) the program keeps the profile's
+  margins: while the tip moves sideways, every column the body's footprint grown by
+  ``side_margin_mm`` meets stays ``clearance_margin_mm`` below the body, except the two
+  columns a travel joins (:mod:`pnpcam.verify.margins`, checked for the whole program at the
+  end and reported in program order).
 * after a vacuum switch the head must dwell at least the profile's settle time before moving,
   and no single dwell may exceed 60 s (which catches dwell-unit mistakes).
 * a dialect that needs a synchronisation line before a vacuum switch (Marlin ``M400``) must
@@ -58,6 +63,7 @@ from pnpcam.program_text import code_text, strip_comment
 from pnpcam.timing.chain import ChainTimer
 from pnpcam.verify.decode import signature
 from pnpcam.verify.interp import CONFIRM, HOME, SKIP, VAC_OFF, VAC_ON, Interpreter, Point, Step
+from pnpcam.verify.margins import MarginLog, MarginMiss, Margins
 from pnpcam.verify.sweep import sweep_hit
 from pnpcam.verify.world import GridGeometry, HeightWorld
 
@@ -149,6 +155,8 @@ class _Run:
         # the last motion (line, start, code, absolute) with only non-motion, non-vacuum lines since
         self.last_motion: tuple[int, Point | None, Point | None, str, bool] | None = None
         self.syncs_since: list[tuple[int, str]] = []  # the dialect's sync lines since that motion
+        # overlapped motion promises the profile's margins (pnpcam.verify.margins)
+        self.margins = MarginLog(world.top.copy()) if prof.clearance_mode == "overlap" else None
 
     def bad(self, n: int, msg: str) -> None:
         self.viol.append(Violation(n, self.move, msg))
@@ -171,6 +179,8 @@ class _Run:
                     assert cell is not None
                     self.carrying = cell
                     w.take(cell)
+                    if self.margins is not None:
+                        self.margins.change((cell[0], cell[1]), -1)
                     self.picks += 1
                     self.started = True
                     self.need_settle_s = self.prof.settle_on_s
@@ -183,6 +193,8 @@ class _Run:
                     self.bad(n, why)
                 if cell is not None:
                     w.put(cell)
+                    if self.margins is not None:
+                        self.margins.change((cell[0], cell[1]), 1)
                     self.places += 1
             self.carrying = None
             self.need_settle_s = self.prof.settle_off_s
@@ -216,7 +228,10 @@ class _Run:
             return
         self.dist_mm += self.timer.add(a, b, st.feed_mm_min)
         w = self.world
-        if min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0) < w.top_max_mm - w.geom.tol_mm:
+        low = min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0)  # the body's lowest point
+        if self.margins is not None and low < w.top_max_mm + prof.clearance_margin_mm:
+            self.margins.motion(n, self.move, a, b, self.carrying is not None)
+        if low < w.top_max_mm - w.geom.tol_mm:
             hit = sweep_hit(w.top, w.geom, a, b, self.carrying is not None)
             if hit is not None:
                 what = "carried part" if self.carrying is not None else "gripper"
@@ -338,6 +353,10 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool 
         absolute = interp.absolute
         run.line(n, interp.step(raw, n), tip, strip_comment(raw) if hazards else "", absolute)  # code text: hazards only
     run.timer.sync()
+    if run.margins is not None:
+        spec = Margins(prof.side_margin_mm, prof.clearance_margin_mm, prof.clearance_mm)
+        run.viol.extend(Violation(m.line, m.move, _margin_reason(m, spec)) for m in run.margins.misses(geom, spec))
+        run.viol.sort(key=lambda v: v.line)  # stable: program order, each line's own order kept
     if run.carrying is not None:
         run.bad(len(lines), "program ends while carrying a part")
     occ = run.world.occ
@@ -350,6 +369,14 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool 
         run.bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
     return Report(tuple(run.viol), len(lines), run.picks, run.places, run.dist_mm, run.timer.total_s, final,
                   tuple(run.hazards))
+
+
+def _margin_reason(m: MarginMiss, spec: Margins) -> str:
+    what = "carried part" if m.carrying else "gripper"
+    where = (f"passes {m.gap_mm:.2f} mm above column {list(m.column)} ({m.height} parts high)" if m.gap_mm >= 0
+             else f"passes beside column {list(m.column)} ({m.height} parts high), {-m.gap_mm:.2f} mm below its top,")
+    return (f"{what} {where} within motion.side_margin_mm = {spec.side_mm:g} mm of its footprint, where the "
+            f"profile keeps motion.clearance_margin_mm = {spec.clear_mm:g} mm (raise this motion, or rebuild the program)")
 
 
 def trace_program(text: str, prof: MachineProfile) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
