@@ -527,7 +527,8 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
                    f"{rep.picks} picks, {rep.places} places, {rep.distance_mm / 1000:.2f} m, "
                    f"estimated {_hms(rep.est_time_s)}")
         if not rep.ok:
-            raise VerifyError(f"{program}: {len(rep.violations)} violations — do not run this program")
+            n_bad = len(rep.violations)
+            raise VerifyError(f"{program}: {n_bad} violation{'' if n_bad == 1 else 's'} — do not run this program")
         click.echo("safe: every pick, place and motion checks out")
 
 
