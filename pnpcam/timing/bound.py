@@ -6,7 +6,7 @@ It holds for every program the dry-run verifier accepts that follows the profile
 ``approach_mm`` above the contact before it leaves the column it was picked from or set on:
 a vertical lift, or with ``motion.lift = "path"`` the start of the path).  With overlapped
 motion the verifier also proves that the program keeps the profile's margins
-(:mod:`pnpcam.verify.margins`), and the bound counts them (below; ``margins_s`` is what they
+(:mod:`pnpcam.verify.batch`), and the bound counts them (below; ``margins_s`` is what they
 add, so ``total_s - margins_s`` would hold for a program that kept no margins).  Per move:
 
 * the two settle dwells;
@@ -140,7 +140,7 @@ def _margin_height(levels: npt.NDArray[np.int64], prof: MachineProfile, below: f
     """Tip height (mm) over the margin levels: a column ``L`` cells high is kept
     ``clearance_margin_mm`` below the body hanging ``below`` mm under the tip, capped at
     ``clearance_mm`` as the toolpath caps it, less the tolerance the verifier allows
-    (:mod:`pnpcam.verify.margins`); level 0 (no column met): no height."""
+    (:mod:`pnpcam.verify.batch`); level 0 (no column met): no height."""
     z = np.minimum(prof.grid_origin_mm[2] + levels * prof.part_mm + below + prof.clearance_margin_mm, prof.clearance_mm) - MARGIN_TOL_MM
     return np.where(levels > 0, z, -np.inf)
 

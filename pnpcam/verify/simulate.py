@@ -13,13 +13,14 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
   dialect before the first motion (the firmware refuses moves before homing); homing during
   the job is a violation.
 * every motion: neither the tip nor the carried part may pass through an occupied column
-  anywhere along the straight 3-D segment (exact sweep, :mod:`pnpcam.verify.sweep`; faces may
-  touch within the tolerance), against the world as it is at that moment; the tip stays
-  inside the envelope.
+  anywhere along the straight 3-D segment (the exact sweep of :mod:`pnpcam.verify.sweep`; faces
+  may touch within the tolerance), against the world as it is at that moment (all segments
+  tested at once at the end, each against the heights of its moment:
+  :mod:`pnpcam.verify.batch`); the tip stays inside the envelope.
 * with overlapped motion (``motion.clearance_mode = "overlap"``) the program keeps the profile's
   margins: while the tip moves sideways, every column the body's footprint grown by
   ``side_margin_mm`` meets stays ``clearance_margin_mm`` below the body, except the two
-  columns a travel joins (:mod:`pnpcam.verify.margins`, checked for the whole program at the
+  columns a travel joins (:mod:`pnpcam.verify.batch`, checked for the whole program at the
   end and reported in program order).
 * after a vacuum switch the head must dwell at least the profile's settle time before moving,
   and no single dwell may exceed 60 s (which catches dwell-unit mistakes).
@@ -61,9 +62,9 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
 from pnpcam.program_text import code_text, strip_comment
 from pnpcam.timing.chain import ChainTimer
+from pnpcam.verify.batch import MarginMiss, Margins, SegmentLog
 from pnpcam.verify.decode import signature
 from pnpcam.verify.interp import CONFIRM, HOME, SKIP, VAC_OFF, VAC_ON, Interpreter, Point, Step
-from pnpcam.verify.margins import MarginLog, MarginMiss, Margins
 from pnpcam.verify.sweep import sweep_hit
 from pnpcam.verify.world import GridGeometry, HeightWorld
 
@@ -155,8 +156,10 @@ class _Run:
         # the last motion (line, start, code, absolute) with only non-motion, non-vacuum lines since
         self.last_motion: tuple[int, Point | None, Point | None, str, bool] | None = None
         self.syncs_since: list[tuple[int, str]] = []  # the dialect's sync lines since that motion
-        # overlapped motion promises the profile's margins (pnpcam.verify.margins)
-        self.margins = MarginLog(world.top.copy()) if prof.clearance_mode == "overlap" else None
+        # every motion is swept, and with overlapped motion held to the profile's margins, at the
+        # end against the heights of its moment (pnpcam.verify.batch)
+        self.segments = SegmentLog(world.top.copy())
+        self.margins = prof.clearance_mode == "overlap"
 
     def bad(self, n: int, msg: str) -> None:
         self.viol.append(Violation(n, self.move, msg))
@@ -179,8 +182,7 @@ class _Run:
                     assert cell is not None
                     self.carrying = cell
                     w.take(cell)
-                    if self.margins is not None:
-                        self.margins.change((cell[0], cell[1]), -1)
+                    self.segments.change((cell[0], cell[1]), -1)
                     self.picks += 1
                     self.started = True
                     self.need_settle_s = self.prof.settle_on_s
@@ -193,8 +195,7 @@ class _Run:
                     self.bad(n, why)
                 if cell is not None:
                     w.put(cell)
-                    if self.margins is not None:
-                        self.margins.change((cell[0], cell[1]), 1)
+                    self.segments.change((cell[0], cell[1]), 1)
                     self.places += 1
             self.carrying = None
             self.need_settle_s = self.prof.settle_off_s
@@ -229,13 +230,8 @@ class _Run:
         self.dist_mm += self.timer.add(a, b, st.feed_mm_min)
         w = self.world
         low = min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0)  # the body's lowest point
-        if self.margins is not None and low < w.top_max_mm + prof.clearance_margin_mm:
-            self.margins.motion(n, self.move, a, b, self.carrying is not None)
-        if low < w.top_max_mm - w.geom.tol_mm:
-            hit = sweep_hit(w.top, w.geom, a, b, self.carrying is not None)
-            if hit is not None:
-                what = "carried part" if self.carrying is not None else "gripper"
-                self.bad(n, f"{what} sweeps through occupied cell {list(hit)}")
+        self.segments.motion(n, self.move, a, b, self.carrying is not None, low < w.top_max_mm - w.geom.tol_mm,
+                             self.margins and low < w.top_max_mm + prof.clearance_margin_mm)
 
     def line(self, n: int, st: Step, tip: Point | None, code: str = "", absolute: bool = True) -> None:
         """Apply line ``n`` (its :class:`Step`, the tip before it, its code text, whether the
@@ -353,10 +349,13 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool 
         absolute = interp.absolute
         run.line(n, interp.step(raw, n), tip, strip_comment(raw) if hazards else "", absolute)  # code text: hazards only
     run.timer.sync()
-    if run.margins is not None:
+    for hit in run.segments.hits(geom):
+        what = "carried part" if hit.carrying else "gripper"
+        run.viol.append(Violation(hit.line, hit.move, f"{what} sweeps through occupied cell {list(hit.cell)}"))
+    if run.margins:
         spec = Margins(prof.side_margin_mm, prof.clearance_margin_mm, prof.clearance_mm)
-        run.viol.extend(Violation(m.line, m.move, _margin_reason(m, spec)) for m in run.margins.misses(geom, spec))
-        run.viol.sort(key=lambda v: v.line)  # stable: program order, each line's own order kept
+        run.viol.extend(Violation(m.line, m.move, _margin_reason(m, spec)) for m in run.segments.misses(geom, spec))
+    run.viol.sort(key=lambda v: v.line)  # stable: program order, each line's own order kept
     if run.carrying is not None:
         run.bad(len(lines), "program ends while carrying a part")
     occ = run.world.occ

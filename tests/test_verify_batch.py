@@ -1,5 +1,6 @@
-"""The verifier's margin check (:mod:`pnpcam.verify.margins`): exact against brute force, kept by
-every overlapped path pnpcam makes, enforced on programs only where the profile promises it."""
+"""The verifier's batched tests (:mod:`pnpcam.verify.batch`): the sweep equals the per-segment
+sweep at every moment; the margin check is exact against brute force, kept by every overlapped
+path pnpcam makes, and enforced on programs only where the profile promises it."""
 
 from __future__ import annotations
 
@@ -13,11 +14,38 @@ from hypothesis import strategies as st
 from jobs import profile, tiny_job, verify
 
 from pnpcam.geometry import MARGIN_TOL_MM
-from pnpcam.verify.margins import MarginLog, Margins
+from pnpcam.verify.batch import Margins, SegmentLog
 from pnpcam.verify.simulate import verify_program
+from pnpcam.verify.sweep import sweep_hit
 from pnpcam.verify.world import GridGeometry
 
 P = 10.0
+coord = st.floats(-5.0, 65.0, allow_nan=False)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=25, max_size=25),
+       st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4), st.sampled_from([-1, 1]), coord, coord, st.floats(0, 60),
+                          coord, coord, st.floats(0, 60), st.booleans()), min_size=1, max_size=12),
+       st.sampled_from([0.0, 5.0]))
+def test_batched_sweep_equals_the_sweep_of_each_moment(heights, steps, gripper_half):
+    """Segments between world changes, all tested at the end, hit exactly the columns
+    :func:`sweep_hit` finds against the live heights, in program order."""
+    top = np.asarray(heights, dtype=np.int64).reshape(5, 5)
+    geom = GridGeometry(P, (0.0, 0.0, 0.0), 0.5, gripper_half)
+    log = SegmentLog(top.copy())
+    live = top.copy()
+    expect = []
+    for line, (i, j, d, ax, ay, az, bx, by, bz, carrying) in enumerate(steps, start=1):
+        a, b = (ax, ay, az), (bx, by, bz)
+        log.motion(line, None, a, b, carrying, True, False)
+        hit = sweep_hit(live, geom, a, b, carrying)
+        if hit is not None:
+            expect.append((line, hit))
+        if 0 <= live[i, j] + d <= 6:
+            log.change((i, j), d)
+            live[i, j] += d
+    assert [(h.line, h.cell) for h in log.hits(geom)] == expect
 
 
 def brute_miss(top: np.ndarray, own: set[tuple[int, int]], a, b, carrying: bool, half: float, m: Margins,
@@ -42,8 +70,6 @@ def brute_miss(top: np.ndarray, own: set[tuple[int, int]], a, b, carrying: bool,
     return bool(bad.any())
 
 
-coord = st.floats(-5.0, 65.0, allow_nan=False)
-
 
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.integers(0, 4), min_size=36, max_size=36), coord, coord, st.floats(0, 70), coord, coord,
@@ -54,9 +80,9 @@ def test_margin_check_matches_brute_force(heights, ax, ay, az, bx, by, bz, carry
     a, b = (ax, ay, az), (bx, by, bz)
     geom = GridGeometry(P, (0.0, 0.0, 0.0), 0.5, 5.0)
     m = Margins(side, clear, 60.0)
-    log = MarginLog(top)
+    log = SegmentLog(top)
     log.change((oi, oj), 0)  # the column the travel starts from (a change of nothing)
-    log.motion(7, 1, a, b, carrying)
+    log.motion(7, 1, a, b, carrying, False, True)
     misses = log.misses(geom, m)
     exact = bool(misses)
     if exact:
@@ -82,15 +108,15 @@ def test_the_heights_and_own_columns_of_each_moment():
     geom = GridGeometry(P, (0.0, 0.0, 0.0), 0.5, 5.0)
     m = Margins(1.0, 4.0, 100.0)
     low = ((5.0, 5.0, 22.0), (35.0, 5.0, 22.0))  # the empty gripper 2 mm above column 1's top
-    log = MarginLog(top.copy())
+    log = SegmentLog(top.copy())
     log.change((0, 0), 0)  # a vacuum switch over column 0
-    log.motion(1, None, *low, False)  # column 1 two high, 2 mm under the tip: a miss
+    log.motion(1, None, *low, False, False, True)  # column 1 two high, 2 mm under the tip: a miss
     log.change((3, 0), +1)  # a part set on column 3
-    log.motion(2, None, *low, False)  # this travel joins columns 3 and 1: both exempt
+    log.motion(2, None, *low, False, False, True)  # this travel joins columns 3 and 1: both exempt
     log.change((1, 0), -1)  # a part taken from column 1
     log.change((0, 0), 0)
-    log.motion(3, None, *low, False)  # columns 1 and 3 one high, 12 mm under the tip: clear
-    log.motion(4, None, (5.0, 5.0, 12.0), (35.0, 5.0, 12.0), False)  # 2 mm over column 1 (first), then column 3
+    log.motion(3, None, *low, False, False, True)  # columns 1 and 3 one high, 12 mm under the tip: clear
+    log.motion(4, None, (5.0, 5.0, 12.0), (35.0, 5.0, 12.0), False, False, True)  # 2 mm over column 1 (first), then column 3
     got = [(x.line, x.column, x.height, round(x.gap_mm, 3)) for x in log.misses(geom, m)]
     assert got == [(1, (1, 0), 2, 2.0), (4, (1, 0), 1, 2.0)]
 
@@ -153,10 +179,10 @@ def test_every_overlap_candidate_keeps_the_margins(heights, ai, aj, bi, bj, carr
     geom = GridGeometry(p, (0.0, 0.0, 0.0), prof.pick_tolerance_mm, prof.tool_footprint_mm / 2)
     m = Margins(prof.side_margin_mm, prof.clearance_margin_mm, prof.clearance_mm)
     for path in travel_candidates(h, prof, a, b, carrying, ap if path_lift else 0.0):
-        log = MarginLog(h)
+        log = SegmentLog(h)
         log.change((ai, aj), 0)
         for u, v in itertools.pairwise([a, *path]):
-            log.motion(1, None, u, v, carrying)
+            log.motion(1, None, u, v, carrying, False, True)
         log.change((bi, bj), 0)
         assert log.misses(geom, m) == [], path
     assert MARGIN_TOL_MM < 0.01
