@@ -11,7 +11,7 @@ from scipy.optimize import linear_sum_assignment, linprog
 from pnpcam.errors import PlanError
 from pnpcam.plan.cost import cost_matrix
 from pnpcam.plan.model import Columns, Sequence, pack_sequence
-from pnpcam.plan.strategies import _accessible
+from pnpcam.plan.strategies import accessible
 from pnpcam.voxel.grid import IntArray
 
 
@@ -146,7 +146,7 @@ def los(cols: Columns) -> Sequence:
     stage = 0
     last: IntArray | None = None
     while True:
-        am, av = _accessible(h, cols.hf)
+        am, av = accessible(h, cols.hf)
         if len(am) == 0:
             break
         stage += 1

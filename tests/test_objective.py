@@ -40,6 +40,47 @@ def test_time_pairing_never_breaks_top_access_or_support(src, dst, strategy):
     assert verify_program(job.program.text, prof, q).ok
 
 
+@settings(max_examples=40, deadline=None)
+@given(stable("a"), stable("b"))
+def test_stages_by_time_are_los_stages(src, dst):
+    """Each stage pairs the accessible movers and voids of its moment (as many pairs as the
+    shorter side, one part per column), the whole is executable and ends in the destination,
+    and the first stage — the same accessible sets as the strategy's — costs no more estimated
+    carried time than LOS's own first stage."""
+    from pnpcam.order.timepair import carried_time_s
+    from pnpcam.order.timestages import time_stages
+    from pnpcam.plan.strategies import accessible
+    from pnpcam.voxel.grid import column_heights
+
+    prof = profile("grbl-gantry")
+    p = plan(make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), "los")
+    q = time_stages(p, prof)
+    assert q.replay_violation() is None
+    assert np.array_equal(q.world_final(), p.world_final())
+    s = q.sequence
+    assert np.array_equal(s.costs, pair_costs(s.picks, s.places, q.z_max))
+    h = column_heights(q.world_initial()).astype(np.int64)
+    hf = column_heights(q.world_final()).astype(np.int64)
+    for k in np.unique(s.stages):
+        am, av = accessible(h, hf)
+        pk, pl = s.picks[s.stages == k], s.places[s.stages == k]
+        assert len(pk) == min(len(am), len(av))
+        assert set(_rows(pk)) <= set(_rows(am)) and set(_rows(pl)) <= set(_rows(av))
+        if k == 1 and len(pk):
+            without = h.copy()
+            without[am[:, 0], am[:, 1]] -= 1
+            est = carried_time_s(without, prof, am, av)
+            row = {tuple(x): i for i, x in enumerate(am.tolist())}
+            col = {tuple(x): i for i, x in enumerate(av.tolist())}
+            first = p.sequence.stages == 1
+            mine, theirs = ([est[[row[tuple(x)] for x in a.tolist()], [col[tuple(x)] for x in b.tolist()]].sum()
+                             for a, b in ((pk, pl), (p.sequence.picks[first], p.sequence.places[first]))])
+            assert mine <= theirs + 1e-6
+        np.subtract.at(h, (pk[:, 0], pk[:, 1]), 1)
+        np.add.at(h, (pl[:, 0], pl[:, 1]), 1)
+    assert verify_program(build_job(q, prof).program.text, prof, q).ok
+
+
 @pytest.mark.parametrize("pair", [("eiger", "stairs"), ("pyramid", "igloo")])
 def test_time_objective_is_never_slower_than_the_strategy(pair):
     prof = profile("grbl-gantry")

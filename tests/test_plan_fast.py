@@ -83,7 +83,7 @@ def test_los_equals_0_2_0_and_flow_stages_are_optimal(src, dst, side, layers, al
     # replay stage by stage: each stage's cost is the dense assignment optimum of its start state
     h = cols.h0.copy()
     for s in range(1, int(seq.stages.max(initial=0)) + 1):
-        am, av = strat._accessible(h, cols.hf)
+        am, av = strat.accessible(h, cols.hf)
         c = cost_matrix(am, av, cols.z_max)
         r, k = linear_sum_assignment(c)
         here = seq.stages == s
@@ -101,7 +101,7 @@ def test_los_flow_stage_equals_the_dense_optimum_on_samples():
     from conftest import sample_grid
 
     cols = columns(make_scene(sample_grid("wall"), sample_grid("pyramid"), SceneOptions()))
-    am, av = strat._accessible(cols.h0, cols.hf)
+    am, av = strat.accessible(cols.h0, cols.hf)
     c = cost_matrix(am, av, cols.z_max)
     r0, k0 = strat.stage_pairs(am, av, cols.z_max)
     old, strat.LOS_FLOW_PAIRS = strat.LOS_FLOW_PAIRS, -1

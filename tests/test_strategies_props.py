@@ -80,12 +80,12 @@ def test_every_built_program_verifies(src, dst, strategy, machine):
 def rebuild_reference(cols, choose):
     """A selection strategy by the book: rebuild the accessible lists every step and move the
     pair ``choose(movers, voids)`` returns (indices into the canonical lists)."""
-    from pnpcam.plan.strategies import _accessible
+    from pnpcam.plan.strategies import accessible
 
     h = cols.h0.copy()
     out = []
     while True:
-        am, av = _accessible(h, cols.hf)
+        am, av = accessible(h, cols.hf)
         if len(am) == 0:
             return out
         r, c = choose(am, av)

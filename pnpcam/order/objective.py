@@ -1,7 +1,8 @@
 """``--objective time``: of the candidate sequences, the one the machine runs fastest.
 
-Candidates: the strategy's own sequence (``--objective cost``) and the stage-wise re-pairing of
-:mod:`pnpcam.order.timepair`.  Each is turned into its toolpath and timed with the profile's
+Candidates: the strategy's own sequence (``--objective cost``), the stage-wise re-pairing of
+:mod:`pnpcam.order.timepair` and, for LOS, LOS with its stages chosen by time
+(:mod:`pnpcam.order.timestages`).  Each is turned into its toolpath and timed with the profile's
 planner model — the same estimate ``build`` prints — and the fastest is kept, so the time
 objective is never slower than the strategy's order by that estimate.  With overlapped motion
 the candidates are compared with straight travels only (no detours, a fifth of the work, named
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
+from pnpcam.order.timestages import time_stages
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import time_toolpath
 from pnpcam.toolpath.generate import check_fits, overlap_travels, toolpath, travels_toolpath
@@ -44,6 +46,10 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
         paired = time_pairing(plan, prof)
         if paired.replay_violation() is None:  # never keep a sequence that breaks top access
             cands.append(("time pairing", paired))
+        if plan.strategy == "los":
+            staged = time_stages(plan, prof)
+            if staged.replay_violation() is None:
+                cands.append(("stages by time", staged))
     start = start_position(prof)
     if len(cands) > 1 and prof.clearance_mode == "overlap":
         # compared with straight travels only (a fifth of the work); only the kept sequence is
@@ -52,7 +58,7 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
         straight = [overlap_travels(p, prof, detours=False) for _, p in cands]
         quick = [time_toolpath(travels_toolpath(p, prof, tr), prof, start).total_s
                  for (_, p), tr in zip(cands, straight, strict=True)]
-        best = 0 if quick[0] <= quick[1] else 1
+        best = min(range(len(cands)), key=lambda i: quick[i])  # the first on ties
         tp = travels_toolpath(cands[best][1], prof, overlap_travels(cands[best][1], prof, True, straight[best]))
         quick_times = tuple((f"{name} (straight travels)", t) for (name, _), t in zip(cands, quick, strict=True))
         return Choice(cands[best][1], tp, cands[best][0],

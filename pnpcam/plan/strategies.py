@@ -90,7 +90,7 @@ def _spans(lo: IntArray, hi: IntArray) -> IntArray:
     return np.stack([rep_i, rep_j, k], axis=1).astype(np.int64)
 
 
-def _accessible(h: IntArray, hf: IntArray) -> tuple[IntArray, IntArray]:
+def accessible(h: IntArray, hf: IntArray) -> tuple[IntArray, IntArray]:
     """Accessible movers and voids for current heights ``h`` (canonical order each)."""
     mi, mj = np.nonzero(h > hf)
     vi, vj = np.nonzero(h < hf)
@@ -117,7 +117,7 @@ def los(cols: Columns, budget: Budget = NO_BUDGET) -> Sequence:
     last: IntArray | None = None
     n_stages = int(np.abs(cols.h0 - cols.hf).max(initial=0))  # a lower bound on the stages
     while True:
-        am, av = _accessible(h, cols.hf)
+        am, av = accessible(h, cols.hf)
         if len(am) == 0:
             break
         stage += 1
@@ -331,7 +331,7 @@ def rss(cols: Columns, seed: int = 0, budget: Budget = NO_BUDGET) -> Sequence:
     nx, ny = cols.h0.shape
     n = cols.n_moves
     plane = nx * ny
-    am, av = _accessible(cols.h0, cols.hf)
+    am, av = accessible(cols.h0, cols.hf)
     # canonical rank key of a cell: (k, j, i) -> (k·NY + j)·NX + i
     mkeys = cell_key(am[:, 0], am[:, 1], am[:, 2], nx, ny).tolist()
     vkeys = cell_key(av[:, 0], av[:, 1], av[:, 2], nx, ny).tolist()
