@@ -7,7 +7,7 @@ import pytest
 
 from pnpcam.plan.cost import cost_matrix
 from pnpcam.plan.planner import columns, plan
-from pnpcam.plan.strategies import _accessible, gos, movers, voids
+from pnpcam.plan.strategies import accessible, gos, movers, voids
 
 
 # common grid: the source's x = -1 is column 0, so paper x -> x + 1
@@ -52,7 +52,7 @@ def test_alternative_optimum_deadlocks():
 
 def test_los_stages(worked_scene):
     cols = columns(worked_scene)
-    am, av = _accessible(cols.h0, cols.hf)
+    am, av = accessible(cols.h0, cols.hf)
     assert am.tolist() == [paper(M[k]) for k in (1, 5, 8)]
     assert av.tolist() == [paper(V[k]) for k in (5, 6)]
     assert cost_matrix(am, av, 4).tolist() == [[7, 8], [9, 8], [7, 6]]
