@@ -454,3 +454,32 @@ def test_bounded_route_search_is_the_full_one(heights, ai, aj, bi, bj, below, ra
     assert (full is None) == (bounded is None)
     if full is not None and bounded is not None:
         assert full.pts == bounded.pts and (full.blocked == bounded.blocked).all()
+
+
+_num = st.one_of(st.integers(-999, 999).map(str), st.floats(-999, 999, allow_nan=False).map(lambda v: f"{v:.3f}"),
+                 st.sampled_from(["1.", ".5", "+2", "-0", "007", "1e3", "--1", ""]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(["G0", "G1", "G00", "g0", "G2", "G1 G0", "M8"]), _num, _num, _num, st.one_of(st.none(), _num),
+       st.sampled_from(["", " ", "  ", " (c)", ";x"]), st.sampled_from(["grbl-gantry", "marlin-xyz", "klipper-gantry"]))
+def test_plain_motion_lines_decode_as_the_general_path(code, x, y, z, f, tail, machine):
+    """The verifier's fast path for ``G0 X.. Y.. Z..`` / ``G1 ... F..`` lines gives the same
+    :class:`Decoded` as the general reader, and declines every other line."""
+    from pnpcam.errors import VerifyError
+    from pnpcam.verify.decode import decode, decode_plain
+    from pnpcam.verify.interp import Interpreter
+    from pnpcam.verify.parser import parse_line
+
+    cx = Interpreter(profile(machine)).cx
+    raw = f"{code} X{x} Y{y} Z{z}" + ("" if f is None else f" F{f}") + tail
+    fast = decode_plain(raw, cx)
+    try:
+        general = decode(parse_line(raw, 1), cx)
+    except VerifyError:
+        assert fast is None
+        return
+    if fast is not None:
+        assert fast == general
+    elif code in ("G0", "G1") and not tail and all(v not in ("", "1e3", "--1") for v in (x, y, z, f or "0")):
+        raise AssertionError(f"a plain motion line took the general path: {raw!r}")

@@ -7,6 +7,7 @@ wherever it stands (codes the firmware does not accept, lines whose form it refu
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from pnpcam.verify.parser import Line, parse_line
@@ -154,6 +155,26 @@ def decode(ln: Line, cx: Ctx) -> Decoded:
     return Decoded(marker, False, 0, sig, tuple(errors), set_abs, set_scale, dwell, ends, motion,
                     params.get("F"), None if axes == (None, None, None) else axes)
 
+
+
+_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+))"
+_PLAIN = re.compile(rf"G([01]) X{_NUM} Y{_NUM} Z{_NUM}(?: F{_NUM})?")
+
+
+def decode_plain(raw: str, cx: Ctx) -> Decoded | None:
+    """:func:`decode` of ``raw`` when it is a plain motion line exactly as pnpcam writes it
+    (``G0 X1 Y2 Z3`` or ``G1 X1 Y2 Z3 F600``: nothing else, single spaces) and the firmware
+    accepts its code; None otherwise (then :func:`decode` of :func:`parse_line` decides).  The
+    same :class:`Decoded` (tested), without the general parse: most lines of a program are these."""
+    m = _PLAIN.fullmatch(raw)
+    if m is None:
+        return None
+    motion = "G1" if m.group(1) == "1" else "G0"
+    if motion not in cx.accepted:
+        return None
+    f = m.group(5)
+    return Decoded(None, False, 0, (), (), None, None, None, False, motion, None if f is None else float(f),
+                   (float(m.group(2)), float(m.group(3)), float(m.group(4))))
 
 
 def signature_of(ln: Line) -> tuple[str, ...]:

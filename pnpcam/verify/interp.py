@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.program_text import code_text
-from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, decode, signature
+from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, decode, decode_plain, signature
 from pnpcam.verify.parser import parse_line
 
 Point = tuple[float, float, float]
@@ -90,19 +90,21 @@ class Interpreter:
 
     def step(self, raw: str, n: int) -> Step:
         """Interpret line ``n`` (1-based) and update the modal state."""
-        ct = code_text(raw) if self.literal else ""
-        if self.confirm is not None and self.confirm.fullmatch(ct):
-            return Step(CONFIRM, None)
-        if ct in self.home_lines:
-            self.pos = [None, None, None]  # the machine's reference, wherever that is in work mm
-            return Step(HOME, None, sig=(ct,))
-        dec = self._cache.get(raw)
+        dec = self._cache.get(raw)  # a cached line is neither a sensor wait nor a homing line
         if dec is None:
-            try:
-                ln = parse_line(raw, n)
-            except VerifyError as exc:
-                return Step(CODE, None, (str(exc).split(": ", 1)[1],))
-            dec = decode(ln, self.cx)
+            ct = code_text(raw) if self.literal else ""
+            if self.confirm is not None and self.confirm.fullmatch(ct):
+                return Step(CONFIRM, None)
+            if ct in self.home_lines:
+                self.pos = [None, None, None]  # the machine's reference, wherever that is in work mm
+                return Step(HOME, None, sig=(ct,))
+            dec = decode_plain(raw, self.cx)
+            if dec is None:
+                try:
+                    ln = parse_line(raw, n)
+                except VerifyError as exc:
+                    return Step(CODE, None, (str(exc).split(": ", 1)[1],))
+                dec = decode(ln, self.cx)
             if dec.marker is None:
                 self._cache[raw] = dec
         if dec.empty:
