@@ -4,6 +4,7 @@ sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/bench
     python scripts/bench.py            # everything (~3 min on 2 cores)
     python scripts/bench.py --quick    # Table 1 only
     python scripts/bench.py --machine-time   # machine time: paper, adaptive, overlap (~1 min)
+    python scripts/bench.py --throughput     # build and dry-run speed of the README-size jobs
     python scripts/bench.py --large --baseline b5e9e67 [--sizes 2400,25000,80000,250000] [--cap 900]
                                        # four pairs up to 250,000 parts, against a baseline revision
                                        # (--only base|new; rows kept in docs/benchmarks/large.jsonl)
@@ -476,6 +477,8 @@ if __name__ == "__main__":
         large_child(sys.argv[i + 1], int(sys.argv[i + 2]), sys.argv[i + 3].split(","), float(sys.argv[i + 4]))
     elif "--machine-time" in sys.argv:
         machine_time()
+    elif "--throughput" in sys.argv:
+        throughput()
     elif "--help" in sys.argv or "-h" in sys.argv:
         print(__doc__)
     elif "--large" in sys.argv:
