@@ -81,6 +81,19 @@ def test_stages_by_time_are_los_stages(src, dst):
     assert verify_program(build_job(q, prof).program.text, prof, q).ok
 
 
+def test_stages_by_time_on_big_stages_fall_back_to_the_strategy_rules(monkeypatch):
+    """Stages over the size limits are paired by Eq. 1 and ordered by nearest neighbour, as LOS
+    does: with both limits at their least, the stages are LOS's own."""
+    import pnpcam.order.timestages as ts
+
+    p = sample_job("grbl-gantry", "pyramid", "igloo").plan
+    monkeypatch.setattr(ts, "MAX_CELLS", 0)
+    monkeypatch.setattr(ts, "MAX_STAGE", 0)
+    q = ts.time_stages(p, profile("grbl-gantry"))
+    assert np.array_equal(q.sequence.picks, p.sequence.picks) and np.array_equal(q.sequence.places, p.sequence.places)
+    assert np.array_equal(q.sequence.stages, p.sequence.stages)
+
+
 @pytest.mark.parametrize("pair", [("eiger", "stairs"), ("pyramid", "igloo")])
 def test_time_objective_is_never_slower_than_the_strategy(pair):
     prof = profile("grbl-gantry")

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
-from pnpcam.order.timestages import time_stages
+from pnpcam.order.timestages import MAX_MOVES, time_stages
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import time_toolpath
 from pnpcam.toolpath.generate import check_fits, overlap_travels, toolpath, travels_toolpath
@@ -46,7 +46,7 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
         paired = time_pairing(plan, prof)
         if paired.replay_violation() is None:  # never keep a sequence that breaks top access
             cands.append(("time pairing", paired))
-        if plan.strategy == "los":
+        if plan.strategy == "los" and plan.n_moves <= MAX_MOVES:
             staged = time_stages(plan, prof)
             if staged.replay_violation() is None:
                 cands.append(("stages by time", staged))

@@ -11,7 +11,9 @@ stage, and orders each stage greedily by the estimated empty travel
 sets of its moment, rectangular, as many pairs as the shorter side), so the sequence is
 executable by construction (replayed again before it is kept); it may take more stages, and its
 Eq. 1 cost is higher (``build`` prints it).  A stage whose matrix would exceed
-:data:`MAX_CELLS` is paired by Eq. 1 (:func:`~pnpcam.plan.strategies.stage_pairs`).
+:data:`MAX_CELLS` is paired by Eq. 1 (:func:`~pnpcam.plan.strategies.stage_pairs`), one of more
+than ``MAX_STAGE`` pairs keeps the nearest-neighbour order, and ``fastest`` does not try it on
+plans of more than :data:`MAX_MOVES` moves.
 """
 
 from __future__ import annotations
@@ -22,14 +24,19 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from pnpcam.machine.profile import MachineProfile
-from pnpcam.order.timepair import carried_time_s, time_order
+from pnpcam.order.timepair import MAX_STAGE, carried_time_s, time_order
 from pnpcam.plan.model import Plan, pack_sequence
+from pnpcam.plan.order import nearest_neighbour_order
 from pnpcam.plan.strategies import accessible, stage_pairs
 from pnpcam.voxel.grid import IntArray, column_heights
 
 #: the largest stage (movers × voids) paired by time: the estimate holds ~11 float64 per cell
 #: while it is built (2**18 cells: ~25 MB); larger stages are paired by Eq. 1
 MAX_CELLS = 2**18
+
+#: plans with more moves are not re-sequenced (LOS again would take as long as the plan did:
+#: up to ~20 s at 250,000 parts); the re-pairing still runs on them
+MAX_MOVES = 25_000
 
 
 def time_stages(plan: Plan, prof: MachineProfile) -> Plan:
@@ -53,8 +60,11 @@ def time_stages(plan: Plan, prof: MachineProfile) -> Plan:
         p, q = am[r], av[c]
         most = h.copy()  # the most the empty gripper meets: the seats filled, the picks still there
         np.add.at(most, (q[:, 0], q[:, 1]), 1)
-        order = time_order(most, prof, p, q, last)
-        assert order is not None  # independent moves: every order is executable
+        if len(p) <= MAX_STAGE:  # larger stages keep the nearest-neighbour order (as the re-pairing)
+            order = time_order(most, prof, p, q, last)
+            assert order is not None  # independent moves: every order is executable
+        else:
+            order = nearest_neighbour_order(p, q, last)
         p, q = p[order], q[order]
         picks.append(p)
         places.append(q)
