@@ -29,15 +29,18 @@ def start_position(prof: MachineProfile) -> tuple[float, float, float]:
     return (prof.grid_origin_mm[0], prof.grid_origin_mm[1], prof.clearance_mm)
 
 
-def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = (), tp: Toolpath | None = None) -> Job:
+def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = (), tp: Toolpath | None = None,
+              tm: Timing | None = None) -> Job:
     """Toolpaths, timing, machine-time bound and post-processing of ``plan`` for machine ``prof``.
 
     ``tp``: the toolpath of ``plan`` on ``prof`` when it is already made (``--objective time``
-    makes it to compare candidates), else it is made here.
+    makes it to compare candidates), else it is made here; ``tm``: its timing from
+    :func:`~pnpcam.timing.ruckig_timing.time_toolpath` when that is made too (only with ``tp``).
     """
     if tp is None:
-        tp = toolpath(plan, prof)
-    tm = time_toolpath(tp, prof, start_position(prof))
+        tp, tm = toolpath(plan, prof), None
+    if tm is None:
+        tm = time_toolpath(tp, prof, start_position(prof))
     tb = machine_time_lower_bound(plan, prof)
     head = (*header, f"moves {tp.n_moves}, paper cost {plan.cost}, lower bound {plan.lower_bound}",
             f"estimated machine time {tm.total_s:.1f} s (planner model {prof.timing.planner}), "

@@ -20,21 +20,23 @@ from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
 from pnpcam.plan.planner import Plan
-from pnpcam.timing.ruckig_timing import time_toolpath
+from pnpcam.timing.ruckig_timing import Timing, time_toolpath
 from pnpcam.toolpath.generate import check_fits, overlap_travels, toolpath, travels_toolpath
 from pnpcam.toolpath.ops import Toolpath
 
 
 @dataclass(frozen=True)
 class Choice:
-    """The kept plan and its toolpath, every candidate's estimated machine time ``(name, seconds)``,
-    and the Eq. 1 cost of the strategy's own sequence."""
+    """The kept plan, its toolpath and that toolpath's timing (made here to compare the
+    candidates; ``build`` reuses it), every candidate's estimated machine time ``(name,
+    seconds)``, and the Eq. 1 cost of the strategy's own sequence."""
 
     plan: Plan
     toolpath: Toolpath
     kept: str
     times_s: tuple[tuple[str, float], ...]
     strategy_cost: int
+    timing: Timing
 
 
 def fastest(plan: Plan, prof: MachineProfile) -> Choice:
@@ -54,10 +56,11 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
                  for (_, p), tr in zip(cands, straight, strict=True)]
         best = 0 if quick[0] <= quick[1] else 1
         tp = travels_toolpath(cands[best][1], prof, overlap_travels(cands[best][1], prof, True, straight[best]))
+        tm = time_toolpath(tp, prof, start)
         quick_times = tuple((f"{name} (straight travels)", t) for (name, _), t in zip(cands, quick, strict=True))
-        return Choice(cands[best][1], tp, cands[best][0],
-                      (*quick_times, (cands[best][0], time_toolpath(tp, prof, start).total_s)), plan.cost)
+        return Choice(cands[best][1], tp, cands[best][0], (*quick_times, (cands[best][0], tm.total_s)), plan.cost, tm)
     tps = [toolpath(p, prof) for _, p in cands]
-    times = [(name, time_toolpath(tp, prof, start).total_s) for (name, _), tp in zip(cands, tps, strict=True)]
+    tms = [time_toolpath(tp, prof, start) for tp in tps]
+    times = [(name, tm.total_s) for (name, _), tm in zip(cands, tms, strict=True)]
     best = min(range(len(cands)), key=lambda i: times[i][1])
-    return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost)
+    return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost, tms[best])
