@@ -80,3 +80,43 @@ def test_time_order_goes_round_a_wall_the_nearest_neighbour_order_ignores():
     rows = np.array([[0, 0, 0], [0, 6, 0]], dtype=np.int64)
     c = carried_time_s(h, prof, rows, rows + np.array([4, 0, 0]))
     assert c[0, 0] > c[1, 1] > 0  # over the wall, beside it
+
+
+@st.composite
+def _stage(draw):
+    """Random heights, a stage's picks and places (cells inside the grid), a last seat or none,
+    and live heights or none."""
+    nx, ny = draw(st.integers(1, 7)), draw(st.integers(1, 7))
+    h = np.array(draw(st.lists(st.integers(0, 6), min_size=nx * ny, max_size=nx * ny)), dtype=np.int64).reshape(nx, ny)
+    cell = st.tuples(st.integers(0, nx - 1), st.integers(0, ny - 1), st.integers(0, 6))
+    m = draw(st.integers(1, 9))
+    picks = np.array(draw(st.lists(cell, min_size=m, max_size=m)), dtype=np.int64)
+    places = np.array(draw(st.lists(cell, min_size=m, max_size=m)), dtype=np.int64)
+    last = np.array(draw(cell), dtype=np.int64) if draw(st.booleans()) else None
+    live = h.copy() if draw(st.booleans()) else None
+    return h, picks, places, last, live
+
+
+@settings(max_examples=150, deadline=None)
+@given(_stage(), st.sampled_from(["grbl-gantry", "marlin-xyz"]))
+def test_time_order_from_the_stage_matrix_is_the_step_by_step_order(stage, machine):
+    """The greedy order looked up in the per-stage matrix of estimates is the order of estimating
+    every step's candidates as they come (the code before, tests/order_reference.py), ties and
+    dependent stages included; and the line levels sampled one sample at a time are those of
+    all samples at once."""
+    from order_reference import line_level
+    from order_reference import time_order as time_order_reference
+
+    from pnpcam.order.timepair import _line_level, time_order
+    from pnpcam.timing.passheight import corner_levels
+
+    h, picks, places, last, live = stage
+    prof = profile(machine)
+    got = time_order(h, prof, picks, places, last, live)
+    want = time_order_reference(h, prof, picks, places, last, live)
+    assert (got is None) == (want is None)
+    if got is not None:
+        assert got.tolist() == want.tolist()
+    c = corner_levels(h)
+    assert np.array_equal(_line_level(c, picks[:, None, :2], places[None, :, :2]),
+                          line_level(c, picks[:, None, :2], places[None, :, :2]))

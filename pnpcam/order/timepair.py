@@ -51,11 +51,18 @@ def _around(h: I64, cells: I64) -> I64:
 
 def _line_level(corners: I64, a: I64, b: I64) -> I64:
     """The highest corner level (``corner_levels``) nearest to the straight line between the
-    centres of columns ``a`` and ``b`` (broadcast ``(..., 2)`` cells), sampled."""
+    centres of columns ``a`` and ``b`` (broadcast ``(..., 2)`` cells), sampled (``SAMPLES``
+    points, the ends included; one sample at a time over all the lines)."""
     # between two centres, so every sample is inside the grid and its nearest corner exists
-    u = (a[..., 0, None] + 0.5) + _T * (b[..., 0, None] - a[..., 0, None])
-    v = (a[..., 1, None] + 0.5) + _T * (b[..., 1, None] - a[..., 1, None])
-    return np.asarray(corners[np.rint(u).astype(np.intp), np.rint(v).astype(np.intp)].max(axis=-1), dtype=np.int64)
+    a0, a1 = a[..., 0] + 0.5, a[..., 1] + 0.5
+    d0, d1 = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    flat, ny = corners.ravel(), corners.shape[1]
+    out: I64 | None = None
+    for t in _T:
+        lv = flat[np.rint(a0 + t * d0).astype(np.intp) * ny + np.rint(a1 + t * d1).astype(np.intp)]
+        out = lv if out is None else np.maximum(out, lv, out=out)
+    assert out is not None
+    return np.asarray(out, dtype=np.int64)
 
 
 def travel_s(prof: MachineProfile, level: I64, at_start: I64, at_end: I64, za: F64, zb: F64, dxy_mm: F64,
@@ -96,6 +103,30 @@ def carried_time_s(h: I64, prof: MachineProfile, picks: I64, places: I64) -> F64
     return travel_s(prof, level, _around(h, picks)[:, None], _around(h, places)[None, :], za, zb, _cheb_mm(a, b, p), p)
 
 
+def empty_times_s(h: I64, prof: MachineProfile, seats: I64, picks: I64, corners: I64 | None = None) -> F64:
+    """Estimated empty-travel time (:func:`travel_s`) from each seat to each pick,
+    ``float64 (len(seats), len(picks))`` s: from the tip on the seated part's top (``seats``, cells) to the approach point above each pick (``picks``, cells), over
+    the heights ``h`` (``corners``: their :func:`~pnpcam.timing.passheight.corner_levels`, if
+    made already).  Made in blocks of rows (a stage of 3,000 moves would need 100 M samples at
+    once)."""
+    p, ap = prof.part_mm, prof.approach_mm
+    if corners is None:
+        corners = corner_levels(h)
+    near_pick = _around(h, picks)
+    near_seat = _around(h, seats)
+    zt = np.asarray((picks[:, 2] + 1.0) * p + ap, dtype=np.float64)
+    out = np.empty((len(seats), len(picks)), dtype=np.float64)
+    rows = max(1, (1 << 20) // max(1, len(picks) * SAMPLES))
+    for r0 in range(0, len(seats), rows):
+        at = seats[r0 : r0 + rows]
+        near = near_seat[r0 : r0 + rows, None]
+        level = np.maximum(_line_level(corners, at[:, None, :2], picks[None, :, :2]), np.maximum(near_pick[None, :], near))
+        za = np.asarray((at[:, 2] + 1.0) * p, dtype=np.float64)[:, None]  # the tip on the seated part's top
+        out[r0 : r0 + rows] = travel_s(prof, level, np.broadcast_to(near, level.shape), near_pick[None, :], za, zt[None, :],
+                                       _cheb_mm(at[:, None, :], picks[None, :, :], p), 0.0)
+    return out
+
+
 def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 | None,
                live: I64 | None = None) -> I64 | None:
     """Greedy order of a stage's moves: next, the move whose pick the empty gripper reaches
@@ -104,17 +135,18 @@ def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 
     (the most the gripper meets).  ``live``: the heights at the stage's start when its moves
     depend on each other (an OPT round may pick twice from a column or fill a column it picks
     from): then only a move whose pick is on top and whose seat is supported at that moment is
-    a candidate, and None is returned if none is left before the end.  ``int64 (m,)``."""
-    p, ap = prof.part_mm, prof.approach_mm
+    a candidate, and None is returned if none is left before the end.  ``int64 (m,)``.
+
+    The heights ``h`` stay the same through the stage, so every seat-to-pick estimate is made
+    once (:func:`empty_times_s`, row ``m`` from ``last``) and the greedy walk only looks them up:
+    the same numbers, element for element, as estimating each step's candidates as it comes."""
     m = len(picks)
     hl = None if live is None else live.copy()
-    corners = corner_levels(h)
-    near_pick = _around(h, picks)
-    near_seat = _around(h, places)
-    zt = np.asarray((picks[:, 2] + 1.0) * p + ap, dtype=np.float64)
+    seats = places if last is None else np.concatenate([places, last[None, :]])
+    cost = empty_times_s(h, prof, seats, picks)
     rem = np.arange(m)  # the moves left, in index order (argmin keeps the lowest on ties)
     order = np.empty(m, dtype=np.int64)
-    at, at_near = (None, 0) if last is None else (last, int(_around(h, last[None, :])[0]))
+    at = None if last is None else m  # the row of the seat the gripper is at
     for k in range(m):
         ok = None
         if hl is not None:  # on top, and supported once the part is off its column
@@ -126,11 +158,7 @@ def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 
         if at is None:
             r = 0 if ok is None else int(np.argmax(ok))
         else:
-            pk = picks[rem]
-            level = np.maximum(_line_level(corners, np.broadcast_to(at[:2], (len(rem), 2)), pk[:, :2]),
-                               np.maximum(near_pick[rem], at_near))
-            c = travel_s(prof, level, np.full(len(rem), at_near), near_pick[rem], np.full(len(rem), (at[2] + 1.0) * p),
-                         zt[rem], _cheb_mm(at[None, :], pk, p), 0.0)
+            c = cost[at, rem]
             if ok is not None:
                 c = np.where(ok, c, np.inf)
             r = int(np.argmin(c))
@@ -140,7 +168,7 @@ def time_order(h: I64, prof: MachineProfile, picks: I64, places: I64, last: I64 
             hl[places[j, 0], places[j, 1]] += 1
         order[k] = j
         rem = np.delete(rem, r)
-        at, at_near = places[j], int(near_seat[j])
+        at = j
     return order
 
 
