@@ -102,47 +102,55 @@ def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob]
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
     nx, ny = shape[0], shape[1]
-    # every leg of every polyline: its ends, where it starts along its polyline, its block
-    xys: list[list[tuple[float, float]]] = []
-    legs: list[tuple[int, float, float, float, float, float, float, float]] = []  # (job, ax, ay, bx, by, s0, length, half)
-    blocks: list[tuple[int, int, int, int]] = []
-    lengths: list[float] = []
-    bends_of: list[list[float]] = []
-    for c, job in enumerate(jobs):
-        half = (p / 2 if job.carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
-        xy = [(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])]
-        xys.append(xy)
-        s0 = 0.0
-        bends: list[float] = []
-        for u, v in itertools.pairwise(xy):
-            seg = math.hypot(v[0] - u[0], v[1] - u[1])
-            i0 = max(0, math.floor((min(u[0], v[0]) - half - o[0]) / p))
-            i1 = min(nx - 1, math.floor((max(u[0], v[0]) + half - o[0]) / p))
-            j0 = max(0, math.floor((min(u[1], v[1]) - half - o[1]) / p))
-            j1 = min(ny - 1, math.floor((max(u[1], v[1]) + half - o[1]) / p))
-            if i1 >= i0 and j1 >= j0:
-                legs.append((c, u[0], u[1], v[0], v[1], s0, seg, half))
-                blocks.append((i0, i1, j0, j1))
-            s0 += seg
-            bends.append(s0)
-        bends.pop()
-        lengths.append(s0)
-        bends_of.append(bends)
+    n = len(jobs)
+    # every leg of every polyline, job by job: its ends, its length, where it starts along its
+    # polyline (summed leg by leg, as a running sum per job would) and its block of columns
+    xys = [[(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])] for job in jobs]
+    nl = np.fromiter((len(job.via) + 1 for job in jobs), dtype=np.intp, count=n)
+    pts = np.asarray([q for xy in xys for q in xy], dtype=np.float64).reshape(-1, 2)
+    leg_first = np.cumsum(nl) - nl
+    job_of = np.repeat(np.arange(n, dtype=np.intp), nl)
+    pos = np.arange(len(job_of), dtype=np.intp) - leg_first[job_of]
+    iu = (leg_first + np.arange(n, dtype=np.intp))[job_of] + pos  # each leg's first point in pts
+    u, v = pts[iu], pts[iu + 1]
+    d = v - u
+    seg = np.asarray([math.hypot(dx, dy) for dx, dy in d.tolist()], dtype=np.float64).reshape(-1)
+    s0 = np.zeros(len(seg))
+    for k in range(1, int(nl.max(initial=1))):  # the legs k-th in their job, all at once
+        at = np.nonzero(pos == k)[0]
+        s0[at] = s0[at - 1] + seg[at - 1]
+    last = leg_first + nl - 1
+    length = s0[last] + seg[last]
+    lengths = length.tolist()
+    s0_list = s0.tolist()
+    bends_of = [s0_list[f + 1 : f + k] for f, k in zip(leg_first.tolist(), nl.tolist(), strict=True)]
+    carrying = np.fromiter((job.carrying for job in jobs), dtype=bool, count=n)
+    half = np.where(carrying, p / 2 + prof.side_margin_mm, prof.tool_footprint_mm / 2 + prof.side_margin_mm)[job_of]
+    lo, hi = np.minimum(u, v), np.maximum(u, v)
+    i0 = np.maximum(0, np.floor((lo[:, 0] - half - o[0]) / p)).astype(np.intp)
+    i1 = np.minimum(nx - 1, np.floor((hi[:, 0] + half - o[0]) / p)).astype(np.intp)
+    j0 = np.maximum(0, np.floor((lo[:, 1] - half - o[1]) / p)).astype(np.intp)
+    j1 = np.minimum(ny - 1, np.floor((hi[:, 1] + half - o[1]) / p)).astype(np.intp)
+    on = (i1 >= i0) & (j1 >= j0)
+    legs = np.column_stack([job_of, u, v, s0, seg, half])[on]  # (job, ax, ay, bx, by, s0, length, half)
+    blocks = np.column_stack([i0, i1, j0, j1])[on]
     ii, jj, s_in, s_out, cand = _leg_columns(legs, blocks, o, p)
-    below = np.asarray([p if job.carrying else 0.0 for job in jobs])[cand]
-    keys = np.asarray([job.key for job in jobs], dtype=np.intp)[cand]
+    below = np.where(carrying, p, 0.0)[cand]
+    keys = np.fromiter((job.key for job in jobs), dtype=np.intp, count=n)[cand]
     req = (o[2] + heights(keys, ii, jj) * p + below).astype(np.float64, copy=False)
-    ends = np.asarray([(*_column_of(job.a, o, p), *_column_of(job.b, o, p)) for job in jobs], dtype=np.intp).reshape(-1, 4)[cand]
+    ab = np.asarray([(job.a[0], job.a[1], job.b[0], job.b[1]) for job in jobs], dtype=np.float64).reshape(-1, 4)
+    ends = np.floor((ab - np.array([o[0], o[1], o[0], o[1]])) / p).astype(np.intp)[cand]  # the columns of a and b (_column_of)
     at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
     own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
     return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req, at_start)
 
 
-def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
-                 o: tuple[float, float, float], p: float
+def _leg_columns(lg: npt.NDArray[np.float64], bl: npt.NDArray[np.intp], o: tuple[float, float, float], p: float
                  ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.intp]]:
-    """Every column each leg's footprint (half-width: the leg's last field) meets, for all legs at once:
+    """Every column each leg's footprint meets, for all legs at once: legs ``lg`` ``float64 (L, 8)``
+    (job, ax, ay, bx, by, s0, length, half-width of the footprint), their blocks of columns ``bl``
+    ``intp (L, 4)`` (i0, i1, j0, j1, inclusive); returns
     ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
     footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
     leg order, then by ``i``, then by ``j``.
@@ -152,16 +160,14 @@ def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float,
     row and once per column of the leg's block (:func:`~pnpcam.geometry.slabs`, the arithmetic
     of :func:`~pnpcam.geometry.clip_to_columns` element for element) and a column's interval is
     the intersection of its row's and its column's."""
-    if not legs:
+    if not len(lg):
         e = np.zeros(0, dtype=np.intp)
         return e, e, np.zeros(0), np.zeros(0), e
-    bl = np.asarray(blocks, dtype=np.intp)
-    lg = np.asarray(legs, dtype=np.float64)
     ni, nj = bl[:, 1] - bl[:, 0] + 1, bl[:, 3] - bl[:, 2] + 1
     x0, x1 = _slab_runs(lg[:, 1], lg[:, 3], bl[:, 0], ni, o[0], p, lg[:, 7])  # per row of each block
     y0, y1 = _slab_runs(lg[:, 2], lg[:, 4], bl[:, 2], nj, o[1], p, lg[:, 7])  # per column
     # the block's (row, column) pairs, row-major: row r of the rows, column c of the columns
-    row_leg = np.repeat(np.arange(len(legs)), ni)
+    row_leg = np.repeat(np.arange(len(lg)), ni)
     per_row = nj[row_leg]
     row = np.repeat(np.arange(len(row_leg)), per_row)
     col_first = np.cumsum(nj) - nj  # each leg's first entry in the columns
