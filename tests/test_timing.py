@@ -207,3 +207,20 @@ def test_a_rapid_runs_at_the_rapid_feed_where_g0_takes_f():
     # a feed move keeps its own F
     assert chain([(0, 0, 0), (100, 0, 0)], feeds=[1200.0], model=MARLIN).sum() == pytest.approx(
         trapezoid_s(100.0, 20.0, 500.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.one_of(st.just(0.0), st.floats(0.0, 1e4)), st.floats(1e-6, 1e4)), min_size=1, max_size=120),
+       st.booleans())
+def test_look_ahead_in_lockstep_is_the_vertex_by_vertex_pass(rows, ends_at_rest):
+    """The planner's backward and forward passes over all runs between vertices at rest at once
+    give, to the last bit, the vertex-by-vertex loop: any squared speed limits (zeros inside
+    too), any reach, runs short and longer than the lockstep bound (then the loop itself)."""
+    from pnpcam.timing.planner import _look_ahead, _look_ahead_loop
+
+    vj2 = np.array([r[0] for r in rows] + [0.0 if ends_at_rest else 7.5])
+    reach = np.array([r[1] for r in rows][: len(rows)])
+    if ends_at_rest:
+        vj2[0] = 0.0
+    got, want = _look_ahead(vj2, reach), _look_ahead_loop(vj2, reach)
+    assert got.tobytes() == want.tobytes()

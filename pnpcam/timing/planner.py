@@ -169,14 +169,7 @@ def _junction_v2(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], ve
 def _trapezoids(length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64], acc: npt.NDArray[np.float64],
                 vj2: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Look-ahead (backward then forward pass) and the time of each trapezoid."""
-    k = len(length)
-    v2l = vj2.tolist()
-    reach = (2.0 * acc * length).tolist()
-    for i in range(k - 1, -1, -1):  # backward: able to slow down to the next entry speed
-        v2l[i] = min(v2l[i], v2l[i + 1] + reach[i])
-    for i in range(k):  # forward: able to reach the exit speed from the entry speed
-        v2l[i + 1] = min(v2l[i + 1], v2l[i] + reach[i])
-    v2 = np.asarray(v2l)
+    v2 = _look_ahead(vj2, 2.0 * acc * length)
     ve, vx = np.sqrt(v2[:-1]), np.sqrt(v2[1:])
     vn = np.maximum(vel, np.maximum(ve, vx))
     d_acc = (vn**2 - ve**2) / (2 * acc)
@@ -187,6 +180,60 @@ def _trapezoids(length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64], a
     vp = np.sqrt(np.maximum((2 * acc * length + ve**2 + vx**2) / 2, 0.0))
     t_tri = (vp - ve) / acc + (vp - vx) / acc
     return np.asarray(np.where(full, t_full, t_tri), dtype=np.float64)
+
+
+#: runs of moving vertices longer than this are passed vertex by vertex (:func:`_look_ahead`)
+LOCKSTEP_MAX_RUN = 48
+
+
+def _look_ahead(vj2: npt.NDArray[np.float64], reach: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The planner's two passes over the squared vertex speed limits ``vj2`` (``(k + 1,)``, all
+    ``>= 0``) of ``k`` segments with ``reach = 2 a L`` each: backward, every vertex ``i`` at most
+    ``v2[i + 1] + reach[i]`` (able to slow down to the next), then forward, every vertex ``i + 1``
+    at most ``v2[i] + reach[i]``.
+
+    A vertex at rest (0) stays at rest and cuts the dependence, so the runs of vertices between
+    two at rest are passed at once, all the runs' ``d``-th vertices from the far end in one step:
+    the same sums and minima as the vertex-by-vertex loop (kept for very long runs,
+    :data:`LOCKSTEP_MAX_RUN`, and the reference of the tests)."""
+    k = len(reach)
+    rest = vj2 == 0.0
+    idx = np.arange(k + 1)
+    # backward: each vertex's distance to the next vertex at rest (or the last one) on its right
+    barrier = rest.copy()
+    barrier[-1] = True
+    nxt = np.minimum.accumulate(np.where(barrier, idx, k)[::-1])[::-1]
+    dist_b = nxt - idx
+    barrier = rest.copy()
+    barrier[0] = True
+    prv = np.maximum.accumulate(np.where(barrier, idx, 0))
+    dist_f = idx - prv
+    if max(int(dist_b.max(initial=0)), int(dist_f.max(initial=0))) > LOCKSTEP_MAX_RUN:
+        return _look_ahead_loop(vj2, reach)
+    v2 = vj2.copy()
+    order = np.argsort(dist_b, kind="stable")
+    cuts = np.searchsorted(dist_b[order], np.arange(1, int(dist_b.max(initial=0)) + 2))
+    for d in range(1, len(cuts)):
+        i = order[cuts[d - 1] : cuts[d]]
+        v2[i] = np.minimum(v2[i], v2[i + 1] + reach[i])
+    order = np.argsort(dist_f, kind="stable")
+    cuts = np.searchsorted(dist_f[order], np.arange(1, int(dist_f.max(initial=0)) + 2))
+    for d in range(1, len(cuts)):
+        j = order[cuts[d - 1] : cuts[d]]
+        v2[j] = np.minimum(v2[j], v2[j - 1] + reach[j - 1])
+    return v2
+
+
+def _look_ahead_loop(vj2: npt.NDArray[np.float64], reach: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """:func:`_look_ahead` vertex by vertex."""
+    k = len(reach)
+    v2l = vj2.tolist()
+    rl = reach.tolist()
+    for i in range(k - 1, -1, -1):  # backward: able to slow down to the next entry speed
+        v2l[i] = min(v2l[i], v2l[i + 1] + rl[i])
+    for i in range(k):  # forward: able to reach the exit speed from the entry speed
+        v2l[i + 1] = min(v2l[i + 1], v2l[i] + rl[i])
+    return np.asarray(v2l, dtype=np.float64)
 
 
 @lru_cache(maxsize=65536)
