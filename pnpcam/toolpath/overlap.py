@@ -30,11 +30,13 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from pnpcam.geometry import slabs
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
+_CROSS = ndimage.generate_binary_structure(2, 1)  # 4-connected (ndimage.label's default in 2-D)
 
 
 def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
@@ -482,7 +484,8 @@ class CornerMap:
     kept the same way."""
 
     def __init__(self, h: npt.NDArray[np.int64]) -> None:
-        self.h = np.array(h, dtype=np.int64)  # ``int64 (nx, ny)`` column heights (cells), live
+        self._padded = np.pad(np.asarray(h, dtype=np.int64), 1)  # a ring of empty columns round the grid
+        self.h = self._padded[1:-1, 1:-1]  # ``int64 (nx, ny)`` column heights (cells), live (a view)
         self.r = _corner_heights(self.h)  # ``int64 (nx + 1, ny + 1)`` corner heights (cells)
         self._labels: dict[int, npt.NDArray[np.int32]] = {}
         self._graphs: dict[int, Any] = {}
@@ -491,15 +494,19 @@ class CornerMap:
     def change(self, i: int, j: int, delta: int) -> None:
         """Column ``(i, j)`` changes by ``delta`` cells (a pick: -1, a place: +1)."""
         self.h[i, j] += delta
-        old = self.r[i : i + 2, j : j + 2].copy()
-        near = self.h[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]  # the columns round the four corners
-        pad = np.zeros((3, 3), dtype=np.int64)
-        pad[max(1 - i, 0) : max(1 - i, 0) + near.shape[0], max(1 - j, 0) : max(1 - j, 0) + near.shape[1]] = near
-        new = np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
-        self.r[i : i + 2, j : j + 2] = new
-        moved = old != new
-        if moved.any():  # the corners at or below a level change for levels in [low, high)
-            for level in range(int(np.minimum(old, new)[moved].min()), int(np.maximum(old, new)[moved].max())):
+        w = self._padded[i : i + 3, j : j + 3].tolist()  # the columns round the four corners (0 off the grid)
+        r = self.r
+        low = high = None
+        for di in (0, 1):
+            for dj in (0, 1):
+                new = max(w[di][dj], w[di + 1][dj], w[di][dj + 1], w[di + 1][dj + 1])
+                old = int(r[i + di, j + dj])
+                if new != old:
+                    r[i + di, j + dj] = new
+                    a, b = min(old, new), max(old, new)
+                    low, high = (a, b) if low is None or high is None else (min(low, a), max(high, b))
+        if low is not None and high is not None:  # the corners at or below a level change for levels in [low, high)
+            for level in range(low, high):
                 self._labels.pop(level, None)
                 self._graphs.pop(level, None)
                 self._blocked.pop(level, None)
@@ -508,9 +515,7 @@ class CornerMap:
         """Component label of every corner at or below ``level`` (0 for the corners above it)."""
         lab = self._labels.get(level)
         if lab is None:
-            from scipy import ndimage
-
-            lab = ndimage.label(self.r <= level)[0]
+            lab = ndimage.label(self.r <= level, _CROSS)[0]
             self._labels[level] = lab
         return lab
 
@@ -593,19 +598,22 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
     r = corners.r
     cx, cy = r.shape
     sa, sb = _column_of(a, o, p), _column_of(b, o, p)
+    if not (0 <= sa[0] < cx - 1 and 0 <= sa[1] < cy - 1 and 0 <= sb[0] < cx - 1 and 0 <= sb[1] < cy - 1):
+        return None  # a corner of an end column is off the grid
+    # the four corners of either end column, (di, dj) in (0, 0), (0, 1), (1, 0), (1, 1)
     src = [(sa[0] + di, sa[1] + dj) for di in (0, 1) for dj in (0, 1)]
     dst = [(sb[0] + di, sb[1] + dj) for di in (0, 1) for dj in (0, 1)]
-    if not all(0 <= i < cx and 0 <= j < cy for i, j in src + dst):
-        return None
-    lo = max(min(int(r[c]) for c in src), min(int(r[c]) for c in dst))
+    r_src = r[sa[0] : sa[0] + 2, sa[1] : sa[1] + 2].ravel().tolist()
+    r_dst = r[sb[0] : sb[0] + 2, sb[1] : sb[1] + 2].ravel().tolist()
+    lo = max(min(r_src), min(r_dst))
     hi = below_cells - 1
     if lo > hi:
         return None
 
     def joined(level: int) -> bool:
         lab = corners.labels(level)
-        s = {int(lab[c]) for c in src} - {0}
-        return bool(s & ({int(lab[c]) for c in dst} - {0}))
+        s = set(lab[sa[0] : sa[0] + 2, sa[1] : sa[1] + 2].ravel().tolist()) - {0}
+        return bool(s & (set(lab[sb[0] : sb[0] + 2, sb[1] : sb[1] + 2].ravel().tolist()) - {0}))
 
     if not joined(hi):
         return None
@@ -615,15 +623,15 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
             hi = mid
         else:
             lo = mid + 1
-    free = r <= lo
-    starts = [i * cy + j for i, j in src if free[i, j]]
-    ends = [(i, j) for i, j in dst if free[i, j]]
+    free_src = [c for c, rc in zip(src, r_src, strict=True) if rc <= lo]
+    starts = [i * cy + j for i, j in free_src]
+    ends = [c for c, rc in zip(dst, r_dst, strict=True) if rc <= lo]
     graph = corners.graph(lo)
     # Dijkstra settles nodes in order of distance, and with unit steps a node's predecessor is
     # fixed when it is first reached, by a node one step nearer: so a search that stops at
     # distance U gives every node within U the distance and predecessor the full search gives.
     # First within a little more than the corner distance (most routes), else in full.
-    near = min(abs(i - si) + abs(j - sj) for si, sj in src if free[si, sj] for i, j in ends) if starts and ends else 0
+    near = min(abs(i - si) + abs(j - sj) for si, sj in free_src for i, j in ends) if starts and ends else 0
     dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True, limit=_search_radius(near))
     goals = [i * cy + j for i, j in ends if np.isfinite(dist[i * cy + j])]
     if not goals:
@@ -632,12 +640,13 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
+    back = pred.tolist()
     path = [node]
-    while pred[node] >= 0:
-        node = int(pred[node])
+    while back[node] >= 0:
+        node = back[node]
         path.append(node)
     path.reverse()
-    on = [(k // cy, k % cy) for k in path]
+    on = [divmod(k, cy) for k in path]
     # the corner path's turning points: only they can be waypoints of the taut route
     turns = [c for c, before, after in zip(on[1:-1], on[:-2], on[2:], strict=True)
              if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
