@@ -9,6 +9,7 @@ file cannot be written.
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import sys
 import tempfile
@@ -193,13 +194,39 @@ dialects_dir_option = click.option(
     help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
 
 
+#: young objects (generation 0) a collection waits for in a command run (Python's default: 700)
+GC_GEN0_THRESHOLD = 100_000
+
+
+def _batch_gc() -> None:
+    """Collect cycles rarely in a command run: one short batch job whose data (numpy arrays,
+    tuples and lists of points) holds almost no reference cycles, while Python's default
+    collects the young objects every 700 allocations and rescans all that was imported every
+    few hundred collections; on wall -> pyramid that was ~0.25 s of the build
+    (docs/benchmarks.md).  Young objects are collected every :data:`GC_GEN0_THRESHOLD`
+    allocations (like mypy's ``gc.set_threshold``) and what the subcommands import is frozen
+    (``gc.freeze``: kept out of every collection).  Only for the console command (:func:`run`):
+    a program that imports pnpcam, or calls :data:`main` (the tests' CliRunner), keeps its own
+    settings."""
+    _, g1, g2 = gc.get_threshold()
+    gc.set_threshold(GC_GEN0_THRESHOLD, g1, g2)
+    _SubcommandsOnDemand.batch = True
+
+
 class _SubcommandsOnDemand(click.Group):
     """The group whose subcommands are registered by :mod:`pnpcam.cli_commands`,
     :mod:`pnpcam.cli_report` and :mod:`pnpcam.cli_stream` (they import the whole pipeline),
     imported when a subcommand is looked up or listed: ``pnpcam --version`` does not pay for them."""
 
+    #: set by :func:`run` (the console command): freeze what the subcommands import (:func:`_batch_gc`)
+    batch = False
+
     def _register(self) -> None:
         from pnpcam import cli_commands, cli_report, cli_stream  # noqa: F401  (register the subcommands)
+
+        if _SubcommandsOnDemand.batch:
+            _SubcommandsOnDemand.batch = False
+            gc.freeze()  # the modules, classes and functions imported so far live until the end
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
         self._register()
@@ -214,3 +241,10 @@ class _SubcommandsOnDemand(click.Group):
 @click.version_option(__version__, "--version", "-V", prog_name="pnpcam")
 def main() -> None:
     """Pick-and-place CAM: turn one voxel structure into another on a gantry with a vacuum gripper."""
+
+
+def run() -> None:
+    """The ``pnpcam`` console command and ``python -m pnpcam``: :data:`main` with the cycle
+    collector set for one short batch job (:func:`_batch_gc`)."""
+    _batch_gc()
+    main()

@@ -26,7 +26,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -77,11 +77,10 @@ def travel_paths(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
                       lambda _, ii, jj: h[ii, jj])
 
 
-@dataclass(frozen=True)
-class TautJob:
+class TautJob(NamedTuple):
     """One taut path to make: from ``a`` to ``b`` along the polyline ``a, *via, b``, carrying or
     not, with ``lift_mm`` (:func:`travel_path`), over the heights of moment ``key`` (a travel's
-    index, passed to the height lookup)."""
+    index, passed to the height lookup).  A named tuple: a build makes ~15,000 of them."""
 
     a: Point
     b: Point
@@ -255,20 +254,25 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
     out: list[list[Point]] = []
     for c, job in enumerate(jobs):
         a, b = job.a, job.b
-        if lengths[c] == 0:
+        length_c = lengths[c]
+        if length_c == 0:
             t = float(top[c])
             out.append(([(a[0], a[1], t)] if t > max(a[2], b[2]) else []) + [b])
             continue
         k0, k1 = cut[c], cut[c + 1]
+        bends = bends_of[c]
         if k0 == k1:
-            hull = [(0.0, a[2]), (lengths[c], b[2])]
+            if not bends:  # the straight chord: no vertex between the ends
+                out.append([b])
+                continue
+            hull = [(0.0, a[2]), (length_c, b[2])]
         else:
             hull = _chain(sk[k0:k1], zk[k0:k1])
             if hull[0] != (0.0, a[2]):
                 hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-            if hull[-1] != (lengths[c], b[2]):
-                hull.append((lengths[c], b[2]))  # descend vertically last
-        out.append(_unroll(a, b, xys[c], bends_of[c], lengths[c], hull))
+            if hull[-1] != (length_c, b[2]):
+                hull.append((length_c, b[2]))  # descend vertically last
+        out.append(_unroll(a, b, xys[c], bends, length_c, hull))
     return out
 
 
