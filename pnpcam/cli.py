@@ -243,8 +243,35 @@ def main() -> None:
     """Pick-and-place CAM: turn one voxel structure into another on a gantry with a vacuum gripper."""
 
 
+#: numpy submodules a command never uses that scipy's array-API layer imports anyway (its
+#: ``from numpy import *`` reaches numpy's lazy attributes): ~55 ms of every command
+DEFERRED_MODULES = ("numpy.testing", "numpy.f2py")
+
+
+def _defer_unused_modules() -> None:
+    """Make each of :data:`DEFERRED_MODULES` a lazy module (``importlib.util.LazyLoader``, the
+    standard library's): bound where it is imported, executed on the first attribute anyone
+    reads.  Only for the console command (:func:`run`)."""
+    import importlib.util
+
+    for name in DEFERRED_MODULES:
+        parent, _, child = name.rpartition(".")
+        if name in sys.modules or parent not in sys.modules:
+            continue
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            continue
+        spec.loader = importlib.util.LazyLoader(spec.loader)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        setattr(sys.modules[parent], child, module)  # as `import numpy.testing` leaves it
+
+
 def run() -> None:
     """The ``pnpcam`` console command and ``python -m pnpcam``: :data:`main` with the cycle
-    collector set for one short batch job (:func:`_batch_gc`)."""
+    collector set for one short batch job (:func:`_batch_gc`) and the numpy submodules no
+    command uses left unexecuted until used (:func:`_defer_unused_modules`)."""
     _batch_gc()
+    _defer_unused_modules()
     main()
