@@ -181,13 +181,15 @@ def margin_levels(h0: I64, picks: I64, places: I64) -> MarginLevels:
         if a == b:
             return 0, 0, 0
         keep = h[a], h[b]
+        corners_a = c[a[0] : a[0] + 2, a[1] : a[1] + 2].copy()  # both saved before either changes
+        corners_b = c[b[0] : b[0] + 2, b[1] : b[1] + 2].copy()
         h[a] = h[b] = 0  # the own columns: no margin
         _refresh(h, c, a)
         _refresh(h, c, b)
         out = _margin_level(h, c, a, b)
         h[a], h[b] = keep
-        _refresh(h, c, a)
-        _refresh(h, c, b)
+        c[a[0] : a[0] + 2, a[1] : a[1] + 2] = corners_a  # the corner levels as they were
+        c[b[0] : b[0] + 2, b[1] : b[1] + 2] = corners_b
         return out
 
     for m in range(n):
@@ -216,5 +218,6 @@ def _refresh(h: I64, c: I64, col: tuple[int, int]) -> None:
     """Recompute the four corner levels ``c`` round column ``col`` of the padded heights ``h``
     (:func:`corner_levels`) after that column changed."""
     i, j = col  # inside the ring of empty columns: its 3 × 3 block is in the array
-    sub = h[i - 1 : i + 2, j - 1 : j + 2]
-    c[i : i + 2, j : j + 2] = np.maximum(np.maximum(sub[:-1, :-1], sub[1:, :-1]), np.maximum(sub[:-1, 1:], sub[1:, 1:]))
+    (w00, w01, w02), (w10, w11, w12), (w20, w21, w22) = h[i - 1 : i + 2, j - 1 : j + 2].tolist()
+    c[i : i + 2, j : j + 2] = ((max(w00, w10, w01, w11), max(w01, w11, w02, w12)),
+                               (max(w10, w20, w11, w21), max(w11, w21, w12, w22)))
