@@ -25,6 +25,7 @@ footprint leaves the column).
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -303,38 +304,47 @@ def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) ->
     fa = prof.approach_feed_mm_min
     path_lift = prof.lift == "path"
     chosen = _fastest_candidates(travels, prof)
+    # the ops' fields, op after op (xyz flat: x, y, z of each op)
     kind: list[int] = [RAPID]
-    xyz: list[Point] = [(NAN, NAN, prof.clearance_mm)]
+    xyz: list[float] = [NAN, NAN, prof.clearance_mm]
     feed: list[float] = [0.0]
     dwell: list[float] = [0.0]
     move: list[int] = [-1]
-
-    def op(k: int, m: int, p: Point = (NAN, NAN, NAN), f: float = 0.0, d: float = 0.0) -> None:
-        kind.append(k)
-        xyz.append(p)
-        feed.append(f)
-        dwell.append(d)
-        move.append(m)
-
+    none3 = (NAN, NAN, NAN)
+    lift_kind = RAPID if prof.lift == "rapid" else None if path_lift else FEED
+    lift_feed = 0.0 if prof.lift == "rapid" else fa
     t = 0
     for m in range(n):
-        op(MARK, m)
+        kind.append(MARK)
+        xyz += none3
+        feed.append(0.0)
+        dwell.append(0.0)
+        move.append(m)
         for vac, settle in ((VAC_ON, prof.settle_on_s), (VAC_OFF, prof.settle_off_s)):
             start, _, contact, _ = travels[t]
-            if m == 0 and vac == VAC_ON:
-                op(RAPID, m, start)
-            for q in chosen[t]:
-                op(RAPID, m, q)
+            path = [start, *chosen[t]] if m == 0 and vac == VAC_ON else chosen[t]
             t += 1
-            op(FEED, m, contact, fa)
-            op(vac, m)
-            op(DWELL, m, d=settle)
-            lift_to = (contact[0], contact[1], contact[2] + ap)
-            if prof.lift == "rapid":
-                op(RAPID, m, lift_to)
-            elif not path_lift:
-                op(FEED, m, lift_to, fa)
-    pos = np.asarray(xyz, dtype=np.float64)
+            k = len(path)
+            kind += [RAPID] * k
+            for q in path:
+                xyz += q
+            feed += [0.0] * k
+            dwell += [0.0] * k
+            move += [m] * k
+            kind += (FEED, vac, DWELL)  # down onto the contact point, the vacuum switch, its settle time
+            xyz += contact
+            xyz += none3
+            xyz += none3
+            feed += (fa, 0.0, 0.0)
+            dwell += (0.0, 0.0, settle)
+            move += (m, m, m)
+            if lift_kind is not None:  # the lift off the column, apart from the path
+                kind.append(lift_kind)
+                xyz += (contact[0], contact[1], contact[2] + ap)
+                feed.append(lift_feed)
+                dwell.append(0.0)
+                move.append(m)
+    pos = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     pos[1:] -= off[None, :]  # commanded point = tip - tool offset
     pos[0, 2] -= off[2]
     tp = Toolpath(np.asarray(kind, dtype=np.int8), pos, np.asarray(feed), np.asarray(dwell),
@@ -351,37 +361,39 @@ def _fastest_candidates(travels: list[Travel],
     the candidate's points, and the last ``approach_mm`` down to the contact point at approach
     feed, where the machine stops for the next vacuum switch.
     """
-    a_pts: list[Point] = []
-    b_pts: list[Point] = []
-    feeds: list[float] = []
-    rest: list[bool] = []
-    owner: list[int] = []
     fa = prof.approach_feed_mm_min
     lift_feed = 0.0 if prof.lift == "rapid" else fa
     cand_of: list[tuple[int, int]] = []
+    flat: list[float] = []  # every chain's points, x y z, chain after chain
+    n_pts: list[int] = []
+    lifts: list[bool] = []
     for t, (origin, lifted, contact, cands) in enumerate(travels):
         if len(cands) == 1:
             continue
         for c, path in enumerate(cands):
-            k = len(cand_of)
             cand_of.append((t, c))
             pts = [origin, *([lifted] if lifted is not None else []), *path, contact]
-            n_seg = len(pts) - 1
-            a_pts += pts[:-1]
-            b_pts += pts[1:]
-            f = [0.0] * n_seg
-            f[-1] = fa
-            if lifted is not None:
-                f[0] = lift_feed
-            feeds += f
-            rest += [True] + [False] * (n_seg - 1)
-            owner += [k] * n_seg
+            flat += itertools.chain.from_iterable(pts)
+            n_pts.append(len(pts))
+            lifts.append(lifted is not None)
     out = [cands[0] for *_, cands in travels]
     if not cand_of:
         return out
-    dur = segments_durations_s(np.asarray(a_pts), np.asarray(b_pts), np.asarray(feeds), np.asarray(rest),
-                               prof.timing, prof.limits)
-    tot = np.bincount(np.asarray(owner), weights=dur, minlength=len(cand_of))
+    xyz = np.asarray(flat, dtype=np.float64).reshape(-1, 3)
+    n_seg = np.asarray(n_pts, dtype=np.intp) - 1
+    last = np.cumsum(n_pts) - 1  # each chain's last point: no segment starts there
+    starts = np.ones(len(xyz), dtype=bool)
+    starts[last] = False
+    a_pts, b_pts = xyz[:-1][starts[:-1]], xyz[1:][starts[:-1]]
+    first = np.cumsum(n_seg) - n_seg  # each chain's first segment
+    feeds = np.zeros(len(a_pts))
+    feeds[first + n_seg - 1] = fa  # the last approach_mm down to the contact point
+    feeds[first[np.asarray(lifts, dtype=bool)]] = lift_feed  # the vertical lift, if the profile lifts apart
+    rest = np.zeros(len(a_pts), dtype=bool)
+    rest[first] = True
+    owner = np.repeat(np.arange(len(cand_of)), n_seg)
+    dur = segments_durations_s(a_pts, b_pts, feeds, rest, prof.timing, prof.limits)
+    tot = np.bincount(owner, weights=dur, minlength=len(cand_of))
     best: dict[int, tuple[float, int]] = {}
     for k, (t, c) in enumerate(cand_of):
         if t not in best or tot[k] < best[t][0] - 1e-9:
