@@ -404,8 +404,12 @@ class Detours:
         (``over_cells`` high; None off the grid) all take less than the straight path at full
         speed."""
         a, b, v = self.a, self.b, prof.limits.max_velocity_mm_s
-        xy = [(a[0], a[1]), *via, (b[0], b[1])]
-        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
+        if len(via) == 1:  # an L-shaped or midpoint detour: the same sum, term by term
+            (wx, wy), = via
+            t_xy = (0 + max(abs(wx - a[0]) / v[0], abs(wy - a[1]) / v[1])) + max(abs(b[0] - wx) / v[0], abs(b[1] - wy) / v[1])
+        else:
+            xy = [(a[0], a[1]), *via, (b[0], b[1])]
+            t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
         # the detour passes over the column under its waypoint: at least that high
         over = prof.grid_origin_mm[2] + float(over_cells) * prof.part_mm + self.below_mm if over_cells is not None else 0.0
         t_via = (2 * max(self.low_mm, over) - a[2] - b[2]) / v[2]
@@ -441,7 +445,8 @@ def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
     pass, and the grid route in corner units (its pull and its test are done for many travels
     at once by the caller, :func:`pull_taut`).  None when the straight path climbs over nothing."""
     low = max(a[2] + lift_mm, b[2])
-    if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
+    peak = max(q[2] for q in straight)
+    if peak <= low + prof.clearance_margin_mm + 1e-9:
         return None  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
     p, o = prof.part_mm, prof.grid_origin_mm
@@ -457,7 +462,7 @@ def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
         for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
             vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
     d.kept = [via for via in vias if d.passes(prof, via, _height_under(h, prof, via[0]))]
-    level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
+    level = math.floor((peak - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
     d.route = route_corners(h, prof, a, b, level, corners)
     return d
 
