@@ -75,12 +75,20 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     moves = tp.move.tolist()
     picks = tp.picks.tolist()
     places = tp.places.tolist()
+    words_of: dict[tuple[str, float], str] = {}  # "X12.5" per axis and value: coordinates repeat
+
+    def word(letter: str, v: float) -> str:
+        w = words_of.get((letter, v))
+        if w is None:
+            w = words_of[(letter, v)] = f"{letter}{fmt_num(v, dec)}"
+        return w
+
     for n, k in enumerate(kinds):
         if k in (RAPID, FEED):
             words = ["G0" if k == RAPID else "G1"]
             for letter, v in zip("XYZ", xyz[n], strict=True):
                 if v == v:  # not NaN
-                    words.append(f"{letter}{fmt_num(v, dec)}")
+                    words.append(word(letter, v))
             line = " ".join(words)
             if k == FEED:
                 line += f" F{fmt_num(feeds[n], dec)}"
