@@ -336,11 +336,23 @@ def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float
     if not bends:
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
         return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
-    if len(bends) == 1:  # an L-shaped or midpoint detour: one waypoint
+    if len(bends) == 1:  # an L-shaped or midpoint detour: one waypoint, two legs
         w0 = bends[0]
         inner = [(s, z) for s, z in hull[1:-1] if abs(s - w0) > 1e-9]
-    else:
-        inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
+        inner.append((w0, _interp(w0, hull)))
+        inner.sort()
+        (x0, y0), (x1, y1), (x2, y2) = xy
+        out: list[Point] = []
+        for s, z in inner:  # on the first leg before the waypoint, else on the second (bisect of [0, w0, length])
+            if s >= w0:
+                f = (s - w0) / (length - w0) if length > w0 else 0.0
+                out.append((x1 + f * (x2 - x1), y1 + f * (y2 - y1), z))
+            else:
+                f = (s - 0.0) / (w0 - 0.0) if w0 > 0.0 else 0.0
+                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), z))
+        out.append(b)
+        return out
+    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
     inner += [(w, _interp(w, hull)) for w in bends]
     inner.sort()
     knots = [0.0, *bends, length]
