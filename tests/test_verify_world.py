@@ -454,3 +454,22 @@ def test_bounded_route_search_is_the_full_one(heights, ai, aj, bi, bj, below, ra
     assert (full is None) == (bounded is None)
     if full is not None and bounded is not None:
         assert full.pts == bounded.pts and (full.blocked == bounded.blocked).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 5), st.sampled_from([0.0, -0.0, 1.5, 2.0, 1e-12, 7.25]) | st.floats(0, 50),
+                          st.sampled_from([0.0, -0.0, 3.0, 3.0 + 1e-13]) | st.floats(-5, 50)), max_size=60))
+def test_points_sorted_by_packed_ranks_are_the_lexsort(points):
+    """The one unstable sort of packed dense ranks orders the taut-path corners exactly as
+    np.lexsort((z, s, g)) does (points equal in all three are the same point, so their order
+    does not matter), and the dense rank is np.unique's inverse: ties, signed zeros, near ties."""
+    from pnpcam.toolpath.overlap import _by_group_s_z, _dense_rank
+
+    g = np.array([p[0] for p in points], dtype=np.intp)
+    s = np.array([p[1] for p in points], dtype=np.float64)
+    z = np.array([p[2] for p in points], dtype=np.float64)
+    order, z_rank = _by_group_s_z(g, s, z)
+    want = np.lexsort((z, s, g))
+    assert np.array_equal(g[order], g[want]) and np.array_equal(s[order], s[want]) and np.array_equal(z[order], z[want])
+    assert np.array_equal(z_rank, np.unique(z, return_inverse=True)[1].reshape(-1))
+    assert np.array_equal(_dense_rank(s), np.unique(s, return_inverse=True)[1].reshape(-1))

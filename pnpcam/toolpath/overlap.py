@@ -246,9 +246,9 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
     sp = np.concatenate([np.zeros(len(bent)), length[bent], s_all[up]])
     zp = np.concatenate([az[bent], bz[bent], r_all[up]])
     gp, sp, zp = _below_the_top(gp, sp, zp, n)
-    order = np.lexsort((zp, sp, gp))
+    order, z_rank = _by_group_s_z(gp, sp, zp)
     gp, sp, zp = gp[order], sp[order], zp[order]
-    keep = _running_max_survivors(gp, zp)
+    keep = _running_max_survivors(gp, zp, z_rank[order])
     sk, zk = sp[keep].tolist(), zp[keep].tolist()
     cut = np.searchsorted(gp[keep], np.arange(n + 1)).tolist()
     out: list[list[Point]] = []
@@ -294,16 +294,48 @@ def _below_the_top(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.N
     return g[keep], s[keep], z[keep]
 
 
-def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+def _dense_rank(x: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Each value's rank among the distinct values of ``x`` (equal values, equal ranks; from 0),
+    ``int64`` like ``x`` — ``np.unique(x, return_inverse=True)[1]``, with one unstable sort."""
+    o = np.argsort(x, kind="quicksort")
+    xs = x[o]
+    step = np.zeros(len(x), dtype=np.int64)
+    step[1:] = xs[1:] != xs[:-1]
+    rank = np.empty(len(x), dtype=np.int64)
+    rank[o] = np.cumsum(step)
+    return rank
+
+
+def _by_group_s_z(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]
+                  ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.int64]]:
+    """The order of the points sorted by group ``g``, then ``s``, then ``z`` (``np.lexsort((z, s,
+    g))`` but for the order of points equal in all three, which are the same point), and the
+    dense rank of ``z`` (:func:`_dense_rank`).  The three keys are ranked and packed into one
+    integer, sorted once, unstably (three stable float sorts took twice as long)."""
+    z_rank = _dense_rank(z)
+    if not len(g):
+        return np.zeros(0, dtype=np.intp), z_rank
+    s_rank = _dense_rank(s)
+    ns, nz = int(s_rank.max()) + 1, int(z_rank.max()) + 1
+    if (int(g.max()) + 1) * ns * nz >= 1 << 62:  # would not fit in an int64
+        return np.lexsort((z, s, g)).astype(np.intp), z_rank
+    key = (g.astype(np.int64) * ns + s_rank) * nz + z_rank
+    return np.argsort(key, kind="quicksort").astype(np.intp), z_rank
+
+
+def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64],
+                           rank: npt.NDArray[np.int64] | None = None) -> npt.NDArray[np.bool_]:
     """Per group of equal ``g`` (contiguous, points sorted by ``s`` within it), which points can be
     upper hull vertices: the first and the last, and any point higher than every point before
     it or every point after it in its group (the filter of :func:`upper_hull`, for all groups at
     once: the heights are ranked exactly and each group's ranks lifted above the groups before
-    it, so one running maximum each way never crosses a group)."""
+    it, so one running maximum each way never crosses a group).  ``rank``: the dense rank of
+    ``z`` if made already (:func:`_dense_rank`)."""
     m = len(z)
     if m == 0:
         return np.zeros(0, dtype=bool)
-    _, rank = np.unique(z, return_inverse=True)
+    if rank is None:  # else the dense rank of z, made already (:func:`_dense_rank`)
+        rank = np.unique(z, return_inverse=True)[1]
     span = int(rank.max()) + 1
     up = rank + g.astype(np.int64) * span
     down = rank + (int(g.max()) - g.astype(np.int64)) * span
