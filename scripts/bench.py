@@ -224,7 +224,7 @@ def machine_time() -> None:
             t_ad = build_job(pl, adaptive).timing.total_s
             t_order = build_job(pl, fast).timing.total_s
             choice, tc = timed(fastest, pl, fast)
-            job, tb = timed(build_job, choice.plan, fast, (), choice.toolpath)
+            job, tb = timed(build_job, choice.plan, fast, (), choice.toolpath, choice.timing)
             rep = verify_program(job.program.text, fast, choice.plan)
             assert rep.ok, rep.violations[:3]
             assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
