@@ -26,15 +26,17 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from pnpcam.geometry import slabs
 from pnpcam.machine.profile import MachineProfile
 
 Point = tuple[float, float, float]
+_CROSS = ndimage.generate_binary_structure(2, 1)  # 4-connected (ndimage.label's default in 2-D)
 
 
 def upper_hull(s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> list[tuple[float, float]]:
@@ -75,11 +77,10 @@ def travel_paths(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
                       lambda _, ii, jj: h[ii, jj])
 
 
-@dataclass(frozen=True)
-class TautJob:
+class TautJob(NamedTuple):
     """One taut path to make: from ``a`` to ``b`` along the polyline ``a, *via, b``, carrying or
     not, with ``lift_mm`` (:func:`travel_path`), over the heights of moment ``key`` (a travel's
-    index, passed to the height lookup)."""
+    index, passed to the height lookup).  A named tuple: a build makes ~15,000 of them."""
 
     a: Point
     b: Point
@@ -102,47 +103,55 @@ def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob]
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
     nx, ny = shape[0], shape[1]
-    # every leg of every polyline: its ends, where it starts along its polyline, its block
-    xys: list[list[tuple[float, float]]] = []
-    legs: list[tuple[int, float, float, float, float, float, float, float]] = []  # (job, ax, ay, bx, by, s0, length, half)
-    blocks: list[tuple[int, int, int, int]] = []
-    lengths: list[float] = []
-    bends_of: list[list[float]] = []
-    for c, job in enumerate(jobs):
-        half = (p / 2 if job.carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
-        xy = [(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])]
-        xys.append(xy)
-        s0 = 0.0
-        bends: list[float] = []
-        for u, v in itertools.pairwise(xy):
-            seg = math.hypot(v[0] - u[0], v[1] - u[1])
-            i0 = max(0, math.floor((min(u[0], v[0]) - half - o[0]) / p))
-            i1 = min(nx - 1, math.floor((max(u[0], v[0]) + half - o[0]) / p))
-            j0 = max(0, math.floor((min(u[1], v[1]) - half - o[1]) / p))
-            j1 = min(ny - 1, math.floor((max(u[1], v[1]) + half - o[1]) / p))
-            if i1 >= i0 and j1 >= j0:
-                legs.append((c, u[0], u[1], v[0], v[1], s0, seg, half))
-                blocks.append((i0, i1, j0, j1))
-            s0 += seg
-            bends.append(s0)
-        bends.pop()
-        lengths.append(s0)
-        bends_of.append(bends)
+    n = len(jobs)
+    # every leg of every polyline, job by job: its ends, its length, where it starts along its
+    # polyline (summed leg by leg, as a running sum per job would) and its block of columns
+    xys = [[(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])] for job in jobs]
+    nl = np.fromiter((len(job.via) + 1 for job in jobs), dtype=np.intp, count=n)
+    pts = np.asarray([q for xy in xys for q in xy], dtype=np.float64).reshape(-1, 2)
+    leg_first = np.cumsum(nl) - nl
+    job_of = np.repeat(np.arange(n, dtype=np.intp), nl)
+    pos = np.arange(len(job_of), dtype=np.intp) - leg_first[job_of]
+    iu = (leg_first + np.arange(n, dtype=np.intp))[job_of] + pos  # each leg's first point in pts
+    u, v = pts[iu], pts[iu + 1]
+    d = v - u
+    seg = np.asarray([math.hypot(dx, dy) for dx, dy in d.tolist()], dtype=np.float64).reshape(-1)
+    s0 = np.zeros(len(seg))
+    for k in range(1, int(nl.max(initial=1))):  # the legs k-th in their job, all at once
+        at = np.nonzero(pos == k)[0]
+        s0[at] = s0[at - 1] + seg[at - 1]
+    last = leg_first + nl - 1
+    length = s0[last] + seg[last]
+    lengths = length.tolist()
+    s0_list = s0.tolist()
+    bends_of = [s0_list[f + 1 : f + k] for f, k in zip(leg_first.tolist(), nl.tolist(), strict=True)]
+    carrying = np.fromiter((job.carrying for job in jobs), dtype=bool, count=n)
+    half = np.where(carrying, p / 2 + prof.side_margin_mm, prof.tool_footprint_mm / 2 + prof.side_margin_mm)[job_of]
+    lo, hi = np.minimum(u, v), np.maximum(u, v)
+    i0 = np.maximum(0, np.floor((lo[:, 0] - half - o[0]) / p)).astype(np.intp)
+    i1 = np.minimum(nx - 1, np.floor((hi[:, 0] + half - o[0]) / p)).astype(np.intp)
+    j0 = np.maximum(0, np.floor((lo[:, 1] - half - o[1]) / p)).astype(np.intp)
+    j1 = np.minimum(ny - 1, np.floor((hi[:, 1] + half - o[1]) / p)).astype(np.intp)
+    on = (i1 >= i0) & (j1 >= j0)
+    legs = np.column_stack([job_of, u, v, s0, seg, half])[on]  # (job, ax, ay, bx, by, s0, length, half)
+    blocks = np.column_stack([i0, i1, j0, j1])[on]
     ii, jj, s_in, s_out, cand = _leg_columns(legs, blocks, o, p)
-    below = np.asarray([p if job.carrying else 0.0 for job in jobs])[cand]
-    keys = np.asarray([job.key for job in jobs], dtype=np.intp)[cand]
+    below = np.where(carrying, p, 0.0)[cand]
+    keys = np.fromiter((job.key for job in jobs), dtype=np.intp, count=n)[cand]
     req = (o[2] + heights(keys, ii, jj) * p + below).astype(np.float64, copy=False)
-    ends = np.asarray([(*_column_of(job.a, o, p), *_column_of(job.b, o, p)) for job in jobs], dtype=np.intp).reshape(-1, 4)[cand]
+    ab = np.asarray([(job.a[0], job.a[1], job.b[0], job.b[1]) for job in jobs], dtype=np.float64).reshape(-1, 4)
+    ends = np.floor((ab - np.array([o[0], o[1], o[0], o[1]])) / p).astype(np.intp)[cand]  # the columns of a and b (_column_of)
     at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
     own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
     req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
     return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req, at_start)
 
 
-def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float, float]], blocks: list[tuple[int, int, int, int]],
-                 o: tuple[float, float, float], p: float
+def _leg_columns(lg: npt.NDArray[np.float64], bl: npt.NDArray[np.intp], o: tuple[float, float, float], p: float
                  ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.intp]]:
-    """Every column each leg's footprint (half-width: the leg's last field) meets, for all legs at once:
+    """Every column each leg's footprint meets, for all legs at once: legs ``lg`` ``float64 (L, 8)``
+    (job, ax, ay, bx, by, s0, length, half-width of the footprint), their blocks of columns ``bl``
+    ``intp (L, 4)`` (i0, i1, j0, j1, inclusive); returns
     ``(i, j, s_in, s_out, cand)``, the horizontal distance along the leg's polyline at which the
     footprint enters and leaves the column's square (open overlap) and the leg's candidate; in
     leg order, then by ``i``, then by ``j``.
@@ -152,16 +161,14 @@ def _leg_columns(legs: list[tuple[int, float, float, float, float, float, float,
     row and once per column of the leg's block (:func:`~pnpcam.geometry.slabs`, the arithmetic
     of :func:`~pnpcam.geometry.clip_to_columns` element for element) and a column's interval is
     the intersection of its row's and its column's."""
-    if not legs:
+    if not len(lg):
         e = np.zeros(0, dtype=np.intp)
         return e, e, np.zeros(0), np.zeros(0), e
-    bl = np.asarray(blocks, dtype=np.intp)
-    lg = np.asarray(legs, dtype=np.float64)
     ni, nj = bl[:, 1] - bl[:, 0] + 1, bl[:, 3] - bl[:, 2] + 1
     x0, x1 = _slab_runs(lg[:, 1], lg[:, 3], bl[:, 0], ni, o[0], p, lg[:, 7])  # per row of each block
     y0, y1 = _slab_runs(lg[:, 2], lg[:, 4], bl[:, 2], nj, o[1], p, lg[:, 7])  # per column
     # the block's (row, column) pairs, row-major: row r of the rows, column c of the columns
-    row_leg = np.repeat(np.arange(len(legs)), ni)
+    row_leg = np.repeat(np.arange(len(lg)), ni)
     per_row = nj[row_leg]
     row = np.repeat(np.arange(len(row_leg)), per_row)
     col_first = np.cumsum(nj) - nj  # each leg's first entry in the columns
@@ -239,28 +246,33 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
     sp = np.concatenate([np.zeros(len(bent)), length[bent], s_all[up]])
     zp = np.concatenate([az[bent], bz[bent], r_all[up]])
     gp, sp, zp = _below_the_top(gp, sp, zp, n)
-    order = np.lexsort((zp, sp, gp))
+    order, z_rank = _by_group_s_z(gp, sp, zp)
     gp, sp, zp = gp[order], sp[order], zp[order]
-    keep = _running_max_survivors(gp, zp)
+    keep = _running_max_survivors(gp, zp, z_rank[order])
     sk, zk = sp[keep].tolist(), zp[keep].tolist()
     cut = np.searchsorted(gp[keep], np.arange(n + 1)).tolist()
     out: list[list[Point]] = []
     for c, job in enumerate(jobs):
         a, b = job.a, job.b
-        if lengths[c] == 0:
+        length_c = lengths[c]
+        if length_c == 0:
             t = float(top[c])
             out.append(([(a[0], a[1], t)] if t > max(a[2], b[2]) else []) + [b])
             continue
         k0, k1 = cut[c], cut[c + 1]
+        bends = bends_of[c]
         if k0 == k1:
-            hull = [(0.0, a[2]), (lengths[c], b[2])]
+            if not bends:  # the straight chord: no vertex between the ends
+                out.append([b])
+                continue
+            hull = [(0.0, a[2]), (length_c, b[2])]
         else:
             hull = _chain(sk[k0:k1], zk[k0:k1])
             if hull[0] != (0.0, a[2]):
                 hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-            if hull[-1] != (lengths[c], b[2]):
-                hull.append((lengths[c], b[2]))  # descend vertically last
-        out.append(_unroll(a, b, xys[c], bends_of[c], lengths[c], hull))
+            if hull[-1] != (length_c, b[2]):
+                hull.append((length_c, b[2]))  # descend vertically last
+        out.append(_unroll(a, b, xys[c], bends, length_c, hull))
     return out
 
 
@@ -282,16 +294,48 @@ def _below_the_top(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.N
     return g[keep], s[keep], z[keep]
 
 
-def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+def _dense_rank(x: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Each value's rank among the distinct values of ``x`` (equal values, equal ranks; from 0),
+    ``int64`` like ``x`` — ``np.unique(x, return_inverse=True)[1]``, with one unstable sort."""
+    o = np.argsort(x, kind="quicksort")
+    xs = x[o]
+    step = np.zeros(len(x), dtype=np.int64)
+    step[1:] = xs[1:] != xs[:-1]
+    rank = np.empty(len(x), dtype=np.int64)
+    rank[o] = np.cumsum(step)
+    return rank
+
+
+def _by_group_s_z(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.NDArray[np.float64]
+                  ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.int64]]:
+    """The order of the points sorted by group ``g``, then ``s``, then ``z`` (``np.lexsort((z, s,
+    g))`` but for the order of points equal in all three, which are the same point), and the
+    dense rank of ``z`` (:func:`_dense_rank`).  The three keys are ranked and packed into one
+    integer, sorted once, unstably (three stable float sorts took twice as long)."""
+    z_rank = _dense_rank(z)
+    if not len(g):
+        return np.zeros(0, dtype=np.intp), z_rank
+    s_rank = _dense_rank(s)
+    ns, nz = int(s_rank.max()) + 1, int(z_rank.max()) + 1
+    if (int(g.max()) + 1) * ns * nz >= 1 << 62:  # would not fit in an int64
+        return np.lexsort((z, s, g)).astype(np.intp), z_rank
+    key = (g.astype(np.int64) * ns + s_rank) * nz + z_rank
+    return np.argsort(key, kind="quicksort").astype(np.intp), z_rank
+
+
+def _running_max_survivors(g: npt.NDArray[np.intp], z: npt.NDArray[np.float64],
+                           rank: npt.NDArray[np.int64] | None = None) -> npt.NDArray[np.bool_]:
     """Per group of equal ``g`` (contiguous, points sorted by ``s`` within it), which points can be
     upper hull vertices: the first and the last, and any point higher than every point before
     it or every point after it in its group (the filter of :func:`upper_hull`, for all groups at
     once: the heights are ranked exactly and each group's ranks lifted above the groups before
-    it, so one running maximum each way never crosses a group)."""
+    it, so one running maximum each way never crosses a group).  ``rank``: the dense rank of
+    ``z`` if made already (:func:`_dense_rank`)."""
     m = len(z)
     if m == 0:
         return np.zeros(0, dtype=bool)
-    _, rank = np.unique(z, return_inverse=True)
+    if rank is None:  # else the dense rank of z, made already (:func:`_dense_rank`)
+        rank = np.unique(z, return_inverse=True)[1]
     span = int(rank.max()) + 1
     up = rank + g.astype(np.int64) * span
     down = rank + (int(g.max()) - g.astype(np.int64)) * span
@@ -324,11 +368,23 @@ def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float
     if not bends:
         ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
         return [*((a[0] + ux * s, a[1] + uy * s, z) for s, z in hull[1:-1]), b]
-    if len(bends) == 1:  # an L-shaped or midpoint detour: one waypoint
+    if len(bends) == 1:  # an L-shaped or midpoint detour: one waypoint, two legs
         w0 = bends[0]
         inner = [(s, z) for s, z in hull[1:-1] if abs(s - w0) > 1e-9]
-    else:
-        inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
+        inner.append((w0, _interp(w0, hull)))
+        inner.sort()
+        (x0, y0), (x1, y1), (x2, y2) = xy
+        out: list[Point] = []
+        for s, z in inner:  # on the first leg before the waypoint, else on the second (bisect of [0, w0, length])
+            if s >= w0:
+                f = (s - w0) / (length - w0) if length > w0 else 0.0
+                out.append((x1 + f * (x2 - x1), y1 + f * (y2 - y1), z))
+            else:
+                f = (s - 0.0) / (w0 - 0.0) if w0 > 0.0 else 0.0
+                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), z))
+        out.append(b)
+        return out
+    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
     inner += [(w, _interp(w, hull)) for w in bends]
     inner.sort()
     knots = [0.0, *bends, length]
@@ -392,8 +448,12 @@ class Detours:
         (``over_cells`` high; None off the grid) all take less than the straight path at full
         speed."""
         a, b, v = self.a, self.b, prof.limits.max_velocity_mm_s
-        xy = [(a[0], a[1]), *via, (b[0], b[1])]
-        t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
+        if len(via) == 1:  # an L-shaped or midpoint detour: the same sum, term by term
+            (wx, wy), = via
+            t_xy = (0 + max(abs(wx - a[0]) / v[0], abs(wy - a[1]) / v[1])) + max(abs(b[0] - wx) / v[0], abs(b[1] - wy) / v[1])
+        else:
+            xy = [(a[0], a[1]), *via, (b[0], b[1])]
+            t_xy = sum(max(abs(q[0] - u[0]) / v[0], abs(q[1] - u[1]) / v[1]) for u, q in itertools.pairwise(xy))
         # the detour passes over the column under its waypoint: at least that high
         over = prof.grid_origin_mm[2] + float(over_cells) * prof.part_mm + self.below_mm if over_cells is not None else 0.0
         t_via = (2 * max(self.low_mm, over) - a[2] - b[2]) / v[2]
@@ -429,7 +489,8 @@ def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
     pass, and the grid route in corner units (its pull and its test are done for many travels
     at once by the caller, :func:`pull_taut`).  None when the straight path climbs over nothing."""
     low = max(a[2] + lift_mm, b[2])
-    if max(q[2] for q in straight) <= low + prof.clearance_margin_mm + 1e-9:
+    peak = max(q[2] for q in straight)
+    if peak <= low + prof.clearance_margin_mm + 1e-9:
         return None  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
     p, o = prof.part_mm, prof.grid_origin_mm
@@ -445,7 +506,7 @@ def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Po
         for sx, sy in ((mx - dy / 2, my + dx / 2), (mx + dy / 2, my - dx / 2)):
             vias.append(((min(max(sx, ex0), ex1), min(max(sy, ey0), ey1)),))
     d.kept = [via for via in vias if d.passes(prof, via, _height_under(h, prof, via[0]))]
-    level = math.floor((max(q[2] for q in straight) - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
+    level = math.floor((peak - o[2] - below - prof.clearance_margin_mm) / p + 1e-9)
     d.route = route_corners(h, prof, a, b, level, corners)
     return d
 
@@ -476,7 +537,8 @@ class CornerMap:
     kept the same way."""
 
     def __init__(self, h: npt.NDArray[np.int64]) -> None:
-        self.h = np.array(h, dtype=np.int64)  # ``int64 (nx, ny)`` column heights (cells), live
+        self._padded = np.pad(np.asarray(h, dtype=np.int64), 1)  # a ring of empty columns round the grid
+        self.h = self._padded[1:-1, 1:-1]  # ``int64 (nx, ny)`` column heights (cells), live (a view)
         self.r = _corner_heights(self.h)  # ``int64 (nx + 1, ny + 1)`` corner heights (cells)
         self._labels: dict[int, npt.NDArray[np.int32]] = {}
         self._graphs: dict[int, Any] = {}
@@ -485,15 +547,19 @@ class CornerMap:
     def change(self, i: int, j: int, delta: int) -> None:
         """Column ``(i, j)`` changes by ``delta`` cells (a pick: -1, a place: +1)."""
         self.h[i, j] += delta
-        old = self.r[i : i + 2, j : j + 2].copy()
-        near = self.h[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]  # the columns round the four corners
-        pad = np.zeros((3, 3), dtype=np.int64)
-        pad[max(1 - i, 0) : max(1 - i, 0) + near.shape[0], max(1 - j, 0) : max(1 - j, 0) + near.shape[1]] = near
-        new = np.maximum(np.maximum(pad[:-1, :-1], pad[1:, :-1]), np.maximum(pad[:-1, 1:], pad[1:, 1:]))
-        self.r[i : i + 2, j : j + 2] = new
-        moved = old != new
-        if moved.any():  # the corners at or below a level change for levels in [low, high)
-            for level in range(int(np.minimum(old, new)[moved].min()), int(np.maximum(old, new)[moved].max())):
+        w = self._padded[i : i + 3, j : j + 3].tolist()  # the columns round the four corners (0 off the grid)
+        r = self.r
+        low = high = None
+        for di in (0, 1):
+            for dj in (0, 1):
+                new = max(w[di][dj], w[di + 1][dj], w[di][dj + 1], w[di + 1][dj + 1])
+                old = int(r[i + di, j + dj])
+                if new != old:
+                    r[i + di, j + dj] = new
+                    a, b = min(old, new), max(old, new)
+                    low, high = (a, b) if low is None or high is None else (min(low, a), max(high, b))
+        if low is not None and high is not None:  # the corners at or below a level change for levels in [low, high)
+            for level in range(low, high):
                 self._labels.pop(level, None)
                 self._graphs.pop(level, None)
                 self._blocked.pop(level, None)
@@ -502,9 +568,7 @@ class CornerMap:
         """Component label of every corner at or below ``level`` (0 for the corners above it)."""
         lab = self._labels.get(level)
         if lab is None:
-            from scipy import ndimage
-
-            lab = ndimage.label(self.r <= level)[0]
+            lab = ndimage.label(self.r <= level, _CROSS)[0]
             self._labels[level] = lab
         return lab
 
@@ -587,19 +651,22 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
     r = corners.r
     cx, cy = r.shape
     sa, sb = _column_of(a, o, p), _column_of(b, o, p)
+    if not (0 <= sa[0] < cx - 1 and 0 <= sa[1] < cy - 1 and 0 <= sb[0] < cx - 1 and 0 <= sb[1] < cy - 1):
+        return None  # a corner of an end column is off the grid
+    # the four corners of either end column, (di, dj) in (0, 0), (0, 1), (1, 0), (1, 1)
     src = [(sa[0] + di, sa[1] + dj) for di in (0, 1) for dj in (0, 1)]
     dst = [(sb[0] + di, sb[1] + dj) for di in (0, 1) for dj in (0, 1)]
-    if not all(0 <= i < cx and 0 <= j < cy for i, j in src + dst):
-        return None
-    lo = max(min(int(r[c]) for c in src), min(int(r[c]) for c in dst))
+    r_src = r[sa[0] : sa[0] + 2, sa[1] : sa[1] + 2].ravel().tolist()
+    r_dst = r[sb[0] : sb[0] + 2, sb[1] : sb[1] + 2].ravel().tolist()
+    lo = max(min(r_src), min(r_dst))
     hi = below_cells - 1
     if lo > hi:
         return None
 
     def joined(level: int) -> bool:
         lab = corners.labels(level)
-        s = {int(lab[c]) for c in src} - {0}
-        return bool(s & ({int(lab[c]) for c in dst} - {0}))
+        s = set(lab[sa[0] : sa[0] + 2, sa[1] : sa[1] + 2].ravel().tolist()) - {0}
+        return bool(s & (set(lab[sb[0] : sb[0] + 2, sb[1] : sb[1] + 2].ravel().tolist()) - {0}))
 
     if not joined(hi):
         return None
@@ -609,15 +676,15 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
             hi = mid
         else:
             lo = mid + 1
-    free = r <= lo
-    starts = [i * cy + j for i, j in src if free[i, j]]
-    ends = [(i, j) for i, j in dst if free[i, j]]
+    free_src = [c for c, rc in zip(src, r_src, strict=True) if rc <= lo]
+    starts = [i * cy + j for i, j in free_src]
+    ends = [c for c, rc in zip(dst, r_dst, strict=True) if rc <= lo]
     graph = corners.graph(lo)
     # Dijkstra settles nodes in order of distance, and with unit steps a node's predecessor is
     # fixed when it is first reached, by a node one step nearer: so a search that stops at
     # distance U gives every node within U the distance and predecessor the full search gives.
     # First within a little more than the corner distance (most routes), else in full.
-    near = min(abs(i - si) + abs(j - sj) for si, sj in src if free[si, sj] for i, j in ends) if starts and ends else 0
+    near = min(abs(i - si) + abs(j - sj) for si, sj in free_src for i, j in ends) if starts and ends else 0
     dist, pred, _ = dijkstra(graph, indices=starts, min_only=True, return_predecessors=True, limit=_search_radius(near))
     goals = [i * cy + j for i, j in ends if np.isfinite(dist[i * cy + j])]
     if not goals:
@@ -626,12 +693,13 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
+    back = pred.tolist()
     path = [node]
-    while pred[node] >= 0:
-        node = int(pred[node])
+    while back[node] >= 0:
+        node = back[node]
         path.append(node)
     path.reverse()
-    on = [(k // cy, k % cy) for k in path]
+    on = [divmod(k, cy) for k in path]
     # the corner path's turning points: only they can be waypoints of the taut route
     turns = [c for c, before, after in zip(on[1:-1], on[:-2], on[2:], strict=True)
              if (c[0] - before[0], c[1] - before[1]) != (after[0] - c[0], after[1] - c[1])]
