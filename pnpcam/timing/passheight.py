@@ -45,8 +45,11 @@ def _bottleneck(h: I64, pi: int, pj: int, qi: int, qj: int) -> int:
     j0, j1 = min(pj, qj), max(pj, qj)
     hi = min(max(int(h[i0 : i1 + 1, pj].max()), int(h[qi, j0 : j1 + 1].max())),
              max(int(h[pi, j0 : j1 + 1].max()), int(h[i0 : i1 + 1, qj].max())))
+    first = True
     while lo < hi:  # invariant: the level hi joins them, every level below lo does not
-        mid = (lo + hi) // 2
+        # the least level first: where a way round exists (often beside the grid, through the
+        # ring of empty columns) it is the answer, found with one labelling instead of log2 of the span
+        mid, first = (lo if first else (lo + hi) // 2), False
         lab, _ = ndimage.label(h <= mid, _CROSS)
         if lab[pi, pj] == lab[qi, qj]:
             hi = mid
@@ -128,8 +131,11 @@ def _margin_level(hh: I64, c: I64, s: tuple[int, int], t: tuple[int, int]) -> tu
         a = {int(lab[q]) for q in src} - {0}
         return bool(a & ({int(lab[q]) for q in dst} - {0}))
 
+    first = True
     while lo < hi:  # invariant: the level hi joins them, every level below lo does not
-        mid = (lo + hi) // 2
+        # the least level first: where a way round exists (often beside the grid, through the
+        # ring of empty columns) it is the answer, found with one labelling instead of log2 of the span
+        mid, first = (lo if first else (lo + hi) // 2), False
         if joined(mid):
             hi = mid
         else:
