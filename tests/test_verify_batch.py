@@ -186,3 +186,33 @@ def test_every_overlap_candidate_keeps_the_margins(heights, ai, aj, bi, bj, carr
         log.change((bi, bj), 0)
         assert log.misses(geom, m) == [], path
     assert MARGIN_TOL_MM < 0.01
+
+
+class _Worlds:
+    def __init__(self, start: np.ndarray, goal: np.ndarray) -> None:
+        self.start, self.goal = start, goal
+
+    def world_initial(self) -> np.ndarray:
+        return self.start
+
+    def world_final(self) -> np.ndarray:
+        return self.goal
+
+
+def test_a_column_with_a_gap_drops_by_the_gap_when_its_top_is_taken():
+    """The heights the batched sweep replays follow the world: taking the roof of a hollow column
+    lowers it to the part under the gap, so the gripper may then pass just above that part."""
+    start = np.zeros((3, 2, 4), dtype=bool)
+    start[0, 0, [0, 2]] = True  # a gap at layer 1
+    start[1, 1, :] = True  # a tall column beside the path (the sweep has something to test)
+    goal = start.copy()
+    goal[0, 0, 2] = False
+    goal[2, 0, 0] = True
+    program = "\n".join(["M9", "G0 X45 Y45 Z240", "G0 X45 Y45 Z30", "M8", "G4 P0.3", "G0 X45 Y45 Z50",
+                         "G0 X65 Y45 Z20", "G1 X65 Y45 Z10 F600", "M9", "G4 P0.2", "G0 X65 Y45 Z15",
+                         "G0 X45 Y45 Z15", "G0 X45 Y45 Z240"]) + "\n"
+    prof = profile("grbl-gantry-paper")
+    assert verify_program(program, prof, _Worlds(start, goal)).ok
+    low = program.replace("G0 X45 Y45 Z15", "G0 X45 Y45 Z9")  # now it meets the part under the gap
+    rep = verify_program(low, prof, _Worlds(start, goal))
+    assert [(v.line, v.reason) for v in rep.violations][:1] == [(12, "gripper sweeps through occupied cell [0, 0, 0]")]

@@ -52,6 +52,7 @@ after every line (the streamer's journal uses it).
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -164,6 +165,14 @@ class _Run:
     def bad(self, n: int, msg: str) -> None:
         self.viol.append(Violation(n, self.move, msg))
 
+    def world_change(self, cell: tuple[int, int, int], apply: Callable[[tuple[int, int, int]], None]) -> None:
+        """Take or put ``cell`` (``apply``) and log how its column's height changed: by more than
+        one when the column has a gap below the part taken, or the part lands above one."""
+        i, j = cell[0], cell[1]
+        before = int(self.world.top[i, j])
+        apply(cell)
+        self.segments.change((i, j), int(self.world.top[i, j]) - before)
+
     def vacuum_switch(self, n: int, on: bool, tip: Point | None) -> None:
         if self.sync and self.prev_sig not in self.sync:
             self.bad(n, f"vacuum switched without {' '.join(self.sync[0])} first: it would switch while the head still moves")
@@ -181,8 +190,7 @@ class _Run:
                 else:
                     assert cell is not None
                     self.carrying = cell
-                    w.take(cell)
-                    self.segments.change((cell[0], cell[1]), -1)
+                    self.world_change(cell, w.take)
                     self.picks += 1
                     self.started = True
                     self.need_settle_s = self.prof.settle_on_s
@@ -194,8 +202,7 @@ class _Run:
                 if why:
                     self.bad(n, why)
                 if cell is not None:
-                    w.put(cell)
-                    self.segments.change((cell[0], cell[1]), 1)
+                    self.world_change(cell, w.put)
                     self.places += 1
             self.carrying = None
             self.need_settle_s = self.prof.settle_off_s
