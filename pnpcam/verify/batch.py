@@ -30,6 +30,7 @@ candidate column of every segment at once, in chunks of :data:`CHUNK` pairs.
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -42,7 +43,7 @@ from pnpcam.verify.world import GridGeometry
 Point = tuple[float, float, float]
 F64 = npt.NDArray[np.float64]
 IP = npt.NDArray[np.intp]
-CHUNK = 1 << 20  # candidate (segment, column) pairs tested per numpy pass
+CHUNK = 1 << 18  # candidate (segment, column) pairs tested per numpy pass
 Low = Callable[[F64, F64, IP], npt.NDArray[np.bool_]]  # (tip z, column top, segment) -> too low
 
 
@@ -93,11 +94,13 @@ class SegmentLog:
     start), then, in program order, the segments to test and each change of the world."""
 
     top0: npt.NDArray[np.int64]
-    seg: list[tuple[float, float, float, float, float, float, float]] = field(default_factory=list)  # a, b, carrying
-    where: list[tuple[int, int]] = field(default_factory=list)  # (line, move or 0) of each segment
-    travel: list[int] = field(default_factory=list)  # how many world changes came before each segment
-    sweep: list[int] = field(default_factory=list)  # the segments to sweep
-    sideways: list[int] = field(default_factory=list)  # the segments to hold to the margins
+    # flat typed buffers (a program may have millions of segments): per segment 7 doubles
+    # (a, b, carrying), its line and move (0: none), how many world changes came before it
+    seg: array[float] = field(default_factory=lambda: array("d"))
+    where: array[int] = field(default_factory=lambda: array("q"))
+    travel: array[int] = field(default_factory=lambda: array("q"))
+    sweep: array[int] = field(default_factory=lambda: array("q"))  # the segments to sweep
+    sideways: array[int] = field(default_factory=lambda: array("q"))  # the segments to hold to the margins
     changes: list[tuple[int, int, int]] = field(default_factory=list)  # (i, j, ±1) of each world change
 
     def motion(self, line: int, move: int | None, a: Point, b: Point, carrying: bool, sweep: bool,
@@ -107,9 +110,9 @@ class SegmentLog:
         margins = margins and (abs(b[0] - a[0]) >= 1e-9 or abs(b[1] - a[1]) >= 1e-9)
         if not (sweep or margins):
             return
-        k = len(self.seg)
-        self.seg.append((*a, *b, 1.0 if carrying else 0.0))
-        self.where.append((line, move or 0))
+        k = len(self.travel)
+        self.seg.extend((*a, *b, 1.0 if carrying else 0.0))
+        self.where.extend((line, move or 0))
         self.travel.append(len(self.changes))
         if sweep:
             self.sweep.append(k)
@@ -128,8 +131,8 @@ class SegmentLog:
         """The first column each swept segment passes through, in program order."""
         if not self.sweep:
             return []
-        idx = np.asarray(self.sweep, dtype=np.intp)
-        s = np.asarray(self.seg, dtype=np.float64)[idx]
+        idx = np.frombuffer(self.sweep, dtype=np.int64).astype(np.intp)
+        s = np.frombuffer(self.seg, dtype=np.float64).reshape(-1, 7)[idx]
         grow = np.where(s[:, 6] > 0, geom.part_mm / 2, geom.gripper_half_mm) - geom.tol_mm
         below = np.where(s[:, 6] > 0, geom.part_mm, 0.0)
 
@@ -137,9 +140,9 @@ class SegmentLog:
             return np.asarray(z - below[c] < top - geom.tol_mm)
 
         out = []
-        for k, (i, j, h, _) in _first(s, np.asarray(self.travel, dtype=np.intp)[idx], grow, self._log(), None, geom,
+        for k, (i, j, h, _) in _first(s, np.frombuffer(self.travel, dtype=np.int64).astype(np.intp)[idx], grow, self._log(), None, geom,
                                       deep).items():
-            line, move = self.where[int(idx[k])]
+            line, move = self.where[2 * int(idx[k])], self.where[2 * int(idx[k]) + 1]
             out.append(Hit(line, move or None, bool(s[k, 6]), (i, j, h - 1)))
         return out
 
@@ -148,8 +151,8 @@ class SegmentLog:
         margins of, in program order."""
         if not self.sideways:
             return []
-        idx = np.asarray(self.sideways, dtype=np.intp)
-        s = np.asarray(self.seg, dtype=np.float64)[idx]
+        idx = np.frombuffer(self.sideways, dtype=np.int64).astype(np.intp)
+        s = np.frombuffer(self.seg, dtype=np.float64).reshape(-1, 7)[idx]
         grow = np.where(s[:, 6] > 0, geom.part_mm / 2, geom.gripper_half_mm) + m.side_mm - MARGIN_TOL_MM
         below = np.where(s[:, 6] > 0, geom.part_mm, 0.0)
         ch = np.asarray(self.changes, dtype=np.intp).reshape(-1, 3)
@@ -162,9 +165,9 @@ class SegmentLog:
             return np.asarray(z < np.minimum(top + below[c] + m.clear_mm, m.cap_mm) - MARGIN_TOL_MM)
 
         out = []
-        for k, (i, j, h, z) in _first(s, np.asarray(self.travel, dtype=np.intp)[idx], grow, self._log(), joined, geom,
+        for k, (i, j, h, z) in _first(s, np.frombuffer(self.travel, dtype=np.int64).astype(np.intp)[idx], grow, self._log(), joined, geom,
                                       short).items():
-            line, move = self.where[int(idx[k])]
+            line, move = self.where[2 * int(idx[k])], self.where[2 * int(idx[k]) + 1]
             top = geom.origin_mm[2] + h * geom.part_mm
             out.append(MarginMiss(line, move or None, bool(s[k, 6]), (i, j), h, z - float(below[k]) - top))
         return out
