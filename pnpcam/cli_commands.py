@@ -216,11 +216,14 @@ def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True,
               help="Machine profile for the estimated machine time (its part size and stock, as build).")
+@click.option("--objective", type=click.Choice(["cost", "time"]), default="cost", show_default=True,
+              help="Whose machine time: cost: each strategy's own sequence (the paper's comparison); "
+                   "time: the sequence build --objective time keeps (build's default; about 1.5 s more a strategy).")
 @machines_dir_option
 @dialects_dir_option
 @max_seconds_option
 @structure_options
-def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str,
+def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str, objective: str,
                 machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], max_seconds: float | None,
                 structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST with every strategy and print cost, stages, compute time and the
@@ -262,13 +265,15 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
             seq = sequence(scene, name, seed, budget, flow)
             dt = time.perf_counter() - t0
             over = 100.0 * (seq.cost / bound - 1) if bound else 0.0
-            est = machine_time_s(assemble(scene, name, seed, seq, bound), prof)
+            est = machine_time_s(assemble(scene, name, seed, seq, bound), prof, objective)
             click.echo(f"{name:8s} {seq.cost:9d} {over:9.2f}% {int(seq.stages.max(initial=0)):7d} "
                        f"{'yes' if seq.feasible else 'NO':>8s} {dt:9.3f}  "
                        f"{_hms(est[0]) if isinstance(est, tuple) else est:>19s}"
                        + (f" {_hms(est[1]):>19s} {est[0] / max(est[1], 1e-9):6.2f}" if isinstance(est, tuple) else ""))
+        whose = ("the sequence build --objective time keeps" if objective == "time"
+                 else "the strategy's own sequence (build's default --objective time is never slower)")
         click.echo(f"compute s: time to sequence on this computer; machine time: estimate on "
-                   f"{prof.name} (firmware junction model), homing excluded; bound: its lower bound")
+                   f"{prof.name} (firmware junction model) of {whose}, homing excluded; bound: its lower bound")
         for line in loaded.notes:  # after the table, which scripts read by its rows
             click.echo(line)
 

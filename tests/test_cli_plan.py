@@ -94,6 +94,23 @@ def test_compare_with_a_machine_prints_machine_time_and_its_bound():
         t, tb = (float(x) for x in re.findall(r"\((\d+\.\d) s\)", ln))
         ratio = float(ln.split()[-1])
         assert t >= tb > 0 and ratio == pytest.approx(t / tb, abs=0.01) and ratio >= 1.0
+
+
+def test_compare_by_time_prints_the_machine_time_build_gives(tmp_path):
+    """``compare --objective time`` prints, per strategy, the estimate ``build`` (whose default
+    objective is time) prints for the same job; it is never above the strategy's own."""
+    times = {}
+    for objective in ("cost", "time"):
+        r = run("compare", "pyramid", "igloo", "-q", "--strategies", "los", "--objective", objective)
+        assert r.exit_code == 0, r.output
+        times[objective] = float(re.findall(r"\((\d+\.\d) s\)", r.output.splitlines()[2])[0])
+        assert ("build --objective time keeps" in r.output) == (objective == "time")
+    b = run("build", "pyramid", "igloo", "-q", "-o", str(tmp_path / "j.gcode"))
+    assert b.exit_code == 0, b.output
+    built = float(re.search(r"estimated machine time \S+ \((\d+\.\d) s\)", b.output).group(1))  # type: ignore[union-attr]
+    assert times["time"] == built <= times["cost"]
+
+
 def test_max_seconds_stops_planning_with_a_clear_message():
     r = CliRunner().invoke(main, ["plan", "wall", "pyramid", "-q", "--max-seconds", "1e-9"])
     assert r.exit_code != 0 and r.exit_code != 2

@@ -25,16 +25,23 @@ from pnpcam.verify.simulate import Report
 PATH_SCALE = 100
 
 
-def machine_time_s(p: Plan, prof: MachineProfile) -> tuple[float, float] | str:
+def machine_time_s(p: Plan, prof: MachineProfile, objective: str = "cost") -> tuple[float, float] | str:
     """``(estimated machine time, its lower bound)`` in s of ``p`` on ``prof`` (toolpath and
-    timing as ``build``), or a short reason when the plan cannot run there (GOS deadlock, job
-    does not fit)."""
+    timing as ``build``; with ``objective = "time"`` of the sequence ``build --objective time``
+    keeps, else of the strategy's own), or a short reason when the plan cannot run there (GOS
+    deadlock, job does not fit)."""
     from pnpcam.job import build_job
 
     if not p.sequence.feasible:
         return "no feasible order"
     try:
-        job = build_job(p, prof)
+        if objective == "time":
+            from pnpcam.order.objective import fastest
+
+            choice = fastest(p, prof)
+            job = build_job(choice.plan, prof, (), choice.toolpath, choice.timing)
+        else:
+            job = build_job(p, prof)
     except ToolpathError:  # parts of another size, or the job is larger than the machine
         return f"does not fit {prof.name}"
     return job.timing.total_s, job.time_bound.total_s
