@@ -502,3 +502,31 @@ def test_points_sorted_by_packed_ranks_are_the_lexsort(points):
     assert np.array_equal(g[order], g[want]) and np.array_equal(s[order], s[want]) and np.array_equal(z[order], z[want])
     assert np.array_equal(z_rank, np.unique(z, return_inverse=True)[1].reshape(-1))
     assert np.array_equal(_dense_rank(s), np.unique(s, return_inverse=True)[1].reshape(-1))
+
+
+def test_batches_of_the_overlapped_toolpath_give_the_same_travels(monkeypatch):
+    """Taut paths, grid routes pulled taut and the walk's pulls, taken in batches as small as one
+    job (the memory caps of large jobs), give exactly the travels of one batch."""
+    import pnpcam.toolpath.generate as gen
+    import pnpcam.toolpath.overlap as ov
+
+    job = sample_job("grbl-gantry", "castle", "starfish")
+    prof = profile("grbl-gantry")
+    whole = gen.overlap_travels(job.plan, prof)
+    assert any(len(c) > 1 for *_, c in whole)  # detours were made
+    calls = {"taut": 0, "pull": 0}
+    taut, pull = ov._taut_batch, ov._pull_batch
+
+    def count(name, f):
+        def inner(*a, **k):
+            calls[name] += 1
+            return f(*a, **k)
+        return inner
+
+    monkeypatch.setattr(ov, "_taut_batch", count("taut", taut))
+    monkeypatch.setattr(ov, "_pull_batch", count("pull", pull))
+    monkeypatch.setattr(ov, "TAUT_BATCH_CELLS", 20_000)
+    monkeypatch.setattr(ov, "PULL_BATCH", 2_000)
+    monkeypatch.setattr(gen, "PULL_EVERY", 7)
+    assert gen.overlap_travels(job.plan, prof) == whole
+    assert calls["taut"] > 10 and calls["pull"] > 10

@@ -38,6 +38,7 @@ from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
 from pnpcam.toolpath.overlap import (
     CornerMap,
+    CornerRoute,
     Detours,
     Point,
     TautJob,
@@ -195,8 +196,9 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
     over the heights each travel sees, :class:`HeightLog`); then, with ``detours``, one walk over
     the live heights (a :class:`~pnpcam.toolpath.overlap.CornerMap`) picks each travel's
     detours and finds its grid route's corner path (:func:`~pnpcam.toolpath.overlap.plan_detours`),
-    all grid routes are pulled taut at once (:func:`~pnpcam.toolpath.overlap.pull_taut`) and
-    judged over the heights of their moment, and all detours are made at once; the same
+    the grid routes are pulled taut in batches of :data:`PULL_EVERY` as it goes
+    (:func:`~pnpcam.toolpath.overlap.pull_taut`) and judged over the heights of their moment,
+    and all detours are made (in batches under a memory cap) at once; the same
     detours, in the same order, as :func:`~pnpcam.toolpath.overlap.detour_vias` travel by travel.
     ``straight``: this plan's travels made with ``detours=False`` before; their straight paths
     are reused (the same paths, not made again)."""
@@ -236,13 +238,23 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
     if detours:
         corners = CornerMap(h0)  # the live heights (corners.h): detours depend on them
         planned: list[Detours | None] = []
+        # the grid routes are pulled taut in batches of PULL_EVERY as the walk goes (each route is
+        # pulled alone; a batch holds the blocked tables of its own routes only), then judged over
+        # the heights of their moment
+        pending: list[tuple[int, CornerRoute]] = []
+        pulled: dict[int, tuple[tuple[float, float], ...]] = {}
         for t, job in enumerate(jobs):
-            planned.append(plan_detours(corners.h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm, corners))
+            d = plan_detours(corners.h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm, corners)
+            if d is not None and d.route is not None:
+                pending.append((t, d.route))
+                d.route = None  # its table is dropped once the batch is pulled
+                if len(pending) == PULL_EVERY:
+                    pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
+                    pending = []
+            planned.append(d)
             corners.change(int(changed[t, 0]), int(changed[t, 1]), int(delta[t]))
-        # every grid route pulled taut at once, then judged over the heights of its moment
-        with_route = [(t, d, d.route) for t, d in enumerate(planned) if d is not None and d.route is not None]
-        pulled = pull_taut([r for *_, r in with_route], prof)
-        found = [(t, d, via) for (t, d, _), via in zip(with_route, pulled, strict=True) if via]
+        pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
+        found = [(t, d, via) for t, via in sorted(pulled.items()) if via and (d := planned[t]) is not None]
         unders = _heights_under(prof, log, h0.shape, [(t, via[0]) for t, _, via in found])
         route_of = {t: via for (t, d, via), under in zip(found, unders, strict=True) if d.passes(prof, via, under)}
         more: list[TautJob] = []
@@ -254,6 +266,10 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
         for job, q in zip(more, taut_paths(prof, h0.shape, more, log.at), strict=True):
             cands[job.key].append(q)
     return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+
+
+#: grid routes pulled taut together during the detour walk (their blocked tables live until then)
+PULL_EVERY = 2048
 
 
 def _heights_under(prof: MachineProfile, log: HeightLog, shape: tuple[int, ...],

@@ -95,10 +95,36 @@ HeightLookup = Callable[[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray
 all ``(n,)`` arrays."""
 
 
+#: most (leg, column) pairs of the legs' bounding blocks laid out at once by :func:`taut_paths`
+#: (~120 bytes each while a batch is made): jobs are taken in batches under it
+TAUT_BATCH_CELLS = 1 << 21
+
+
 def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup) -> list[list[Point]]:
-    """:func:`travel_path` of every job at once, over a grid of ``shape`` columns: the columns
-    every leg of every job's footprint meets are found in one slab clip over the legs' bounding
-    blocks and their heights in one lookup, then each path is the upper hull of its own."""
+    """:func:`travel_path` of every job, over a grid of ``shape`` columns, in batches of jobs whose
+    legs' bounding blocks hold at most :data:`TAUT_BATCH_CELLS` columns together (one job
+    alone may hold more): the same paths as one batch (each path is made from its own legs),
+    in memory bounded on large jobs (13,000 moves over a 96 × 91 grid: 3 GB in one batch)."""
+    p = prof.part_mm
+    grow = 2 * (max(p / 2, prof.tool_footprint_mm / 2) + prof.side_margin_mm) / p + 2  # a block's margin, in columns
+    out: list[list[Point]] = []
+    start, cells = 0, 0.0
+    for k, job in enumerate(jobs):
+        xy = [(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])]
+        est = sum((abs(v[0] - u[0]) / p + grow) * (abs(v[1] - u[1]) / p + grow) for u, v in itertools.pairwise(xy))
+        if cells + est > TAUT_BATCH_CELLS and k > start:
+            out += _taut_batch(prof, shape, jobs[start:k], heights)
+            start, cells = k, 0.0
+        cells += est
+    if start < len(jobs):
+        out += _taut_batch(prof, shape, jobs[start:], heights)
+    return out
+
+
+def _taut_batch(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup) -> list[list[Point]]:
+    """:func:`travel_path` of every job of one batch at once: the columns every leg of every
+    job's footprint meets are found in one slab clip over the legs' bounding blocks and their
+    heights in one lookup, then each path is the upper hull of its own."""
     p = prof.part_mm
     o = prof.grid_origin_mm
     zc = prof.clearance_mm
@@ -713,10 +739,37 @@ def _search_radius(near: int) -> int:
     return near + near // 4 + 6
 
 
+#: most samples (first round) plus blocked-table cells :func:`pull_taut` holds for one batch
+#: of routes (~40 bytes a sample): routes are taken in batches under it
+PULL_BATCH = 1 << 23
+
+
 def pull_taut(routes: list[CornerRoute], prof: MachineProfile) -> list[tuple[tuple[float, float], ...]]:
     """Each route's waypoints (work mm): from each of its points on, the farthest later one the
     straight line reaches with every corner round it at the route's level (sampled every half
-    corner spacing), until the end.  All routes step together: each round tests, for every
+    corner spacing), until the end.  Routes are pulled in batches (each route's waypoints are
+    its own, so batches give the same waypoints) whose first round's samples and blocked tables
+    stay under :data:`PULL_BATCH` (13,000 moves over a 96 × 91 grid: 0.9 GB in one batch)."""
+    out: list[tuple[tuple[float, float], ...]] = []
+    start, size = 0, 0
+    seen: set[int] = set()
+    for k, r in enumerate(routes):
+        x0, y0 = r.pts[0]
+        est = sum(2 * (abs(x - x0) + abs(y - y0)) + 2 for x, y in r.pts[1:]) + (0 if id(r.blocked) in seen else r.blocked.size)
+        if size + est > PULL_BATCH and k > start:
+            out += _pull_batch(routes[start:k], prof)
+            start, size = k, 0
+            seen.clear()
+            est = sum(2 * (abs(x - x0) + abs(y - y0)) + 2 for x, y in r.pts[1:]) + r.blocked.size
+        seen.add(id(r.blocked))
+        size += int(est)
+    if start < len(routes):
+        out += _pull_batch(routes[start:], prof)
+    return out
+
+
+def _pull_batch(routes: list[CornerRoute], prof: MachineProfile) -> list[tuple[tuple[float, float], ...]]:
+    """:func:`pull_taut` of one batch: all its routes step together; each round tests, for every
     route not yet at its end, the lines from its current point to all later ones at once."""
     if not routes:
         return []
