@@ -755,14 +755,13 @@ def pull_taut(routes: list[CornerRoute], prof: MachineProfile) -> list[tuple[tup
     seen: set[int] = set()
     for k, r in enumerate(routes):
         x0, y0 = r.pts[0]
-        est = sum(2 * (abs(x - x0) + abs(y - y0)) + 2 for x, y in r.pts[1:]) + (0 if id(r.blocked) in seen else r.blocked.size)
-        if size + est > PULL_BATCH and k > start:
+        samples = int(sum(2 * (abs(x - x0) + abs(y - y0)) + 2 for x, y in r.pts[1:]))  # its first round
+        if size + samples + (0 if id(r.blocked) in seen else r.blocked.size) > PULL_BATCH and k > start:
             out += _pull_batch(routes[start:k], prof)
             start, size = k, 0
             seen.clear()
-            est = sum(2 * (abs(x - x0) + abs(y - y0)) + 2 for x, y in r.pts[1:]) + r.blocked.size
+        size += samples + (0 if id(r.blocked) in seen else r.blocked.size)
         seen.add(id(r.blocked))
-        size += int(est)
     if start < len(routes):
         out += _pull_batch(routes[start:], prof)
     return out
