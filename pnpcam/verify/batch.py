@@ -101,7 +101,7 @@ class SegmentLog:
     travel: array[int] = field(default_factory=lambda: array("q"))
     sweep: array[int] = field(default_factory=lambda: array("q"))  # the segments to sweep
     sideways: array[int] = field(default_factory=lambda: array("q"))  # the segments to hold to the margins
-    changes: list[tuple[int, int, int]] = field(default_factory=list)  # (i, j, ±1) of each world change
+    changes: list[tuple[int, int, int]] = field(default_factory=list)  # (i, j, height change) of each world change
 
     def motion(self, line: int, move: int | None, a: Point, b: Point, carrying: bool, sweep: bool,
                margins: bool) -> None:
@@ -120,19 +120,29 @@ class SegmentLog:
             self.sideways.append(k)
 
     def change(self, column: tuple[int, int], delta: int) -> None:
-        """Column ``column`` lost (``delta = -1``) or gained (``+1``) a part."""
+        """Column ``column``'s height changed by ``delta`` cells (a part taken or set down; more
+        than one where the column has a gap)."""
         self.changes.append((column[0], column[1], delta))
 
     def _log(self) -> HeightLog:
         ch = np.asarray(self.changes, dtype=np.int64).reshape(-1, 3)
         return HeightLog(self.top0, ch[:, :2].astype(np.intp), ch[:, 2])
 
+    def _chosen(self, which: array[int]) -> tuple[IP, F64, IP]:
+        """The segments listed in ``which``: their indices, ``float64 (k, 7)`` rows and travels."""
+        idx = np.frombuffer(which, dtype=np.int64).astype(np.intp)
+        s = np.frombuffer(self.seg, dtype=np.float64).reshape(-1, 7)[idx]
+        return idx, s, np.frombuffer(self.travel, dtype=np.int64).astype(np.intp)[idx]
+
+    def _where(self, k: int) -> tuple[int, int | None]:
+        """Line and move (or None) of segment ``k``."""
+        return self.where[2 * k], self.where[2 * k + 1] or None
+
     def hits(self, geom: GridGeometry) -> list[Hit]:
         """The first column each swept segment passes through, in program order."""
         if not self.sweep:
             return []
-        idx = np.frombuffer(self.sweep, dtype=np.int64).astype(np.intp)
-        s = np.frombuffer(self.seg, dtype=np.float64).reshape(-1, 7)[idx]
+        idx, s, travel = self._chosen(self.sweep)
         grow = np.where(s[:, 6] > 0, geom.part_mm / 2, geom.gripper_half_mm) - geom.tol_mm
         below = np.where(s[:, 6] > 0, geom.part_mm, 0.0)
 
@@ -140,10 +150,8 @@ class SegmentLog:
             return np.asarray(z - below[c] < top - geom.tol_mm)
 
         out = []
-        for k, (i, j, h, _) in _first(s, np.frombuffer(self.travel, dtype=np.int64).astype(np.intp)[idx], grow, self._log(), None, geom,
-                                      deep).items():
-            line, move = self.where[2 * int(idx[k])], self.where[2 * int(idx[k]) + 1]
-            out.append(Hit(line, move or None, bool(s[k, 6]), (i, j, h - 1)))
+        for k, (i, j, h, _) in _first(s, travel, grow, self._log(), None, geom, deep).items():
+            out.append(Hit(*self._where(int(idx[k])), bool(s[k, 6]), (i, j, h - 1)))
         return out
 
     def misses(self, geom: GridGeometry, m: Margins) -> list[MarginMiss]:
@@ -151,8 +159,7 @@ class SegmentLog:
         margins of, in program order."""
         if not self.sideways:
             return []
-        idx = np.frombuffer(self.sideways, dtype=np.int64).astype(np.intp)
-        s = np.frombuffer(self.seg, dtype=np.float64).reshape(-1, 7)[idx]
+        idx, s, travel = self._chosen(self.sideways)
         grow = np.where(s[:, 6] > 0, geom.part_mm / 2, geom.gripper_half_mm) + m.side_mm - MARGIN_TOL_MM
         below = np.where(s[:, 6] > 0, geom.part_mm, 0.0)
         ch = np.asarray(self.changes, dtype=np.intp).reshape(-1, 3)
@@ -165,11 +172,9 @@ class SegmentLog:
             return np.asarray(z < np.minimum(top + below[c] + m.clear_mm, m.cap_mm) - MARGIN_TOL_MM)
 
         out = []
-        for k, (i, j, h, z) in _first(s, np.frombuffer(self.travel, dtype=np.int64).astype(np.intp)[idx], grow, self._log(), joined, geom,
-                                      short).items():
-            line, move = self.where[2 * int(idx[k])], self.where[2 * int(idx[k]) + 1]
+        for k, (i, j, h, z) in _first(s, travel, grow, self._log(), joined, geom, short).items():
             top = geom.origin_mm[2] + h * geom.part_mm
-            out.append(MarginMiss(line, move or None, bool(s[k, 6]), (i, j), h, z - float(below[k]) - top))
+            out.append(MarginMiss(*self._where(int(idx[k])), bool(s[k, 6]), (i, j), h, z - float(below[k]) - top))
         return out
 
 
