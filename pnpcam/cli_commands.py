@@ -387,7 +387,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             from pnpcam.order.objective import fastest
 
             rep("choosing the fastest sequence (objective time)")
-            choice = fastest(p, prof)
+            # progress only (the --max-seconds limit is the planner's)
+            choice = fastest(p, prof, Budget(None, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}")))
             p = choice.plan
         rep("toolpaths, timing and post-processing")
         job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",),

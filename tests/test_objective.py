@@ -174,3 +174,23 @@ def test_time_order_from_the_stage_matrix_is_the_step_by_step_order(stage, machi
     c = corner_levels(h)
     assert np.array_equal(_line_level(c, picks[:, None, :2], places[None, :, :2]),
                           line_level(c, picks[:, None, :2], places[None, :, :2]))
+
+
+def test_fastest_reports_how_far_it_is():
+    """The objective's progress: the candidates as they are timed, then the kept one's detour
+    walk, in order, without changing the choice."""
+    from pnpcam.plan.model import Budget
+
+    prof = profile("grbl-gantry")
+    p = sample_job("grbl-gantry", "pyramid", "igloo").plan
+    seen: list[tuple[str, int, int]] = []
+    c = fastest(p, prof, Budget(None, lambda what, done, total: seen.append((what, done, total)), every_s=0.0))
+    assert c.times_s == fastest(p, prof).times_s
+    timed = [d for w, d, _ in seen if w == "objective time: candidates timed"]
+    walk = [(d, t) for w, d, t in seen if w == "detours: travels"]
+    assert timed == list(range(len(timed))) and len(timed) >= 2
+    assert walk and walk[0][0] == 0 and walk[-1][0] == walk[-1][1] == 2 * p.n_moves
+    assert all(d <= t == 2 * p.n_moves for d, t in walk)
+    whats = [w for w, _, _ in seen]
+    assert whats[0] == "objective time: re-pairing stages" and whats.index("detours: travels") > whats.index(
+        "objective time: candidates timed")

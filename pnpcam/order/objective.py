@@ -21,9 +21,10 @@ from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
 from pnpcam.order.timestages import MAX_MOVES, time_stages
+from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import Timing, time_toolpath
-from pnpcam.toolpath.generate import check_fits, overlap_travels, toolpath, travels_toolpath
+from pnpcam.toolpath.generate import Travel, check_fits, overlap_travels, toolpath, travels_toolpath
 from pnpcam.toolpath.ops import Toolpath
 
 
@@ -41,14 +42,17 @@ class Choice:
     timing: Timing
 
 
-def fastest(plan: Plan, prof: MachineProfile) -> Choice:
-    """The candidate sequence of ``plan`` with the least estimated machine time on ``prof`` (pure)."""
+def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Choice:
+    """The candidate sequence of ``plan`` with the least estimated machine time on ``prof`` (pure;
+    ``budget`` hears how far it is: candidates made and timed, then the kept one's detours)."""
     cands = [("strategy order", plan)]
     if plan.sequence.feasible:
+        budget.tick("objective time: re-pairing stages", 0, 2)
         paired = time_pairing(plan, prof)
         if paired.replay_violation() is None:  # never keep a sequence that breaks top access
             cands.append(("time pairing", paired))
         if plan.strategy == "los" and plan.n_moves <= MAX_MOVES:
+            budget.tick("objective time: re-pairing stages", 1, 2)
             staged = time_stages(plan, prof)
             if staged.replay_violation() is None:
                 cands.append(("stages by time", staged))
@@ -57,11 +61,14 @@ def fastest(plan: Plan, prof: MachineProfile) -> Choice:
         # compared with straight travels only (a fifth of the work); only the kept sequence is
         # built in full: its detours reuse the straight paths and only ever make a travel faster
         check_fits(prof, plan)
-        straight = [overlap_travels(p, prof, detours=False) for _, p in cands]
-        quick = [time_toolpath(travels_toolpath(p, prof, tr), prof, start).total_s
-                 for (_, p), tr in zip(cands, straight, strict=True)]
+        straight: list[list[Travel]] = []
+        quick: list[float] = []
+        for k, (_, p) in enumerate(cands):
+            budget.tick("objective time: candidates timed", k, len(cands))
+            straight.append(overlap_travels(p, prof, detours=False))
+            quick.append(time_toolpath(travels_toolpath(p, prof, straight[-1]), prof, start).total_s)
         best = min(range(len(cands)), key=lambda i: quick[i])  # the first on ties
-        tp = travels_toolpath(cands[best][1], prof, overlap_travels(cands[best][1], prof, True, straight[best]))
+        tp = travels_toolpath(cands[best][1], prof, overlap_travels(cands[best][1], prof, True, straight[best], budget))
         tm = time_toolpath(tp, prof, start)
         quick_times = tuple((f"{name} (straight travels)", t) for (name, _), t in zip(cands, quick, strict=True))
         return Choice(cands[best][1], tp, cands[best][0], (*quick_times, (cands[best][0], tm.total_s)), plan.cost, tm)

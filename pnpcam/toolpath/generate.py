@@ -33,6 +33,7 @@ import numpy as np
 from pnpcam.errors import ToolpathError
 from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
@@ -189,7 +190,7 @@ def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> 
 
 
 def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
-                    straight: list[Travel] | None = None) -> list[Travel]:
+                    straight: list[Travel] | None = None, budget: Budget = NO_BUDGET) -> list[Travel]:
     """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
 
     The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.overlap.taut_paths`
@@ -201,7 +202,8 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
     and all detours are made (in batches under a memory cap) at once; the same
     detours, in the same order, as :func:`~pnpcam.toolpath.overlap.detour_vias` travel by travel.
     ``straight``: this plan's travels made with ``detours=False`` before; their straight paths
-    are reused (the same paths, not made again)."""
+    are reused (the same paths, not made again).  ``budget``: progress of the detour walk
+    (``"detours: travels"``, every :data:`PULL_EVERY` travels; a large job's walk takes a while)."""
     seq = plan.sequence
     n = len(seq)
     pick_tip = cell_top_mm(prof, seq.picks).tolist()
@@ -252,8 +254,11 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
                     pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
                     pending = []
             planned.append(d)
+            if t % PULL_EVERY == 0:
+                budget.tick("detours: travels", t, len(jobs))
             corners.change(int(changed[t, 0]), int(changed[t, 1]), int(delta[t]))
         pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
+        budget.tick("detours: travels", len(jobs), len(jobs))  # then their paths, all at once
         found = [(t, d, via) for t, via in sorted(pulled.items()) if via and (d := planned[t]) is not None]
         unders = _heights_under(prof, log, h0.shape, [(t, via[0]) for t, _, via in found])
         route_of = {t: via for (t, d, via), under in zip(found, unders, strict=True) if d.passes(prof, via, under)}
