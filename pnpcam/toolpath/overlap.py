@@ -719,10 +719,9 @@ def route_corners(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: P
     if not goals:
         return None
     node = min(goals, key=lambda g: dist[g])
-    back = pred.tolist()
-    path = [node]
-    while back[node] >= 0:
-        node = back[node]
+    path = [node]  # back along the predecessors (element by element: the route is short, the grid is not)
+    while (prev := int(pred[node])) >= 0:
+        node = prev
         path.append(node)
     path.reverse()
     on = [divmod(k, cy) for k in path]
