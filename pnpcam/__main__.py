@@ -1,5 +1,5 @@
 """``python -m pnpcam``: the same as the ``pnpcam`` command."""
 
-from pnpcam.cli import run
+from pnpcam.console import run
 
 run()

@@ -21,6 +21,7 @@ from pnpcam.job import start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
 from pnpcam.order.timestages import MAX_MOVES, time_stages
+from pnpcam.parallel import both
 from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import Timing, time_toolpath
@@ -42,38 +43,66 @@ class Choice:
     timing: Timing
 
 
+#: a sequence's straight travels and its estimated machine time with them (s)
+Quick = tuple[list[Travel], float]
+#: a candidate: its name, its plan and, once timed with straight travels, :data:`Quick`
+Candidate = tuple[str, Plan, Quick | None]
+
+
 def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Choice:
     """The candidate sequence of ``plan`` with the least estimated machine time on ``prof`` (pure;
-    ``budget`` hears how far it is: candidates made and timed, then the kept one's detours)."""
-    cands = [("strategy order", plan)]
-    if plan.sequence.feasible:
-        budget.tick("objective time: re-pairing stages", 0, 2)
-        paired = time_pairing(plan, prof)
-        if paired.replay_violation() is None:  # never keep a sequence that breaks top access
-            cands.append(("time pairing", paired))
-        if plan.strategy == "los" and plan.n_moves <= MAX_MOVES:
-            budget.tick("objective time: re-pairing stages", 1, 2)
-            staged = time_stages(plan, prof)
-            if staged.replay_violation() is None:
-                cands.append(("stages by time", staged))
+    ``budget`` hears how far it is: candidates made and timed, then the kept one's detours).
+    The stages-by-time candidate is made and timed on a second core where there is one
+    (:func:`pnpcam.parallel.both`), the others here."""
     start = start_position(prof)
-    if len(cands) > 1 and prof.clearance_mode == "overlap":
+    overlap = prof.clearance_mode == "overlap"
+    staging = plan.sequence.feasible and plan.strategy == "los" and plan.n_moves <= MAX_MOVES
+
+    def quick(p: Plan) -> Quick:
+        """``p``'s straight travels and its machine time with them (overlapped motion)."""
+        travels = overlap_travels(p, prof, detours=False)
+        return travels, time_toolpath(travels_toolpath(p, prof, travels), prof, start).total_s
+
+    def staged() -> list[Candidate]:
+        """The stages-by-time candidate (if tried and executable), timed with straight travels
+        if the motion overlaps."""
+        if not staging:
+            return []
+        s = time_stages(plan, prof)
+        if s.replay_violation() is not None:
+            return []
+        return [("stages by time", s, quick(s) if overlap else None)]
+
+    def the_rest() -> list[Candidate]:
+        """The strategy order and the re-pairing, timed with straight travels if the motion
+        overlaps and there is more than one candidate."""
+        out: list[Candidate] = [("strategy order", plan, None)]
+        if plan.sequence.feasible:
+            budget.tick("objective time: re-pairing stages", 0, 2)
+            paired = time_pairing(plan, prof)
+            if paired.replay_violation() is None:  # never keep a sequence that breaks top access
+                out.append(("time pairing", paired, None))
+        if overlap and (len(out) > 1 or staging):
+            check_fits(prof, plan)
+            for k, (name, p, _) in enumerate(out):
+                budget.tick("objective time: candidates timed", k, len(out) + int(staging))
+                out[k] = (name, p, quick(p))
+        return out
+
+    theirs, mine = both(staged, the_rest)
+    cands = mine + theirs
+    if len(cands) > 1 and overlap:
         # compared with straight travels only (a fifth of the work); only the kept sequence is
         # built in full: its detours reuse the straight paths and only ever make a travel faster
-        check_fits(prof, plan)
-        straight: list[list[Travel]] = []
-        quick: list[float] = []
-        for k, (_, p) in enumerate(cands):
-            budget.tick("objective time: candidates timed", k, len(cands))
-            straight.append(overlap_travels(p, prof, detours=False))
-            quick.append(time_toolpath(travels_toolpath(p, prof, straight[-1]), prof, start).total_s)
-        best = min(range(len(cands)), key=lambda i: quick[i])  # the first on ties
-        tp = travels_toolpath(cands[best][1], prof, overlap_travels(cands[best][1], prof, True, straight[best], budget))
+        timed = [(name, p, q if q is not None else quick(p)) for name, p, q in cands]
+        best = min(range(len(timed)), key=lambda i: timed[i][2][1])  # the first on ties
+        name, kept, (straight, _) = timed[best]
+        tp = travels_toolpath(kept, prof, overlap_travels(kept, prof, True, straight, budget))
         tm = time_toolpath(tp, prof, start)
-        quick_times = tuple((f"{name} (straight travels)", t) for (name, _), t in zip(cands, quick, strict=True))
-        return Choice(cands[best][1], tp, cands[best][0], (*quick_times, (cands[best][0], tm.total_s)), plan.cost, tm)
-    tps = [toolpath(p, prof) for _, p in cands]
+        quick_times = tuple((f"{n} (straight travels)", q[1]) for n, _, q in timed)
+        return Choice(kept, tp, name, (*quick_times, (name, tm.total_s)), plan.cost, tm)
+    tps = [toolpath(p, prof) for _, p, _ in cands]
     tms = [time_toolpath(tp, prof, start) for tp in tps]
-    times = [(name, tm.total_s) for (name, _), tm in zip(cands, tms, strict=True)]
+    times = [(name, tm.total_s) for (name, _, _), tm in zip(cands, tms, strict=True)]
     best = min(range(len(cands)), key=lambda i: times[i][1])
     return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost, tms[best])

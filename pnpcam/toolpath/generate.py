@@ -26,13 +26,16 @@ footprint leaves the column).
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pnpcam.errors import ToolpathError
 from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.parallel import both
 from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
@@ -238,39 +241,78 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
         paths = taut_paths(prof, h0.shape, jobs, log.at)
     cands: list[list[list[Point]]] = [[q] for q in paths]
     if detours:
-        corners = CornerMap(h0)  # the live heights (corners.h): detours depend on them
-        planned: list[Detours | None] = []
+        walk = _DetourWalk(prof, h0, jobs, paths, log, changed, delta)
+        cut = walk.halfway()
+        tail, head = both(lambda: walk.detours(cut, len(jobs), NO_BUDGET), lambda: walk.detours(0, cut, budget))
+        budget.tick("detours: travels", len(jobs), len(jobs))
+        for t, q in (*head, *tail):
+            cands[t].append(q)
+    return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+
+
+@dataclass(frozen=True)
+class _DetourWalk:
+    """The detours of a plan's travels (:func:`overlap_travels`), for any range of them: the walk
+    over the live heights starts from the heights the range's first travel sees, so two ranges
+    are independent (:func:`~pnpcam.parallel.both` runs them on two cores) and together give the
+    same detours, in the same order, as one walk."""
+
+    prof: MachineProfile
+    h0: npt.NDArray[np.int64]
+    jobs: list[TautJob]
+    paths: list[list[Point]]
+    log: HeightLog
+    changed: npt.NDArray[np.intp]
+    delta: npt.NDArray[np.int64]
+
+    def halfway(self) -> int:
+        """A travel splitting the walk's work in two: only travels whose straight path climbs over
+        something get detours, so half of those lie on either side (on the benchmark jobs the
+        halves take within 10 % of each other; weighting them by length did worse)."""
+        m = self.prof.clearance_margin_mm
+        climbs = [t for t, (job, q) in enumerate(zip(self.jobs, self.paths, strict=True))
+                  if max(pt[2] for pt in q) > max(job.a[2] + job.lift_mm, job.b[2]) + m + 1e-9]
+        return climbs[len(climbs) // 2] if climbs else len(self.jobs)
+
+    def detours(self, t0: int, t1: int, budget: Budget) -> list[tuple[int, list[Point]]]:
+        """``(travel, path)`` of every detour of travels ``t0 .. t1 - 1``, in travel order: the
+        L-shaped and midpoint detours that pass and the grid route pulled taut (:func:`plan_detours`,
+        :func:`~pnpcam.toolpath.overlap.pull_taut` in batches of :data:`PULL_EVERY`), each the
+        taut path over the heights of its moment."""
+        prof, jobs, changed, delta = self.prof, self.jobs, self.changed, self.delta
+        h = self.h0.copy()  # the heights travel t0 sees
+        np.add.at(h, (changed[:t0, 0], changed[:t0, 1]), delta[:t0])
+        corners = CornerMap(h)  # the live heights (corners.h): detours depend on them
+        planned: dict[int, Detours] = {}
         # the grid routes are pulled taut in batches of PULL_EVERY as the walk goes (each route is
         # pulled alone; a batch holds the blocked tables of its own routes only), then judged over
         # the heights of their moment
         pending: list[tuple[int, CornerRoute]] = []
         pulled: dict[int, tuple[tuple[float, float], ...]] = {}
-        for t, job in enumerate(jobs):
-            d = plan_detours(corners.h, prof, job.a, job.b, job.carrying, paths[t], job.lift_mm, corners)
-            if d is not None and d.route is not None:
-                pending.append((t, d.route))
-                d.route = None  # its table is dropped once the batch is pulled
-                if len(pending) == PULL_EVERY:
-                    pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
-                    pending = []
-            planned.append(d)
+        for t in range(t0, t1):
+            job = jobs[t]
+            d = plan_detours(corners.h, prof, job.a, job.b, job.carrying, self.paths[t], job.lift_mm, corners)
+            if d is not None:
+                planned[t] = d
+                if d.route is not None:
+                    pending.append((t, d.route))
+                    d.route = None  # its table is dropped once the batch is pulled
+                    if len(pending) == PULL_EVERY:
+                        pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
+                        pending = []
             if t % PULL_EVERY == 0:
                 budget.tick("detours: travels", t, len(jobs))
             corners.change(int(changed[t, 0]), int(changed[t, 1]), int(delta[t]))
         pulled.update(zip((k for k, _ in pending), pull_taut([r for _, r in pending], prof), strict=True))
-        budget.tick("detours: travels", len(jobs), len(jobs))  # then their paths, all at once
-        found = [(t, d, via) for t, via in sorted(pulled.items()) if via and (d := planned[t]) is not None]
-        unders = _heights_under(prof, log, h0.shape, [(t, via[0]) for t, _, via in found])
+        found = [(t, planned[t], via) for t, via in sorted(pulled.items()) if via]
+        unders = _heights_under(prof, self.log, self.h0.shape, [(t, via[0]) for t, _, via in found])
         route_of = {t: via for (t, d, via), under in zip(found, unders, strict=True) if d.passes(prof, via, under)}
         more: list[TautJob] = []
-        for t, (job, d) in enumerate(zip(jobs, planned, strict=True)):
-            if d is None:
-                continue
+        for t, d in planned.items():
+            job = jobs[t]
             for via in [*d.kept, *([route_of[t]] if t in route_of else [])]:
                 more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
-        for job, q in zip(more, taut_paths(prof, h0.shape, more, log.at), strict=True):
-            cands[job.key].append(q)
-    return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+        return [(job.key, q) for job, q in zip(more, taut_paths(prof, self.h0.shape, more, self.log.at), strict=True)]
 
 
 #: grid routes pulled taut together during the detour walk (their blocked tables live until then)
