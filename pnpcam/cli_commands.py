@@ -392,7 +392,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             p = choice.plan
         rep("toolpaths, timing and post-processing")
         job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",),
-                        choice.toolpath if choice is not None else None, choice.timing if choice is not None else None)
+                        choice.toolpath if choice is not None else None, choice.timing if choice is not None else None,
+                        choice.time_bound if choice is not None else None)
         report = None
         if not no_verify:
             rep("verifying the program (dry run)")

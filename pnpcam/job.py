@@ -30,18 +30,20 @@ def start_position(prof: MachineProfile) -> tuple[float, float, float]:
 
 
 def build_job(plan: Plan, prof: MachineProfile, header: tuple[str, ...] = (), tp: Toolpath | None = None,
-              tm: Timing | None = None) -> Job:
+              tm: Timing | None = None, tb: TimeBound | None = None) -> Job:
     """Toolpaths, timing, machine-time bound and post-processing of ``plan`` for machine ``prof``.
 
     ``tp``: the toolpath of ``plan`` on ``prof`` when it is already made (``--objective time``
     makes it to compare candidates), else it is made here; ``tm``: its timing from
-    :func:`~pnpcam.timing.ruckig_timing.time_toolpath` when that is made too (only with ``tp``).
+    :func:`~pnpcam.timing.ruckig_timing.time_toolpath` when that is made too (only with ``tp``);
+    ``tb``: ``plan``'s :func:`~pnpcam.timing.bound.machine_time_lower_bound` on ``prof`` when made.
     """
     if tp is None:
         tp, tm = toolpath(plan, prof), None
     if tm is None:
         tm = time_toolpath(tp, prof, start_position(prof))
-    tb = machine_time_lower_bound(plan, prof)
+    if tb is None:
+        tb = machine_time_lower_bound(plan, prof)
     head = (*header, f"moves {tp.n_moves}, paper cost {plan.cost}, lower bound {plan.lower_bound}",
             f"estimated machine time {tm.total_s:.1f} s (planner model {prof.timing.planner}), "
             f"lower bound {tb.total_s:.1f} s")

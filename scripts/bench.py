@@ -5,6 +5,7 @@ sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/bench
     python scripts/bench.py --quick    # Table 1 only
     python scripts/bench.py --machine-time   # machine time: paper, adaptive, overlap (~1 min)
     python scripts/bench.py --throughput     # build and dry-run speed of the README-size jobs
+    python scripts/bench.py --command [--runs 5]  # wall time of the whole `pnpcam build` command
     python scripts/bench.py --large --baseline b5e9e67 [--sizes 2400,25000,80000,250000] [--cap 900]
                                        # four pairs up to 250,000 parts, against a baseline revision
                                        # (--only base|new; rows kept in docs/benchmarks/large.jsonl)
@@ -195,6 +196,50 @@ def throughput() -> None:
              f"| synthetic 100,000-move shuttle | {plan.n_moves} | {job.program.n_lines} | {tb:.2f} | {tv:.2f} | "
              f"{job.program.n_lines / tv:,.0f} | {job.timing.chains} |"]
     (OUT / "throughput.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def command_time(runs: int) -> None:
+    """Wall time of the whole ``pnpcam build A B`` command (start-up, imports, reading and
+    rasterizing, planning, the objective, the build, the dry run, the files) on the three
+    README-size jobs, ``runs`` times each, on two cores and with ``PNPCAM_WORKERS=1``.
+
+    As a user runs it: with Python's bytecode cache (``pip install .``, as the README installs,
+    byte-compiles the package; an editable install writes ``__pycache__`` on the first run), so
+    ``PYTHONDONTWRITEBYTECODE`` is dropped from the child's environment and one untimed run
+    per job comes first.  With the variable set every run compiles pnpcam's ~80 modules again
+    (+0.08-0.1 s)."""
+    import os
+    import re
+    import shutil
+    import statistics
+    import subprocess
+    import tempfile
+
+    exe = shutil.which("pnpcam")
+    if exe is None:
+        raise SystemExit("the pnpcam command is not on PATH: install the project first (README)")
+    lines = ["# The `pnpcam build` command's wall time (default machine grbl-gantry, objective time)", "",
+             f"{runs} runs each after an untimed one, wall clock of the whole process (`time.perf_counter` round "
+             f"`subprocess.run`), with Python's bytecode cache as an installed pnpcam has it; {os.cpu_count()} CPUs.", "",
+             "| job | moves | workers | median s | min s | max s |", "|---|---:|---|---:|---:|---:|"]
+    base = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "job.gcode")
+        for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
+            subprocess.run([exe, "build", a, b, "-o", out, "--quiet"], check=True, capture_output=True, env=base)
+            for label, env in (("2 (default)", {}), ("1 (`PNPCAM_WORKERS=1`)", {"PNPCAM_WORKERS": "1"})):
+                times = []
+                for _ in range(runs):
+                    t0 = time.perf_counter()
+                    res = subprocess.run([exe, "build", a, b, "-o", out, "--quiet"], check=True, capture_output=True,
+                                         text=True, env={**base, **env})
+                    times.append(time.perf_counter() - t0)
+                found = re.search(r"(\d+) pairs \(moves\)", res.stdout)
+                n = found.group(1) if found else "?"
+                lines.append(f"| {a} -> {b} | {n} | {label} | {statistics.median(times):.2f} | {min(times):.2f} | {max(times):.2f} |")
+                print(lines[-1], flush=True)
+    (OUT / "command.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
@@ -477,6 +522,8 @@ if __name__ == "__main__":
         large_child(sys.argv[i + 1], int(sys.argv[i + 2]), sys.argv[i + 3].split(","), float(sys.argv[i + 4]))
     elif "--machine-time" in sys.argv:
         machine_time()
+    elif "--command" in sys.argv:
+        command_time(int(_arg("--runs", "5")))
     elif "--throughput" in sys.argv:
         throughput()
     elif "--help" in sys.argv or "-h" in sys.argv:

@@ -24,8 +24,16 @@ from pnpcam.order.timestages import MAX_MOVES, time_stages
 from pnpcam.parallel import both
 from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
+from pnpcam.timing.bound import TimeBound, machine_time_lower_bound
 from pnpcam.timing.ruckig_timing import Timing, time_toolpath
-from pnpcam.toolpath.generate import Travel, check_fits, overlap_travels, toolpath, travels_toolpath
+from pnpcam.toolpath.generate import (
+    Travel,
+    check_fits,
+    overlap_travels,
+    overlap_travels_beside,
+    toolpath,
+    travels_toolpath,
+)
 from pnpcam.toolpath.ops import Toolpath
 
 
@@ -33,7 +41,8 @@ from pnpcam.toolpath.ops import Toolpath
 class Choice:
     """The kept plan, its toolpath and that toolpath's timing (made here to compare the
     candidates; ``build`` reuses it), every candidate's estimated machine time ``(name,
-    seconds)``, and the Eq. 1 cost of the strategy's own sequence."""
+    seconds)``, the Eq. 1 cost of the strategy's own sequence, and the kept plan's machine-time
+    lower bound when it was made here (overlapped motion: beside the detour walk)."""
 
     plan: Plan
     toolpath: Toolpath
@@ -41,6 +50,7 @@ class Choice:
     times_s: tuple[tuple[str, float], ...]
     strategy_cost: int
     timing: Timing
+    time_bound: TimeBound | None = None
 
 
 #: a sequence's straight travels and its estimated machine time with them (s)
@@ -97,10 +107,13 @@ def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Cho
         timed = [(name, p, q if q is not None else quick(p)) for name, p, q in cands]
         best = min(range(len(timed)), key=lambda i: timed[i][2][1])  # the first on ties
         name, kept, (straight, _) = timed[best]
-        tp = travels_toolpath(kept, prof, overlap_travels(kept, prof, True, straight, budget))
+        # the kept plan's machine-time bound beside the second half of its detour walk
+        travels, tb = overlap_travels_beside(kept, prof, lambda: machine_time_lower_bound(kept, prof), True,
+                                             straight, budget)
+        tp = travels_toolpath(kept, prof, travels)
         tm = time_toolpath(tp, prof, start)
         quick_times = tuple((f"{n} (straight travels)", q[1]) for n, _, q in timed)
-        return Choice(kept, tp, name, (*quick_times, (name, tm.total_s)), plan.cost, tm)
+        return Choice(kept, tp, name, (*quick_times, (name, tm.total_s)), plan.cost, tm, tb)
     tps = [toolpath(p, prof) for _, p, _ in cands]
     tms = [time_toolpath(tp, prof, start) for tp in tps]
     times = [(name, tm.total_s) for (name, _, _), tm in zip(cands, tms, strict=True)]

@@ -39,7 +39,7 @@ def machine_time_s(p: Plan, prof: MachineProfile, objective: str = "cost") -> tu
             from pnpcam.order.objective import fastest
 
             choice = fastest(p, prof)
-            job = build_job(choice.plan, prof, (), choice.toolpath, choice.timing)
+            job = build_job(choice.plan, prof, (), choice.toolpath, choice.timing, choice.time_bound)
         else:
             job = build_job(p, prof)
     except ToolpathError:  # parts of another size, or the job is larger than the machine

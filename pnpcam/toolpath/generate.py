@@ -26,8 +26,9 @@ footprint leaves the column).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -54,6 +55,7 @@ from pnpcam.toolpath.overlap import (
 from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
+T = TypeVar("T")
 
 
 def cell_top_mm(prof: MachineProfile, cells: IntArray) -> np.ndarray:
@@ -194,6 +196,23 @@ def overlap_toolpath(plan: Plan, prof: MachineProfile, detours: bool = True) -> 
 
 def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
                     straight: list[Travel] | None = None, budget: Budget = NO_BUDGET) -> list[Travel]:
+    """:func:`overlap_travels_beside` with nothing beside."""
+    return overlap_travels_beside(plan, prof, _nothing, detours, straight, budget)[0]
+
+
+def _nothing() -> None:
+    return None
+
+
+#: the part of the detour walk's work (its climbing travels) the second core gets when it also
+#: computes what goes beside the walk: with the machine-time bound ``build`` puts beside it, the
+#: forked child took 0.46 / 0.50 s for 45 % against 0.40 / 0.45 s here for 55 % (wall -> pyramid,
+#: castle -> starfish), which 41 % evens out
+BESIDE_SHARE = 0.41
+
+
+def overlap_travels_beside(plan: Plan, prof: MachineProfile, beside: Callable[[], T], detours: bool = True,
+                           straight: list[Travel] | None = None, budget: Budget = NO_BUDGET) -> tuple[list[Travel], T]:
     """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
 
     The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.overlap.taut_paths`
@@ -206,7 +225,12 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
     detours, in the same order, as :func:`~pnpcam.toolpath.overlap.detour_vias` travel by travel.
     ``straight``: this plan's travels made with ``detours=False`` before; their straight paths
     are reused (the same paths, not made again).  ``budget``: progress of the detour walk
-    (``"detours: travels"``, every :data:`PULL_EVERY` travels; a large job's walk takes a while)."""
+    (``"detours: travels"``, every :data:`PULL_EVERY` travels; a large job's walk takes a while).
+
+    The walk runs in two ranges of travels, the later one on a second core where there is one
+    (:func:`~pnpcam.parallel.both`) together with ``beside`` (pure; computed in turn with the
+    rest otherwise), whose result is returned with the travels.  The travels are the same either
+    way (tested)."""
     seq = plan.sequence
     n = len(seq)
     pick_tip = cell_top_mm(prof, seq.picks).tolist()
@@ -240,14 +264,16 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True,
     else:
         paths = taut_paths(prof, h0.shape, jobs, log.at)
     cands: list[list[list[Point]]] = [[q] for q in paths]
-    if detours:
-        walk = _DetourWalk(prof, h0, jobs, paths, log, changed, delta)
-        cut = walk.halfway()
-        tail, head = both(lambda: walk.detours(cut, len(jobs), NO_BUDGET), lambda: walk.detours(0, cut, budget))
-        budget.tick("detours: travels", len(jobs), len(jobs))
-        for t, q in (*head, *tail):
-            cands[t].append(q)
-    return [(*e, c) for e, c in zip(ends, cands, strict=True)]
+    if not detours:
+        return [(*e, c) for e, c in zip(ends, cands, strict=True)], beside()
+    walk = _DetourWalk(prof, h0, jobs, paths, log, changed, delta)
+    cut = walk.split(0.5 if beside is _nothing else 1.0 - BESIDE_SHARE)
+    (tail, other), head = both(lambda: (walk.detours(cut, len(jobs), NO_BUDGET), beside()),
+                               lambda: walk.detours(0, cut, budget))
+    budget.tick("detours: travels", len(jobs), len(jobs))
+    for t, q in (*head, *tail):
+        cands[t].append(q)
+    return [(*e, c) for e, c in zip(ends, cands, strict=True)], other
 
 
 @dataclass(frozen=True)
@@ -265,14 +291,16 @@ class _DetourWalk:
     changed: npt.NDArray[np.intp]
     delta: npt.NDArray[np.int64]
 
-    def halfway(self) -> int:
-        """A travel splitting the walk's work in two: only travels whose straight path climbs over
-        something get detours, so half of those lie on either side (on the benchmark jobs the
-        halves take within 10 % of each other; weighting them by length did worse)."""
+    def split(self, share: float) -> int:
+        """The travel before which ``share`` of the walk's work lies: only travels whose
+        straight path climbs over something get detours, so ``share`` of those come before it
+        (on the benchmark jobs halves by this count take within 10 % of each other; weighting
+        them by length did worse)."""
         m = self.prof.clearance_margin_mm
         climbs = [t for t, (job, q) in enumerate(zip(self.jobs, self.paths, strict=True))
                   if max(pt[2] for pt in q) > max(job.a[2] + job.lift_mm, job.b[2]) + m + 1e-9]
-        return climbs[len(climbs) // 2] if climbs else len(self.jobs)
+        k = round(share * len(climbs))
+        return climbs[k] if k < len(climbs) else len(self.jobs)
 
     def detours(self, t0: int, t1: int, budget: Budget) -> list[tuple[int, list[Point]]]:
         """``(travel, path)`` of every detour of travels ``t0 .. t1 - 1``, in travel order: the
