@@ -15,21 +15,26 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# as the pnpcam command starts (pnpcam.console): BLAS with one thread, so build uses two cores
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
-from pnpcam.job import build_job
-from pnpcam.machine.profile import load_profile
-from pnpcam.plan.cost import pair_costs
-from pnpcam.plan.planner import assemble, columns, sequence
-from pnpcam.plan.scene import SceneOptions, make_scene
-from pnpcam.plan.strategies import Sequence, gos
-from pnpcam.resources import SAMPLE_NAMES, sample_path
-from pnpcam.verify.simulate import verify_program
-from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
+import numpy as np  # noqa: E402
+
+from pnpcam.job import build_job  # noqa: E402
+from pnpcam.machine.profile import load_profile  # noqa: E402
+from pnpcam.plan.cost import pair_costs  # noqa: E402
+from pnpcam.plan.planner import assemble, columns, sequence  # noqa: E402
+from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
+from pnpcam.plan.strategies import Sequence, gos  # noqa: E402
+from pnpcam.resources import SAMPLE_NAMES, sample_path  # noqa: E402
+from pnpcam.verify.simulate import verify_program  # noqa: E402
+from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks"
 
@@ -209,7 +214,6 @@ def command_time(runs: int) -> None:
     ``PYTHONDONTWRITEBYTECODE`` is dropped from the child's environment and one untimed run
     per job comes first.  With the variable set every run compiles pnpcam's ~80 modules again
     (+0.08-0.1 s)."""
-    import os
     import re
     import shutil
     import statistics
@@ -270,7 +274,7 @@ def machine_time() -> None:
             t_ad = build_job(pl, adaptive).timing.total_s
             t_order = build_job(pl, fast).timing.total_s
             choice, tc = timed(fastest, pl, fast)
-            job, tb = timed(build_job, choice.plan, fast, (), choice.toolpath, choice.timing)
+            job, tb = timed(build_job, choice.plan, fast, (), choice.toolpath, choice.timing, choice.time_bound)
             rep = verify_program(job.program.text, fast, choice.plan)
             assert rep.ok, rep.violations[:3]
             assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
