@@ -10,7 +10,7 @@ G90/G91, G20/G21, feed rate, G0/G1.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
@@ -23,9 +23,9 @@ Point = tuple[float, float, float]
 SKIP, CONFIRM, HOME, VAC_ON, VAC_OFF, CODE = range(6)
 
 
-@dataclass(frozen=True)
-class Step:
-    """What one line does.
+class Step(NamedTuple):
+    """What one line does (a named tuple: one is made per line, ~4× faster than a frozen
+    dataclass of ten fields).
 
     Attributes:
         kind: SKIP (no code), CONFIRM (vacuum sensor wait), HOME, VAC_ON, VAC_OFF or CODE.
@@ -74,8 +74,12 @@ class Interpreter:
         self.confirm = (re.compile("|".join(re.escape(t).replace(re.escape("$MOVE"), r"\d+") for t in waits))
                         if waits else None)
         self.literal = bool(self.home_lines) or self.confirm is not None
+        # whether a homing or sensor line could itself be a plain G0/G1 line (decode_plain): else
+        # those lines skip the literal checks
+        self.literal_motion = any(t.startswith(("G0", "G1")) for t in (*self.home_lines, *waits))
         self.off = prof.tool_offset_mm
         self.pos: list[float | None] = [None, None, None]  # commanded, work mm
+        self._tip: Point | None = None  # pos + tool offset (None while an axis is unknown), kept with pos
         self.absolute = True
         self.scale = 1.0
         self.feed = 0.0
@@ -83,22 +87,28 @@ class Interpreter:
         self._cache: dict[str, Decoded] = {}  # lines repeat a lot (same columns, same codes)
 
     def tip(self) -> Point | None:
-        p, o = self.pos, self.off
-        if p[0] is None or p[1] is None or p[2] is None:
-            return None
-        return (p[0] + o[0], p[1] + o[1], p[2] + o[2])
+        """The tool tip (work mm): the commanded position plus the tool offset, None while an
+        axis is unknown."""
+        return self._tip
+
+    def _set_pos(self, pos: list[float | None]) -> None:
+        self.pos = pos
+        o = self.off
+        p0, p1, p2 = pos
+        self._tip = None if p0 is None or p1 is None or p2 is None else (p0 + o[0], p1 + o[1], p2 + o[2])
 
     def step(self, raw: str, n: int) -> Step:
         """Interpret line ``n`` (1-based) and update the modal state."""
         dec = self._cache.get(raw)  # a cached line is neither a sensor wait nor a homing line
         if dec is None:
-            ct = code_text(raw) if self.literal else ""
-            if self.confirm is not None and self.confirm.fullmatch(ct):
-                return Step(CONFIRM, None)
-            if ct in self.home_lines:
-                self.pos = [None, None, None]  # the machine's reference, wherever that is in work mm
-                return Step(HOME, None, sig=(ct,))
             dec = decode_plain(raw, self.cx)
+            if dec is None or self.literal_motion:  # a plain motion line is no homing or sensor line
+                ct = code_text(raw) if self.literal else ""
+                if self.confirm is not None and self.confirm.fullmatch(ct):
+                    return Step(CONFIRM, None)
+                if ct in self.home_lines:
+                    self._set_pos([None, None, None])  # the machine's reference, wherever that is in work mm
+                    return Step(HOME, None, sig=(ct,))
             if dec is None:
                 try:
                     ln = parse_line(raw, n)
@@ -122,7 +132,7 @@ class Interpreter:
             self.feed = dec.feed * self.scale
         if dec.axes is None:
             return Step(CODE, dec.marker, tuple(errors), dec.sig, dec.dwell_s, dec.ends)
-        start = self.tip()
+        start = self._tip
         new = list(self.pos)
         for a, v in enumerate(dec.axes):
             if v is None:
@@ -137,5 +147,5 @@ class Interpreter:
         feed = self.feed if self.motion == "G1" else 0.0
         if self.motion == "G1" and self.feed <= 0.0 and self.prof.dialect.feed_required:
             errors.append(f"feed move (G1) before any feed rate (F) is set: {self.cx.firmware} refuses it")
-        self.pos = new
-        return Step(CODE, dec.marker, tuple(errors), dec.sig, dec.dwell_s, dec.ends, start, self.tip(), True, feed)
+        self._set_pos(new)
+        return Step(CODE, dec.marker, tuple(errors), dec.sig, dec.dwell_s, dec.ends, start, self._tip, True, feed)
