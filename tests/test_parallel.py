@@ -119,12 +119,23 @@ def test_fastest_on_two_cores_is_fastest_on_one(monkeypatch):
     scene = make_scene(sample_grid("castle"), sample_grid("igloo"), SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
     p = plan(scene, "los")
     forks = _Forks(monkeypatch)
+    delivered: list[bool] = []
+    collect = parallel._collect
+
+    def watched(pid: int, fd: int) -> tuple[object] | None:
+        got = collect(pid, fd)
+        delivered.append(got is not None)
+        return got
+
+    monkeypatch.setattr(parallel, "_collect", watched)
     two = fastest(p, prof)
-    assert forks.n == 2  # the stages-by-time candidate, then half the detour walk
+    assert forks.n == 2  # the stages-by-time candidate, then half the detour walk and the bound
+    assert delivered == [True, True]  # both children's results were used, none recomputed here
     monkeypatch.setenv(parallel.WORKERS_ENV, "1")
     one = fastest(p, prof)
     assert forks.n == 2
     assert two.kept == one.kept and two.times_s == one.times_s
+    assert two.time_bound == one.time_bound and two.time_bound is not None
     assert np.array_equal(two.plan.sequence.picks, one.plan.sequence.picks)
     for field in ("kind", "xyz_mm", "feed_mm_min", "dwell_s", "move"):
         assert np.array_equal(getattr(two.toolpath, field), getattr(one.toolpath, field), equal_nan=field == "xyz_mm")
@@ -141,3 +152,21 @@ def test_the_command_starts_blas_with_one_thread(monkeypatch):
     monkeypatch.setattr(pnpcam.cli, "run", lambda: seen.update({n: os.environ.get(n) for n in console.BLAS_THREADS}))
     console.run()
     assert seen == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "4"}
+
+
+def test_the_command_writes_the_same_program_on_one_and_two_cores(tmp_path):
+    """``python -m pnpcam build`` (the console command: BLAS at one thread, so it forks) and the
+    same with ``PNPCAM_WORKERS=1``: the same program and plan, byte for byte."""
+    import subprocess
+    import sys
+
+    outs = []
+    for workers in ("", "1"):
+        env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", parallel.WORKERS_ENV)}
+        if workers:
+            env[parallel.WORKERS_ENV] = workers
+        out = tmp_path / f"w{workers or 2}.gcode"
+        subprocess.run([sys.executable, "-m", "pnpcam", "build", "castle", "starfish", "--voxels", "400",
+                        "-o", str(out), "--quiet"], check=True, capture_output=True, env=env, timeout=120)
+        outs.append((out.read_bytes(), out.with_name(out.stem + ".plan.json").read_bytes()))
+    assert outs[0] == outs[1]
