@@ -104,7 +104,8 @@ def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Cho
     if len(cands) > 1 and overlap:
         # compared with straight travels only (a fifth of the work); only the kept sequence is
         # built in full: its detours reuse the straight paths and only ever make a travel faster
-        timed = [(name, p, q if q is not None else quick(p)) for name, p, q in cands]
+        timed = [(name, p, q) for name, p, q in cands if q is not None]
+        assert len(timed) == len(cands)  # more than one candidate, overlapped motion: all were timed
         best = min(range(len(timed)), key=lambda i: timed[i][2][1])  # the first on ties
         name, kept, (straight, _) = timed[best]
         # the kept plan's machine-time bound beside the second half of its detour walk

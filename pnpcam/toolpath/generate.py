@@ -48,6 +48,7 @@ from pnpcam.toolpath.overlap import (
     Point,
     TautJob,
     _column_of,
+    climbs_over,
     plan_detours,
     pull_taut,
     taut_paths,
@@ -296,9 +297,8 @@ class _DetourWalk:
         straight path climbs over something get detours, so ``share`` of those come before it
         (on the benchmark jobs halves by this count take within 10 % of each other; weighting
         them by length did worse)."""
-        m = self.prof.clearance_margin_mm
         climbs = [t for t, (job, q) in enumerate(zip(self.jobs, self.paths, strict=True))
-                  if max(pt[2] for pt in q) > max(job.a[2] + job.lift_mm, job.b[2]) + m + 1e-9]
+                  if climbs_over(self.prof, job.a, job.b, q, job.lift_mm)]
         k = round(share * len(climbs))
         return climbs[k] if k < len(climbs) else len(self.jobs)
 

@@ -509,15 +509,22 @@ def _height_under(h: npt.NDArray[np.int64], prof: MachineProfile, xy: tuple[floa
     return int(h[i, j]) if 0 <= i < nx and 0 <= j < ny else None
 
 
+def climbs_over(prof: MachineProfile, a: Point, b: Point, straight: list[Point], lift_mm: float = 0.0) -> bool:
+    """Whether the straight path from ``a`` to ``b`` (its points after ``a``) climbs more than
+    ``clearance_margin_mm`` above both ends (the start lifted ``lift_mm``): only then can a
+    detour be lower (:func:`plan_detours`)."""
+    return max(q[2] for q in straight) > max(a[2] + lift_mm, b[2]) + prof.clearance_margin_mm + 1e-9
+
+
 def plan_detours(h: npt.NDArray[np.int64], prof: MachineProfile, a: Point, b: Point, carrying: bool,
                  straight: list[Point], lift_mm: float = 0.0, corners: CornerMap | None = None) -> Detours | None:
     """:func:`detour_vias` up to the grid route's pull: the L-shaped and midpoint detours that
     pass, and the grid route in corner units (its pull and its test are done for many travels
     at once by the caller, :func:`pull_taut`).  None when the straight path climbs over nothing."""
+    if not climbs_over(prof, a, b, straight, lift_mm):
+        return None  # it climbs over nothing higher than its ends: no detour is lower
     low = max(a[2] + lift_mm, b[2])
     peak = max(q[2] for q in straight)
-    if peak <= low + prof.clearance_margin_mm + 1e-9:
-        return None  # it climbs over nothing higher than its ends: no detour is lower
     v = prof.limits.max_velocity_mm_s
     p, o = prof.part_mm, prof.grid_origin_mm
     below = p if carrying else 0.0
