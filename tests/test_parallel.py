@@ -7,7 +7,10 @@ import threading
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from jobs import profile
+from test_strategies_props import stable
 
 from pnpcam import parallel
 from pnpcam.errors import PlanError
@@ -139,6 +142,26 @@ def test_fastest_on_two_cores_is_fastest_on_one(monkeypatch):
     assert np.array_equal(two.plan.sequence.picks, one.plan.sequence.picks)
     for field in ("kind", "xyz_mm", "feed_mm_min", "dwell_s", "move"):
         assert np.array_equal(getattr(two.toolpath, field), getattr(one.toolpath, field), equal_nan=field == "xyz_mm")
+
+
+@needs_two
+@settings(max_examples=25, deadline=None)
+@given(stable("a"), stable("b"), st.sampled_from(["los", "opt", "gss"]))
+def test_two_cores_choose_and_build_what_one_does(src, dst, strategy):
+    """On random structures and strategies, ``fastest`` on two cores keeps the same candidate
+    with the same times, toolpath and bound as on one (the halves: the stages-by-time candidate;
+    a part of the detour walk with the bound)."""
+    prof = profile("grbl-gantry")
+    p = plan(make_scene(src, dst, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), strategy)
+    two = fastest(p, prof)
+    os.environ[parallel.WORKERS_ENV] = "1"
+    try:
+        one = fastest(p, prof)
+    finally:
+        del os.environ[parallel.WORKERS_ENV]
+    assert (two.kept, two.times_s, two.time_bound) == (one.kept, one.times_s, one.time_bound)
+    assert np.array_equal(two.toolpath.xyz_mm, one.toolpath.xyz_mm, equal_nan=True)
+    assert np.array_equal(two.toolpath.kind, one.toolpath.kind)
 
 
 def test_the_command_starts_blas_with_one_thread(monkeypatch):
