@@ -24,17 +24,17 @@ from pathlib import Path
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from pnpcam.job import build_job  # noqa: E402
-from pnpcam.machine.profile import load_profile  # noqa: E402
-from pnpcam.plan.cost import pair_costs  # noqa: E402
-from pnpcam.plan.planner import assemble, columns, sequence  # noqa: E402
-from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
-from pnpcam.plan.strategies import Sequence, gos  # noqa: E402
-from pnpcam.resources import SAMPLE_NAMES, sample_path  # noqa: E402
-from pnpcam.verify.simulate import verify_program  # noqa: E402
-from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize  # noqa: E402
+from pnpcam.job import build_job
+from pnpcam.machine.profile import load_profile
+from pnpcam.plan.cost import pair_costs
+from pnpcam.plan.planner import assemble, columns, sequence
+from pnpcam.plan.scene import SceneOptions, make_scene
+from pnpcam.plan.strategies import Sequence, gos
+from pnpcam.resources import SAMPLE_NAMES, sample_path
+from pnpcam.verify.simulate import verify_program
+from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks"
 

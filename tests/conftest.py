@@ -7,16 +7,16 @@ import os
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-from functools import cache  # noqa: E402
-from pathlib import Path  # noqa: E402
+from functools import cache
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-from pnpcam.plan.scene import Scene, SceneOptions, make_scene  # noqa: E402
-from pnpcam.resources import sample_path  # noqa: E402
-from pnpcam.voxel.grid import VoxelGrid  # noqa: E402
-from pnpcam.voxel.io import RasterSpec, load_structure  # noqa: E402
+from pnpcam.plan.scene import Scene, SceneOptions, make_scene
+from pnpcam.resources import sample_path
+from pnpcam.voxel.grid import VoxelGrid
+from pnpcam.voxel.io import RasterSpec, load_structure
 
 DATA = Path(__file__).parent / "data"
 
