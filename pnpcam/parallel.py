@@ -1,8 +1,9 @@
 """Two pure computations at once on a second core (a forked child), or one after the other.
 
-``build`` on a 2,400-part job spends ~1.4 s in two places that split into independent halves:
-timing the ``--objective time`` candidates (:func:`pnpcam.order.objective.fastest`) and the
-kept sequence's detour walk (:func:`pnpcam.toolpath.generate.overlap_travels`).  :func:`both`
+``build`` on a 2,400-part job spends ~1.3 s (on one core) in two places that split into
+independent halves: timing the ``--objective time`` candidates
+(:func:`pnpcam.order.objective.fastest`) and the kept sequence's detour walk, with the plan's
+machine-time bound beside it (:func:`pnpcam.toolpath.generate.overlap_travels_beside`).  :func:`both`
 runs one half in a child made by ``os.fork`` — it starts at once with the parent's memory, so
 nothing is imported or sent to it — and the other in this process, and returns both results;
 the child sends its result back pickled through a pipe.  The results are the same values,
@@ -15,9 +16,10 @@ a bare fork needs neither.
 Forking is only safe in a process with one thread (a lock held by another thread at the fork
 stays locked in the child; Python 3.12 warns about it).  The ``pnpcam`` command starts with
 numpy's BLAS pool at one thread (:mod:`pnpcam.console`, before numpy is imported; nothing in
-pnpcam uses BLAS), so it is single-threaded; anywhere else — a library caller, a test process
-whose BLAS already runs threads, a platform without ``fork`` — :func:`both` runs the halves in
-turn, as it does for ``workers = 1``.  If the child fails in any way (an exception, killed, an
+pnpcam uses BLAS), so it is single-threaded; anywhere else — a library caller or a test
+process whose BLAS already runs threads, a platform without ``fork`` or without
+``/proc/self/task`` to count threads by — :func:`both` runs the halves in turn, as it does for
+``PNPCAM_WORKERS=1``.  If the child fails in any way (an exception, killed, an
 unpicklable result) the parent computes its half itself, so errors are raised here, with their
 data, as they would be without the child.
 """
