@@ -269,7 +269,8 @@ def _defer_unused_modules() -> None:
 
 
 def run() -> None:
-    """The ``pnpcam`` console command and ``python -m pnpcam``: :data:`main` with the cycle
+    """The ``pnpcam`` console command and ``python -m pnpcam`` (called by
+    :func:`pnpcam.console.run`, which sets BLAS to one thread first): :data:`main` with the cycle
     collector set for one short batch job (:func:`_batch_gc`) and the numpy submodules no
     command uses left unexecuted until used (:func:`_defer_unused_modules`)."""
     _batch_gc()

@@ -16,10 +16,17 @@ import os
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def run() -> None:
-    """Set the BLAS thread counts (where not set), then run :func:`pnpcam.cli.run`."""
+def blas_one_thread() -> None:
+    """Start the BLAS libraries with one thread, where the environment does not set their
+    thread counts: only effective before numpy is first imported (this module imports nothing
+    heavy, so a test suite or a script can call it first too)."""
     for name in BLAS_THREADS:
         os.environ.setdefault(name, "1")
+
+
+def run() -> None:
+    """:func:`blas_one_thread`, then :func:`pnpcam.cli.run`."""
+    blas_one_thread()
     from pnpcam.cli import run as cli_run
 
     cli_run()

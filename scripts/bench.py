@@ -20,9 +20,9 @@ import sys
 import time
 from pathlib import Path
 
-# as the pnpcam command starts (pnpcam.console): BLAS with one thread, so build uses two cores
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+from pnpcam.console import blas_one_thread
+
+blas_one_thread()  # as the pnpcam command starts: BLAS with one thread, so build uses two cores
 
 import numpy as np
 

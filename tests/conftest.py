@@ -1,11 +1,10 @@
 from __future__ import annotations
 
-import os
+from pnpcam.console import blas_one_thread
 
-# as the `pnpcam` command does (pnpcam.console): numpy's BLAS with one thread, so this process
-# stays single-threaded and pnpcam.parallel runs its halves on two cores here too
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+# as the `pnpcam` command does: numpy's BLAS with one thread, so this process stays
+# single-threaded and pnpcam.parallel runs its halves on two cores here too
+blas_one_thread()
 
 from functools import cache
 from pathlib import Path
