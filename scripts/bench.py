@@ -6,6 +6,7 @@ sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/bench
     python scripts/bench.py --machine-time   # machine time: paper, adaptive, overlap (~1 min)
     python scripts/bench.py --throughput     # build and dry-run speed of the README-size jobs
     python scripts/bench.py --command [--runs 5]  # wall time of the whole `pnpcam build` command
+    python scripts/bench.py --side-gap       # machine time against motion.side_margin_mm (~1 min)
     python scripts/bench.py --large --baseline b5e9e67 [--sizes 2400,25000,80000,250000] [--cap 900]
                                        # four pairs up to 250,000 parts, against a baseline revision
                                        # (--only base|new; rows kept in docs/benchmarks/large.jsonl)
@@ -288,6 +289,52 @@ def machine_time() -> None:
     print("\n".join(lines))
 
 
+def side_gap() -> None:
+    """What the lateral gap costs: the default LOS programs of the three README-size jobs built
+    with ``motion.side_margin_mm`` = 1 (grbl-gantry), 0.5, 0.1 and 0 mm, against 0.2.0's adaptive
+    LOS; every program verified on its own profile, and the 0 mm programs checked again with a
+    0.01 mm gap (what they pass flush against)."""
+    from pnpcam.machine.profile import TimingModel
+    from pnpcam.order.objective import fastest
+    from pnpcam.plan.planner import plan as plan_fn
+
+    stop = TimingModel("stop", 0.01, 5.0, "0.2.0 timing")
+    adaptive = load_profile("grbl-gantry-adaptive")
+    fast = load_profile("grbl-gantry")
+    gaps = (1.0, 0.5, 0.1, 0.0)
+    lines = ["# Machine time against the lateral gap (`motion.side_margin_mm`), LOS, objective time", "",
+             "grbl-gantry with only `side_margin_mm` changed; % against 0.2.0's adaptive LOS (rest at every vertex), "
+             "the issue 10 mark is -35 %. Every program verified on its own profile. *flush*: the 0 mm program "
+             "verified with a 0.01 mm gap and no clearance above — its segments that pass beside a column lower than "
+             "that column's top (the carried part or the gripper face to face with it, 0 mm apart), and the moves "
+             "they are in.", "",
+             "| job | 0.2.0 adaptive | " + " | ".join(f"gap {g:g} mm" for g in gaps) + " | flush segments (moves) at 0 mm |",
+             "|---|---:|" + "---:|" * len(gaps) + "---:|"]
+    for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
+        ga = voxelize(read_mesh(sample_path(a)), RasterSpec(pitch_mm=10.0))
+        gb = voxelize(read_mesh(sample_path(b)), RasterSpec(pitch_mm=10.0))
+        pl = plan_fn(make_scene(ga, gb, SceneOptions()), "los")
+        t0 = build_job(pl, dataclasses.replace(adaptive, timing=stop)).timing.total_s
+        cells = []
+        flush = ""
+        for g in gaps:
+            prof = dataclasses.replace(fast, side_margin_mm=g)
+            choice = fastest(pl, prof)
+            job = build_job(choice.plan, prof, (), choice.toolpath, choice.timing, choice.time_bound)
+            assert verify_program(job.program.text, prof, choice.plan).ok
+            t = job.timing.total_s
+            cells.append(f"{t / 3600:.2f} h ({(t / t0 - 1) * 100:+.1f} %)")
+            if g == 0.0:
+                # a 0.01 mm gap and no clearance above: what passes beside a column lower than its top
+                rep = verify_program(job.program.text, dataclasses.replace(prof, side_margin_mm=0.01, clearance_margin_mm=0.0),
+                                     choice.plan)
+                flush = f"{len(rep.violations):,} ({len({v.move for v in rep.violations}):,} of {pl.n_moves})"
+        lines.append(f"| {a} -> {b} | {t0 / 3600:.2f} h | " + " | ".join(cells) + f" | {flush} |")
+        print(lines[-1], flush=True)
+    (OUT / "side-gap.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 # ---------------------------------------------------------------- large sweep (issue 11)
 
 LARGE_PAIRS = (("wall", "pyramid"), ("cube", "stairs"), ("castle", "igloo"), ("starfish", "eiger"))
@@ -528,6 +575,8 @@ if __name__ == "__main__":
         machine_time()
     elif "--command" in sys.argv:
         command_time(int(_arg("--runs", "5")))
+    elif "--side-gap" in sys.argv:
+        side_gap()
     elif "--throughput" in sys.argv:
         throughput()
     elif "--help" in sys.argv or "-h" in sys.argv:
