@@ -38,6 +38,15 @@ from pnpcam.verify.simulate import verify_program
 from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks"
+#: the three README-size jobs of the machine-time, lateral-gap and command benchmarks
+README_JOBS = (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs"))
+
+
+def sample_grid(name: str):
+    """A bundled sample rasterized at the 10 mm pitch every benchmark here uses."""
+    path = sample_path(name)
+    assert path is not None, name
+    return voxelize(read_mesh(path), RasterSpec(pitch_mm=10.0))
 
 
 def timed(f, *a):
@@ -47,7 +56,7 @@ def timed(f, *a):
 
 
 def table1() -> None:
-    grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0)) for n in SAMPLE_NAMES}
+    grids = {n: sample_grid(n) for n in SAMPLE_NAMES}
     rows = []
     for a in SAMPLE_NAMES:
         for b in SAMPLE_NAMES:
@@ -187,8 +196,7 @@ def throughput() -> None:
     job, tb = timed(build_job, plan, prof)
     rep, tv = timed(verify_program, job.program.text, prof, plan)
     assert rep.ok, rep.violations[:3]
-    sample_scene = make_scene(voxelize(read_mesh(sample_path("wall")), RasterSpec(pitch_mm=10.0)),
-                              voxelize(read_mesh(sample_path("pyramid")), RasterSpec(pitch_mm=10.0)), SceneOptions())
+    sample_scene = make_scene(sample_grid("wall"), sample_grid("pyramid"), SceneOptions())
     from pnpcam.plan.planner import plan as plan_fn
 
     t0 = time.perf_counter()
@@ -231,7 +239,7 @@ def command_time(runs: int) -> None:
     base = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "job.gcode")
-        for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
+        for a, b in README_JOBS:
             subprocess.run([exe, "build", a, b, "-o", out, "--quiet"], check=True, capture_output=True, env=base)
             for label, env in (("2 (default)", {}), ("1 (`PNPCAM_WORKERS=1`)", {"PNPCAM_WORKERS": "1"})):
                 times = []
@@ -260,14 +268,13 @@ def machine_time() -> None:
     paper = load_profile("grbl-gantry-paper")
     adaptive = load_profile("grbl-gantry-adaptive")
     fast = load_profile("grbl-gantry")
-    grids = {n: voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=10.0))
-             for n in ("wall", "pyramid", "castle", "starfish", "eiger", "stairs")}
+    grids = {n: sample_grid(n) for job in README_JOBS for n in job}
     lines = ["# Estimated machine time (grbl-gantry limits: X/Y 100 mm/s 500 mm/s², Z 30 mm/s 200 mm/s²)", "",
              "| job | strategy | moves | paper cost | paper motion, 0.2.0 timing | adaptive, 0.2.0 timing | "
              "adaptive, GRBL junctions | overlap, strategy order | **overlap, objective time (default)** | vs 0.2.0 adaptive | "
              "Eq. 1 cost kept | lower bound | estimate / bound | estimate / bound without margins | verified | plan + objective + build s |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
-    for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
+    for a, b in README_JOBS:
         for strategy in ("los", "opt"):
             pl, tp = timed(plan_fn, make_scene(grids[a], grids[b], SceneOptions()), strategy)
             t_paper = build_job(pl, dataclasses.replace(paper, timing=stop)).timing.total_s
@@ -310,10 +317,8 @@ def side_gap() -> None:
              "they are in.", "",
              "| job | 0.2.0 adaptive | " + " | ".join(f"gap {g:g} mm" for g in gaps) + " | flush segments (moves) at 0 mm |",
              "|---|---:|" + "---:|" * len(gaps) + "---:|"]
-    for a, b in (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs")):
-        ga = voxelize(read_mesh(sample_path(a)), RasterSpec(pitch_mm=10.0))
-        gb = voxelize(read_mesh(sample_path(b)), RasterSpec(pitch_mm=10.0))
-        pl = plan_fn(make_scene(ga, gb, SceneOptions()), "los")
+    for a, b in README_JOBS:
+        pl = plan_fn(make_scene(sample_grid(a), sample_grid(b), SceneOptions()), "los")
         t0 = build_job(pl, dataclasses.replace(adaptive, timing=stop)).timing.total_s
         cells = []
         flush = ""
