@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pnpcam.errors import InputError
+
 _PKG = Path(__file__).resolve().parent
 
 
@@ -32,6 +34,15 @@ def sample_path(name: str) -> Path | None:
         return None
     p = data_dir("samples") / f"{key}.stl"
     return p if p.is_file() else None
+
+
+def bundled_sample(name: str) -> Path:
+    """Path of the bundled sample called ``name``; :class:`~pnpcam.errors.InputError` naming the
+    samples there are when there is none (for scripts and tests that need one)."""
+    p = sample_path(name)
+    if p is None:
+        raise InputError(f"no bundled sample called {name!r}: the samples are {', '.join(SAMPLE_NAMES)}")
+    return p
 
 
 def resolve_structure(arg: str) -> Path:

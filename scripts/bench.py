@@ -19,7 +19,9 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 from pnpcam.console import blas_one_thread
 
@@ -33,23 +35,24 @@ from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.planner import assemble, columns, sequence
 from pnpcam.plan.scene import SceneOptions, make_scene
 from pnpcam.plan.strategies import Sequence, gos
-from pnpcam.resources import SAMPLE_NAMES, sample_path
+from pnpcam.resources import SAMPLE_NAMES, bundled_sample
 from pnpcam.verify.simulate import verify_program
+from pnpcam.voxel.grid import VoxelGrid
 from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
 
+R = TypeVar("R")
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks"
 #: the three README-size jobs of the machine-time, lateral-gap and command benchmarks
 README_JOBS = (("wall", "pyramid"), ("castle", "starfish"), ("eiger", "stairs"))
 
 
-def sample_grid(name: str):
+def sample_grid(name: str) -> VoxelGrid:
     """A bundled sample rasterized at the 10 mm pitch every benchmark here uses."""
-    path = sample_path(name)
-    assert path is not None, name
-    return voxelize(read_mesh(path), RasterSpec(pitch_mm=10.0))
+    return voxelize(read_mesh(bundled_sample(name)), RasterSpec(pitch_mm=10.0))
 
 
-def timed(f, *a):
+def timed(f: Callable[..., R], *a: Any) -> tuple[R, float]:
+    """``(f(*a), wall seconds)``."""
     t = time.perf_counter()
     r = f(*a)
     return r, time.perf_counter() - t
@@ -57,14 +60,14 @@ def timed(f, *a):
 
 def table1() -> None:
     grids = {n: sample_grid(n) for n in SAMPLE_NAMES}
-    rows = []
+    rows: list[dict[str, Any]] = []
     for a in SAMPLE_NAMES:
         for b in SAMPLE_NAMES:
             if a == b:
                 continue
             scene = make_scene(grids[a], grids[b], SceneOptions())
             g, tg = timed(gos, columns(scene))
-            row = {"source": a, "destination": b, "pairs": len(g.sequence), "gos_cost": g.lower_bound,
+            row: dict[str, Any] = {"source": a, "destination": b, "pairs": len(g.sequence), "gos_cost": g.lower_bound,
                    "gos_feasible": g.sequence.feasible, "gos_s": tg}
             for s in ("los", "gss", "rss", "opt"):
                 seq, ts = timed(sequence, scene, s, 0)
@@ -101,7 +104,7 @@ def table1() -> None:
 
 
 def sweep() -> None:
-    src, dst = read_mesh(sample_path("starfish")), read_mesh(sample_path("castle"))
+    src, dst = read_mesh(bundled_sample("starfish")), read_mesh(bundled_sample("castle"))
     times: list[tuple[int, list[float | None]]] = []
     lines = ["# Resolution sweep (paper Fig. 9): starfish -> castle", "",
              "| parts (target) | pairs | GOS cost | GOS s | LOS cost | LOS s | GSS cost | GSS s | RSS cost | RSS s | OPT cost | OPT s |",
@@ -156,7 +159,7 @@ def plot_times(times: list[tuple[int, list[float | None]]], names: tuple[str, ..
         d.text((x - 14, h - m + 6), f"{p:,}", fill=(0, 0, 0), font=font)
     colours = [(120, 120, 120), (215, 60, 50), (60, 140, 200), (60, 170, 80), (150, 80, 180)]
     for k, (name, col) in enumerate(zip(names, colours, strict=True)):
-        pts = [px(p, ts[k]) for p, ts in times if ts[k]]
+        pts = [px(p, t) for p, ts in times if (t := ts[k])]
         if len(pts) > 1:
             d.line(pts, fill=col, width=2)
         for x, y in pts:
@@ -365,12 +368,12 @@ def large_child(pair: str, n: int, runs: list[str], cap_s: float) -> None:
 
     import pnpcam.plan.planner as planner
     from pnpcam.plan.scene import SceneOptions, make_scene
-    from pnpcam.resources import sample_path
+    from pnpcam.resources import bundled_sample
     from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
 
     a, b = pair.split(",")
-    scene = make_scene(voxelize(read_mesh(sample_path(a)), RasterSpec(voxels=n)),
-                       voxelize(read_mesh(sample_path(b)), RasterSpec(voxels=n)), SceneOptions())
+    scene = make_scene(voxelize(read_mesh(bundled_sample(a)), RasterSpec(voxels=n)),
+                       voxelize(read_mesh(bundled_sample(b)), RasterSpec(voxels=n)), SceneOptions())
     pairs = scene.n_movers + len(scene.stock_initial)
 
     def alarm(signum: int, frame: object) -> None:

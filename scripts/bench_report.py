@@ -12,7 +12,9 @@ import io
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the DevTools client of the tests
@@ -24,11 +26,14 @@ from pnpcam.plan.planner import plan  # noqa: E402
 from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
 from pnpcam.render.animation import gif  # noqa: E402
 from pnpcam.render.stages import sheet  # noqa: E402
-from pnpcam.resources import sample_path  # noqa: E402
+from pnpcam.resources import bundled_sample  # noqa: E402
 from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize  # noqa: E402
 
+R = TypeVar("R")
 
-def timed(f, *a):
+
+def timed(f: Callable[..., R], *a: Any) -> tuple[R, float]:
+    """``(f(*a), wall seconds)``."""
     t = time.perf_counter()
     r = f(*a)
     return r, time.perf_counter() - t
@@ -38,7 +43,7 @@ def main() -> None:
     rows = []
     for src, dst, n in (("wall", "pyramid", None), ("castle", "starfish", 25000)):
         spec = RasterSpec(pitch_mm=10.0) if n is None else RasterSpec(voxels=n)
-        scene = make_scene(voxelize(read_mesh(sample_path(src)), spec), voxelize(read_mesh(sample_path(dst)), spec),
+        scene = make_scene(voxelize(read_mesh(bundled_sample(src)), spec), voxelize(read_mesh(bundled_sample(dst)), spec),
                            SceneOptions(pitch_mm=10.0))
         p = plan(scene, "los")
         prof = load_profile("grbl-gantry")

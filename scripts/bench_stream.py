@@ -199,10 +199,13 @@ def in_process_cpu(lines: tuple[str, ...], prof: MachineProfile, g: Any, text: s
                        messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
                        link=prof.dialect.link, status_s=0.25)
 
+    def save_journal(j: Journal) -> None:
+        json.dumps(to_dict(j)).encode()  # the work of a journal write, without the file
+
     def pnpcam_loop() -> float:
         job = Job(g.out, facts(g.out, prof, unguarded=g.unguarded), cells_by_move(text),
                   Journal("job.gcode", program_hash(text), prof.name, g.out.n_moves),
-                  lambda j: json.dumps(to_dict(j)).encode())
+                  save_journal)
         return Streamer(_InstantPort(), cfg).stream(job).streaming_s
 
     n = len(lines)

@@ -23,7 +23,7 @@ from pnpcam.job import build_job, start_position
 from pnpcam.machine.profile import load_profile
 from pnpcam.plan.planner import plan
 from pnpcam.plan.scene import SceneOptions, make_scene
-from pnpcam.resources import sample_path
+from pnpcam.resources import bundled_sample
 from pnpcam.toolpath.ops import FEED, MARK, RAPID
 from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize
 
@@ -36,8 +36,8 @@ def main() -> None:
     print("| job | moves | pnpcam motion time | GRBL planner.c motion time | difference |")
     print("|---|---:|---:|---:|---:|")
     for a, b in zip(pairs[::2], pairs[1::2], strict=True):
-        grids = [voxelize(read_mesh(sample_path(n)), RasterSpec(pitch_mm=prof.part_mm)) for n in (a, b)]
-        job = build_job(plan(make_scene(*grids, SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), "los"), prof)
+        grids = [voxelize(read_mesh(bundled_sample(n)), RasterSpec(pitch_mm=prof.part_mm)) for n in (a, b)]
+        job = build_job(plan(make_scene(grids[0], grids[1], SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm)), "los"), prof)
         tp = job.toolpath
         pos = tp.resolved_positions(start_position(prof))
         x, y, z = start_position(prof)

@@ -25,7 +25,7 @@ from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
 from pnpcam.render.animation import gif  # noqa: E402
 from pnpcam.render.isometric import draw_cells, extent_px, pillow  # noqa: E402
 from pnpcam.render.stages import sheet  # noqa: E402
-from pnpcam.resources import sample_path  # noqa: E402
+from pnpcam.resources import bundled_sample  # noqa: E402
 from pnpcam.voxel.io import RasterSpec, load_structure  # noqa: E402
 
 CELL_PX = 7.0
@@ -35,7 +35,7 @@ GREY, GREEN, YELLOW, BLUE = (170, 170, 170), (60, 170, 80), (240, 200, 40), (90,
 def main() -> None:
     image, _, _ = pillow()
     spec = RasterSpec(pitch_mm=10.0)
-    sc = make_scene(load_structure(sample_path("wall"), spec), load_structure(sample_path("pyramid"), spec),
+    sc = make_scene(load_structure(bundled_sample("wall"), spec), load_structure(bundled_sample("pyramid"), spec),
                     SceneOptions())
     s, d = sc.source, sc.destination
     views = []

@@ -184,6 +184,7 @@ def main() -> None:
         m.vertices = np.round(m.vertices, 4)
         assert m.is_watertight, name
         data = m.export(file_type="stl")
+        assert isinstance(data, bytes), name
         (out / f"{name}.stl").write_bytes(data)
         print(f"{name:9s} {count(m):5d} parts  {len(m.faces):6d} triangles  sha256 {hashlib.sha256(data).hexdigest()[:12]}")
 

@@ -20,7 +20,7 @@ from pnpcam.job import build_job  # noqa: E402
 from pnpcam.machine.profile import load_profile  # noqa: E402
 from pnpcam.plan.planner import plan  # noqa: E402
 from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
-from pnpcam.resources import sample_path  # noqa: E402
+from pnpcam.resources import bundled_sample  # noqa: E402
 from pnpcam.verify.simulate import verify_program  # noqa: E402
 from pnpcam.voxel.io import RasterSpec, load_structure  # noqa: E402
 
@@ -32,7 +32,7 @@ def main() -> None:
         sys.exit("needs chromium (Debian: apt-get install chromium)")
     prof = load_profile("grbl-gantry")
     spec = RasterSpec(pitch_mm=prof.part_mm)
-    sc = make_scene(load_structure(sample_path("wall"), spec), load_structure(sample_path("pyramid"), spec),
+    sc = make_scene(load_structure(bundled_sample("wall"), spec), load_structure(bundled_sample("pyramid"), spec),
                     SceneOptions(stock=prof.stock, pitch_mm=prof.part_mm))
     p = plan(sc, "los")
     job = build_job(p, prof)

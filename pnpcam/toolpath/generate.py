@@ -57,6 +57,8 @@ from pnpcam.voxel.grid import IntArray, column_heights
 
 NAN = float("nan")
 T = TypeVar("T")
+#: ``(travel, path)`` of the detours of a range of travels (:meth:`_DetourWalk.detours`)
+DetourPaths = list[tuple[int, list[Point]]]
 
 
 def cell_top_mm(prof: MachineProfile, cells: IntArray) -> np.ndarray:
@@ -269,8 +271,14 @@ def overlap_travels_beside(plan: Plan, prof: MachineProfile, beside: Callable[[]
         return [(*e, c) for e, c in zip(ends, cands, strict=True)], beside()
     walk = _DetourWalk(prof, h0, jobs, paths, log, changed, delta)
     cut = walk.split(0.5 if beside is _nothing else 1.0 - BESIDE_SHARE)
-    (tail, other), head = both(lambda: (walk.detours(cut, len(jobs), NO_BUDGET), beside()),
-                               lambda: walk.detours(0, cut, budget))
+    def tail_and_beside() -> tuple[DetourPaths, T]:
+        return walk.detours(cut, len(jobs), NO_BUDGET), beside()
+
+    def head_half() -> DetourPaths:
+        return walk.detours(0, cut, budget)
+
+    halves: tuple[tuple[DetourPaths, T], DetourPaths] = both(tail_and_beside, head_half)
+    (tail, other), head = halves
     budget.tick("detours: travels", len(jobs), len(jobs))
     for t, q in (*head, *tail):
         cands[t].append(q)
