@@ -412,7 +412,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             from pnpcam.cli_report import report_text
 
             rep("writing the report")
-            write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report))
+            write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report,
+                                                  job.program.text, tuple(inputs_doc(loaded))))
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
         if choice is not None:

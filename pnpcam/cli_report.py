@@ -6,7 +6,9 @@ Also the helper ``build --report`` calls.
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -18,11 +20,16 @@ from pnpcam.toolpath.ops import Toolpath
 from pnpcam.verify.simulate import Report
 
 
-def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, rep: Report | None) -> str:
-    """The report page of a built job (the stage sheet is left out, with a note, without Pillow)."""
+def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, rep: Report | None,
+                program: str | None = None, inputs: tuple[dict[str, Any], ...] = ()) -> str:
+    """The report page of a built job: with the ``program`` text, the 3-D view draws what the
+    file commands and each move knows its G-code lines; ``inputs``: the plan JSON's records of
+    the files it was made from (for the setup sheet)."""
     from pnpcam.errors import RenderError
     from pnpcam.report.model import summary, viewer_data
     from pnpcam.report.page import report_html
+    from pnpcam.report.setup import setup_sheet
+    from pnpcam.timing.bound import machine_time_lower_bound
 
     png: bytes | None = None
     note = ""
@@ -34,7 +41,20 @@ def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProf
         png = buf.getvalue()
     except RenderError as exc:
         note = f"stage sheet left out: {exc}"
-    return report_html(summary(title, p, prof, tm, rep), viewer_data(p, tp, tm, prof), png, note)
+    bound = machine_time_lower_bound(p, prof).total_s if p.sequence.feasible else None
+    return report_html(summary(title, p, prof, tm, rep, bound), viewer_data(p, tp, tm, prof, program, rep), png, note,
+                       setup_sheet(p, prof, inputs))
+
+
+def plan_inputs(path: Path) -> tuple[dict[str, Any], ...]:
+    """The ``inputs`` records of the plan JSON at ``path`` (already read once by ``read_plan``,
+    which has checked it); empty when it has none."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return ()
+    raw = doc.get("inputs") if isinstance(doc, dict) else None
+    return tuple(d for d in raw if isinstance(d, dict)) if isinstance(raw, list) else ()
 
 
 @main.command("report")
@@ -69,6 +89,7 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
         tm = time_toolpath(tp, prof, start_position(prof))
         rep = None if no_verify else verify_program(text, prof, p)
         out = output or program.with_suffix(".html")
-        write_atomic(out, report_text(program.name, p, tp, tm, prof, rep))
+        write_atomic(out, report_text(program.name, p, tp, tm, prof, rep, text,
+                                      plan_inputs(plan_path or plan_path_for(program))))
         verdict = "" if rep is None else ("; verified safe" if rep.ok else f"; {len(rep.violations)} VIOLATIONS")
         click.echo(f"wrote {out} ({p.n_moves} moves{verdict})")

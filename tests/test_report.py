@@ -39,7 +39,7 @@ def test_move_paths_go_from_the_last_place_over_the_pick_to_the_place():
     pts, start = move_paths(job.toolpath, prof)
     p = job.plan
     assert len(start) == p.n_moves + 1 and start[0] == 0 and start[-1] == len(pts)
-    cells = pts / PATH_SCALE
+    cells = (pts / PATH_SCALE - np.asarray(prof.grid_origin_mm)) / prof.part_mm  # work mm -> cells
     for m in range(p.n_moves):
         poly = cells[start[m]:start[m + 1]]
         if m > 0:  # each polyline starts where the previous one ended
@@ -51,6 +51,17 @@ def test_move_paths_go_from_the_last_place_over_the_pick_to_the_place():
         assert len(i) and len(j) and i[0] < j[0], m  # the tip touches the part's top, then its seat
         assert np.allclose(poly[-1, :2], place_top[:2])  # and ends above the seat
         assert poly[:, 2].max() * prof.part_mm + prof.grid_origin_mm[2] <= prof.clearance_mm + 1e-6  # never above
+    # the program file's own path (the dry run's trace) is the same polyline, less repeated points
+    from pnpcam.report.model import program_paths
+
+    fp = program_paths(job.program.text, prof, p.n_moves)
+    assert fp is not None and len(fp.start) == p.n_moves + 1
+    for m in range(p.n_moves):
+        a = pts[start[m]:start[m + 1]]
+        keep = np.ones(len(a), dtype=bool)
+        keep[1:] = np.abs(np.diff(a, axis=0)).max(axis=1) > 0
+        want = a[keep][1:] if m == 0 else a[keep]  # before move 1 the file has set Z only: no start point
+        assert np.abs(fp.points[fp.start[m]:fp.start[m + 1]] - want).max() <= 1, m
 
 
 def test_viewer_data_and_summary():
@@ -165,7 +176,7 @@ def test_report_in_headless_chromium(tmp_path: Path):
     assert all(u == page.resolve().as_uri() or u.startswith("data:") for u in requests), requests
     assert label.startswith(f"after move 1 of {n} · stage 1")
     assert label0.startswith(f"before move 1 of {n}")
-    assert ntraces == 4 and faces >= 2 * 5 * 4  # at least the top and sides of a few parts
+    assert ntraces == 6 and faces >= 2 * 5 * 4  # at least the top and sides of a few parts
     ia, ic = (np.asarray(Image.open(io.BytesIO(x)).convert("RGB")).astype(int) for x in (a, c))
     assert ia.shape == ic.shape and ia.shape[0] > 500
     changed = (np.abs(ia - ic).sum(axis=2) > 30).mean()
