@@ -466,6 +466,27 @@ def read_plan(path: Path, what_to_do: str, prof: Any = None) -> Plan:
     return p
 
 
+def plan_inputs(path: Path) -> tuple[dict[str, Any], ...]:
+    """The ``inputs`` records of the plan JSON at ``path`` (already read once by ``read_plan``,
+    which has checked it); empty when it has none."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return ()
+    raw = doc.get("inputs") if isinstance(doc, dict) else None
+    return tuple(d for d in raw if isinstance(d, dict)) if isinstance(raw, list) else ()
+
+
+def picture_title(name: str, p: Plan, inputs: tuple[dict[str, Any], ...], machine: str | None) -> str:
+    """The line heading the preview pictures: the job, source -> destination (ASCII: the pictures
+    are drawn in Pillow's default font), strategy, moves,
+    and the machine when known."""
+    files = {str(d.get("role")): str(d.get("file")) for d in inputs}
+    job = f" {files['source']} -> {files['destination']}" if "source" in files and "destination" in files else ""
+    on = f" · machine {machine}" if machine else ""
+    return f"{name}:{job} · {p.strategy.upper()} · {p.n_moves:,} moves in {p.n_stages:,} stages{on}"
+
+
 def machine_for(program: Path, text: str, machine: str | None) -> str:
     """The profile to check/stream ``program`` with: ``--machine``, else the one its header
     names, else the default; a note on stderr when ``--machine`` differs from the header."""
@@ -568,8 +589,12 @@ def preview_cmd(plan_file: Path, output: Path | None, gif_path: Path | None, n_f
     with errors_to_exit():
         pp = plan_file if plan_file.name.endswith(".json") else plan_path_for(plan_file)
         p = read_plan(pp, "give the plan JSON")
+        from pnpcam.program_text import built_for
+
+        on = None if pp == plan_file else built_for(read_program(plan_file))
+        title = picture_title(pp.name.removesuffix('.plan.json').removesuffix('.json'), p, plan_inputs(pp), on)
         if output is not None:
-            img = sheet(p, max_panels, cell_px)
+            img = sheet(p, max_panels, cell_px, title=title)
             buf = io.BytesIO()
             img.save(buf, format="PNG")
             write_atomic(output, buf.getvalue())
@@ -578,6 +603,6 @@ def preview_cmd(plan_file: Path, output: Path | None, gif_path: Path | None, n_f
             from pnpcam.render.animation import Animation, frame_moves, gif
 
             anim = Animation(n_frames=n_frames)
-            write_atomic(gif_path, gif(p, anim))
+            write_atomic(gif_path, gif(p, anim, title))
             n = len(frame_moves(p.n_moves, n_frames))
             click.echo(f"wrote {gif_path} ({n} frames, {((n - 1) * anim.frame_ms + anim.hold_ms) / 1000:.1f} s)")

@@ -6,7 +6,6 @@ Also the helper ``build --report`` calls.
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -46,17 +45,6 @@ def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProf
                        setup_sheet(p, prof, inputs))
 
 
-def plan_inputs(path: Path) -> tuple[dict[str, Any], ...]:
-    """The ``inputs`` records of the plan JSON at ``path`` (already read once by ``read_plan``,
-    which has checked it); empty when it has none."""
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return ()
-    raw = doc.get("inputs") if isinstance(doc, dict) else None
-    return tuple(d for d in raw if isinstance(d, dict)) if isinstance(raw, list) else ()
-
-
 @main.command("report")
 @click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -72,7 +60,7 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Write a self-contained HTML report of PROGRAM (a built job with its NAME.plan.json): summary,
     3-D view with a slider over the moves, stage sheet. Opens offline in any browser."""
-    from pnpcam.cli_commands import machine_for, plan_path_for, read_plan, read_program
+    from pnpcam.cli_commands import machine_for, plan_inputs, plan_path_for, read_plan, read_program
     from pnpcam.job import start_position
     from pnpcam.machine.profile import load_profile
     from pnpcam.timing.ruckig_timing import time_toolpath

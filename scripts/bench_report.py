@@ -27,6 +27,7 @@ from pnpcam.plan.scene import SceneOptions, make_scene  # noqa: E402
 from pnpcam.render.animation import gif  # noqa: E402
 from pnpcam.render.stages import sheet  # noqa: E402
 from pnpcam.resources import bundled_sample  # noqa: E402
+from pnpcam.verify.simulate import verify_program  # noqa: E402
 from pnpcam.voxel.io import RasterSpec, read_mesh, voxelize  # noqa: E402
 
 R = TypeVar("R")
@@ -51,7 +52,9 @@ def main() -> None:
         prof = dataclasses.replace(prof, envelope_mm=((0.0, 5000.0), (0.0, 5000.0), (0.0, 2000.0)),
                                    clearance_mm=max(prof.clearance_mm, (nz + 2) * 10.0 + 20))
         job = build_job(p, prof)
-        html, t_html = timed(report_text, f"{src} -> {dst}", p, job.toolpath, job.timing, prof, None)
+        # as `pnpcam report` makes it: the dry run's verdict, the file's own path, the setup sheet
+        rep = verify_program(job.program.text, prof, p)
+        html, t_html = timed(report_text, f"{src} -> {dst}", p, job.toolpath, job.timing, prof, rep, job.program.text)
         g, t_gif = timed(gif, p)
         img, t_sheet = timed(sheet, p)
         buf = io.BytesIO()

@@ -74,8 +74,17 @@ def test_preview_cli_writes_the_same_png_twice(tmp_path: Path):
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, ["preview", str(tmp_path / "job.gcode"), "-o", str(b)])  # plan beside it
     assert r.exit_code == 0, r.output
-    assert a.read_bytes() == b.read_bytes() and a.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert Image.open(io.BytesIO(a.read_bytes())).size[0] > 0
+    assert a.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    ia, ib = (Image.open(io.BytesIO(x.read_bytes())).convert("RGB") for x in (a, b))
+    assert ia.height == ib.height and ia.size[0] > 0
+    # the same picture; only the title strip differs (the program names its machine)
+    plain = sheet(job.plan)
+    strip = ia.height - plain.height
+    box = (0, strip, plain.width, ia.height)
+    assert strip > 0 and ia.crop(box).tobytes() == ib.crop(box).tobytes() == plain.tobytes()
+    c = tmp_path / "c.png"
+    r = CliRunner().invoke(main, ["preview", str(tmp_path / "job.gcode"), "-o", str(c)])
+    assert r.exit_code == 0 and c.read_bytes() == b.read_bytes()  # same input, same bytes
     r = CliRunner().invoke(main, ["preview", str(tmp_path / "a.png"), "-o", str(b)])
     assert r.exit_code == 3 and "no plan file" in r.output
 
@@ -182,7 +191,9 @@ def test_gif_has_the_frames_and_size_of_the_animation(tmp_path: Path):
     r = CliRunner().invoke(main, ["preview", str(pf), "--gif", str(g), "--frames", "24"])
     assert r.exit_code == 0, r.output
     assert "24 frames, 3.8 s" in r.output
-    expect = frames(pl, Animation(n_frames=24))
+    from pnpcam.cli_commands import picture_title
+
+    expect = frames(pl, Animation(n_frames=24), picture_title("p", pl, (), None))
     with Image.open(g) as im:
         assert im.n_frames == 24 and im.size == expect[0].size and 300 <= im.size[0] <= 520
         durations = []
@@ -191,7 +202,8 @@ def test_gif_has_the_frames_and_size_of_the_animation(tmp_path: Path):
             durations.append(im.info["duration"])
     assert durations == [100] * 23 + [1500]
     # first frame: nothing placed yet (no red); last: the finished structure, nothing green
-    first, last = (np.asarray(x) for x in (expect[0], expect[-1]))
+    body = frames(pl, Animation(n_frames=24))  # the frames below the title strip
+    first, last = (np.asarray(x) for x in (body[0], body[-1]))
     assert not (first == np.array(RED)).all(axis=2)[40:].any()
     assert (first == np.array(GREEN)).all(axis=2).sum() > (last == np.array(GREEN)).all(axis=2)[40:].sum()
     assert frame_moves(pl.n_moves, 24)[-1] == pl.n_moves and frame_moves(3, 40) == [0, 1, 2, 3]

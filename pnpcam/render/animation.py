@@ -48,8 +48,12 @@ def frame_moves(n_moves: int, n_frames: int) -> list[int]:
     return sorted({round(i * n_moves / (f - 1)) for i in range(f)})
 
 
-def frames(plan: Plan, anim: Animation = Animation()) -> list[PILImage.Image]:
-    """The frames as RGB images of one size."""
+def frames(plan: Plan, anim: Animation = Animation(), title: str | None = None) -> list[PILImage.Image]:
+    """The frames as RGB images of one size; each frame's caption names the move and its stage.
+    With a ``title``, each is under the strip of :func:`pnpcam.render.header.with_header` (the
+    title, the axes, the part size)."""
+    from pnpcam.render.header import with_header
+
     image, image_draw, image_font = pillow()
     font = image_font.load_default()
     seq = plan.sequence
@@ -84,7 +88,8 @@ def frames(plan: Plan, anim: Animation = Animation()) -> list[PILImage.Image]:
         colour[fresh[c]] = RED
         img: PILImage.Image = image.new("RGB", (w, h), (255, 255, 255))
         draw = image_draw.Draw(img)
-        draw.text((pad, pad), f"after move {m:,} of {len(seq):,} ({m / max(len(seq), 1) * 100:.0f} %)",
+        stage = f" · stage {int(seq.stages[m - 1])} of {plan.n_stages}" if m > 0 else " · the start"
+        draw.text((pad, pad), f"after move {m:,} of {len(seq):,} ({m / max(len(seq), 1) * 100:.0f} %){stage}",
                   fill=INK, font=font)
         x = pad
         for col, label in LEGEND:
@@ -101,13 +106,13 @@ def frames(plan: Plan, anim: Animation = Animation()) -> list[PILImage.Image]:
             if full > pad:
                 draw.rectangle((pad, gy, full - 1, gy + 7), fill=BLUE)
             draw.text((pad, gy + 10), f"stock {present:,}/{cap:,} parts", fill=INK, font=font)
-        out.append(img)
+        out.append(img if title is None else with_header(img, title, plan.pitch_mm))
     return out
 
 
-def gif(plan: Plan, anim: Animation = Animation()) -> bytes:
-    """The animation as GIF bytes (loops forever)."""
-    fs = frames(plan, anim)
+def gif(plan: Plan, anim: Animation = Animation(), title: str | None = None) -> bytes:
+    """The animation as GIF bytes (loops forever); a ``title`` heads every frame (see :func:`frames`)."""
+    fs = frames(plan, anim, title)
     buf = io.BytesIO()
     durations = [anim.frame_ms] * (len(fs) - 1) + [anim.hold_ms]
     fs[0].save(buf, format="GIF", save_all=True, append_images=fs[1:], duration=durations, loop=0)

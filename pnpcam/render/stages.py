@@ -203,8 +203,13 @@ def _gauge(plan: Plan, p: Panel, stock: npt.NDArray[np.bool_]) -> Gauge:
     return Gauge(int(in_stock.sum()), int(red.sum()), int(stock.sum()))
 
 
-def sheet(plan: Plan, max_panels: int = 12, cell_px: float = 6.0, columns: int = 4) -> PILImage.Image:
-    """The stage sheet of ``plan`` as an RGB image (in memory; the CLI writes it)."""
+def sheet(plan: Plan, max_panels: int = 12, cell_px: float = 6.0, columns: int = 4,
+          title: str | None = None) -> PILImage.Image:
+    """The stage sheet of ``plan`` as an RGB image (in memory; the CLI writes it); with a
+    ``title``, under the strip of :func:`pnpcam.render.header.with_header` (the title, the axes,
+    the part size)."""
+    from pnpcam.render.header import with_header
+
     image, image_draw, image_font = pillow()
     ps = panels(plan, max_panels)
     font = image_font.load_default()
@@ -231,4 +236,4 @@ def sheet(plan: Plan, max_panels: int = 12, cell_px: float = 6.0, columns: int =
             if red > x0:
                 draw.rectangle((x0, y0, red - 1, y1 - 1), fill=RED)
             draw.text(lay.gauge_texts[n][:2], g.text, fill=INK, font=font)
-    return img
+    return img if title is None else with_header(img, title, plan.pitch_mm)
