@@ -397,7 +397,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         report = None
         if not no_verify:
             rep("verifying the program (dry run)")
-            report = verify_program(job.program.text, prof, p)
+            report = verify_program(job.program.text, prof, p, trace=report_path is not None)
             if not report.ok:
                 for v in report.violations[:20]:
                     click.echo(f"  {v}", err=True)

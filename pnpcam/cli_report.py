@@ -75,7 +75,7 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
         # the dry run below checks the program against
         tp = toolpath(p, prof)
         tm = time_toolpath(tp, prof, start_position(prof))
-        rep = None if no_verify else verify_program(text, prof, p)
+        rep = None if no_verify else verify_program(text, prof, p, trace=True)
         out = output or program.with_suffix(".html")
         write_atomic(out, report_text(program.name, p, tp, tm, prof, rep, text,
                                       plan_inputs(plan_path or plan_path_for(program))))

@@ -53,7 +53,7 @@ def main() -> None:
                                    clearance_mm=max(prof.clearance_mm, (nz + 2) * 10.0 + 20))
         job = build_job(p, prof)
         # as `pnpcam report` makes it: the dry run's verdict, the file's own path, the setup sheet
-        rep = verify_program(job.program.text, prof, p)
+        rep = verify_program(job.program.text, prof, p, trace=True)
         html, t_html = timed(report_text, f"{src} -> {dst}", p, job.toolpath, job.timing, prof, rep, job.program.text)
         g, t_gif = timed(gif, p)
         img, t_sheet = timed(sheet, p)

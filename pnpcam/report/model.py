@@ -155,10 +155,12 @@ class ProgramPaths:
     tip_mm: npt.NDArray[np.float64]
 
 
-def program_paths(text: str, prof: MachineProfile, n_moves: int) -> ProgramPaths | None:
+def program_paths(text: str, prof: MachineProfile, n_moves: int,
+                  tip_mm: npt.NDArray[np.float64] | None = None) -> ProgramPaths | None:
     """The tool-tip path ``text`` itself commands (the dry run's trace, not the plan), grouped
     by its ``move K/M`` boundary comments; None when the file does not have ``n_moves`` of them
-    in order (not a pnpcam program of this plan)."""
+    in order (not a pnpcam program of this plan).  ``tip_mm``: the trace when the dry run made
+    it already (``verify_program(…, trace=True).tip_mm``), else it is made here."""
     from pnpcam.program_text import move_marker
     from pnpcam.verify.simulate import trace_program
 
@@ -171,7 +173,7 @@ def program_paths(text: str, prof: MachineProfile, n_moves: int) -> ProgramPaths
                 marks.append(n)
     if len(marks) != n_moves:
         return None
-    tip, _ = trace_program(text, prof)
+    tip = trace_program(text, prof)[0] if tip_mm is None or len(tip_mm) != len(lines) else tip_mm
     known: npt.NDArray[np.bool_] = np.asarray(np.isfinite(tip).all(axis=1))
     prev = np.vstack([np.full((1, 3), np.nan), tip[:-1]])
     moved = known & ~np.asarray(np.isclose(tip, prev, atol=1e-9, rtol=0.0).all(axis=1))
@@ -227,7 +229,8 @@ def viewer_data(p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, program
     final = np.concatenate([p.destination, p.stock_final]) if len(p.stock_final) else p.destination
     stock = np.concatenate([p.stock_initial, p.stock_final]) if (len(p.stock_initial) + len(p.stock_final)) \
         else np.zeros((0, 3), dtype=np.int64)
-    paths = None if program is None else program_paths(program, prof, p.n_moves)
+    paths = None if program is None else program_paths(program, prof, p.n_moves,
+                                                       None if rep is None else rep.tip_mm)
     if paths is None:
         pts, off = move_paths(tp, prof)
         first_line = np.zeros(0, dtype=np.int32)

@@ -129,20 +129,36 @@ def bed_svg(sh: SetupSheet) -> str:
 
     c = f"{s * px:.1f}"
 
-    def cell(i: int, j: int, style: str) -> str:
-        return f'<rect x="{X(gx + i * s)}" y="{Y(gy + (j + 1) * s)}" width="{c}" height="{c}" class="{style}"/>'
+    def cell(i: int, j: int, style: str, n: int = 1) -> str:
+        return (f'<rect x="{X(gx + i * s)}" y="{Y(gy + (j + 1) * s)}" width="{n * s * px:.1f}" height="{c}" '
+                f'class="{style}"/>')
+
+    def runs(cols: tuple[tuple[int, int], ...], style: str) -> list[str]:
+        """One rectangle per run of neighbouring columns along X."""
+        out: list[str] = []
+        run: list[int] | None = None  # [i0, i1, j]
+        for j, i in sorted((b, a) for a, b in cols):
+            if run is not None and run[2] == j and i == run[1] + 1:
+                run[1] = i
+                continue
+            if run is not None:
+                out.append(cell(run[0], run[2], style, run[1] - run[0] + 1))
+            run = [i, i, j]
+        if run is not None:
+            out.append(cell(run[0], run[2], style, run[1] - run[0] + 1))
+        return out
 
     parts = [f'<rect x="0" y="0" width="{w * px:.1f}" height="{h * px:.1f}" class="env"/>',
              f'<rect x="{X(gx)}" y="{Y(gy + sh.grid_shape[1] * s)}" width="{sh.grid_shape[0] * s * px:.1f}" '
              f'height="{sh.grid_shape[1] * s * px:.1f}" class="grid"/>']
-    parts += [cell(i, j, "src") for i, j in sh.columns_start]
-    parts += [cell(i, j, "dst") for i, j in sh.columns_end]
+    parts += runs(sh.columns_start, "src")
+    parts += runs(sh.columns_end, "dst")
     parts += [cell(sp.cell[0], sp.cell[1], "stock-in") for sp in sh.stock_in if sp.cell[2] == 0]
     parts += [cell(sp.cell[0], sp.cell[1], "stock-out") for sp in sh.stock_out if sp.cell[2] == 0]
     parts.append(f'<text x="4" y="{h * px - 4:.1f}" class="lbl">X{_f(x0)} Y{_f(y0)}</text>')
     parts.append(f'<text x="{w * px - 4:.1f}" y="14" class="lbl end">X{_f(x1)} Y{_f(y1)}</text>')
     style = ("<style>.env{fill:#fff;stroke:#777}.grid{fill:none;stroke:#bbb;stroke-dasharray:4 3}"
-             ".src{fill:#b4b4b4}.dst{fill:none;stroke:#2d3e50;stroke-width:.6;stroke-dasharray:2 2}"
+             ".src{fill:#b4b4b4}.dst{fill:#2d3e50;fill-opacity:.18}"
              ".stock-in{fill:#5a82c8}.stock-out{fill:none;stroke:#5a82c8;stroke-width:1.5}"
              ".lbl{font:11px sans-serif;fill:#555}.end{text-anchor:end}</style>")
     return (f'<svg id="bed-map" xmlns="http://www.w3.org/2000/svg" width="{w * px:.0f}" height="{h * px:.0f}" '
@@ -180,7 +196,7 @@ def setup_html(sh: SetupSheet) -> str:
         f'<h3>Work zero</h3><p id="work-zero">{escape(sh.work_zero)}</p>',
         "<h3>The bed from above</h3>",
         '<p class="legend"><span><i style="background:#b4b4b4"></i>the structure at the start</span>'
-        '<span><i style="background:#fff;border:1px dashed #2d3e50"></i>the structure at the end</span>'
+        '<span><i style="background:#c9ced4"></i>the structure at the end (shaded over)</span>'
         '<span><i style="background:#5a82c8"></i>stock to put in place</span>'
         '<span><i style="background:#fff;border:2px solid #5a82c8"></i>parts given back</span>'
         "<span>frame: the machine envelope; dashed: the grid</span></p>",

@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -106,6 +106,8 @@ class Report:
             firmware planner model, :mod:`pnpcam.timing.chain`) plus dwells.
         final_ok: the world at the end equals destination + final stock.
         hazards: lines whose rejection alone would be unsafe, in program order.
+        tip_mm: with ``trace=True``, ``float64 (lines, 3)`` the tool tip after each line (work
+            mm; NaN rows while an axis is unknown), else None.
     """
 
     violations: tuple[Violation, ...]
@@ -116,6 +118,7 @@ class Report:
     est_time_s: float
     final_ok: bool
     hazards: tuple[Hazard, ...] = ()
+    tip_mm: npt.NDArray[np.float64] | None = field(default=None, compare=False, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -343,18 +346,23 @@ def _motion_guard(code: str, start: Point | None, end: Point | None, absolute: b
     return " ".join(out)
 
 
-def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool = False) -> Report:
+def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool = False,
+                   trace: bool = False) -> Report:
     """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure);
     with ``hazards`` also list the rejection hazards (for the streamer's guards: about as much
-    work again as the dry run)."""
+    work again as the dry run); with ``trace`` keep the tip after every line (``Report.tip_mm``,
+    what :func:`trace_program` gives where every axis is known, at no second pass)."""
     geom = GridGeometry(prof.part_mm, prof.grid_origin_mm, prof.pick_tolerance_mm, prof.tool_footprint_mm / 2)
     run = _Run(prof, HeightWorld(plan.world_initial(), geom), hazards)
     interp = Interpreter(prof)
     lines = text.splitlines()
+    tips: list[Point | None] = []
     for n, raw in enumerate(lines, start=1):
         tip = interp.tip()
         absolute = interp.absolute
         run.line(n, interp.step(raw, n), tip, strip_comment(raw) if hazards else "", absolute)  # code text: hazards only
+        if trace:
+            tips.append(interp.tip())
     run.timer.sync()
     for hit in run.segments.hits(geom):
         what = "carried part" if hit.carrying else "gripper"
@@ -373,8 +381,14 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool 
         c0 = [int(x) for x in diff[0]]
         state = "filled" if occ[tuple(c0)] else "empty"
         run.bad(len(lines), f"the final world differs from the destination at {len(diff)} cells (e.g. {c0} is {state})")
+    tip_mm = None
+    if trace:
+        tip_mm = np.full((len(lines), 3), np.nan)
+        known = [i for i, t in enumerate(tips) if t is not None]
+        if known:
+            tip_mm[known] = [tips[i] for i in known]
     return Report(tuple(run.viol), len(lines), run.picks, run.places, run.dist_mm, run.timer.total_s, final,
-                  tuple(run.hazards))
+                  tuple(run.hazards), tip_mm)
 
 
 def _margin_reason(m: MarginMiss, spec: Margins) -> str:
