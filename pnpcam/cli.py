@@ -57,6 +57,16 @@ EXIT_CODES: dict[type[PnpcamError], int] = {
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+#: the largest grid a cell-count option (--voxels, --max-cells) may ask for: 2⁴⁰ ≈ 1.1e12 cells
+#: (terabytes of grids; the products of three axes and the cost sums stay far inside int64)
+MAX_CELLS_OPTION = 2**40
+#: the largest cell index a layer/row option (--z-max, --stock-gap, --stock-row, --stock-layers)
+#: may give: int32, so Eq. 1's int64 costs (``2·z_max`` per move) hold for any scene under
+#: :data:`MAX_CELLS_OPTION` cells (the scene checks the exact sum, :func:`pnpcam.plan.scene.make_scene`)
+MAX_INDEX_OPTION = 2**31 - 1
+#: the largest seed (numpy's generators take any non-negative int; the plan JSON keeps it as int64)
+MAX_SEED_OPTION = 2**63 - 1
+
 
 def exit_code(exc: PnpcamError) -> int:
     for cls in type(exc).__mro__:
@@ -151,7 +161,7 @@ def structure_options(f: F) -> F:
         click.option("--pitch", "pitch_mm", type=float, default=None,
                      help="Rasterization pitch in mm (after --units/--scale). Default: the part size "
                           "(10 mm, plan's --part-mm, or the machine's), so meshes keep their size."),
-        click.option("--voxels", type=click.IntRange(min=1), default=None,
+        click.option("--voxels", type=click.IntRange(min=1, max=MAX_CELLS_OPTION), default=None,
                      help="Scale the meshes so the larger has about N parts (one pitch for the pair)."),
         click.option("--voxels-each", is_flag=True,
                      help="With --voxels: scale each mesh to N parts on its own (sizes no longer match)."),
@@ -163,14 +173,14 @@ def structure_options(f: F) -> F:
         click.option("--fill-overhangs", is_flag=True,
                      help="Fill the cells under overhangs so both structures are buildable."),
         click.option("--no-align", is_flag=True, help="Keep the given positions (no alignment search)."),
-        click.option("--z-max", type=int, default=None,
+        click.option("--z-max", type=click.IntRange(min=0, max=MAX_INDEX_OPTION), default=None,
                      help="Clearance layer of the cost (default: first free layer above all)."),
         click.option("--stock-side", type=click.Choice(["+x", "-x", "+y", "-y"]), default=None,
                      help="Side of the build area where the stock lies (default +y)."),
-        click.option("--stock-gap", type=int, default=None, help="Empty cells between build area and stock."),
-        click.option("--stock-row", type=int, default=None, help="Stock cells per row."),
-        click.option("--stock-layers", type=int, default=None, help="Stock layers (stack height)."),
-        click.option("--max-cells", type=click.IntRange(min=1), default=None,
+        click.option("--stock-gap", type=click.IntRange(min=0, max=MAX_INDEX_OPTION), default=None, help="Empty cells between build area and stock."),
+        click.option("--stock-row", type=click.IntRange(min=1, max=MAX_INDEX_OPTION), default=None, help="Stock cells per row."),
+        click.option("--stock-layers", type=click.IntRange(min=1, max=MAX_INDEX_OPTION), default=None, help="Stock layers (stack height)."),
+        click.option("--max-cells", type=click.IntRange(min=1, max=MAX_CELLS_OPTION), default=None,
                      help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,})."),
         click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
     ]
@@ -184,6 +194,12 @@ def structure_options(f: F) -> F:
     for o in reversed(opts):
         inner = o(inner)
     return cast(F, inner)
+
+
+def seed_option(f: F) -> F:
+    """``--seed`` of every command that plans (rss's random generator)."""
+    return click.option("--seed", type=click.IntRange(min=0, max=MAX_SEED_OPTION), default=0, show_default=True,
+                        help="RNG seed for rss (≥ 0).")(f)
 
 
 machines_dir_option = click.option(

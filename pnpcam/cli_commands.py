@@ -17,6 +17,7 @@ from pnpcam.cli import (
     errors_to_exit,
     machines_dir_option,
     main,
+    seed_option,
     structure_options,
     write_atomic,
 )
@@ -161,7 +162,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.argument("source")
 @click.argument("dest")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@seed_option
 @click.option("--part-mm", type=float, default=None, help="Part size recorded in the plan (default: pitch).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the plan JSON here.")
@@ -211,7 +212,7 @@ def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
 @main.command("compare")
 @click.argument("source")
 @click.argument("dest")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@seed_option
 @click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True,
@@ -341,7 +342,7 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.argument("dest")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True, help="Machine profile name or .toml path.")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@seed_option
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")

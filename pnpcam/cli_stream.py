@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main
+from pnpcam.cli import (
+    MAX_INDEX_OPTION,
+    MAX_SEED_OPTION,
+    dialects_dir_option,
+    errors_to_exit,
+    machines_dir_option,
+    main,
+)
 from pnpcam.cli_commands import MAX_SHOWN, _hms, machine_for, plan_path_for, read_plan, read_program
 from pnpcam.errors import PnpcamError, StreamError, StreamStopped, VerifyError
 from pnpcam.machine.profile import MachineProfile
@@ -210,16 +217,16 @@ class _ProgressFeed:
 @click.option("--port", "-p", required=True, help="Serial device, e.g. /dev/ttyUSB0 or /tmp/printer.")
 @click.option("--machine", "-m", default=None,
               help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
-@click.option("--baud", type=int, default=None, help="Override the profile's serial.baud.")
+@click.option("--baud", type=click.IntRange(min=1, max=MAX_INDEX_OPTION), default=None, help="Override the profile's serial.baud.")
 @click.option("--resume", is_flag=True, help="Continue from the journal PROGRAM.stream.json after a stop.")
 @click.option("--held-part", type=click.Choice(HELD_CHOICES), default=None,
               help="With --resume, after a stop with a part held: where you put it (its pick cell: returned; "
                    "its place cell: placed).")
-@click.option("--from-move", type=click.IntRange(min=1), default=None,
+@click.option("--from-move", type=click.IntRange(min=1, max=MAX_SEED_OPTION), default=None,
               help="Experts: start at this move boundary (the preamble is sent first, then a lift to clearance).")
-@click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
+@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
               help="Give up after this many seconds without an answer.")
-@click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
+@click.option("--startup-wait", "startup_wait_s", type=click.FloatRange(min=0), default=2.0, show_default=True,
               help="Seconds to wait after opening the port (boards reset when it opens).")
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Plan JSON for the safety check (default: PROGRAM's NAME.plan.json).")
@@ -257,6 +264,10 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         text = read_program(program)
         name = machine_for(program, text, machine)
         prof = load_profile(name, machines_dirs, dialects_dirs)
+        if check_only and prof.serial.protocol != "char-count":
+            raise StreamError(f"--check: machine {prof.name} ({prof.dialect.firmware}, {prof.serial.protocol} "
+                              "protocol) has no check mode (GRBL's $C); nothing was sent — dry-run the program "
+                              f"with `pnpcam verify {program}` instead")
         jpath = journal_path(program)
         sha = program_hash(text)
         plan: Plan | None = None

@@ -9,10 +9,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pnpcam.errors import FeasibilityError
+from pnpcam.errors import FeasibilityError, InputError
 from pnpcam.plan.align import Alignment, align
 from pnpcam.plan.stock import StockSpec, stock_cells
 from pnpcam.voxel.grid import BoolGrid, IntArray, VoxelGrid, column_heights, format_cells
+
+#: the largest Eq. 1 cost sum a scene admits (costs are int64)
+INT64_MAX = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -156,6 +159,15 @@ def make_scene(source: VoxelGrid, dest: VoxelGrid, opts: SceneOptions) -> Scene:
     if z_max < z_top:
         raise FeasibilityError(
             f"z_max {z_max} is below the tallest stack ({z_top} layers); it must be ≥ {z_top}"
+        )
+    # Eq. 1's costs are int64: every move costs at most nx + ny + 2·z_max, and there are at
+    # most max(n_src, n_dst) moves; refuse a z_max whose sum could wrap around
+    n_moves = max(n_src, n_dst, 1)
+    if n_moves * (shape[0] + shape[1] + 2 * int(z_max)) > INT64_MAX:
+        z_ok = (INT64_MAX // n_moves - shape[0] - shape[1]) // 2
+        raise InputError(
+            f"z_max {z_max}: the costs of up to {n_moves:,} moves (each up to {shape[0]} + {shape[1]} + 2·z_max) "
+            f"would overflow 64-bit integers; give a z_max from {z_top} to {z_ok:,} (--z-max)"
         )
     pitch = opts.pitch_mm if opts.pitch_mm is not None else dest.pitch_mm
     return Scene(

@@ -7,6 +7,7 @@ This is resource loading, the one place of the voxel stage that does I/O.  The r
 from __future__ import annotations
 
 import math
+import os
 import struct
 import tokenize
 from collections.abc import Callable
@@ -24,6 +25,10 @@ from pnpcam.voxel.vox_format import parse_vox
 #: mesh coordinates beyond this (mm, after --units/--scale) are refused: trimesh merges
 #: vertices on an integer grid of 1e-8, which overflows int64 beyond ~9e10
 MAX_COORD_MM = 1e10
+
+#: a hole patch may change the enclosed volume by at most this share before the mesh is
+#: refused (a flat hole has one patch; a bent one is a guess: see :func:`_patch_uncertainty`)
+HOLE_VOLUME_TOLERANCE = 0.01
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf")
 VOXEL_SUFFIXES = (".npy", ".binvox", ".vox")
@@ -71,7 +76,7 @@ class RasterSpec:
             raise VoxelizeError(f"--voxels must be at least 1, got {self.voxels}")
 
 
-def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
+def read_mesh(path: str | os.PathLike[str], scale: float = 1.0) -> MeshData:
     """Load, repair and check a mesh file; coordinates are multiplied by ``scale`` (to mm).
 
     Repairs, each reported in ``MeshData.repairs``: vertices merged by position alone (seams
@@ -79,14 +84,19 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
     closed (``trimesh.repair.fill_holes``), winding made consistent, inside-out normals
     flipped.  Raises InputError naming the file and the problem: unreadable file, NaN or
     infinite coordinates, edges shared by more than two triangles (non-manifold), loose
-    triangles (a soup), holes too big to close.
+    triangles (a soup), holes too big to close, and holes whose patch changes the volume by
+    more than :data:`HOLE_VOLUME_TOLERANCE` (bent holes: the patch is a guess).
     """
     import trimesh  # imported lazily: it is slow to import and unused for voxel files
 
+    path = Path(path)
     name = path.name
     kind = path.suffix.lower().lstrip(".").upper()
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        # infinite coordinates make the loaders' normals NaN; numpy's warnings about it would
+        # come before the one error that names the vertex (below)
+        with np.errstate(all="ignore"):
+            loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many unrelated types for bad files
         raise InputError(
             f"{path}: not a valid {kind} file ({type(exc).__name__}: {exc}); "
@@ -148,6 +158,7 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
                 f"{path}: {lonely} of {len(mesh.faces)} triangles share no edge with another (loose "
                 "triangles, a 'triangle soup'); it has no inside: export a closed, connected surface"
             )
+        old_faces = np.asarray(mesh.faces, dtype=np.int64).copy()
         trimesh.repair.fill_holes(mesh)
         left, shared = _edge_counts(mesh)
         if left or shared:
@@ -155,7 +166,19 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
                 f"{path}: the mesh is not closed: {left} open edges remain after closing small "
                 "holes; close the holes in a mesh editor so inside and outside are defined"
             )
-        repairs.append(f"closed holes ({open_edges} open edges)")
+        vol_closed = abs(float(mesh.volume))
+        guess = _patch_uncertainty(np.asarray(mesh.vertices, dtype=np.float64), old_faces,
+                                   np.asarray(mesh.faces, dtype=np.int64))
+        share = guess / max(vol_closed, 1e-300)
+        if share > HOLE_VOLUME_TOLERANCE:
+            raise InputError(
+                f"{path}: a hole of {open_edges} open edges is not flat, so closing it is a guess that "
+                f"changes the enclosed volume by up to {guess:,.6g} mm³ ({100 * share:.3g} % of the "
+                f"{vol_closed:,.6g} mm³ it would enclose; the limit is {100 * HOLE_VOLUME_TOLERANCE:g} %); "
+                "close the hole in a mesh editor"
+            )
+        repairs.append(f"closed holes ({open_edges} open edges"
+                       + (f"; the patches change the volume by up to {100 * share:.2g} %)" if share > 1e-9 else ")"))
     if not mesh.is_winding_consistent:
         trimesh.repair.fix_winding(mesh)
         repairs.append("made triangle winding consistent")
@@ -172,6 +195,39 @@ def read_mesh(path: Path, scale: float = 1.0) -> MeshData:
         name,
         tuple(repairs),
     )
+
+
+def _patch_uncertainty(vertices: npt.NDArray[np.float64], old_faces: npt.NDArray[np.int64],
+                       new_faces: npt.NDArray[np.int64]) -> float:
+    """How much the triangles a hole filler added (``new_faces`` less ``old_faces``) could
+    change the enclosed volume, in mesh units³: for each patch (added triangles connected by
+    vertices), the volume between it and the fan from its vertices' centroid, another patch
+    on the same boundary.  0 for a flat hole (both patches lie in its plane); a bent hole's
+    two diagonals differ by twice this."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(new_faces) >= len(old_faces) and np.array_equal(new_faces[: len(old_faces)], old_faces):
+        added = new_faces[len(old_faces):]  # trimesh appends its patches
+    else:
+        seen = {tuple(sorted(f)) for f in old_faces.tolist()}
+        added = np.asarray([f for f in new_faces.tolist() if tuple(sorted(f)) not in seen],
+                           dtype=np.int64).reshape(-1, 3)
+    if len(added) == 0:
+        return 0.0
+    used, local = np.unique(added, return_inverse=True)
+    local = local.reshape(-1, 3)
+    rows = np.concatenate([local[:, 0], local[:, 1]])
+    cols = np.concatenate([local[:, 1], local[:, 2]])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(used), len(used)))
+    _, label = connected_components(graph, directed=False)
+    pts = vertices[used]
+    total = 0.0
+    for comp in np.unique(label):
+        centre = pts[label == comp].mean(axis=0)
+        tri = pts[local[label[local[:, 0]] == comp]] - centre  # (k, 3, 3)
+        total += abs(float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0)
+    return total
 
 
 def _edge_keys(mesh: object) -> npt.NDArray[np.int64]:
@@ -334,7 +390,7 @@ def _grid(mesh: MeshData, pitch: float, max_cells: int, allow_empty: bool = Fals
     return g.cropped()
 
 
-def read_voxels(path: Path, pitch_mm: float, max_cells: int = MAX_CELLS_DEFAULT) -> VoxelGrid:
+def read_voxels(path: str | os.PathLike[str], pitch_mm: float, max_cells: int = MAX_CELLS_DEFAULT) -> VoxelGrid:
     """Load a voxel file (``.npy``, ``.binvox`` or ``.vox``) as a grid of ``pitch_mm`` parts.
 
     ``.npy`` must hold a 3-D array of bools or integers (non-zero = occupied), axes
@@ -342,6 +398,7 @@ def read_voxels(path: Path, pitch_mm: float, max_cells: int = MAX_CELLS_DEFAULT)
     size is read from the file's header and checked against ``max_cells`` before the cells
     are read.
     """
+    path = Path(path)
     suffix = path.suffix.lower()
 
     def guard(shape: tuple[int, ...]) -> None:
@@ -412,10 +469,11 @@ def is_voxel_file(path: Path) -> bool:
     return path.suffix.lower() in VOXEL_SUFFIXES
 
 
-def read_structure(path: Path, scale: float = 1.0, voxel_pitch_mm: float = 10.0,
+def read_structure(path: str | os.PathLike[str], scale: float = 1.0, voxel_pitch_mm: float = 10.0,
                    max_cells: int = MAX_CELLS_DEFAULT) -> MeshData | VoxelGrid:
     """Read ``path``: a mesh (coordinates × ``scale``, to mm) or a voxel file (cells of
     ``voxel_pitch_mm``).  Raises InputError / VoxelizeError naming the file."""
+    path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file (and not a sample name)")
     if path.is_dir():
@@ -430,8 +488,9 @@ def read_structure(path: Path, scale: float = 1.0, voxel_pitch_mm: float = 10.0,
     return read_mesh(path, scale)
 
 
-def load_structure(path: Path, spec: RasterSpec) -> VoxelGrid:
+def load_structure(path: str | os.PathLike[str], spec: RasterSpec) -> VoxelGrid:
     """Read ``path`` (mesh or voxel file) into a grid.  Raises InputError / VoxelizeError."""
+    path = Path(path)
     if is_voxel_file(path) and spec.voxels is not None:
         raise InputError(f"{path}: --voxels applies to meshes; a voxel file has its own cells")
     item = read_structure(path, 1.0, float(spec.pitch_mm or 0), spec.max_cells)
