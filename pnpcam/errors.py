@@ -18,6 +18,22 @@ class VoxelizeError(PnpcamError):
     """Rasterization failed or would produce a wrong or oversized grid."""
 
 
+class EmptyGridError(VoxelizeError):
+    """A mesh is too small for the pitch: no cell centre falls inside it.  Carries the data
+    (``name``; ``size_mm``, the mesh's extent ``(x, y, z)``; ``pitch_mm``) so a caller that
+    chose the pitch itself (``--fit``) can say it without the advice meant for ``--pitch``."""
+
+    def __init__(self, name: str, size_mm: tuple[float, float, float], pitch_mm: float) -> None:
+        self.name = name
+        self.size_mm = size_mm
+        self.pitch_mm = pitch_mm
+        super().__init__(f"{name}: the mesh is {self.size()} mm; at pitch {pitch_mm:.4g} mm no cell centre falls "
+                         "inside it; use --voxels N, a smaller --pitch, or --units/--scale if it is not in mm")
+
+    def size(self) -> str:
+        return " × ".join(f"{v:.4g}" for v in self.size_mm)
+
+
 class FeasibilityError(PnpcamError):
     """The transformation cannot be done under the top-access physical model."""
 

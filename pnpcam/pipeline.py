@@ -10,11 +10,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pnpcam.errors import InputError, PlanError, PnpcamError, VoxelizeError
+from pnpcam.errors import EmptyGridError, InputError, PlanError, PnpcamError, VoxelizeError
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene, scene_heights
 from pnpcam.resources import resolve_structure
 from pnpcam.voxel.grid import VoxelGrid
@@ -181,16 +182,34 @@ class ReadPair:
 
     items: tuple[MeshData | VoxelGrid, MeshData | VoxelGrid]
     args: tuple[str, str]
+    #: the factor each mesh's coordinates were multiplied by (``LoadOptions.scale`` for a file
+    #: given by path; 1 for a bundled sample, which is in mm)
+    scales: tuple[float, float] = (1.0, 1.0)
+    #: which arguments are bundled samples
+    samples: tuple[bool, bool] = (False, False)
 
 
 def read_pair(source: str, dest: str, opts: LoadOptions, progress: Progress = _quiet) -> ReadPair:
-    """Read and repair both structures (file names or sample names); no rasterization."""
+    """Read and repair both structures (file names or sample names); no rasterization.
+
+    ``opts.scale`` (``--units`` × ``--scale``) applies to the files given by path: the bundled
+    samples are in mm.  InputError when it is not 1 and both arguments are samples.
+    """
+    args = (source, dest)
+    samples = tuple(resolve_structure(a) != Path(a) for a in args)
+    if opts.scale != 1.0 and all(samples):
+        raise InputError(
+            f"--units/--scale (×{opts.scale:g}) apply to mesh files given by path; {source} and {dest} are "
+            "bundled samples, in mm: leave the option out, or change the size with --pitch or --voxels N"
+        )
     items: list[MeshData | VoxelGrid] = []
-    for role, arg in (("source", source), ("destination", dest)):
+    scales: list[float] = []
+    for role, arg, sample in zip(("source", "destination"), args, samples, strict=True):
         path = resolve_structure(arg)
         progress(f"reading {role} {arg}")
-        items.append(read_structure(path, opts.scale, float(opts.pitch_mm or opts.part_mm), opts.max_cells))
-    return ReadPair((items[0], items[1]), (source, dest))
+        scales.append(1.0 if sample else opts.scale)
+        items.append(read_structure(path, scales[-1], float(opts.pitch_mm or opts.part_mm), opts.max_cells))
+    return ReadPair((items[0], items[1]), args, (scales[0], scales[1]), (samples[0], samples[1]))
 
 
 def load_pair(source: str, dest: str, opts: LoadOptions, progress: Progress = _quiet) -> Loaded:
@@ -215,18 +234,22 @@ def rasterize_pair(rp: ReadPair, opts: LoadOptions, progress: Progress = _quiet)
     grids = _mesh_grids(meshes, opts, notes)
     out: list[VoxelGrid] = []
     records: list[InputRecord] = []
-    for role, arg in roles:
+    for i, (role, arg) in enumerate(roles):
         item = read[role]
         if isinstance(item, MeshData):
             g = grids[role]
             size = mesh_size_mm(item)
-            scale = opts.scale * opts.part_mm / g.pitch_mm
+            units = rp.scales[i]
+            built = opts.part_mm / g.pitch_mm  # relative to the size printed (in mm)
+            scale = units * built
             zmin = float(item.vertices[:, 2].min())
             line = (f"{role} {item.name}: mesh {_fmt3(size)} mm"
-                    + (f" (×{opts.scale:g} from the file's units)" if opts.scale != 1.0 else "")
+                    + (f" (×{units:g} from the file's units)" if units != 1.0 else "")
+                    + (" (a bundled sample, in mm: --units/--scale apply to files given by path)"
+                       if rp.samples[i] and opts.scale != 1.0 else "")
                     + f", pitch {g.pitch_mm:.4g} mm -> {g.count} parts {list(g.shape)}")
-            if abs(scale - 1.0) > 1e-9:
-                line += (f"; built with {opts.part_mm:g} mm parts it is scaled by {scale:.4g} "
+            if abs(built - 1.0) > 1e-9:
+                line += (f"; built with {opts.part_mm:g} mm parts it is scaled by {built:.4g} "
                          f"({_fmt3(np.asarray(g.shape) * opts.part_mm)} mm)")
             notes.append(line)
             notes += [f"{role} {item.name}: repaired: {r}" for r in item.repairs]
@@ -240,7 +263,7 @@ def rasterize_pair(rp: ReadPair, opts: LoadOptions, progress: Progress = _quiet)
             notes.append(f"{role} {g.name}: voxel file, {g.count} parts {list(g.shape)}, cells of {g.pitch_mm:g} mm"
                          + (f"; built with {opts.part_mm:g} mm parts it is scaled by {scale:.4g}"
                             if abs(scale - 1.0) > 1e-9 else "")
-                         + ("; --units/--scale apply to meshes only" if opts.scale != 1.0 else ""))
+                         + ("; --units/--scale apply to meshes only" if rp.scales[i] != 1.0 else ""))
             rec = InputRecord(role, arg, "voxels", None, g.pitch_mm, scale, g.count, ())
         if opts.fill_overhangs:
             before = g.count
@@ -493,6 +516,9 @@ def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cel
             loaded = rasterize_pair(rp, o)
             check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
             scene = make_scene(loaded.source, loaded.destination, sopts)
+        except EmptyGridError as exc:
+            why = f"{exc.name} ({exc.size()} mm) gets no part: no cell centre falls inside it"
+            scene = None
         except VoxelizeError as exc:
             why = str(exc)
             scene = None
@@ -507,4 +533,6 @@ def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cel
         first = first or why
         pitch *= 1.05
     raise VoxelizeError(f"--fit {machine}: no pitch from {pitch0:.4g} to {pitch / 1.05:.4g} mm fits the machine. "
-                        f"At {pitch0:.4g} mm: {first}. At {pitch / 1.05:.4g} mm: {why}")
+                        f"At {pitch0:.4g} mm: {first}. At {pitch / 1.05:.4g} mm: {why}. --fit chooses one pitch "
+                        "for the pair: bring the meshes nearer in size (--units/--scale, which apply to files "
+                        "given by path), or leave out --fit and give --pitch MM or --voxels N")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from pnpcam.errors import InputError, VoxelizeError
+from pnpcam.errors import EmptyGridError, InputError, VoxelizeError
 from pnpcam.voxel.grid import VoxelGrid
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT, grid_shape, rasterize
 from pnpcam.voxel.vox_format import parse_vox
@@ -382,11 +382,8 @@ def _grid(mesh: MeshData, pitch: float, max_cells: int, allow_empty: bool = Fals
     if not occ.any():
         if allow_empty:
             return g
-        size = " × ".join(f"{float(e):.4g}" for e in mesh_size_mm(mesh))
-        raise VoxelizeError(
-            f"{mesh.name}: the mesh is {size} mm; at pitch {pitch:.4g} mm no cell centre falls inside "
-            "it; use --voxels N, a smaller --pitch, or --units/--scale if it is not in mm"
-        )
+        e = mesh_size_mm(mesh)
+        raise EmptyGridError(mesh.name, (float(e[0]), float(e[1]), float(e[2])), pitch)
     return g.cropped()
 
 
