@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 import time
 from pathlib import Path
 from typing import Any
@@ -377,7 +378,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                 click.echo(line, err=True)
             if structure.fit is not None:
                 raise
-            raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: --fit {prof.name}") from exc
+            raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: "
+                                f"--fit {shlex.quote(machine)}") from exc
         check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()

@@ -4,7 +4,9 @@ post-processor dialects (data only, never code)."""
 
 from __future__ import annotations
 
+import difflib
 import math
+from collections.abc import Iterable
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -13,10 +15,14 @@ T = TypeVar("T")
 class Table:
     """A view on one TOML table that records which keys were read.
 
-    ``err`` is the exception class to raise; ``where`` is ``"file.toml: [section]"``.
+    ``err`` is the exception class to raise; ``where`` is ``"file.toml: [section]"``;
+    ``keys``, when given, are every key the table may hold: a missing required key is then
+    reported with the misspelt key that stands for it (``unknown key 'clearence_mm' — did you
+    mean 'clearance_mm'?``), which a reader of keys one at a time cannot tell from a valid one.
     """
 
-    def __init__(self, data: Any, where: str, err: type[Exception], prefix: str = "") -> None:
+    def __init__(self, data: Any, where: str, err: type[Exception], prefix: str = "",
+                 keys: Iterable[str] | None = None) -> None:
         if not isinstance(data, dict):
             raise err(f"{where}: key {prefix or '(top)'} must be a table")
         self.data: dict[str, Any] = data
@@ -24,6 +30,15 @@ class Table:
         self.err = err
         self.prefix = prefix
         self.used: set[str] = set()
+        self.keys = None if keys is None else frozenset(keys)
+
+    def _typo_of(self, k: str) -> str | None:
+        """The key of this table that is not a valid one and looks most like ``k``."""
+        if self.keys is None:
+            return None
+        unknown = [x for x in self.data if x not in self.keys]
+        close = difflib.get_close_matches(k, unknown, n=1, cutoff=0.75)
+        return close[0] if close else None
 
     def key(self, k: str) -> str:
         return f"{self.prefix}.{k}" if self.prefix else k
@@ -38,6 +53,10 @@ class Table:
         self.used.add(k)
         if k not in self.data:
             if required:
+                typo = self._typo_of(k)
+                if typo is not None:
+                    raise self.err(f"{self.where}: unknown key {self.key(typo)!r} — did you mean {k!r}? "
+                                   f"(the required key {self.key(k)!r} is missing)")
                 raise self.err(f"{self.where}: missing required key {self.key(k)!r}")
             return default
         return self.data[k]
@@ -92,9 +111,9 @@ class Table:
             raise self.fail(k, f"must be a list of strings, got {v!r}")
         return tuple(v)
 
-    def sub(self, k: str, required: bool = False) -> Table:
+    def sub(self, k: str, required: bool = False, keys: Iterable[str] | None = None) -> Table:
         v = self._get(k, {}, required)
-        return Table(v, self.where, self.err, self.key(k))
+        return Table(v, self.where, self.err, self.key(k), keys)
 
     def subtables(self, k: str) -> dict[str, Table]:
         t = self.sub(k)
@@ -105,10 +124,13 @@ class Table:
 
     def done(self) -> None:
         """Raise on any key that was never read (unknown keys are rejected)."""
+        assert self.keys is None or self.used <= self.keys, f"undeclared keys {sorted(self.used - self.keys)}"
         extra = sorted(set(self.data) - self.used)
         if extra:
+            close = difflib.get_close_matches(extra[0], sorted(self.keys or self.used), n=1, cutoff=0.75)
             raise self.err(
                 f"{self.where}: unknown key {self.key(extra[0])!r}"
+                + (f" — did you mean {close[0]!r}?" if close else "")
                 + (f" (and {len(extra) - 1} more)" if len(extra) > 1 else "")
                 + "; check the spelling against the reference in docs/"
             )

@@ -24,6 +24,26 @@ ENV_MACHINES = "PNPCAM_MACHINES_DIR"
 ENV_DIALECTS = "PNPCAM_DIALECTS_DIR"
 _PARAM = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
+#: every key of each profile table ("" = the top level; ``vacuum.params`` depends on the
+#: dialect): lets a misspelt required key be named (:class:`pnpcam.tomlschema.Table`)
+PROFILE_KEYS: dict[str, tuple[str, ...]] = {
+    "": ("extends", "machine", "envelope", "grid", "stock", "motion", "limits", "tool", "vacuum",
+         "work_offset", "serial", "timing"),
+    "machine": ("name", "description", "dialect"),
+    "envelope": ("x_mm", "y_mm", "z_mm"),
+    "grid": ("part_mm", "origin_mm"),
+    "stock": ("side", "gap_cells", "offset_cells", "row_cells", "layers"),
+    "motion": ("clearance_mm", "approach_mm", "approach_feed_mm_min", "rapid_feed_mm_min", "travel",
+               "clearance_mode", "clearance_margin_mm", "side_margin_mm", "lift", "home_at_start"),
+    "limits": ("max_velocity_mm_s", "max_accel_mm_s2", "max_jerk_mm_s3"),
+    "tool": ("offset_mm", "footprint_mm", "pick_tolerance_mm"),
+    "vacuum": ("method", "params", "confirm", "settle_on_s", "settle_off_s"),
+    "work_offset": ("mode", "machine_mm"),
+    "serial": ("baud", "flow_control", "rx_buffer_bytes", "max_in_flight", "protocol", "checksums"),
+    "timing": ("planner", "junction_deviation_mm", "square_corner_velocity_mm_s", "source", "stop_segments",
+               "max_path_velocity_mm_s", "rapids_at_feed", "junction_acceleration"),
+}
+
 
 @dataclass(frozen=True)
 class Limits:
@@ -143,19 +163,20 @@ def _subst(word: str, params: dict[str, str]) -> str:
 
 def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends: str | None) -> MachineProfile:
     """Validate a merged profile document (``extends`` already applied)."""
-    top = Table(doc, where, ProfileError)
+    keys_of = PROFILE_KEYS
+    top = Table(doc, where, ProfileError, keys=keys_of[""])
     top.used.add("extends")
-    m = top.sub("machine", required=True)
-    env = top.sub("envelope", required=True)
-    grid = top.sub("grid", required=True)
-    st = top.sub("stock")
-    mo = top.sub("motion", required=True)
-    lim = top.sub("limits", required=True)
-    tool = top.sub("tool")
-    vac = top.sub("vacuum", required=True)
-    wo = top.sub("work_offset")
-    ser = top.sub("serial")
-    tim = top.sub("timing")
+    m = top.sub("machine", required=True, keys=keys_of["machine"])
+    env = top.sub("envelope", required=True, keys=keys_of["envelope"])
+    grid = top.sub("grid", required=True, keys=keys_of["grid"])
+    st = top.sub("stock", keys=keys_of["stock"])
+    mo = top.sub("motion", required=True, keys=keys_of["motion"])
+    lim = top.sub("limits", required=True, keys=keys_of["limits"])
+    tool = top.sub("tool", keys=keys_of["tool"])
+    vac = top.sub("vacuum", required=True, keys=keys_of["vacuum"])
+    wo = top.sub("work_offset", keys=keys_of["work_offset"])
+    ser = top.sub("serial", keys=keys_of["serial"])
+    tim = top.sub("timing", keys=keys_of["timing"])
     m.str_("dialect")
     x = env.vec("x_mm", 2, hi=10_000, lo=-10_000)
     y = env.vec("y_mm", 2, hi=10_000, lo=-10_000)
@@ -301,12 +322,22 @@ def _check_consistency(p: MachineProfile) -> None:
 
 
 def search_dirs(kind: str, extra: tuple[Path, ...] = ()) -> list[Path]:
-    """Folders searched for ``kind`` (``machines``/``postprocessors``): user folders first."""
+    """Folders searched for ``kind`` (``machines``/``postprocessors``): user folders first.
+
+    A user folder that does not exist is an error (ProfileError naming the option or the
+    environment variable), never skipped: a typo would silently fall back to the bundled
+    profiles of the same name."""
     env = ENV_MACHINES if kind == "machines" else ENV_DIALECTS
-    dirs = list(extra)
-    dirs += [Path(p) for p in os.environ.get(env, "").split(os.pathsep) if p]
-    dirs.append(data_dir(kind))
-    return dirs
+    option = "--machines-dir" if kind == "machines" else "--dialects-dir"
+    for d in extra:
+        if not d.is_dir():
+            raise ProfileError(f"{option} {d}: no such folder; create it or give the folder of your "
+                               f"{'profiles' if kind == 'machines' else 'dialects'}")
+    from_env = [Path(p) for p in os.environ.get(env, "").split(os.pathsep) if p]
+    for d in from_env:
+        if not d.is_dir():
+            raise ProfileError(f"{env} names {d}: no such folder; fix the variable or unset it")
+    return [*extra, *from_env, data_dir(kind)]
 
 
 def find_file(kind: str, name: str, extra: tuple[Path, ...] = ()) -> Path | None:
@@ -329,11 +360,14 @@ def list_profiles(extra: tuple[Path, ...] = ()) -> list[tuple[str, Path]]:
     return sorted(seen.items())
 
 
-def load_dialect(name: str, extra: tuple[Path, ...] = ()) -> Dialect:
+def load_dialect(name: str, extra: tuple[Path, ...] = (), where: str = "") -> Dialect:
+    """The dialect called ``name``; ``where`` (the profile naming it) goes into the error."""
     p = find_file("postprocessors", name, extra)
     if p is None:
         known = sorted({q.stem for d in search_dirs("postprocessors", extra) if d.is_dir() for q in d.glob("*.toml")})
-        raise ProfileError(f"unknown dialect {name!r}; known: {', '.join(known)}")
+        head = f"{where}: key 'machine.dialect' names " if where else ""
+        raise ProfileError(f"{head}unknown dialect {name!r}; known: {', '.join(known)} (or put {name}.toml in a "
+                           "--dialects-dir folder)")
     return load_dialect_file(p)
 
 
@@ -368,6 +402,9 @@ def load_profile(
     while base_name is not None:
         if not isinstance(base_name, str):
             raise ProfileError(f"{chain[-1]}: key 'extends' must be a profile name")
+        if base_name == Path(chain[-1]).stem and find_file("machines", base_name, machines_dirs) is None:
+            raise ProfileError(f"{chain[-1]}: key 'extends' names the profile itself ({base_name!r}); a profile "
+                               "extends another one: name a profile `pnpcam machines` lists, or remove the key")
         bp = find_file("machines", base_name, machines_dirs)
         if bp is None:
             raise ProfileError(f"{chain[-1]}: key 'extends' names unknown machine {base_name!r}")
@@ -383,4 +420,13 @@ def load_profile(
         raise ProfileError(f"{path}: missing required key 'machine.dialect'")
     merged = dict(merged)
     merged.pop("extends", None)
-    return profile_from_dict(merged, str(path), load_dialect(dname, dialect_dirs), first_base)
+    where = str(path)
+    if len(chain) > 1 and find_file("postprocessors", dname, dialect_dirs) is None:
+        where = next((c for c in chain if _names_dialect(c)), where)  # the file the error is in
+    return profile_from_dict(merged, str(path), load_dialect(dname, dialect_dirs, where), first_base)
+
+
+def _names_dialect(path: str) -> bool:
+    """Whether the profile file at ``path`` itself sets ``machine.dialect``."""
+    m = _read_toml(Path(path)).get("machine")
+    return isinstance(m, dict) and "dialect" in m

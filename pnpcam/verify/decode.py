@@ -152,8 +152,13 @@ def decode(ln: Line, cx: Ctx) -> Decoded:
         else:
             errors.append(f"{c} is accepted by {cx.firmware} but cannot be simulated; pnpcam cannot prove it safe")
     axes = (params.get("X"), params.get("Y"), params.get("Z"))
+    feed = params.get("F")
+    if feed is not None and not feed > 0:
+        errors.append(f"F{feed:g}: a feed rate must be positive ({cx.firmware} refuses the line); "
+                      "write a positive F in mm/min")
+        feed = None  # refused: the modal feed stays as it was
     return Decoded(marker, False, 0, sig, tuple(errors), set_abs, set_scale, dwell, ends, motion,
-                    params.get("F"), None if axes == (None, None, None) else axes)
+                    feed, None if axes == (None, None, None) else axes)
 
 
 
@@ -173,6 +178,8 @@ def decode_plain(raw: str, cx: Ctx) -> Decoded | None:
     if motion not in cx.accepted:
         return None
     f = m.group(5)
+    if f is not None and not float(f) > 0:
+        return None  # decode says why
     return Decoded(None, False, 0, (), (), None, None, None, False, motion, None if f is None else float(f),
                    (float(m.group(2)), float(m.group(3)), float(m.group(4))))
 
