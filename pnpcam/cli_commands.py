@@ -470,11 +470,15 @@ def read_plan(path: Path, what_to_do: str, prof: Any = None) -> Plan:
 
 def machine_for(program: Path, text: str, machine: str | None) -> str:
     """The profile to check/stream ``program`` with: ``--machine``, else the one its header
-    names, else the default; a note on stderr when ``--machine`` differs from the header."""
+    names, else the default; a note on stderr when ``--machine`` differs from the header, a
+    warning when the program names no machine and the default is assumed."""
     from pnpcam.program_text import built_for
 
     named = built_for(text)
     if machine is None:
+        if named is None:
+            click.echo(f"warning: {program} names no machine (its first line is not a pnpcam header); assuming "
+                       f"the default machine {DEFAULT_MACHINE}: give --machine NAME for the one it is for", err=True)
         return named or DEFAULT_MACHINE
     if named is not None and named not in (machine, Path(machine).stem):
         click.echo(f"note: {program} was built for machine {named}, not {machine}", err=True)

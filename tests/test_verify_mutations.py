@@ -83,8 +83,11 @@ def test_dropped_vacuum_off(job):
     del lines[n]
     rep = run(job, lines)
     assert not rep.ok
-    # still carrying: the part hangs into the next pick, then vacuum on finds it already carrying
-    assert rep.violations[0].move == 6
+    # reported where it was lost: the lift off the place cell, still holding the part (issue 21)
+    first = rep.violations[0]
+    assert first.move == 5 and "no vacuum off (M9) follows" in first.reason
+    assert first.line == n + 2 and lines[n + 1].startswith("G1")  # after the settle dwell, the lift
+    # and the consequences stay listed: the part hangs into the next pick, already carrying
     assert any("already carrying" in v.reason and v.move == 6 for v in rep.violations)
 
 

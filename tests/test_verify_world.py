@@ -481,7 +481,8 @@ def test_plain_motion_lines_decode_as_the_general_path(code, x, y, z, f, tail, m
         return
     if fast is not None:
         assert fast == general
-    elif code in ("G0", "G1") and not tail and all(v not in ("", "1e3", "--1") for v in (x, y, z, f or "0")):
+    elif (code in ("G0", "G1") and not tail and all(v not in ("", "1e3", "--1") for v in (x, y, z, f or "0"))
+          and (f is None or float(f) > 0)):  # F ≤ 0 is refused: the general path says why
         raise AssertionError(f"a plain motion line took the general path: {raw!r}")
 
 

@@ -161,6 +161,14 @@ class _Run:
         # end against the heights of its moment (pnpcam.verify.batch)
         self.segments = SegmentLog(world.top.copy())
         self.margins = prof.clearance_mode == "overlap"
+        # a part set down at this tip position on this line, while no motion has followed: a
+        # vacuum on there would pick it up again
+        self.just_placed: tuple[Point, int] | None = None
+        # while carrying: the tip position where the last motion left the carried part resting
+        # on its support, on a cell it could be placed into (and that line, that cell)
+        self.rest: tuple[Point, int, tuple[int, int, int], int | None] | None = None
+        self.pick_line = 0
+        self.line_no = 0
 
     def bad(self, n: int, msg: str) -> None:
         self.viol.append(Violation(n, self.move, msg))
@@ -185,11 +193,16 @@ class _Run:
                 self.bad(n, "vacuum on before the head position is known")
             else:
                 cell, why = _pick_cell(w, tip)
+                jp = self.just_placed
+                if jp is not None and jp[0] == tip and not why:
+                    self.bad(n, f"vacuum on where line {jp[1]} set a part down, with no motion since: it picks that "
+                                "part up again (a vacuum on out of its place: it belongs at the next pick)")
                 if why:
                     self.bad(n, why)
                 else:
                     assert cell is not None
                     self.carrying = cell
+                    self.pick_line = n
                     self.world_change(cell, w.take)
                     self.picks += 1
                     self.started = True
@@ -204,7 +217,9 @@ class _Run:
                 if cell is not None:
                     self.world_change(cell, w.put)
                     self.places += 1
+                    self.just_placed = (tip, n)
             self.carrying = None
+            self.rest = None
             self.need_settle_s = self.prof.settle_off_s
         else:
             if self.vacuum is False:
@@ -233,16 +248,36 @@ class _Run:
                 self.bad(n, f"head leaves the envelope at X{bx:g} Y{by:g} Z{bz:g}")
         if a is None or b is None:
             self.timer.sync()
+            self.just_placed = self.rest = None
             return
-        self.dist_mm += self.timer.add(a, b, st.feed_mm_min)
+        if a != b:
+            self.just_placed = None
         w = self.world
+        if self.carrying is not None:
+            r = self.rest
+            if r is not None and a == r[0] and a != b:
+                self.viol.append(Violation(n, r[3], (
+                    f"the head leaves cell {list(r[2])} still holding the part picked at line {self.pick_line}: "
+                    f"line {r[1]} lowered it into that cell, but no vacuum off "
+                    f"({' '.join(prof.vacuum_lines(False)[-1:])}) follows to release it")))
+            self.rest = self._resting(b) if a != b else r
+        self.dist_mm += self.timer.add(a, b, st.feed_mm_min)
         low = min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0)  # the body's lowest point
         self.segments.motion(n, self.move, a, b, self.carrying is not None, low < w.top_max_mm - w.geom.tol_mm,
                              self.margins and low < w.top_max_mm + prof.clearance_margin_mm)
 
+    def _resting(self, tip: Point) -> tuple[Point, int, tuple[int, int, int], int | None] | None:
+        """``(tip, line, cell, move)`` when the part carried at ``tip`` sits in a cell it could be
+        placed into (on the floor or on a part, nothing above), else None."""
+        c, _ = _cell_under_tip(self.world, tip, "")
+        if c is None or place_problem(self.world.occ, c):
+            return None
+        return tip, self.line_no, c, self.move
+
     def line(self, n: int, st: Step, tip: Point | None, code: str = "", absolute: bool = True) -> None:
         """Apply line ``n`` (its :class:`Step`, the tip before it, its code text, whether the
         firmware is in absolute mode)."""
+        self.line_no = n
         if st.marker is not None:
             self.move = st.marker
             self.started = True
@@ -258,6 +293,7 @@ class _Run:
                 self.bad(n, "homing during the job: the head would leave the plan's path")
             self.homes_left.discard(st.sig[0])
             self.last_motion, self.syncs_since = None, []
+            self.just_placed = self.rest = None
             return
         if self.ended:
             self.bad(n, "code after the program end")
