@@ -91,6 +91,34 @@ def test_dropped_vacuum_off(job):
     assert any("already carrying" in v.reason and v.move == 6 for v in rep.violations)
 
 
+@pytest.mark.parametrize("machine", ["grbl-gantry-paper", "grbl-gantry"])
+def test_vacuum_on_moved_before_its_descent(machine):
+    """M8 moved to any earlier line of its move (before the descent, before the travel, right
+    after the move's marker, where the tip still rests on the part just placed): the first
+    violation listed is the moved line itself (issue 21)."""
+    mjob = sample_job(machine, "pyramid", "igloo")
+    lines = lines_of(mjob)
+    for m in (5, 6):
+        s, e = move_range(lines, m)
+        on = next(i for i in range(s, e) if lines[i] == "M8")
+        for to in range(s + 1, on):
+            mutated = [*lines[:to], "M8", *lines[to:on], *lines[on + 1 :]]
+            rep = verify(mjob, machine, "\n".join(mutated) + "\n")
+            assert not rep.ok
+            first = rep.violations[0]
+            assert first.line == to + 1 and "vacuum on" in first.reason, (m, to, rep.violations[:3])
+
+
+def test_negative_feed_is_its_own_error(job):
+    lines = lines_of(job)
+    n = next(i for i, x in enumerate(lines) if x.startswith("G1 ") and " F" in x)
+    lines[n] = re.sub(r"F[\d.]+", "F-600", lines[n])
+    rep = run(job, lines)
+    first = rep.violations[0]
+    assert first.line == n + 1 and "F-600: a feed rate must be positive" in first.reason
+    assert not any("before any feed rate" in v.reason for v in rep.violations)
+
+
 def test_pick_from_empty_cell(job):
     lines = lines_of(job)
     s, e = move_range(lines, 3)

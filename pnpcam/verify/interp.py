@@ -145,7 +145,8 @@ class Interpreter:
             else:
                 new[a] = float(self.pos[a]) + v  # type: ignore[arg-type]
         feed = self.feed if self.motion == "G1" else 0.0
-        if self.motion == "G1" and self.feed <= 0.0 and self.prof.dialect.feed_required:
+        if self.motion == "G1" and self.feed <= 0.0 and self.prof.dialect.feed_required and not dec.errors:
+            # (a line with its own error, such as F-600, is refused for that: one reason is enough)
             errors.append(f"feed move (G1) before any feed rate (F) is set: {self.cx.firmware} refuses it")
         self._set_pos(new)
         return Step(CODE, dec.marker, tuple(errors), dec.sig, dec.dwell_s, dec.ends, start, self._tip, True, feed)
