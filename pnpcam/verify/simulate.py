@@ -6,6 +6,11 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
   ``tool.pick_tolerance_mm``; the gripper then carries that part (a cube hanging below the tip).
 * vacuum off while carrying: the part goes into the cell below the tip, which must be empty,
   with nothing above, on the floor or on a part; its bottom must be on that cell's floor.
+* a vacuum off that is missing is reported where the part was lost: the first motion that
+  leaves the cell a vertical descent lowered the carried part into (resting on its support,
+  placeable) without a vacuum off, in that descent's move; a vacuum on where the last vacuum
+  off set a part down, with no motion since, would pick it up again and is reported at its
+  own line.
 * the vacuum state is unknown at the start: motion before the program has set it (switched it
   off, or on over a part) is a violation, and so is a vacuum off or on that has nothing to act
   on once the state is known (off with nothing held, on while holding).
@@ -260,7 +265,9 @@ class _Run:
                     f"the head leaves cell {list(r[2])} still holding the part picked at line {self.pick_line}: "
                     f"line {r[1]} lowered it into that cell, but no vacuum off "
                     f"({' '.join(prof.vacuum_lines(False)[-1:])}) follows to release it")))
-            self.rest = self._resting(b) if a != b else r
+            if a != b:  # a part comes to rest on a vertical descent, not above every column
+                self.rest = (self._resting(b) if a[0] == b[0] and a[1] == b[1] and b[2] < a[2]
+                             and b[2] - prof.part_mm <= w.top_max_mm + w.geom.tol_mm else None)
         self.dist_mm += self.timer.add(a, b, st.feed_mm_min)
         low = min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0)  # the body's lowest point
         self.segments.motion(n, self.move, a, b, self.carrying is not None, low < w.top_max_mm - w.geom.tol_mm,
