@@ -60,13 +60,23 @@ def test_memory_guard():
 
 def test_open_mesh_rejected(tmp_path: Path):
     m = trimesh.creation.box((10, 10, 10))
-    m.update_faces(np.arange(len(m.faces)) > 1)  # remove two triangles: a square hole
+    top = np.flatnonzero(m.face_normals[:, 2] > 0.5)  # the two triangles of the top face
+    m.update_faces(~np.isin(np.arange(len(m.faces)), top))  # a square, flat hole
     m.remove_unreferenced_vertices()
     f = tmp_path / "open.stl"
     m.export(f)
-    # a single planar hole is closable: repaired and noted
+    # a single planar hole is closable: repaired and noted, the volume is the box's
     mesh = read_mesh(f)
-    assert mesh.repairs
+    assert mesh.repairs and mesh.volume == pytest.approx(1000.0)
+    # triangles 0 and 1 lie on two faces: the hole bends over an edge, and its patch (a guess)
+    # cut a corner off (833 mm³, issue 21): refused
+    m1 = trimesh.creation.box((10, 10, 10))
+    assert abs(float(m1.face_normals[0] @ m1.face_normals[1])) < 0.5
+    m1.update_faces(np.arange(len(m1.faces)) > 1)
+    m1.remove_unreferenced_vertices()
+    m1.export(tmp_path / "bent.stl")
+    with pytest.raises(InputError, match="not flat"):
+        read_mesh(tmp_path / "bent.stl")
     m2 = trimesh.creation.box((10, 10, 10))
     m2.update_faces(np.arange(len(m2.faces)) % 3 != 0)
     m2.remove_unreferenced_vertices()
