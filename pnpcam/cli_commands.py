@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 import time
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from pnpcam.cli import (
     errors_to_exit,
     machines_dir_option,
     main,
+    seed_option,
     structure_options,
     write_atomic,
 )
@@ -161,7 +163,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.argument("source")
 @click.argument("dest")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@seed_option
 @click.option("--part-mm", type=float, default=None, help="Part size recorded in the plan (default: pitch).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the plan JSON here.")
@@ -211,7 +213,7 @@ def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
 @main.command("compare")
 @click.argument("source")
 @click.argument("dest")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@seed_option
 @click.option("--strategies", default=",".join(STRATEGIES), show_default=True,
               help="Comma-separated strategies to run (GOS is O(n³): leave it out for large jobs).")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True,
@@ -341,7 +343,7 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.argument("dest")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True, help="Machine profile name or .toml path.")
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
+@seed_option
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")
@@ -376,7 +378,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                 click.echo(line, err=True)
             if structure.fit is not None:
                 raise
-            raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: --fit {prof.name}") from exc
+            raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: "
+                                f"--fit {shlex.quote(machine)}") from exc
         check_plan_size(scene, strategy, max_entries(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
@@ -489,11 +492,15 @@ def picture_title(name: str, p: Plan, inputs: tuple[dict[str, Any], ...], machin
 
 def machine_for(program: Path, text: str, machine: str | None) -> str:
     """The profile to check/stream ``program`` with: ``--machine``, else the one its header
-    names, else the default; a note on stderr when ``--machine`` differs from the header."""
+    names, else the default; a note on stderr when ``--machine`` differs from the header, a
+    warning when the program names no machine and the default is assumed."""
     from pnpcam.program_text import built_for
 
     named = built_for(text)
     if machine is None:
+        if named is None:
+            click.echo(f"warning: {program} names no machine (its first line is not a pnpcam header); assuming "
+                       f"the default machine {DEFAULT_MACHINE}: give --machine NAME for the one it is for", err=True)
         return named or DEFAULT_MACHINE
     if named is not None and named not in (machine, Path(machine).stem):
         click.echo(f"note: {program} was built for machine {named}, not {machine}", err=True)
