@@ -3,16 +3,14 @@
 Exit codes: 0 success · 1 unexpected pnpcam error · 2 usage error (click) · 3 unreadable or
 bad input · 4 infeasible transformation · 5 planning / plan file · 6 machine profile or dialect
 · 7 toolpath or timing · 8 verification failed · 9 streaming · 10 picture · 11 an output
-file cannot be written.
+file cannot be written (or is an input of the command; see :mod:`pnpcam.outputs`).
 """
 
 from __future__ import annotations
 
 import functools
 import gc
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -72,43 +70,6 @@ def errors_to_exit() -> Iterator[None]:
     except PnpcamError as exc:
         click.echo(f"pnpcam: error: {exc}", err=True)
         sys.exit(exit_code(exc))
-
-
-def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder, then rename.
-
-    The folder must exist (a typo in ``-o`` must not create directories); the file gets the
-    mode a plain ``open()`` would give (``0o666`` less the umask), not ``mkstemp``'s ``0o600``.
-    Raises OutputError naming the path.
-    """
-    path = Path(path)
-    raw = data.encode() if isinstance(data, str) else data
-    parent = path.parent
-    if not parent.is_dir():
-        raise OutputError(f"{path}: cannot write: folder {parent} does not exist; create it first "
-                          "or give another -o/--output")
-    if path.is_dir():
-        raise OutputError(f"{path}: cannot write: it is a folder; give a file name")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
-        try:
-            if hasattr(os, "fchmod"):  # POSIX; elsewhere mkstemp's mode is the platform's default
-                os.fchmod(fd, 0o666 & ~_umask())
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(raw)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from exc
-
-
-def _umask() -> int:
-    """The process umask (read by setting and restoring it: POSIX has no getter)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 class Reporter:

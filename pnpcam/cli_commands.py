@@ -18,7 +18,6 @@ from pnpcam.cli import (
     machines_dir_option,
     main,
     structure_options,
-    write_atomic,
 )
 from pnpcam.errors import (
     InputError,
@@ -27,6 +26,7 @@ from pnpcam.errors import (
     ToolpathError,
     VerifyError,
 )
+from pnpcam.outputs import Target, is_stdout, prepare, write_outputs
 from pnpcam.pipeline import Loaded, LoadOptions, check_plan_size, fit_scene, load_scene, read_pair
 from pnpcam.plan.flow import column_flow
 from pnpcam.plan.model import Budget
@@ -164,7 +164,7 @@ def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> li
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("--part-mm", type=float, default=None, help="Part size recorded in the plan (default: pitch).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the plan JSON here.")
+              help="Write the plan JSON here (- for standard output; the summary then goes to stderr).")
 @click.option("--pairs/--no-pairs", default=False, help="Print every move.")
 @max_seconds_option
 @structure_options
@@ -175,6 +175,9 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
     with errors_to_exit():
         if part_mm is not None and not (part_mm > 0 and part_mm < float("inf")):
             raise InputError(f"--part-mm must be a positive number of mm, got {part_mm}")
+        inputs = structure_inputs(source, dest)
+        outs = prepare([(output, "the plan", "-o/--output")] if output is not None else [], inputs)
+        err = is_stdout(output)  # the plan on stdout: everything else on stderr
         part = part_mm if part_mm is not None else (structure.pitch_mm or 10.0)
         loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), part, rep, strategy=strategy)
         check_plan_size(scene, strategy, max_entries(structure))
@@ -185,15 +188,28 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
         rep("computing the GOS lower bound")
         p = assemble(scene, strategy, seed, seq, bound_for(scene, strategy, seq))
         for line in summary_lines(scene, p, loaded, dt):
-            click.echo(line)
+            click.echo(line, err=err)
         if pairs:
             s = p.sequence
             for n, (a, b, st, c) in enumerate(zip(s.picks.tolist(), s.places.tolist(),
                                                   s.stages.tolist(), s.costs.tolist(), strict=True)):
-                click.echo(f"  {n + 1:5d}  stage {st:4d}  {a} -> {b}  cost {c}")
-        if output is not None:
-            write_atomic(output, dump_json(plan_doc(p, loaded)))
-            click.echo(f"wrote {output}")
+                click.echo(f"  {n + 1:5d}  stage {st:4d}  {a} -> {b}  cost {c}", err=err)
+        if outs:
+            write_outputs([(outs[0], dump_json(plan_doc(p, loaded)))], inputs)
+            click.echo(f"wrote {outs[0].shown}", err=err)
+
+
+def structure_inputs(source: str, dest: str) -> list[tuple[str, Path]]:
+    """The files a command reads for SOURCE and DEST (meshes, voxel files, bundled samples),
+    which no output of it may overwrite."""
+    from pnpcam.resources import resolve_structure
+
+    return [("the source", resolve_structure(source)), ("the destination", resolve_structure(dest))]
+
+
+def profile_inputs(prof: Any) -> list[tuple[str, Path]]:
+    """The machine profile's and its dialect's files (also inputs no output may overwrite)."""
+    return [("the machine profile", Path(prof.source)), ("the dialect", Path(prof.dialect.path))]
 
 
 def max_entries(structure: StructureArgs) -> int:
@@ -343,10 +359,14 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
-              show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
+              show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json); - for "
+                                      "standard output (the summary then goes to stderr).")
+@click.option("--plan-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the plan here instead of beside the program (needed to keep it when -o is -, a "
+                   "device or a FIFO: nothing is written beside those).")
 @click.option("--no-verify", is_flag=True, help="Skip the dry-run verification of the written program.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write the job's HTML report here (as `pnpcam report`).")
+              help="Also write the job's HTML report here (as `pnpcam report`; - for standard output).")
 @click.option("--objective", type=click.Choice(["time", "cost"]), default="time", show_default=True,
               help="time: of the strategy's sequence and its stage-wise re-pairing by time, keep the one the "
                    "machine runs fastest; cost: the strategy's sequence as it is (the paper's Eq. 1).")
@@ -354,7 +374,7 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @dialects_dir_option
 @structure_options
 def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
-              no_verify: bool, report_path: Path | None, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+              plan_out: Path | None, no_verify: bool, report_path: Path | None, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
               structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
@@ -365,6 +385,13 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
     rep = Reporter(structure.quiet)
     with errors_to_exit():
         prof = load_profile(machine, machines_dirs, dialects_dirs)
+        inputs = [*structure_inputs(source, dest), *profile_inputs(prof)]
+        outs = build_targets(output, plan_out, report_path, inputs)
+        err = any(t.kind == "stdout" for t in outs.values())  # an output on stdout: messages on stderr
+        if "plan" not in outs:
+            click.echo(f"note: no plan file: {outs['program'].shown} is not a regular file and pnpcam writes "
+                       "nothing beside it; give --plan-out PATH to keep the plan (verify, preview, report and "
+                       "stream read it)", err=True)
         # no early planner trial here: a job that fits the machine is small, and the envelope
         # error (checked first) is the one that tells the user what to change
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
@@ -405,26 +432,46 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                     f"the generated program failed verification ({len(report.violations)} violations); "
                     f"nothing was written. This is a pnpcam bug: please report it"
                 )
-        plan_path = plan_path_for(output)
-        write_atomic(plan_path, dump_json(plan_doc(p, loaded)))
-        write_atomic(output, job.program.text)
-        if report_path is not None:
+        items: list[tuple[Target, str]] = [(outs["program"], job.program.text)]
+        if "plan" in outs:
+            items.append((outs["plan"], dump_json(plan_doc(p, loaded))))
+        if "report" in outs:
             from pnpcam.cli_report import report_text
 
             rep("writing the report")
-            write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report))
+            title = "job.gcode" if outs["program"].kind == "stdout" else output.name
+            items.append((outs["report"], report_text(title, p, job.toolpath, job.timing, prof, report)))
+        write_outputs(items, inputs)  # all of them or none
         for line in summary_lines(scene, p, loaded, dt):
-            click.echo(line)
+            click.echo(line, err=err)
         if choice is not None:
             click.echo(f"objective time: kept the {choice.kept} (" +
                        ", ".join(f"{name} {_hms(t)}" for name, t in choice.times_s) +
-                       f"); Eq. 1 cost {p.cost}, the strategy's own {choice.strategy_cost}")
+                       f"); Eq. 1 cost {p.cost}, the strategy's own {choice.strategy_cost}", err=err)
         click.echo(f"machine {prof.name} ({prof.dialect.firmware}): {job.program.n_lines} G-code lines, "
                    f"estimated machine time {_hms(job.timing.total_s)} (lower bound {_hms(job.time_bound.total_s)}, "
-                   f"estimate {job.timing.total_s / max(job.time_bound.total_s, 1e-9):.2f}× the bound)")
+                   f"estimate {job.timing.total_s / max(job.time_bound.total_s, 1e-9):.2f}× the bound)", err=err)
         if report is not None:
-            click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel")
-        click.echo(f"wrote {output} and {plan_path}" + (f" and {report_path}" if report_path else ""))
+            click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel",
+                       err=err)
+        click.echo("wrote " + " and ".join(t.shown for t, _ in items), err=err)
+
+
+def build_targets(output: Path, plan_out: Path | None, report_path: Path | None,
+                  inputs: list[tuple[str, Path]]) -> dict[str, Target]:
+    """build's outputs by role (``program``, ``plan``, ``report``), checked before the work:
+    the plan goes to --plan-out, else beside a program written to a file; beside standard
+    output, a device or a FIFO nothing is written (no ``plan`` entry then)."""
+    program = prepare([(output, "the program", "-o/--output")])[0]
+    specs: list[tuple[str, Path, str, str]] = [("program", output, "the program", "-o/--output")]
+    if plan_out is not None:
+        specs.append(("plan", plan_out, "the plan", "--plan-out"))
+    elif program.renamed:
+        specs.append(("plan", plan_path_for(output), "the plan", "-o/--output (NAME.plan.json beside the program)"))
+    if report_path is not None:
+        specs.append(("report", report_path, "the report", "--report"))
+    targets = prepare([(given, what, option) for _, given, what, option in specs], inputs)
+    return {role: t for (role, *_), t in zip(specs, targets, strict=True)}
 
 
 
@@ -544,9 +591,9 @@ def verify_cmd(program: Path, machine: str | None, all_violations: bool, plan_pa
 @main.command("preview")
 @click.argument("plan_file", metavar="PLAN", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="PNG of the stage sheet to write.")
+              help="PNG of the stage sheet to write (- for standard output).")
 @click.option("--gif", "gif_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also (or instead) write the whole job as an animated GIF.")
+              help="Also (or instead) write the whole job as an animated GIF (- for standard output).")
 @click.option("--frames", "n_frames", type=click.IntRange(min=2, max=400), default=40, show_default=True,
               help="Frames of the GIF (0.1 s each, the last held 1.5 s).")
 @click.option("--max-panels", type=click.IntRange(min=2, max=64), default=12, show_default=True,
@@ -566,17 +613,27 @@ def preview_cmd(plan_file: Path, output: Path | None, gif_path: Path | None, n_f
         raise click.UsageError("give -o STAGES.png, --gif JOB.gif, or both")
     with errors_to_exit():
         pp = plan_file if plan_file.name.endswith(".json") else plan_path_for(plan_file)
+        inputs = [("the plan", pp)] + ([("the program", plan_file)] if pp != plan_file else [])
+        specs = ([(output, "the stage sheet", "-o/--output")] if output is not None else []) + \
+                ([(gif_path, "the animation", "--gif")] if gif_path is not None else [])
+        targets = prepare(specs, inputs)
+        err = any(t.kind == "stdout" for t in targets)
         p = read_plan(pp, "give the plan JSON")
+        items: list[tuple[Target, bytes]] = []
+        said: list[str] = []
         if output is not None:
             img = sheet(p, max_panels, cell_px)
             buf = io.BytesIO()
             img.save(buf, format="PNG")
-            write_atomic(output, buf.getvalue())
-            click.echo(f"wrote {output} ({img.width}×{img.height})")
+            items.append((targets[0], buf.getvalue()))
+            said.append(f"wrote {targets[0].shown} ({img.width}×{img.height})")
         if gif_path is not None:
             from pnpcam.render.animation import Animation, frame_moves, gif
 
             anim = Animation(n_frames=n_frames)
-            write_atomic(gif_path, gif(p, anim))
+            items.append((targets[-1], gif(p, anim)))
             n = len(frame_moves(p.n_moves, n_frames))
-            click.echo(f"wrote {gif_path} ({n} frames, {((n - 1) * anim.frame_ms + anim.hold_ms) / 1000:.1f} s)")
+            said.append(f"wrote {targets[-1].shown} ({n} frames, {((n - 1) * anim.frame_ms + anim.hold_ms) / 1000:.1f} s)")
+        write_outputs(items, inputs)  # both or neither
+        for line in said:
+            click.echo(line, err=err)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main, write_atomic
+from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.ruckig_timing import Timing
@@ -40,7 +40,7 @@ def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProf
 @main.command("report")
 @click.argument("program", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="HTML file to write (default: PROGRAM with .html).")
+              help="HTML file to write (default: PROGRAM with .html; - for standard output).")
 @click.option("--machine", "-m", default=None,
               help="Machine profile name or .toml path (default: the one named in PROGRAM's first line).")
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -52,9 +52,16 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Write a self-contained HTML report of PROGRAM (a built job with its NAME.plan.json): summary,
     3-D view with a slider over the moves, stage sheet. Opens offline in any browser."""
-    from pnpcam.cli_commands import machine_for, plan_path_for, read_plan, read_program
+    from pnpcam.cli_commands import (
+        machine_for,
+        plan_path_for,
+        profile_inputs,
+        read_plan,
+        read_program,
+    )
     from pnpcam.job import start_position
     from pnpcam.machine.profile import load_profile
+    from pnpcam.outputs import prepare, write_outputs
     from pnpcam.timing.ruckig_timing import time_toolpath
     from pnpcam.toolpath.generate import toolpath
     from pnpcam.verify.simulate import verify_program
@@ -62,13 +69,15 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
     with errors_to_exit():
         text = read_program(program)
         prof = load_profile(machine_for(program, text, machine), machines_dirs, dialects_dirs)
-        p = read_plan(plan_path or plan_path_for(program), "give --plan")
+        pp = plan_path or plan_path_for(program)
+        inputs = [("the program", program), ("the plan", pp), *profile_inputs(prof)]
+        out = prepare([(output or program.with_suffix(".html"), "the report", "-o/--output")], inputs)[0]
+        p = read_plan(pp, "give --plan")
         # the path shown is the plan's toolpath on this machine: the one build emitted, and the one
         # the dry run below checks the program against
         tp = toolpath(p, prof)
         tm = time_toolpath(tp, prof, start_position(prof))
         rep = None if no_verify else verify_program(text, prof, p)
-        out = output or program.with_suffix(".html")
-        write_atomic(out, report_text(program.name, p, tp, tm, prof, rep))
+        write_outputs([(out, report_text(program.name, p, tp, tm, prof, rep))], inputs)
         verdict = "" if rep is None else ("; verified safe" if rep.ok else f"; {len(rep.violations)} VIOLATIONS")
-        click.echo(f"wrote {out} ({p.n_moves} moves{verdict})")
+        click.echo(f"wrote {out.shown} ({p.n_moves} moves{verdict})", err=out.kind == "stdout")

@@ -89,4 +89,15 @@ class StreamStopped(StreamError):
         self.resumable = resumable
 class OutputError(PnpcamError):
     """An output file (plan, program, picture) cannot be written: missing folder, permissions,
-    full disk.  Not the input's fault, so it has its own exit code."""
+    full disk, or it is one of the command's inputs.  Not the input's fault, so it has its own
+    exit code.
+
+    Attributes:
+        path: the output as given (``-`` for standard output), or None.
+        other: the file it clashes with (an input, or another output of the command), or None.
+    """
+
+    def __init__(self, message: str, path: str | None = None, other: str | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.other = other
