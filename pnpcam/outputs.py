@@ -241,6 +241,7 @@ def write_outputs(items: Sequence[tuple[Target, bytes | str]],
         for t, d in plain:
             try:
                 if t.kind == "stdout":
+                    sys.stdout.flush()  # anything printed before goes first
                     out = _stdout()
                     out.write(d)
                     out.flush()
@@ -249,7 +250,9 @@ def write_outputs(items: Sequence[tuple[Target, bytes | str]],
                     with open(t.path, "wb") as fh:
                         fh.write(d)
             except OSError as exc:
-                raise _fail(t, exc, _undo(renamed, done, backups)) from exc
+                undone = _undo(renamed, done, backups)
+                raise _fail(t, exc, "the other outputs are as they were" if undone.startswith("nothing") else undone
+                            ) from exc
         for i in done:
             _fsync_dir(renamed[i][0])
     finally:
