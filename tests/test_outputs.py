@@ -440,7 +440,7 @@ def test_a_failing_plain_write_puts_the_files_back(tmp_path: Path, monkeypatch):
     dev = outputs.Target("the report", str(gone), "--report", "special", gone)
     items = [(prog, b"new program\n"), (plan, b"new plan\n"), (dev, b"report")]
     monkeypatch.setattr(outputs, "prepare", lambda specs, inputs=(): [t for t, _ in items])
-    with pytest.raises(OutputError, match=r"r\.html: cannot write the report .*existing files are as they were"):
+    with pytest.raises(OutputError, match=r"r\.html: cannot write the report \(.*\); the other outputs are as they were"):
         outputs.write_outputs(items)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
