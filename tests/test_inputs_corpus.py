@@ -322,6 +322,8 @@ def test_fill_overhangs_warns_when_it_grows_the_job(tmp_path: Path):
     assert "warning: --fill-overhangs added 495 parts" in r.output and "(105 -> 600 parts, 5.71×)" in r.output
 
 
-def test_build_envelope_error_points_to_fit():
-    r = run("build", "wall", "pyramid", "--pitch", "2", "-q", "-o", "/nonexistent/j.gcode")
+def test_build_envelope_error_points_to_fit(tmp_path: Path):
+    # (an -o in a missing folder is now refused before the work: exit 11, tests/test_outputs.py)
+    r = run("build", "wall", "pyramid", "--pitch", "2", "-q", "-o", str(tmp_path / "j.gcode"))
+    assert list(tmp_path.iterdir()) == []
     assert r.exit_code == 7 and "--fit grbl-gantry" in r.output and "scaled by 5" in r.output
