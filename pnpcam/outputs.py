@@ -101,9 +101,20 @@ def target(given: str | os.PathLike[str], what: str, option: str = "-o/--output"
     if stat.S_ISSOCK(st.st_mode):
         raise OutputError(f"{name}: cannot write {what}: {via}is a socket; give a file name", path=name)
     if not os.access(real, os.W_OK):
+        if _read_only_mount(real):
+            raise OutputError(f"{name}: cannot write {what}: {via}is on a read-only file system; give another {option}",
+                              path=name)
         raise OutputError(f"{name}: cannot write {what}: {via}is read-only (mode {stat.S_IMODE(st.st_mode):04o}); "
                           f"make it writable or give another {option}", path=name)
     return Target(what, name, option, "file" if stat.S_ISREG(st.st_mode) else "special", real)
+
+
+def _read_only_mount(path: Path) -> bool:
+    """True when ``path`` is on a file system mounted read-only (False where unknown)."""
+    try:
+        return bool(os.statvfs(path).f_flag & getattr(os, "ST_RDONLY", 0))
+    except (OSError, AttributeError):
+        return False
 
 
 def _identity(path: Path) -> tuple[int, int] | None:

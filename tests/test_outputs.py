@@ -273,8 +273,12 @@ def test_plan_output_targets(case: Case, tmp_path: Path, tmpfs, plan_bytes: byte
         assert f"Invalid value for '-o' / '--output': File '{target}' {case.message}" in r.output
     else:
         assert line.startswith(f"pnpcam: error: {target}: ") and case.message in line, line
-        if "read-only" in case.name:
-            assert "read-only" in line.lower() or "permission denied" in line.lower(), line
+        if case.name == "read-only file":
+            assert ("is on a read-only file system; give another -o/--output" if is_root() else
+                    "is read-only (mode 0444); make it writable") in line, line
+        if case.name == "read-only folder":
+            assert line.endswith(f"({'Read-only file system' if is_root() else 'Permission denied'}); "
+                                 "nothing was written, existing files are as they were"), line
     case.check(tmp, target, plan_bytes)
 
 
