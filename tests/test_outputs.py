@@ -474,3 +474,17 @@ def test_preview_and_report_follow_the_same_rules(tmp_path: Path):
     assert r.exit_code == 0 and r.stdout.lstrip().lower().startswith("<!doctype html")
     assert "wrote standard output" in r.stderr
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_a_file_the_process_may_not_write_is_refused(tmp_path: Path, monkeypatch):
+    """As a user (root writes through permissions, so here os.access plays the user): a 0444
+    file is refused as open() would refuse it, and stays as it was."""
+    p = tmp_path / "p.json"
+    p.write_bytes(OLD)
+    p.chmod(0o444)
+    monkeypatch.setattr(outputs.os, "access", lambda path, mode: not (Path(path) == p and mode == os.W_OK))
+    r = run("plan", "wall", "pyramid", "-q", "-o", str(p))
+    assert r.exit_code == 11
+    assert first_error_line(r.output) == (f"pnpcam: error: {p}: cannot write the plan: it is read-only (mode 0444); "
+                                          "make it writable or give another -o/--output")
+    assert p.read_bytes() == OLD and [x.name for x in tmp_path.iterdir()] == ["p.json"]
