@@ -266,6 +266,9 @@ def write_outputs(items: Sequence[tuple[Target, bytes | str]],
                             ) from exc
         for i in done:
             _fsync_dir(renamed[i][0])
+    except BaseException:  # Ctrl-C between two renames: put the first back too
+        _undo(renamed, done, backups)
+        raise
     finally:
         for tmp in temps:
             Path(tmp).unlink(missing_ok=True)

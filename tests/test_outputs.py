@@ -488,3 +488,23 @@ def test_a_file_the_process_may_not_write_is_refused(tmp_path: Path, monkeypatch
     assert first_error_line(r.output) == (f"pnpcam: error: {p}: cannot write the plan: it is read-only (mode 0444); "
                                           "make it writable or give another -o/--output")
     assert p.read_bytes() == OLD and [x.name for x in tmp_path.iterdir()] == ["p.json"]
+
+
+def test_ctrl_c_between_two_renames_puts_the_first_back(tmp_path: Path, monkeypatch):
+    prog, plan = _old_job(tmp_path)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    targets = outputs.prepare([(prog, "the program", "-o"), (plan, "the plan", "-o")])
+    real = os.replace
+    calls: list[str] = []
+
+    def interrupted(src, dst) -> None:
+        calls.append(Path(dst).name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real(src, dst)
+
+    monkeypatch.setattr(outputs.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        outputs.write_outputs([(targets[0], "new program\n"), (targets[1], "new plan\n")])
+    monkeypatch.setattr(outputs.os, "replace", real)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
