@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import pnpcam.outputs as outputs
 from pnpcam.cli import main
@@ -508,3 +510,51 @@ def test_ctrl_c_between_two_renames_puts_the_first_back(tmp_path: Path, monkeypa
         outputs.write_outputs([(targets[0], "new program\n"), (targets[1], "new plan\n")])
     monkeypatch.setattr(outputs.os, "replace", real)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+@settings(max_examples=60, deadline=None)
+@given(existing=st.lists(st.booleans(), min_size=1, max_size=4),
+       fail=st.one_of(st.none(), st.tuples(st.sampled_from(["fsync", "replace"]), st.integers(1, 4))))
+def test_all_or_nothing_whatever_fails(existing: list[bool], fail: tuple[str, int] | None):
+    """Any number of outputs, each an existing file or a new name, and a failure at any
+    temporary file's fsync or any rename: afterwards every output is new, or every one is as
+    it was (old bytes, or no file), with no temporary left."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        folder = Path(d)
+        names = [folder / f"out{i}.txt" for i in range(len(existing))]
+        for name, old in zip(names, existing, strict=True):
+            if old:
+                name.write_bytes(b"old " + name.name.encode())
+        before = {p.name: p.read_bytes() for p in folder.iterdir()}
+        targets = outputs.prepare([(n, f"output {i}", "-o") for i, n in enumerate(names)])
+        calls = {"fsync": 0, "replace": 0}
+        real = {"fsync": os.fsync, "replace": os.replace}
+
+        def faulty(kind: str):
+            def call(*args):
+                calls[kind] += 1
+                if fail is not None and fail[0] == kind and calls[kind] == fail[1] and not (
+                        kind == "replace" and str(args[0]).endswith(".old")):
+                    raise OSError(errno.EIO, "injected")
+                return real[kind](*args)
+            return call
+
+        try:
+            outputs.os.fsync = faulty("fsync")  # type: ignore[assignment]
+            outputs.os.replace = faulty("replace")  # type: ignore[assignment]
+            try:
+                outputs.write_outputs([(t, b"new " + n.name.encode()) for t, n in zip(targets, names, strict=True)])
+                failed = False
+            except OutputError as exc:
+                failed = True
+                assert "injected" in str(exc)
+        finally:
+            outputs.os.fsync = real["fsync"]  # type: ignore[assignment]
+            outputs.os.replace = real["replace"]  # type: ignore[assignment]
+        after = {p.name: p.read_bytes() for p in folder.iterdir()}
+        if failed:
+            assert after == before
+        else:
+            assert after == {n.name: b"new " + n.name.encode() for n in names}
