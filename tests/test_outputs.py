@@ -558,3 +558,25 @@ def test_all_or_nothing_whatever_fails(existing: list[bool], fail: tuple[str, in
             assert after == before
         else:
             assert after == {n.name: b"new " + n.name.encode() for n in names}
+
+
+@pytest.mark.parametrize("args, code", [
+    (["wall", "pyramid", "-m", "nope"], 6),
+    (["wall", "pyramid", "--pitch", "2"], 7),
+    (["missing.stl", "pyramid"], 3),
+    (["wall", "pyramid", "verify-fails"], 8),
+    (["wall", "pyramid", "--report", "{t}/no/r.html"], 11),
+    (["wall", "pyramid", "--plan-out", "{t}/j.gcode"], 11),
+])
+def test_a_failing_build_leaves_the_previous_job(tmp_path: Path, monkeypatch, args: list[str], code: int):
+    prog, _plan = _old_job(tmp_path)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    if "verify-fails" in args:
+        import pnpcam.verify.simulate as sim
+
+        real = sim.verify_program
+        monkeypatch.setattr(sim, "verify_program", lambda text, prof, plan: real(text.replace("M9\n", "", 3), prof, plan))
+        args = [a for a in args if a != "verify-fails"]
+    r = run("build", *[a.format(t=tmp_path) for a in args], "-q", "-o", str(prog))
+    assert r.exit_code == code, r.output
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
