@@ -146,8 +146,8 @@ def test_build_leaves_nothing_when_verification_fails(tmp_path: Path, monkeypatc
 
     real = sim.verify_program
 
-    def broken(text, prof, plan):  # a program with one bad line, as a post-processor bug would make
-        return real(text.replace("M9\n", "", 3), prof, plan)
+    def broken(text, prof, plan, **kw):  # a program with one bad line, as a post-processor bug would make
+        return real(text.replace("M9\n", "", 3), prof, plan, **kw)
 
     monkeypatch.setattr(sim, "verify_program", broken)
     out = tmp_path / "job.gcode"
