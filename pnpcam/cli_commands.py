@@ -29,6 +29,7 @@ from pnpcam.errors import (
 )
 from pnpcam.pipeline import Loaded, LoadOptions, check_plan_size, fit_scene, load_scene, read_pair
 from pnpcam.plan.flow import column_flow
+from pnpcam.plan.memory import limit_bytes
 from pnpcam.plan.model import Budget
 from pnpcam.plan.planner import (
     Plan,
@@ -40,7 +41,7 @@ from pnpcam.plan.planner import (
     plan_to_dict,
     sequence,
 )
-from pnpcam.plan.registry import STRATEGIES
+from pnpcam.plan.registry import OPTIMAL, STRATEGIES
 from pnpcam.plan.scene import Scene, SceneOptions
 from pnpcam.plan.stock import StockSpec
 from pnpcam.voxel.rasterize import MAX_CELLS_DEFAULT
@@ -79,7 +80,7 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
                                            structure.stock_row, structure.stock_layers),
                          z_max=structure.z_max, pitch_mm=part_mm)
     if structure.fit is None:
-        return load_scene(source, dest, lo, sopts, rep, strategy, max_entries(structure))
+        return load_scene(source, dest, lo, sopts, rep, strategy, max_plan_bytes(structure))
     from pnpcam.machine.profile import load_profile
     from pnpcam.toolpath.generate import check_grid_fits
 
@@ -177,15 +178,20 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
             raise InputError(f"--part-mm must be a positive number of mm, got {part_mm}")
         part = part_mm if part_mm is not None else (structure.pitch_mm or 10.0)
         loaded, scene = load_scene_from_args(structure, source, dest, StockSpec(), part, rep, strategy=strategy)
-        check_plan_size(scene, strategy, max_entries(structure))
+        check_plan_size(scene, strategy, max_plan_bytes(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         seq = sequence(scene, strategy, seed, plan_budget(rep, max_seconds))
         dt = time.perf_counter() - t0
         rep("computing the GOS lower bound")
-        p = assemble(scene, strategy, seed, seq, bound_for(scene, strategy, seq))
+        t0 = time.perf_counter()
+        bound = bound_for(scene, strategy, seq)
+        dt_bound = time.perf_counter() - t0
+        p = assemble(scene, strategy, seed, seq, bound)
         for line in summary_lines(scene, p, loaded, dt):
             click.echo(line)
+        click.echo(f"planner time: sequence {dt:.3f} s, lower bound {dt_bound:.3f} s"
+                   + (" (the sequence's own cost)" if strategy in OPTIMAL else " (column flow)"))
         if pairs:
             s = p.sequence
             for n, (a, b, st, c) in enumerate(zip(s.picks.tolist(), s.places.tolist(),
@@ -196,9 +202,9 @@ def plan_cmd(source: str, dest: str, strategy: str, seed: int, part_mm: float | 
             click.echo(f"wrote {output}")
 
 
-def max_entries(structure: StructureArgs) -> int:
-    """Limit on the entries of a planner's dense cost matrix: a quarter of --max-cells."""
-    return max(1, (MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells) // 4)
+def max_plan_bytes(structure: StructureArgs) -> int:
+    """The planner's memory limit, bytes: --max-cells × ``PLAN_BYTES_PER_CELL`` (1 GB by default)."""
+    return limit_bytes(MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells)
 
 
 def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
@@ -256,7 +262,7 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {n_pairs:,} pairs exceed GOS's dense limit of {GOS_MAX_PAIRS:,}")
                 continue
             try:
-                check_plan_size(scene, name, max_entries(structure))
+                check_plan_size(scene, name, max_plan_bytes(structure))
             except PlanError as exc:
                 click.echo(f"{name:8s} {'—':>9s}  skipped: {exc}")
                 continue
@@ -377,7 +383,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             if structure.fit is not None:
                 raise
             raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: --fit {prof.name}") from exc
-        check_plan_size(scene, strategy, max_entries(structure))
+        check_plan_size(scene, strategy, max_plan_bytes(structure))
         rep(f"sequencing with {strategy}")
         t0 = time.perf_counter()
         p = plan(scene, strategy, seed)

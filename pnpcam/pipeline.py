@@ -15,6 +15,9 @@ from typing import Any
 import numpy as np
 
 from pnpcam.errors import InputError, PlanError, PnpcamError, VoxelizeError
+from pnpcam.plan.memory import PLAN_BYTES_PER_CELL, PlanSize, estimate, gb, limit_bytes
+from pnpcam.plan.model import Columns
+from pnpcam.plan.registry import STRATEGIES
 from pnpcam.plan.scene import Scene, SceneOptions, make_scene, scene_heights
 from pnpcam.resources import resolve_structure
 from pnpcam.voxel.grid import VoxelGrid
@@ -33,12 +36,6 @@ Progress = Callable[[str], None]
 #: ``--units``: millimetres per mesh unit
 UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 
-#: bytes per entry of LOS's dense cost matrix at its peak (three int64 temporaries and the
-#: float64 copy scipy's linear_sum_assignment makes); GSS keeps one int64 matrix plus one
-#: temporary per step
-_MATRIX_BYTES = {"los": 32, "gss": 16}
-
-
 def _quiet(_: str) -> None:
     return None
 
@@ -55,8 +52,8 @@ class LoadOptions:
         voxels_each: with ``voxels``, give each mesh its own pitch (the 0.1 behaviour).
         scale: factor from mesh units to mm (``--units`` times ``--scale``), applied first.
         fill_overhangs: fill the cells under overhangs of both structures.
-        max_cells: guard on every grid, the alignment search and the scene (cells); a
-            quarter of it bounds the planner's dense cost matrices (entries).
+        max_cells: guard on every grid, the alignment search and the scene (cells); times
+            :data:`pnpcam.plan.memory.PLAN_BYTES_PER_CELL` it bounds the planner's memory (bytes).
         part_mm: edge of one built part (the machine's ``grid.part_mm``), mm.
     """
 
@@ -353,26 +350,39 @@ def precheck_pair(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions) -> None:
                      opts.max_cells, "about ", _ESTIMATE_SLACK)
 
 
-def check_plan_size(scene: Scene, strategy: str, max_entries: int) -> None:
-    """Refuse, before planning, a strategy whose dense cost matrix would exceed ``max_entries``.
+def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, about: str) -> PlanError | None:
+    """The refusal of ``strategy`` on a job of ``size`` when its memory estimate exceeds
+    ``limit`` bytes (or GOS's own pair limit), saying what would fit; None when it fits."""
+    from pnpcam.plan.strategies import GOS_MAX_PAIRS
 
-    LOS and GSS pair the shrinking columns with the growing ones: their matrices have at
-    most ``shrinking × growing`` entries.  (GOS checks its own limit; OPT and RSS keep no
-    dense matrix.)
-    """
-    if strategy not in _MATRIX_BYTES:
-        return
+    est = estimate(strategy, size)
+    if strategy == "gos" and size.moves > GOS_MAX_PAIRS:
+        return PlanError(
+            f"{what}: GOS would assign {about}{size.moves:,} pairs; it refuses more than {GOS_MAX_PAIRS:,} "
+            f"(one dense assignment, O(n³) time, {about}{est.describe()}) — use opt (the same cost, by a "
+            "column flow), los, gss or rss")
+    if est.total <= limit:
+        return None
+    fits = [s for s in STRATEGIES if s != strategy and estimate(s, size).total <= limit
+            and not (s == "gos" and size.moves > GOS_MAX_PAIRS)]
+    need = -(-est.total // PLAN_BYTES_PER_CELL)
+    return PlanError(
+        f"{what}: strategy {strategy} would need {about}{est.describe()} ({about}{size.moves:,} moves on "
+        f"{about}{size.columns:,} grid columns), over the planner's memory limit of {gb(limit)} "
+        f"(--max-cells × {PLAN_BYTES_PER_CELL} bytes); use "
+        + (f"--strategy {' or '.join(fits)} (within the limit), " if fits else "")
+        + f"fewer parts (a larger --pitch, a smaller --voxels), or --max-cells {need:,} if this computer "
+        "has the memory")
+
+
+def check_plan_size(scene: Scene, strategy: str, limit: int) -> None:
+    """Refuse, before planning, a strategy whose memory (:func:`pnpcam.plan.memory.estimate`,
+    from the sizes of its own data structures on this scene) would exceed ``limit`` bytes."""
     h0, hf = scene_heights(scene)
-    rows = int(np.count_nonzero(h0 > hf))
-    cols = int(np.count_nonzero(h0 < hf))
-    if rows * cols > max_entries:
-        gb = rows * cols * _MATRIX_BYTES[strategy] / 1e9
-        raise PlanError(
-            f"strategy {strategy} pairs {rows:,} shrinking with {cols:,} growing columns: cost matrices of "
-            f"up to {rows * cols:,} entries (about {gb:.1f} GB), over the limit of {max_entries:,}; use "
-            "--strategy opt (a column flow, no dense matrix) or rss, fewer parts (a larger --pitch, a "
-            "smaller --voxels), or raise --max-cells"
-        )
+    err = plan_refusal(f"{scene.names[0]} -> {scene.names[1]}", strategy,
+                        PlanSize.of(Columns(h0, hf, scene.z_max)), limit, "")
+    if err is not None:
+        raise err
 
 
 #: cells of the coarse trial grid :func:`precheck_plan` rasterizes
@@ -389,29 +399,41 @@ def _estimated_pitches(rp: ReadPair, opts: LoadOptions) -> dict[int, float]:
     return {i: (m.volume / opts.voxels) ** (1 / 3) for i, m in meshes.items()}
 
 
-def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy: str, max_entries: int) -> None:
-    """Refuse LOS/GSS (and GOS) early when a coarse trial shows their cost matrices far over
-    the limit (GOS: its own ``GOS_MAX_PAIRS``).
+def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy: str, limit: int) -> None:
+    """Refuse ``strategy`` early, before rasterizing, when a coarse trial shows its memory far
+    over ``limit`` bytes (or GOS far over its pair limit).
 
-    Both meshes are rasterized at a pitch ``k`` times coarser (about ``_COARSE_CELLS`` cells
-    in all), aligned, and the shrinking × growing columns counted; columns scale as
-    ``1 / pitch²``, so the full-size matrix has about ``k⁴`` times the entries.  Refused only
-    beyond twice the limit (the exact :func:`check_plan_size` follows the real scene); a
+    First an upper bound with no trial: at most both structures' parts as moves and both
+    footprints as columns; when that fits, nothing more is done.  Otherwise both meshes are
+    rasterized at a pitch ``k`` times coarser (about ``_COARSE_CELLS`` cells in all) and
+    aligned; columns scale as ``k²`` and moves as ``k³`` (:meth:`PlanSize.scaled`).  Refused
+    only beyond twice the limit (the exact :func:`check_plan_size` follows the real scene); a
     trial that cannot be built (overhangs, voxel files) is skipped.
     """
-    if (strategy not in _MATRIX_BYTES and strategy != "gos") or not all(isinstance(m, MeshData) for m in rp.items):
+    from pnpcam.plan.strategies import GOS_MAX_PAIRS
+
+    if not all(isinstance(m, MeshData) for m in rp.items):
         return
     pitch = _estimated_pitches(rp, opts)
     cells = 0.0
+    parts = 0.0
+    footprint = [0.0, 0.0]
     for i, m in enumerate(rp.items):
         assert isinstance(m, MeshData)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            one = float(np.prod(np.maximum(mesh_size_mm(m) / np.float64(pitch[i]), 1.0)))
+            ext = np.maximum(mesh_size_mm(m) / np.float64(pitch[i]), 1.0)
+            one = float(np.prod(ext))
+            parts += float(np.float64(m.volume) / np.float64(pitch[i]) ** 3)
         if not (math.isfinite(one) and one <= _ESTIMATE_SLACK * opts.max_cells):
             return  # the grid guard names this mesh exactly
         cells += one
-    if cells <= 4 * _COARSE_CELLS:
+        footprint = [footprint[0] + float(ext[0]), footprint[1] + float(ext[1])]
+    cols = _ESTIMATE_SLACK * footprint[0] * footprint[1]
+    upper = PlanSize(math.ceil(_ESTIMATE_SLACK * parts), math.ceil(cols), math.ceil(cols), math.ceil(cols))
+    if estimate(strategy, upper).total <= limit and not (strategy == "gos" and upper.moves > GOS_MAX_PAIRS):
         return
+    if cells <= 4 * _COARSE_CELLS:
+        return  # small: the exact check costs nothing
     k = (cells / _COARSE_CELLS) ** (1 / 3)
     try:
         grids = []
@@ -423,40 +445,28 @@ def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy
     except PnpcamError:
         return
     h0, hf = scene_heights(trial)
-    if strategy == "gos":
-        from pnpcam.plan.strategies import GOS_MAX_PAIRS
-
-        pairs = float(np.maximum(h0 - hf, 0).sum()) * k**3  # parts scale as 1 / pitch³
-        if pairs > 2 * GOS_MAX_PAIRS:
-            raise PlanError(
-                f"GOS would assign about {pairs:,.0f} pairs (estimated from a trial {k:.3g} times coarser): an "
-                f"n² cost matrix of about {8 * pairs**2 / 2**30:,.0f} GiB; the limit is {GOS_MAX_PAIRS:,} pairs — "
-                "use opt (the same cost, by a column flow), los, gss or rss"
-            )
-        return
-    est = float(np.count_nonzero(h0 > hf)) * float(np.count_nonzero(h0 < hf)) * k**4
-    if est > 2 * max_entries:
-        gb = est * _MATRIX_BYTES[strategy] / 1e9
-        raise PlanError(
-            f"strategy {strategy} would need cost matrices of about {est:,.0f} entries (about {gb:.1f} GB; "
-            f"estimated from a trial {k:.3g} times coarser), over the limit of {max_entries:,}; use "
-            "--strategy opt (a column flow, no dense matrix) or rss, fewer parts (a larger --pitch, a "
-            "smaller --voxels), or raise --max-cells"
-        )
+    size = PlanSize.of(Columns(h0, hf, trial.z_max)).scaled(k)
+    about = f"about (from a trial {k:.3g} times coarser) "
+    err = plan_refusal(f"{trial.names[0]} -> {trial.names[1]}", strategy, size, 2 * limit, about)
+    if strategy == "gos" and size.moves <= 2 * GOS_MAX_PAIRS:
+        return  # near GOS's own limit: the exact count decides
+    if err is not None:
+        raise err
 
 
 def load_scene(source: str, dest: str, opts: LoadOptions, sopts: SceneOptions,
                progress: Progress = _quiet, strategy: str | None = None,
-               max_entries: int | None = None) -> tuple[Loaded, Scene]:
+               max_plan_bytes: int | None = None) -> tuple[Loaded, Scene]:
     """Load both structures and build the scene, with every size guard before allocation.
 
-    With ``strategy``, LOS/GSS are also refused early when their cost matrices would be far
-    over ``max_entries`` (default a quarter of ``opts.max_cells``).
+    With ``strategy``, it is also refused early when its memory would be far over
+    ``max_plan_bytes`` (default :func:`pnpcam.plan.memory.limit_bytes` of ``opts.max_cells``).
     """
     rp = read_pair(source, dest, opts, progress)
     precheck_pair(rp, opts, sopts)
     if strategy is not None:
-        precheck_plan(rp, opts, sopts, strategy, max_entries if max_entries is not None else opts.max_cells // 4)
+        precheck_plan(rp, opts, sopts, strategy,
+                      max_plan_bytes if max_plan_bytes is not None else limit_bytes(opts.max_cells))
     loaded = rasterize_pair(rp, opts, progress)
     check_scene_size(loaded.source, loaded.destination, sopts, opts.max_cells)
     progress("aligning and classifying")

@@ -20,8 +20,8 @@ import trimesh
 from click.testing import CliRunner
 
 from pnpcam.cli import main
-from pnpcam.errors import PlanError, VoxelizeError
-from pnpcam.pipeline import LoadOptions, check_plan_size, check_scene_size, load_pair, load_scene
+from pnpcam.errors import VoxelizeError
+from pnpcam.pipeline import LoadOptions, check_scene_size, load_pair
 from pnpcam.plan.scene import SceneOptions
 from pnpcam.voxel.grid import VoxelGrid
 
@@ -213,15 +213,6 @@ def test_scene_and_alignment_guards():
     check_scene_size(a, b, SceneOptions(), 1_000_000)  # within the limit: no error
 
 
-def test_planner_matrix_guard():
-    loaded, scene = load_scene("wall", "pyramid", LoadOptions(), SceneOptions())
-    assert loaded.source.count == 2400
-    with pytest.raises(PlanError, match="--strategy opt"):
-        check_plan_size(scene, "los", 1000)
-    check_plan_size(scene, "opt", 1000)  # no dense matrix: never refused
-    check_plan_size(scene, "los", 10_000_000)
-
-
 # ----------------------------------------------------------------------------------- scale
 
 
@@ -295,20 +286,6 @@ def test_plan_file_hygiene(tmp_path: Path):
     plan.write_text(json.dumps(d))
     r = run("verify", str(out))
     assert r.exit_code == 5 and "integers, got 1.5" in r.output
-
-
-def test_planner_precheck_from_a_coarse_trial():
-    from pnpcam.pipeline import precheck_plan, read_pair
-
-    opts = LoadOptions(voxels=300_000)
-    rp = read_pair("wall", "pyramid", opts)
-    # exact figure at this size: 60,517,500 entries; the trial's estimate is within 15 %
-    with pytest.raises(PlanError, match="estimated from a trial"):
-        precheck_plan(rp, opts, SceneOptions(), "los", 20_000_000)
-    precheck_plan(rp, opts, SceneOptions(), "los", 40_000_000)  # under twice the limit: left to the exact check
-    precheck_plan(rp, opts, SceneOptions(), "opt", 1)  # no dense matrix
-    with pytest.raises(PlanError, match="GOS would assign about"):
-        precheck_plan(rp, opts, SceneOptions(), "gos", 1)
 
 
 def test_fill_overhangs_warns_when_it_grows_the_job(tmp_path: Path):

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from pnpcam.errors import PlanError
-from pnpcam.plan.cost import cost_matrix, pair_costs
+from pnpcam.plan.cost import cost_matrix_f64, pair_costs
 from pnpcam.plan.model import (
     NO_BUDGET,
     Budget,
@@ -44,7 +44,8 @@ from pnpcam.voxel.grid import IntArray
 __all__ = ["Columns", "Sequence", "gos", "gss", "los", "movers", "nearest_neighbour_order", "pack_sequence", "rss",
            "stage_pairs", "voids"]
 
-#: GOS builds a dense n×n int64 matrix (8·n² bytes): refuse beyond this many movers.
+#: GOS builds a dense n×n float64 matrix (8·n² bytes) and runs an O(n³) assignment: refuse
+#: beyond this many movers.
 GOS_MAX_PAIRS = 16_000
 
 #: GSS re-finds the best void of many rows at once by one grid transform when rows × voids
@@ -384,10 +385,10 @@ def gos(cols: Columns) -> GosResult:
         return GosResult(pack_sequence([], [], [], cols.z_max), 0)
     if len(m) > GOS_MAX_PAIRS:
         raise PlanError(
-            f"GOS on {len(m):,} pairs needs a {len(m):,}² cost matrix ({8 * len(m) ** 2 / 2**30:.1f} GiB); "
+            f"GOS on {len(m):,} pairs needs a {len(m):,}² cost matrix ({8 * len(m) ** 2 / 1e9:.1f} GB); "
             f"the limit is {GOS_MAX_PAIRS:,} pairs — use opt (the same cost, by a column flow), los, gss or rss"
         )
-    r, c = linear_sum_assignment(cost_matrix(m, v, cols.z_max))
+    r, c = linear_sum_assignment(cost_matrix_f64(m, v, cols.z_max))  # one float64 n × n matrix
     p, q = m[r], v[c]
     levels = _order_levels(p, q)
     costs = pair_costs(p, q, cols.z_max)
