@@ -7,9 +7,13 @@ sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/bench
     python scripts/bench.py --throughput     # build and dry-run speed of the README-size jobs
     python scripts/bench.py --command [--runs 5]  # wall time of the whole `pnpcam build` command
     python scripts/bench.py --side-gap       # machine time against motion.side_margin_mm (~1 min)
-    python scripts/bench.py --large --baseline b5e9e67 [--sizes 2400,25000,80000,250000] [--cap 900]
-                                       # four pairs up to 250,000 parts, against a baseline revision
-                                       # (--only base|new; rows kept in docs/benchmarks/large.jsonl)
+    python scripts/bench.py --large [--baseline-pnpcam /tmp/base/.venv/bin/pnpcam] [--voxels 250000]
+                                       # `pnpcam plan A B --voxels N -s S`, the installed command, new
+                                       # and baseline side by side (scripts/bench_large.py)
+    python scripts/bench.py --large-library --baseline b5e9e67 [--sizes 2400,25000,80000,250000]
+                                       # LIBRARY CALL: planner.sequence in-process on per-mesh scenes
+                                       # (RasterSpec(voxels=n) each, not the command's pair-wide
+                                       # --voxels), four pairs (--only base|new; docs/benchmarks/large.jsonl)
 """
 
 from __future__ import annotations
@@ -408,7 +412,8 @@ def large_child(pair: str, n: int, runs: list[str], cap_s: float) -> None:
 
 
 def large_sweep(sizes: list[int], baseline: str | None, cap_s: float, results: Path, only: str = "") -> None:
-    """The resolution sweep on the four pairs at ``sizes`` target parts, for the code here and
+    """LIBRARY CALL (not the command: ``--large`` times that): the resolution sweep on the four
+    pairs at ``sizes`` target parts, each mesh rasterized to about that many parts on its own, for the code here and
     (``baseline``: a git revision, extracted with ``git archive``) for that revision, each
     (impl, pair, size) in a fresh ``nice`` process (``only``: just ``base`` or ``new``).  Rows go to ``results`` (JSON lines;
     rows already there are kept and not re-measured), the table to docs/benchmarks/large.md."""
@@ -590,6 +595,10 @@ if __name__ == "__main__":
     elif "--help" in sys.argv or "-h" in sys.argv:
         print(__doc__)
     elif "--large" in sys.argv:
+        from bench_large import main as command_large
+
+        command_large([a for a in sys.argv[1:] if a != "--large"])
+    elif "--large-library" in sys.argv:
         large_sweep([int(x) for x in _arg("--sizes", "2400,25000,80000,250000").split(",")],
                     _arg("--baseline", "") or None, float(_arg("--cap", "900")),
                     Path(_arg("--results", str(OUT / "large.jsonl"))), _arg("--only", ""))
