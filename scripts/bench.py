@@ -470,8 +470,9 @@ def write_large_table(rows: list[dict[str, object]], sizes: list[int]) -> None:
     import math
 
     by = {(str(r["impl"]), str(r["pair"]), int(str(r["n"])), str(r["run"])): r for r in rows}
-    lines = ["# Large resolution sweep: four pairs up to 250,000 parts", "",
-             "`python scripts/bench.py --large --baseline b5e9e67` (2 cores, shared; every run `nice`d).",
+    lines = ["# Large resolution sweep: four pairs up to 250,000 parts (LIBRARY CALL)", "",
+             "`python scripts/bench.py --large-library --baseline b5e9e67` (2 cores, shared; every run `nice`d).",
+             "Library calls (`planner.sequence` in-process) on per-mesh scenes, not the `pnpcam plan` command.",
              "Per pair and size, the baseline (pnpcam 0.2.0, extracted with `git archive`) and the new",
              "code run one after the other, each in a fresh process; a run's peak MB is the resident",
              "memory it added (VmHWM after resetting it, minus VmRSS before: heap reused from freed",
