@@ -350,16 +350,18 @@ def precheck_pair(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions) -> None:
                      opts.max_cells, "about ", _ESTIMATE_SLACK)
 
 
-def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, about: str) -> PlanError | None:
+def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, trial: str = "") -> PlanError | None:
     """The refusal of ``strategy`` on a job of ``size`` when its memory estimate exceeds
-    ``limit`` bytes (or GOS's own pair limit), saying what would fit; None when it fits."""
+    ``limit`` bytes (or GOS's own pair limit), saying what would fit; None when it fits.
+    ``trial``: how an estimated ``size`` was found (the figures are then "about")."""
+    about = "about " if trial else ""
     from pnpcam.plan.strategies import GOS_MAX_PAIRS
 
     est = estimate(strategy, size)
     if strategy == "gos" and size.moves > GOS_MAX_PAIRS:
         return PlanError(
-            f"{what}: GOS would assign {about}{size.moves:,} pairs; it refuses more than {GOS_MAX_PAIRS:,} "
-            f"(one dense assignment, O(n³) time, {about}{est.describe()}) — use opt (the same cost, by a "
+            f"{what}: GOS would assign {about}{size.moves:,} pairs{trial}; it refuses more than {GOS_MAX_PAIRS:,} "
+            f"(one dense assignment, O(n³) time, {est.describe()}) — use opt (the same cost, by a "
             "column flow), los, gss or rss")
     if est.total <= limit:
         return None
@@ -367,8 +369,8 @@ def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, about: st
             and not (s == "gos" and size.moves > GOS_MAX_PAIRS)]
     need = -(-est.total // PLAN_BYTES_PER_CELL)
     return PlanError(
-        f"{what}: strategy {strategy} would need {about}{est.describe()} ({about}{size.moves:,} moves on "
-        f"{about}{size.columns:,} grid columns), over the planner's memory limit of {gb(limit)} "
+        f"{what}: strategy {strategy} would need {about}{est.describe()} ({size.moves:,} moves on "
+        f"{size.columns:,} grid columns{trial}), over the planner's memory limit of {gb(limit)} "
         f"(--max-cells × {PLAN_BYTES_PER_CELL} bytes); use "
         + (f"--strategy {' or '.join(fits)} (within the limit), " if fits else "")
         + f"fewer parts (a larger --pitch, a smaller --voxels), or --max-cells {need:,} if this computer "
@@ -380,7 +382,7 @@ def check_plan_size(scene: Scene, strategy: str, limit: int) -> None:
     from the sizes of its own data structures on this scene) would exceed ``limit`` bytes."""
     h0, hf = scene_heights(scene)
     err = plan_refusal(f"{scene.names[0]} -> {scene.names[1]}", strategy,
-                        PlanSize.of(Columns(h0, hf, scene.z_max)), limit, "")
+                        PlanSize.of(Columns(h0, hf, scene.z_max)), limit)
     if err is not None:
         raise err
 
@@ -446,8 +448,8 @@ def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy
         return
     h0, hf = scene_heights(trial)
     size = PlanSize.of(Columns(h0, hf, trial.z_max)).scaled(k)
-    about = f"about (from a trial {k:.3g} times coarser) "
-    err = plan_refusal(f"{trial.names[0]} -> {trial.names[1]}", strategy, size, 2 * limit, about)
+    err = plan_refusal(f"{trial.names[0]} -> {trial.names[1]}", strategy, size, 2 * limit,
+                       f", estimated from a trial {k:.3g} times coarser")
     if strategy == "gos" and size.moves <= 2 * GOS_MAX_PAIRS:
         return  # near GOS's own limit: the exact count decides
     if err is not None:
