@@ -171,7 +171,8 @@ def structure_options(f: F) -> F:
         click.option("--stock-row", type=int, default=None, help="Stock cells per row."),
         click.option("--stock-layers", type=int, default=None, help="Stock layers (stack height)."),
         click.option("--max-cells", type=click.IntRange(min=1), default=None,
-                     help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,})."),
+                     help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,}); "
+                          "the planner may use 25 bytes a cell (1 GB by default)."),
         click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
     ]
     names = [fl.name for fl in fields(StructureArgs)]
