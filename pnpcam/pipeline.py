@@ -350,10 +350,12 @@ def precheck_pair(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions) -> None:
                      opts.max_cells, "about ", _ESTIMATE_SLACK)
 
 
-def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, trial: str = "") -> PlanError | None:
+def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, trial: str = "",
+                 slack: float = 1.0) -> PlanError | None:
     """The refusal of ``strategy`` on a job of ``size`` when its memory estimate exceeds
-    ``limit`` bytes (or GOS's own pair limit), saying what would fit; None when it fits.
-    ``trial``: how an estimated ``size`` was found (the figures are then "about")."""
+    ``slack × limit`` bytes (or GOS's own pair limit), saying what would fit within ``limit``;
+    None when it fits.  ``trial``: how an estimated ``size`` was found (the figures are then
+    "about")."""
     about = "about " if trial else ""
     from pnpcam.plan.strategies import GOS_MAX_PAIRS
 
@@ -363,7 +365,7 @@ def plan_refusal(what: str, strategy: str, size: PlanSize, limit: int, trial: st
             f"{what}: GOS would assign {about}{size.moves:,} pairs{trial}; it refuses more than {GOS_MAX_PAIRS:,} "
             f"(one dense assignment, O(n³) time, {est.describe()}) — use opt (the same cost, by a "
             "column flow), los, gss or rss")
-    if est.total <= limit:
+    if est.total <= slack * limit:
         return None
     fits = [s for s in STRATEGIES if s != strategy and estimate(s, size).total <= limit
             and not (s == "gos" and size.moves > GOS_MAX_PAIRS)]
@@ -448,8 +450,8 @@ def precheck_plan(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, strategy
         return
     h0, hf = scene_heights(trial)
     size = PlanSize.of(Columns(h0, hf, trial.z_max)).scaled(k)
-    err = plan_refusal(f"{trial.names[0]} -> {trial.names[1]}", strategy, size, 2 * limit,
-                       f", estimated from a trial {k:.3g} times coarser")
+    err = plan_refusal(f"{trial.names[0]} -> {trial.names[1]}", strategy, size, limit,
+                       f", estimated from a trial {k:.3g} times coarser", slack=2.0)
     if strategy == "gos" and size.moves <= 2 * GOS_MAX_PAIRS:
         return  # near GOS's own limit: the exact count decides
     if err is not None:
