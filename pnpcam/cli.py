@@ -142,7 +142,8 @@ def structure_options(f: F) -> F:
         click.option("--stock-row", type=click.IntRange(min=1, max=MAX_INDEX_OPTION), default=None, help="Stock cells per row."),
         click.option("--stock-layers", type=click.IntRange(min=1, max=MAX_INDEX_OPTION), default=None, help="Stock layers (stack height)."),
         click.option("--max-cells", type=click.IntRange(min=1, max=MAX_CELLS_OPTION), default=None,
-                     help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,})."),
+                     help=f"Memory guard on grids, alignment and scene (cells; default {MAX_CELLS_DEFAULT:,}); "
+                          "the planner may use 25 bytes a cell (1 GB by default)."),
         click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
     ]
     names = [fl.name for fl in fields(StructureArgs)]
