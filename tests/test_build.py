@@ -315,3 +315,23 @@ def test_large_job_bound_is_the_cheapest_predecessor_sum(monkeypatch):
     assert cheap.empty_any_order_s == pytest.approx(np.sort(c.min(axis=0))[1:].sum())
     assert cheap.empty_any_order_s <= exact.empty_any_order_s <= exact.empty_s
     assert cheap.fixed_s == exact.fixed_s and cheap.empty_s == exact.empty_s and cheap.carried_s == exact.carried_s
+
+
+@pytest.mark.parametrize("machine", ["grbl-gantry-adaptive", "grbl-gantry-paper"])
+def test_every_clearance_mode_keeps_the_side_margin(machine):
+    """The verifier holds adaptive and fixed programs to motion.side_margin_mm too (not only
+    overlapped ones): the shipped profile's program passes, the same program built as if the
+    profile kept no side gap fails it wherever it slides past a taller neighbour."""
+    import dataclasses
+
+    prof = profile(machine)
+    assert prof.side_margin_mm > 0
+    job = sample_job(machine, "castle", "starfish")  # verified on the profile (side margin included)
+    flush = dataclasses.replace(prof, side_margin_mm=0.0)
+    text = build_job(job.plan, flush).program.text
+    rep = verify_program(text, prof, job.plan)
+    if prof.clearance_mode == "adaptive":  # travels just above the path: the gap matters
+        assert not rep.ok
+        assert all("side_margin_mm" in v.reason for v in rep.violations)
+    else:  # the fixed plane is above everything: no sideways motion comes near a column
+        assert rep.ok and text == job.program.text

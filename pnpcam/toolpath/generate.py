@@ -26,6 +26,7 @@ footprint leaves the column).
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -34,7 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pnpcam.errors import ToolpathError
-from pnpcam.geometry import HeightLog
+from pnpcam.geometry import MARGIN_TOL_MM, HeightLog
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.parallel import both
 from pnpcam.plan.model import NO_BUDGET, Budget
@@ -483,9 +484,12 @@ def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:
     """Adaptive clearance: tool-tip Z of each move's horizontal travel, ``float64 (n,)`` mm.
 
     Each move travels at the lowest height that keeps the empty gripper (to the pick) and the
-    carried part (to the place) ``clearance_margin_mm`` above every column its path passes
-    over, with the heights as they are at that moment; never above ``clearance_mm``.  The
-    first move uses ``clearance_mm`` (where the head starts is not known).
+    carried part (to the place) ``clearance_margin_mm`` above every column its footprint,
+    grown by ``side_margin_mm``, passes over (the verifier's margins, :mod:`pnpcam.verify.batch`:
+    a gap wider than the faces' tolerance reaches the neighbouring rows and columns, so no part
+    slides face to face past a taller neighbour), with the heights as they are at that moment;
+    never above ``clearance_mm``.  The first move uses ``clearance_mm`` (where the head starts
+    is not known).
     """
     seq = plan.sequence
     n = len(seq)
@@ -493,20 +497,27 @@ def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:
     oz = prof.grid_origin_mm[2]
     m = prof.clearance_margin_mm
     h = column_heights(plan.world_initial())
+    nx, ny = h.shape
     split = prof.travel == "x_then_y"
     out = np.full(n, prof.clearance_mm)
     picks = seq.picks.tolist()
     places = seq.places.tolist()
+    reach_full = side_reach_cells(p / 2, prof)
+    reach_empty = side_reach_cells(prof.tool_footprint_mm / 2, prof)
 
-    def top(a: tuple[int, int], b: tuple[int, int]) -> int:
-        """Highest column (cells) under the path from column a to column b."""
+    def top(a: tuple[int, int], b: tuple[int, int], r: int) -> int:
+        """Highest column (cells) the path from column a to column b passes over, its footprint
+        ``r`` columns wider on every side."""
         i0, j0 = a
         i1, j1 = b
+
+        def box(ia: int, ib: int, ja: int, jb: int) -> int:
+            return int(h[max(0, min(ia, ib) - r) : min(nx, max(ia, ib) + r + 1),
+                         max(0, min(ja, jb) - r) : min(ny, max(ja, jb) + r + 1)].max())
+
         if split:  # along x in row j0, then along y in column i1
-            ra = h[min(i0, i1) : max(i0, i1) + 1, j0]
-            rb = h[i1, min(j0, j1) : max(j0, j1) + 1]
-            return int(max(ra.max(), rb.max()))
-        return int(h[min(i0, i1) : max(i0, i1) + 1, min(j0, j1) : max(j0, j1) + 1].max())
+            return max(box(i0, i1, j0, j0), box(i1, i1, j0, j1))
+        return box(i0, i1, j0, j1)
 
     for k in range(n):
         pi, pj, _ = picks[k]
@@ -514,13 +525,21 @@ def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:
         need = 0.0
         if k > 0:
             ai, aj, _ = places[k - 1]
-            need = oz + top((ai, aj), (pi, pj)) * p + m
+            need = oz + top((ai, aj), (pi, pj), reach_empty) * p + m
         h[pi, pj] -= 1
-        need = max(need, oz + top((pi, pj), (qi, qj)) * p + p + m)
+        need = max(need, oz + top((pi, pj), (qi, qj), reach_full) * p + p + m)
         h[qi, qj] += 1
         if k > 0:
             out[k] = min(prof.clearance_mm, need)
     return out
+
+
+def side_reach_cells(half_mm: float, prof: MachineProfile) -> int:
+    """How many columns beyond its own a body of half-width ``half_mm`` (centred on its column),
+    grown by ``motion.side_margin_mm``, reaches on each side: its grown square meets a
+    neighbour's by more than :data:`~pnpcam.geometry.MARGIN_TOL_MM` (the verifier's rule)."""
+    over = half_mm + prof.side_margin_mm - MARGIN_TOL_MM - prof.part_mm / 2
+    return 0 if over <= 0 else math.ceil(over / prof.part_mm - 1e-12)
 
 
 def _without_null_moves(tp: Toolpath) -> Toolpath:

@@ -6,7 +6,7 @@ pass: a segment *hits* a column when, somewhere along it, the moving body's foot
 column's square shrunk by the tolerance and its lowest point is more than the tolerance below
 the column's top; the first column entered (least parameter, then grid order) is reported.
 
-**Margins.** A profile with overlapped motion (``motion.clearance_mode = "overlap"``) promises
+**Margins.** Every profile (each ``motion.clearance_mode``: fixed, adaptive, overlap) promises
 more than an exact miss: while the tip moves sideways, every column the moving body's footprint
 *grown by* ``motion.side_margin_mm`` meets stays ``motion.clearance_margin_mm`` below the body
 (the carried cube's bottom, or the empty gripper's tip), the requirement capped at the

@@ -17,7 +17,7 @@ Rules (all positions are the gripper tip = commanded point + tool offset, work m
   may touch within the tolerance), against the world as it is at that moment (all segments
   tested at once at the end, each against the heights of its moment:
   :mod:`pnpcam.verify.batch`); the tip stays inside the envelope.
-* with overlapped motion (``motion.clearance_mode = "overlap"``) the program keeps the profile's
+* in every clearance mode (``fixed``, ``adaptive``, ``overlap``) the program keeps the profile's
   margins: while the tip moves sideways, every column the body's footprint grown by
   ``side_margin_mm`` meets stays ``clearance_margin_mm`` below the body, except the two
   columns a travel joins (:mod:`pnpcam.verify.batch`, checked for the whole program at the
@@ -157,10 +157,9 @@ class _Run:
         # the last motion (line, start, code, absolute) with only non-motion, non-vacuum lines since
         self.last_motion: tuple[int, Point | None, Point | None, str, bool] | None = None
         self.syncs_since: list[tuple[int, str]] = []  # the dialect's sync lines since that motion
-        # every motion is swept, and with overlapped motion held to the profile's margins, at the
+        # every motion is swept and held to the profile's margins (every clearance mode), at the
         # end against the heights of its moment (pnpcam.verify.batch)
         self.segments = SegmentLog(world.top.copy())
-        self.margins = prof.clearance_mode == "overlap"
 
     def bad(self, n: int, msg: str) -> None:
         self.viol.append(Violation(n, self.move, msg))
@@ -238,7 +237,7 @@ class _Run:
         w = self.world
         low = min(a[2], b[2]) - (prof.part_mm if self.carrying else 0.0)  # the body's lowest point
         self.segments.motion(n, self.move, a, b, self.carrying is not None, low < w.top_max_mm - w.geom.tol_mm,
-                             self.margins and low < w.top_max_mm + prof.clearance_margin_mm)
+                             low < w.top_max_mm + prof.clearance_margin_mm)
 
     def line(self, n: int, st: Step, tip: Point | None, code: str = "", absolute: bool = True) -> None:
         """Apply line ``n`` (its :class:`Step`, the tip before it, its code text, whether the
@@ -359,9 +358,8 @@ def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool 
     for hit in run.segments.hits(geom):
         what = "carried part" if hit.carrying else "gripper"
         run.viol.append(Violation(hit.line, hit.move, f"{what} sweeps through occupied cell {list(hit.cell)}"))
-    if run.margins:
-        spec = Margins(prof.side_margin_mm, prof.clearance_margin_mm, prof.clearance_mm)
-        run.viol.extend(Violation(m.line, m.move, _margin_reason(m, spec)) for m in run.segments.misses(geom, spec))
+    spec = Margins(prof.side_margin_mm, prof.clearance_margin_mm, prof.clearance_mm)
+    run.viol.extend(Violation(m.line, m.move, _margin_reason(m, spec)) for m in run.segments.misses(geom, spec))
     run.viol.sort(key=lambda v: v.line)  # stable: program order, each line's own order kept
     if run.carrying is not None:
         run.bad(len(lines), "program ends while carrying a part")
