@@ -59,14 +59,14 @@ Quick = tuple[list[Travel], float]
 Candidate = tuple[str, Plan, Quick | None]
 
 
-def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Choice:
-    """The candidate sequence of ``plan`` with the least estimated machine time on ``prof`` (pure;
-    ``budget`` hears how far it is: candidates made and timed, then the kept one's detours).
-    The stages-by-time candidate is made and timed on a second core where there is one
-    (:func:`pnpcam.parallel.both`), the others here."""
-    start = start_position(prof)
+def _candidates(plan: Plan, prof: MachineProfile, budget: Budget, quick_always: bool) -> list[Candidate]:
+    """``plan``'s candidate sequences (its own order, the time pairing, for LOS the stages by time),
+    timed with straight travels when the motion overlaps and they are to be compared
+    (``quick_always``, or more than one of them).  The stages-by-time candidate is made and
+    timed on a second core where there is one (:func:`pnpcam.parallel.both`), the others here."""
     overlap = prof.clearance_mode == "overlap"
     staging = plan.sequence.feasible and plan.strategy == "los" and plan.n_moves <= MAX_MOVES
+    start = start_position(prof)
 
     def quick(p: Plan) -> Quick:
         """``p``'s straight travels and its machine time with them (overlapped motion)."""
@@ -92,7 +92,7 @@ def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Cho
             paired = time_pairing(plan, prof)
             if paired.replay_violation() is None:  # never keep a sequence that breaks top access
                 out.append(("time pairing", paired, None))
-        if overlap and (len(out) > 1 or staging):
+        if overlap and (len(out) > 1 or staging or quick_always) and plan.sequence.feasible:
             check_fits(prof, plan)
             for k, (name, p, _) in enumerate(out):
                 budget.tick("objective time: candidates timed", k, len(out) + int(staging))
@@ -100,23 +100,58 @@ def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Cho
         return out
 
     theirs, mine = both(staged, the_rest)
-    cands = mine + theirs
+    return mine + theirs
+
+
+def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Choice:
+    """The candidate sequence of ``plan`` with the least estimated machine time on ``prof`` (pure;
+    ``budget`` hears how far it is: candidates made and timed, then the kept one's detours)."""
+    return fastest_of([("", plan)], prof, budget)[1]
+
+
+def quick_best_s(plan: Plan, prof: MachineProfile) -> float:
+    """The least estimated machine time of ``plan``'s candidate sequences, with straight travels
+    when the motion overlaps (no detour walk; what :func:`fastest_of` compares), s."""
+    cands = _candidates(plan, prof, NO_BUDGET, True)
+    if prof.clearance_mode == "overlap" and all(q is not None for _, _, q in cands):
+        return min(q[1] for _, _, q in cands if q is not None)
+    start = start_position(prof)
+    return min(time_toolpath(toolpath(p, prof), prof, start).total_s for _, p, _ in cands)
+
+
+def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budget = NO_BUDGET
+               ) -> tuple[int, Choice, tuple[float, ...]]:
+    """Of the candidate sequences of every plan of ``plans`` (``(label, plan)``; the label, if not
+    empty, heads its candidates' names in ``times_s``), the one with the least estimated machine
+    time on ``prof`` (pure): ``(index of its plan, the choice, per plan its best candidate's time
+    as compared)``; the first on ties.  With overlapped motion they are compared with straight
+    travels and only the kept one is built in full (its detours), as :func:`fastest` does for
+    one plan."""
+    start = start_position(prof)
+    overlap = prof.clearance_mode == "overlap"
+    cands: list[tuple[int, str, Plan, Quick | None]] = []
+    for i, (label, p) in enumerate(plans):
+        for name, q, quick in _candidates(p, prof, budget, len(plans) > 1):
+            cands.append((i, f"{label}: {name}" if label else name, q, quick))
     if len(cands) > 1 and overlap:
         # compared with straight travels only (a fifth of the work); only the kept sequence is
         # built in full: its detours reuse the straight paths and only ever make a travel faster
-        timed = [(name, p, q) for name, p, q in cands if q is not None]
+        timed = [(i, name, p, q) for i, name, p, q in cands if q is not None]
         assert len(timed) == len(cands)  # more than one candidate, overlapped motion: all were timed
-        best = min(range(len(timed)), key=lambda i: timed[i][2][1])  # the first on ties
-        name, kept, (straight, _) = timed[best]
+        best = min(range(len(timed)), key=lambda k: timed[k][3][1])  # the first on ties
+        i, name, kept, (straight, _) = timed[best]
         # the kept plan's machine-time bound beside the second half of its detour walk
         travels, tb = overlap_travels_beside(kept, prof, lambda: machine_time_lower_bound(kept, prof), True,
                                              straight, budget)
         tp = travels_toolpath(kept, prof, travels)
         tm = time_toolpath(tp, prof, start)
-        quick_times = tuple((f"{n} (straight travels)", q[1]) for n, _, q in timed)
-        return Choice(kept, tp, name, (*quick_times, (name, tm.total_s)), plan.cost, tm, tb)
-    tps = [toolpath(p, prof) for _, p, _ in cands]
+        quick_times = tuple((f"{n} (straight travels)", q[1]) for _, n, _, q in timed)
+        per_plan = tuple(min(q[1] for j, _, _, q in timed if j == k) for k in range(len(plans)))
+        return i, Choice(kept, tp, name, (*quick_times, (name, tm.total_s)), plans[i][1].cost, tm, tb), per_plan
+    tps = [toolpath(p, prof) for _, _, p, _ in cands]
     tms = [time_toolpath(tp, prof, start) for tp in tps]
-    times = [(name, tm.total_s) for (name, _, _), tm in zip(cands, tms, strict=True)]
-    best = min(range(len(cands)), key=lambda i: times[i][1])
-    return Choice(cands[best][1], tps[best], cands[best][0], tuple(times), plan.cost, tms[best])
+    times = [(name, tm.total_s) for (_, name, _, _), tm in zip(cands, tms, strict=True)]
+    best = min(range(len(cands)), key=lambda k: times[k][1])
+    i = cands[best][0]
+    per_plan = tuple(min(t for (j, _, _, _), (_, t) in zip(cands, times, strict=True) if j == k) for k in range(len(plans)))
+    return i, Choice(cands[best][2], tps[best], cands[best][1], tuple(times), plans[i][1].cost, tms[best]), per_plan

@@ -63,3 +63,23 @@ def align(source: BoolGrid, dest: BoolGrid) -> Alignment:
     d2 = (2 * tx + sx - dx) ** 2 + (2 * ty + sy - dy) ** 2
     pick = np.lexsort((ty, tx, d2))[0]
     return Alignment((int(tx[pick]), int(ty[pick])), best, len(a))
+
+
+def best_shifts(source: BoolGrid, dest: BoolGrid, n: int) -> list[Alignment]:
+    """The ``n`` shifts of largest overlap, and every shift tied with the ``n``-th (so every tie of
+    the best is in), in the order :func:`align` ranks them (overlap, then centring, then ``tx``,
+    ``ty``); ``ties`` of each is how many shifts share its overlap.  The first is :func:`align`'s."""
+    sx, sy, _ = source.shape
+    dx, dy, _ = dest.shape
+    table = overlap_table(source, dest)
+    flat = np.sort(table.reshape(-1))[::-1]
+    floor = int(flat[min(max(n, 1), flat.size) - 1])
+    a, b = np.nonzero(table >= floor)
+    tx = a - (sx - 1)
+    ty = b - (sy - 1)
+    ov = table[a, b]
+    d2 = (2 * tx + sx - dx) ** 2 + (2 * ty + sy - dy) ** 2
+    order = np.lexsort((ty, tx, d2, -ov))
+    values, counts = np.unique(table, return_counts=True)
+    ties = dict(zip(values.tolist(), counts.tolist(), strict=True))
+    return [Alignment((int(tx[k]), int(ty[k])), int(ov[k]), int(ties[int(ov[k])])) for k in order]

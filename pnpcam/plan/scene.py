@@ -24,12 +24,15 @@ class SceneOptions:
         stock: stock layout.
         z_max: clearance layer of Eq. 1; None = first free layer above everything.
         pitch_mm: part size recorded in the scene; None = the destination grid's pitch.
+        given: with ``align``, this alignment instead of the search (one of
+            :func:`~pnpcam.plan.align.best_shifts`, chosen by :mod:`pnpcam.order.jobchoice`).
     """
 
     align: bool = True
     stock: StockSpec = field(default_factory=StockSpec)
     z_max: int | None = None
     pitch_mm: float | None = None
+    given: Alignment | None = None
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,7 @@ def make_scene(source: VoxelGrid, dest: VoxelGrid, opts: SceneOptions) -> Scene:
     check_stable(source, "source")
     check_stable(dest, "destination")
     if opts.align:
-        al: Alignment | None = align(source.occ, dest.occ)
+        al: Alignment | None = opts.given if opts.given is not None else align(source.occ, dest.occ)
         shift = al.shift if al else (0, 0)
     else:
         al = None
@@ -175,6 +178,15 @@ def make_scene(source: VoxelGrid, dest: VoxelGrid, opts: SceneOptions) -> Scene:
 def _ro(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
+
+
+def turned(g: VoxelGrid, quarter_turns: int) -> VoxelGrid:
+    """``g`` turned by ``quarter_turns`` × 90° counter-clockwise about Z (seen from above): cell
+    ``[i, j, k]`` of the turned grid is ``np.rot90``'s; the same grid for 0 (mod 4)."""
+    k = quarter_turns % 4
+    if k == 0:
+        return g
+    return VoxelGrid(np.rot90(g.occ, k, axes=(0, 1)), g.pitch_mm, g.name, g.origin_cells)
 
 
 def scene_heights(scene: Scene) -> tuple[IntArray, IntArray]:
