@@ -36,7 +36,6 @@ from pnpcam.plan.planner import (
     bound_for,
     columns,
     lower_bound,
-    plan,
     plan_to_dict,
     sequence,
 )
@@ -74,10 +73,7 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
     read, repair, scale (``--units``, ``--scale``, ``--voxels``, ``--fit``), guard sizes,
     rasterize, align.  Raises PnpcamError subclasses; the notes say what was done."""
     lo = build_load_options(structure, part_mm)
-    sopts = SceneOptions(align=not structure.no_align,
-                         stock=build_stock(base_stock, structure.stock_side, structure.stock_gap,
-                                           structure.stock_row, structure.stock_layers),
-                         z_max=structure.z_max, pitch_mm=part_mm)
+    sopts = scene_options(structure, base_stock, part_mm)
     if structure.fit is None:
         return load_scene(source, dest, lo, sopts, rep, strategy, max_entries(structure))
     from pnpcam.machine.profile import load_profile
@@ -108,6 +104,14 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
     return fit_scene(rp, fit_opts, sopts, cap, fits, target.name, rep)
 
 
+def scene_options(structure: StructureArgs, base_stock: StockSpec, part_mm: float) -> SceneOptions:
+    """The alignment/stock options of a command line."""
+    return SceneOptions(align=not structure.no_align,
+                        stock=build_stock(base_stock, structure.stock_side, structure.stock_gap,
+                                          structure.stock_row, structure.stock_layers),
+                        z_max=structure.z_max, pitch_mm=part_mm)
+
+
 def inputs_doc(loaded: Loaded) -> list[dict[str, Any]]:
     """The plan JSON's ``inputs``: what was read and how it was scaled and repaired."""
     return [r.to_dict() for r in loaded.inputs]
@@ -134,12 +138,14 @@ max_seconds_option = click.option(
     help="Stop planning with an error after this many seconds (default: no limit).")
 
 
-def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> list[str]:
+def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float, why: str | None = None) -> list[str]:
     al = scene.alignment
     lines = [f"source {scene.names[0]}: {loaded.source.count} parts {loaded.source.shape}; "
              f"destination {scene.names[1]}: {loaded.destination.count} parts {loaded.destination.shape}"]
     lines += list(loaded.notes)
-    if al is not None:
+    if why is not None:
+        lines.append(f"alignment: {why}")
+    elif al is not None:
         lines.append(f"alignment: shift {list(al.shift)} cells, overlap {al.overlap} parts"
                      + (f" ({al.ties} equally good shifts, tie broken by centring)" if al.ties > 1 else ""))
     else:
@@ -201,10 +207,13 @@ def max_entries(structure: StructureArgs) -> int:
     return max(1, (MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells) // 4)
 
 
-def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
-    """The plan JSON with its ``inputs`` record (files, scale, pitch, repairs)."""
+def plan_doc(p: Plan, loaded: Loaded, job_choice: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The plan JSON with its ``inputs`` record (files, scale, pitch, repairs) and, from
+    ``build``, its ``job_choice`` (placement, strategy and why: :mod:`pnpcam.order.jobchoice`)."""
     doc = plan_to_dict(p)
     doc["inputs"] = inputs_doc(loaded)
+    if job_choice is not None:
+        doc["job_choice"] = job_choice
     return doc
 
 
@@ -340,7 +349,15 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.argument("source")
 @click.argument("dest")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True, help="Machine profile name or .toml path.")
-@click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
+@click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default=None,
+              help="Build this strategy only (default: LOS and OPT, the fastest program kept; with "
+                   "--objective cost: los).")
+@click.option("--align", "align_mode", type=click.Choice(["time", "overlap"]), default="time", show_default=True,
+              help="time: of the best-overlap shifts, the one the machine runs fastest (scored by the Eq. 1 "
+                   "bound first); overlap: the paper's choice (maximum overlap, ties broken by centring).")
+@click.option("--rotate", is_flag=True,
+              help="Let the destination turn by 90°, 180° or 270° about Z when that is faster (default: the "
+                   "file's orientation; build says how much a turn would save).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="RNG seed for rss (≥ 0).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json).")
@@ -353,7 +370,8 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @machines_dir_option
 @dialects_dir_option
 @structure_options
-def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
+def build_cmd(source: str, dest: str, machine: str, strategy: str | None, align_mode: str, rotate: bool,
+              seed: int, output: Path,
               no_verify: bool, report_path: Path | None, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
               structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
@@ -369,6 +387,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         # error (checked first) is the one that tells the user what to change
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
                                              machines_dirs, dialects_dirs)
+        t_start = time.perf_counter()
         try:
             check_grid_fits(prof, scene.shape, scene.pitch_mm)
         except ToolpathError as exc:
@@ -377,21 +396,12 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             if structure.fit is not None:
                 raise
             raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: --fit {prof.name}") from exc
-        check_plan_size(scene, strategy, max_entries(structure))
-        rep(f"sequencing with {strategy}")
-        t0 = time.perf_counter()
-        p = plan(scene, strategy, seed)
-        dt = time.perf_counter() - t0
-        choice = None
-        if objective == "time":
-            from pnpcam.order.objective import fastest
-
-            rep("choosing the fastest sequence (objective time)")
-            # progress only (the --max-seconds limit is the planner's)
-            choice = fastest(p, prof, Budget(None, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}")))
-            p = choice.plan
+        jc = choose_build(loaded, scene, prof, structure, strategy, align_mode, rotate, seed, objective, rep)
+        scene, p, choice = jc.scene, jc.plan, jc.choice
+        dt = time.perf_counter() - t_start
         rep("toolpaths, timing and post-processing")
-        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",),
+        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {p.strategy}",
+                                  f"placement {jc.why}"),
                         choice.toolpath if choice is not None else None, choice.timing if choice is not None else None,
                         choice.time_bound if choice is not None else None)
         report = None
@@ -406,7 +416,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                     f"nothing was written. This is a pnpcam bug: please report it"
                 )
         plan_path = plan_path_for(output)
-        write_atomic(plan_path, dump_json(plan_doc(p, loaded)))
+        write_atomic(plan_path, dump_json(plan_doc(p, loaded, jc.to_dict())))
         write_atomic(output, job.program.text)
         if report_path is not None:
             from pnpcam.cli_report import report_text
@@ -414,8 +424,11 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             rep("writing the report")
             write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report,
                                                   job.program.text, tuple(inputs_doc(loaded))))
-        for line in summary_lines(scene, p, loaded, dt):
+        for line in summary_lines(scene, p, loaded, dt, jc.why):
             click.echo(line)
+        for line in (jc.strategy_line(), jc.turn_line()):
+            if line is not None:
+                click.echo(line)
         if choice is not None:
             click.echo(f"objective time: kept the {choice.kept} (" +
                        ", ".join(f"{name} {_hms(t)}" for name, t in choice.times_s) +
@@ -428,6 +441,48 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         click.echo(f"wrote {output} and {plan_path}" + (f" and {report_path}" if report_path else ""))
 
 
+
+
+def choose_build(loaded: Loaded, scene: Scene, prof: Any, structure: StructureArgs, strategy: str | None,
+                 align_mode: str, rotate: bool, seed: int, objective: str, rep: Reporter) -> Any:
+    """``build``'s job: placement, orientation and strategy (:func:`pnpcam.order.jobchoice.choose_job`);
+    the strategies whose dense matrices are over the limit are left out of the default pair."""
+    from pnpcam.order.jobchoice import choose_job
+    from pnpcam.toolpath.generate import check_grid_fits
+
+    if strategy is not None:
+        check_plan_size(scene, strategy, max_entries(structure))
+        names: tuple[str, ...] = (strategy,)
+    elif objective == "cost":
+        check_plan_size(scene, "los", max_entries(structure))
+        names = ("los",)
+    else:
+        names = tuple(s for s in ("los", "opt") if _fits_size(scene, s, structure))
+
+    def fits(sc: Scene) -> bool:
+        try:
+            check_grid_fits(prof, sc.shape, sc.pitch_mm)
+        except ToolpathError:
+            return False
+        return True
+
+    if rotate and structure.no_align:
+        raise InputError("--rotate turns the destination to a better placement; --no-align keeps the given "
+                         "positions: give one of them")
+    rep("choosing the job: placement, " + ("orientation, " if rotate else "") + "strategy ("
+        + ", ".join(names) + ")")
+    return choose_job(loaded.source, loaded.destination, scene_options(structure, prof.stock, prof.part_mm), prof,
+                      names, objective == "time", rotate, seed,
+                      Budget(None, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}")),
+                      align_mode == "time", fits)
+
+
+def _fits_size(scene: Scene, strategy: str, structure: StructureArgs) -> bool:
+    try:
+        check_plan_size(scene, strategy, max_entries(structure))
+    except PlanError:
+        return False
+    return True
 
 
 def plan_path_for(program: Path) -> Path:

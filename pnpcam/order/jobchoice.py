@@ -28,6 +28,7 @@ with the kept strategy is compared with the kept candidate's.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -99,6 +100,8 @@ class JobChoice:
         turn_hint: what a turn would save when ``rotate`` is off and one would, else None.
         rotate: quarter turns were allowed.
         by_time: chosen by machine time (else by the Eq. 1 bound alone).
+        searched: placements were searched (False: ``--align overlap`` or ``--no-align``).
+        given_positions: ``--no-align``: the files' own positions.
     """
 
     scene: Scene
@@ -113,11 +116,19 @@ class JobChoice:
     turn_hint: TurnHint | None
     rotate: bool
     by_time: bool
+    searched: bool = True
+    given_positions: bool = False
 
     @property
     def why(self) -> str:
         """One line saying which placement and strategy were kept and why."""
         pl = self.placement
+        if self.given_positions:
+            return f"shift {list(pl.alignment.shift)}: kept given positions (--no-align)"
+        if not self.searched:
+            return (f"shift {list(pl.alignment.shift)}: the paper's alignment (--align overlap: maximum overlap "
+                    f"{pl.alignment.overlap}" + (f", {pl.alignment.ties} equally good shifts, tie broken by centring"
+                                                 if pl.alignment.ties > 1 else "") + f"), Eq. 1 bound {pl.bound}")
         where = f"shift {list(pl.alignment.shift)}" + (f", destination turned {90 * pl.turn}°" if pl.turn else "")
         if pl.paper and len(self.timed) == 1:
             reason = (f"the paper's alignment (maximum overlap {pl.alignment.overlap}"
@@ -199,47 +210,64 @@ def placements(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, turns: t
 
 def choose_job(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: MachineProfile,
                strategies: tuple[str, ...], by_time: bool = True, rotate: bool = False, seed: int = 0,
-               budget: Budget = NO_BUDGET) -> JobChoice:
-    """The job of least estimated machine time (module docstring); ``sopts.align`` must be on
-    (``--no-align`` keeps given positions and goes straight to :func:`make_scene`)."""
-    turns = (0, 1, 2, 3) if rotate else (0,)
+               budget: Budget = NO_BUDGET, search: bool = True,
+               fits: Callable[[Scene], bool] = lambda _: True) -> JobChoice:
+    """The job of least estimated machine time (module docstring).  ``search`` off (``--align
+    overlap``, or ``sopts.align`` off: ``--no-align`` keeps given positions) plans only the
+    paper's scene; ``fits``: whether a placement's scene fits the machine (others are dropped)."""
+    search = search and sopts.align
+    turns = (0, 1, 2, 3) if rotate and search else (0,)
     budget.tick("choosing the job: placements scored", 0, 1)
-    scored = placements(source, dest, sopts, turns)
-    paper = next(ps for ps in scored if ps[0].paper)
+    if search:
+        scored = [ps for ps in placements(source, dest, sopts, turns) if ps[0].paper or fits(ps[1])]
+        paper = next(ps for ps in scored if ps[0].paper)
+    else:
+        sc0 = make_scene(source, dest, sopts)
+        al0 = sc0.alignment or Alignment((sc0.source_offset[0] - sc0.dest_offset[0],
+                                          sc0.source_offset[1] - sc0.dest_offset[1]), sc0.n_overlap, 1)
+        paper = (Placement(0, al0, lower_bound(sc0), True), sc0)
+        scored = [paper]
     better = [ps for ps in scored if not ps[0].paper and ps[0].bound < paper[0].bound * (1 - MIN_GAIN)]
     if not by_time:
         pl, sc = min([paper, *better[:1]], key=lambda ps: ps[0].bound)
         p = plan(sc, strategies[0], seed, budget)
-        return JobChoice(sc, pl, paper[0], p, None, len(scored), (pl,), strategies[:1], (), None, rotate, False)
+        return JobChoice(sc, pl, paper[0], p, None, len(scored), (pl,), strategies[:1], (), None, rotate, False,
+                         search, not sopts.align)
     chosen = sorted([paper, *better[: FEW - 1]], key=lambda ps: scored.index(ps))
     plans: list[tuple[str, Plan]] = []
     index: list[tuple[int, str]] = []
     for k, (pl, sc) in enumerate(chosen):
         for st in strategies:
-            plans.append((_label(pl, st, len(chosen) > 1), plan(sc, st, seed, budget)))
+            plans.append((_label(pl, st, len(chosen) > 1, len(strategies) > 1), plan(sc, st, seed, budget)))
             index.append((k, st))
     won, choice, per_plan = fastest_of(plans, prof, budget)
     times = tuple((k, st, t) for (k, st), t in zip(index, per_plan, strict=True))
     k_won, _ = index[won]
     pl, sc = chosen[k_won]
-    hint = None if rotate else _turn_hint(source, dest, sopts, prof, pl, per_plan[won], plans[won][1].strategy, seed)
+    hint = None
+    if search and not rotate:
+        hint = turn_hint(source, dest, sopts, prof, pl.bound, per_plan[won], plans[won][1].strategy, seed, fits)
     return JobChoice(sc, pl, paper[0], choice.plan, choice, len(scored), tuple(p for p, _ in chosen), strategies,
-                     times, hint, rotate, True)
+                     times, hint, rotate, True, search, not sopts.align)
 
 
-def _label(pl: Placement, strategy: str, several: bool) -> str:
+def _label(pl: Placement, strategy: str, several: bool, strategies: bool) -> str:
     where = ("paper's alignment" if pl.paper else f"shift {list(pl.alignment.shift)}"
              + (f" turned {90 * pl.turn}°" if pl.turn else "")) if several else ""
-    return f"{strategy.upper()}" + (f" at {where}" if where else "")
+    if not where:
+        return strategy.upper() if strategies else ""
+    return f"{strategy.upper()} at {where}"
 
 
-def _turn_hint(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: MachineProfile, kept: Placement,
-               kept_s: float, strategy: str, seed: int) -> TurnHint | None:
-    """What the best-scored turned placement would save with the kept strategy, on the estimate
-    the kept plan won by (``kept_s``); None if no turned placement's bound is below the kept
-    one's by more than :data:`MIN_GAIN`, or it is not faster."""
-    turned_ = placements(source, dest, sopts, (1, 2, 3), HINT_SHIFTS)
-    if not turned_ or turned_[0][0].bound >= kept.bound * (1 - MIN_GAIN):
+def turn_hint(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: MachineProfile, kept_bound: int,
+              kept_s: float, strategy: str, seed: int = 0, fits: Callable[[Scene], bool] = lambda _: True
+              ) -> TurnHint | None:
+    """What the best-scored turned placement would save with ``strategy``, on the estimate the
+    kept plan won by (``kept_s``, s; :func:`~pnpcam.order.objective.quick_best_s`); None if no
+    turned placement's Eq. 1 bound is below ``kept_bound`` by more than :data:`MIN_GAIN`, or it
+    is not faster."""
+    turned_ = [ps for ps in placements(source, dest, sopts, (1, 2, 3), HINT_SHIFTS) if fits(ps[1])]
+    if not turned_ or turned_[0][0].bound >= kept_bound * (1 - MIN_GAIN):
         return None
     pl, sc = turned_[0]
     saving = kept_s - quick_best_s(plan(sc, strategy, seed), prof)

@@ -15,6 +15,7 @@ straight travels already make).  Measured: see docs/benchmarks.md.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 from pnpcam.job import start_position
@@ -52,6 +53,10 @@ class Choice:
     timing: Timing
     time_bound: TimeBound | None = None
 
+
+#: :func:`fastest_of` also builds in full each other plan's best candidate whose straight-travel
+#: estimate is within this fraction of the best's (detours gain 1-3 %)
+NEAR = 0.03
 
 #: a sequence's straight travels and its estimated machine time with them (s)
 Quick = tuple[list[Travel], float]
@@ -139,15 +144,26 @@ def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budg
         timed = [(i, name, p, q) for i, name, p, q in cands if q is not None]
         assert len(timed) == len(cands)  # more than one candidate, overlapped motion: all were timed
         best = min(range(len(timed)), key=lambda k: timed[k][3][1])  # the first on ties
-        i, name, kept, (straight, _) = timed[best]
-        # the kept plan's machine-time bound beside the second half of its detour walk
-        travels, tb = overlap_travels_beside(kept, prof, lambda: machine_time_lower_bound(kept, prof), True,
-                                             straight, budget)
-        tp = travels_toolpath(kept, prof, travels)
-        tm = time_toolpath(tp, prof, start)
+        # each plan's best candidate within NEAR of the best is built in full (its detours may
+        # close the gap); of a single plan only the best is
+        firsts = [min((k for k in range(len(timed)) if timed[k][0] == j), key=lambda k: timed[k][3][1])
+                  for j in range(len(plans))]
+        near = [best] + [k for k in firsts if k != best and timed[k][3][1] <= timed[best][3][1] * (1 + NEAR)]
+        built: list[tuple[float, int, Toolpath, Timing, TimeBound]] = []
+        for k in near:
+            _, _, kept, (straight, _) = timed[k]
+            # the kept plan's machine-time bound beside the second half of its detour walk
+            travels, tb = overlap_travels_beside(kept, prof, functools.partial(machine_time_lower_bound, kept, prof),
+                                                 True, straight, budget)
+            tp = travels_toolpath(kept, prof, travels)
+            tm = time_toolpath(tp, prof, start)
+            built.append((tm.total_s, k, tp, tm, tb))
+        _, k, tp, tm, tb = min(built, key=lambda b: b[0])  # the first on ties
+        i, name, kept, _ = timed[k]
         quick_times = tuple((f"{n} (straight travels)", q[1]) for _, n, _, q in timed)
-        per_plan = tuple(min(q[1] for j, _, _, q in timed if j == k) for k in range(len(plans)))
-        return i, Choice(kept, tp, name, (*quick_times, (name, tm.total_s)), plans[i][1].cost, tm, tb), per_plan
+        full = tuple((timed[b[1]][1], b[0]) for b in built)
+        per_plan = tuple(min(q[1] for j, _, _, q in timed if j == m) for m in range(len(plans)))
+        return i, Choice(kept, tp, name, (*quick_times, *full), plans[i][1].cost, tm, tb), per_plan
     tps = [toolpath(p, prof) for _, _, p, _ in cands]
     tms = [time_toolpath(tp, prof, start) for tp in tps]
     times = [(name, tm.total_s) for (_, name, _, _), tm in zip(cands, tms, strict=True)]
