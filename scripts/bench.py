@@ -3,7 +3,7 @@ sweep, and the build/verify throughput.  Writes Markdown and CSV into docs/bench
 
     python scripts/bench.py            # everything (~3 min on 2 cores)
     python scripts/bench.py --quick    # Table 1 only
-    python scripts/bench.py --machine-time   # machine time: paper, adaptive, overlap (~1 min)
+    python scripts/bench.py --machine-time   # machine time of the job build chooses, default and --rotate (~5 min)
     python scripts/bench.py --throughput     # build and dry-run speed of the README-size jobs
     python scripts/bench.py --command [--runs 5]  # wall time of the whole `pnpcam build` command
     python scripts/bench.py --side-gap       # machine time against motion.side_margin_mm (~1 min)
@@ -260,43 +260,12 @@ def command_time(runs: int) -> None:
 
 
 def machine_time() -> None:
-    """Estimated machine time of the three README-size jobs: the paper's motion, 0.2.0's adaptive
-    clearance (with 0.2.0's rest-at-every-vertex timing and with GRBL's junction model), and the
-    default overlapped motion; the lower bound; every program verified; build time."""
-    from pnpcam.machine.profile import TimingModel
-    from pnpcam.order.objective import fastest
-    from pnpcam.plan.planner import plan as plan_fn
+    """Estimated machine time of the three README-size jobs as ``build`` chooses them, default and
+    ``--rotate``, against 0.2.0's adaptive LOS; every program verified (scripts/bench_machine_time.py)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_machine_time import machine_time as table
 
-    stop = TimingModel("stop", 0.01, 5.0, "0.2.0 timing")
-    paper = load_profile("grbl-gantry-paper")
-    adaptive = load_profile("grbl-gantry-adaptive")
-    fast = load_profile("grbl-gantry")
-    grids = {n: sample_grid(n) for job in README_JOBS for n in job}
-    lines = ["# Estimated machine time (grbl-gantry limits: X/Y 100 mm/s 500 mm/s², Z 30 mm/s 200 mm/s²)", "",
-             "| job | strategy | moves | paper cost | paper motion, 0.2.0 timing | adaptive, 0.2.0 timing | "
-             "adaptive, GRBL junctions | overlap, strategy order | **overlap, objective time (default)** | vs 0.2.0 adaptive | "
-             "Eq. 1 cost kept | lower bound | estimate / bound | estimate / bound without margins | verified | plan + objective + build s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
-    for a, b in README_JOBS:
-        for strategy in ("los", "opt"):
-            pl, tp = timed(plan_fn, make_scene(grids[a], grids[b], SceneOptions()), strategy)
-            t_paper = build_job(pl, dataclasses.replace(paper, timing=stop)).timing.total_s
-            t_ad0 = build_job(pl, dataclasses.replace(adaptive, timing=stop)).timing.total_s
-            t_ad = build_job(pl, adaptive).timing.total_s
-            t_order = build_job(pl, fast).timing.total_s
-            choice, tc = timed(fastest, pl, fast)
-            job, tb = timed(build_job, choice.plan, fast, (), choice.toolpath, choice.timing, choice.time_bound)
-            rep = verify_program(job.program.text, fast, choice.plan)
-            assert rep.ok, rep.violations[:3]
-            assert verify_program(build_job(pl, adaptive).program.text, adaptive, pl).ok
-            t = job.timing.total_s
-            bound = job.time_bound.total_s
-            bare = bound - job.time_bound.margins_s  # what the bound would be if the verifier did not prove the margins
-            lines.append(f"| {a} -> {b} | {strategy} | {pl.n_moves} | {pl.cost} | {t_paper / 3600:.2f} h | {t_ad0 / 3600:.2f} h | "
-                         f"{t_ad / 3600:.2f} h | {t_order / 3600:.2f} h | **{t / 3600:.2f} h** | {(t / t_ad0 - 1) * 100:+.1f} % | "
-                         f"{choice.plan.cost} | {bound / 3600:.2f} h | {t / bound:.2f} | {t / bare:.2f} | yes ({rep.picks} picks) | {tp + tc + tb:.2f} |")
-    (OUT / "machine-time.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    table(README_JOBS, sample_grid, OUT / "machine-time.md")
 
 
 def side_gap() -> None:

@@ -45,7 +45,7 @@ N_SHIFTS = 60
 #: shifts scored per turned orientation when the turns only give a hint (no ``rotate``)
 HINT_SHIFTS = 12
 #: placements planned and timed: the paper's and the best ``FEW - 1`` others
-FEW = 2
+FEW = 3
 #: a placement goes on only if its Eq. 1 bound is below the paper's by more than this fraction
 MIN_GAIN = 0.005
 
