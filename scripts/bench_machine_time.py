@@ -24,8 +24,9 @@ BASELINE_H = {("wall", "pyramid"): 6.27, ("castle", "starfish"): 3.92, ("eiger",
 
 
 def _lowest_bound_s(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, rotate: bool) -> tuple[float, str]:
-    """The least machine-time lower bound over every placement scored (both orientations sets as
-    ``build`` scores them) planned with LOS and with OPT, and where it is."""
+    """The least machine-time lower bound over every placement ``build`` scores (with ``rotate``
+    the turned ones too) planned with LOS and with OPT, and where it is (the kept plan's own
+    bound is taken in by :func:`_row`)."""
     prof = load_profile("grbl-gantry")
     best = (float("inf"), "")
     for pl, sc in placements(source, dest, sopts, (0, 1, 2, 3) if rotate else (0,)):
@@ -44,6 +45,8 @@ def _row(a: str, b: str, jc: JobChoice, secs: float, lowest: tuple[float, str]) 
     assert rep.ok, rep.violations[:3]
     t = job.timing.total_s
     bound = job.time_bound.total_s
+    if bound < lowest[0]:  # the kept sequence (a re-pairing, stages by time) is a candidate too
+        lowest = (bound, "the kept plan")
     base = BASELINE_H[(a, b)] * 3600
     pl = jc.placement
     where = ("paper's" if pl.paper else f"{list(pl.alignment.shift)}") + (f", {90 * pl.turn}°" if pl.turn else "")

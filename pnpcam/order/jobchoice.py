@@ -9,14 +9,17 @@ and builds one strategy.  Here the candidates are
   destination turned by 90°, 180° and 270° about Z; each scored by its Eq. 1 transport bound
   (the GOS cost, one column flow: a few ms).  Only the paper's alignment and the
   :data:`FEW` − 1 best others whose bound is below the paper's by more than :data:`MIN_GAIN` go
-  on: all others are pruned by their bound before any toolpath is built;
+  on (with ``rotate``: that many in the file's orientation and that many turned, so the set
+  holds the one without ``rotate``): all others are pruned by their bound before any toolpath
+  is built;
 * *strategies*: each placement left is planned with every strategy asked for (``build``
   without ``-s``: LOS and OPT), and each plan's candidate sequences (its order, the time
   pairing, LOS's stages by time: :mod:`pnpcam.order.objective`) are timed with straight travels;
   the fastest is built in full (:func:`~pnpcam.order.objective.fastest_of`).
 
-So the kept program's estimate is never above that of the paper's alignment with the same
-strategies, and the kept placement's Eq. 1 bound never above the paper's.  With ``by_time``
+So the estimate the candidates are compared by (straight travels) is never above that of the
+paper's alignment with the same strategies, nor with ``rotate`` above that without, and the
+kept placement's Eq. 1 bound is never above the paper's.  With ``by_time``
 off (``--objective cost``) the placement of least Eq. 1 bound is kept and one strategy is
 planned, with no toolpath.
 
@@ -233,7 +236,11 @@ def choose_job(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: Ma
         p = plan(sc, strategies[0], seed, budget)
         return JobChoice(sc, pl, paper[0], p, None, len(scored), (pl,), strategies[:1], (), None, rotate, False,
                          search, not sopts.align)
-    chosen = sorted([paper, *better[: FEW - 1]], key=lambda ps: scored.index(ps))
+    # the best of the file's orientation and the best turned ones: with rotate the set timed
+    # holds the one timed without it, so a turn is never slower on the estimate compared
+    chosen = [paper, *[ps for ps in better if ps[0].turn == 0][: FEW - 1],
+              *[ps for ps in better if ps[0].turn != 0][: FEW - 1]]
+    chosen.sort(key=lambda ps: scored.index(ps))
     plans: list[tuple[str, Plan]] = []
     index: list[tuple[int, str]] = []
     for k, (pl, sc) in enumerate(chosen):
