@@ -283,8 +283,31 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
                  else "the strategy's own sequence (build's default --objective time is never slower)")
         click.echo(f"compute s: time to sequence on this computer; machine time: estimate on "
                    f"{prof.name} (firmware junction model) of {whose}, homing excluded; bound: its lower bound")
+        if not structure.no_align:
+            turn = _turn_line(loaded, scene, prof, structure, names, seed, rep)
+            if turn is not None:
+                click.echo(turn)
         for line in loaded.notes:  # after the table, which scripts read by its rows
             click.echo(line)
+
+
+def _turn_line(loaded: Loaded, scene: Scene, prof: Any, structure: StructureArgs, names: list[str], seed: int,
+               rep: Reporter) -> str | None:
+    """``compare``'s line on what a quarter turn of the destination would save (build --rotate),
+    with the first of LOS/OPT compared (else LOS), on the straight-travel estimates."""
+    from pnpcam.order.jobchoice import turn_hint
+    from pnpcam.order.objective import quick_best_s
+    from pnpcam.plan.planner import plan as plan_scene
+
+    st = next((n for n in names if n in ("los", "opt")), "los")
+    rep("what a quarter turn would save (build --rotate)")
+    kept_s = quick_best_s(plan_scene(scene, st, seed), prof)
+    h = turn_hint(loaded.source, loaded.destination, scene_options(structure, prof.stock, structure.pitch_mm or prof.part_mm),
+                  prof, lower_bound(scene), kept_s, st, seed)
+    if h is None:
+        return f"--rotate: no quarter turn of the destination is faster with {st.upper()} (Eq. 1 bounds and straight travels)"
+    return (f"--rotate: {90 * h.turn}° saves {_hms(h.saving_s)} with {st.upper()} (straight-travel estimates, the "
+            f"paper's alignment against the best turned one; Eq. 1 bound {h.bound} against {lower_bound(scene)})")
 
 
 def dump_json(doc: dict[str, Any]) -> str:

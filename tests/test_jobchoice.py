@@ -103,3 +103,10 @@ def test_build_records_the_choice_and_align_overlap_keeps_the_paper(tmp_path):
     r3 = run(main, ["build", "castle", "starfish", "--voxels", "300", "-o", str(tmp_path / "r.gcode"), "-q",
                     "--rotate", "--no-align"])
     assert r3.exit_code != 0 and "--no-align" in r3.output
+
+
+def test_compare_says_what_a_turn_would_save():
+    r = CliRunner().invoke(main, ["compare", "castle", "starfish", "--voxels", "300", "--strategies", "los", "-q"])
+    assert r.exit_code == 0, r.output
+    line = next(x for x in r.output.splitlines() if x.startswith("--rotate:"))
+    assert "saves" in line or "no quarter turn" in line
