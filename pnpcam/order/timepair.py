@@ -27,7 +27,6 @@ from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.planner import Plan
 from pnpcam.plan.strategies import Sequence
 from pnpcam.timing.passheight import corner_levels
-from pnpcam.voxel.grid import column_heights
 
 SAMPLES = 11
 _T = np.linspace(0.0, 1.0, SAMPLES)
@@ -178,7 +177,7 @@ def time_pairing(plan: Plan, prof: MachineProfile) -> Plan:
     n = len(seq)
     if n < 2 or not seq.feasible:
         return plan
-    h = column_heights(plan.world_initial()).astype(np.int64)
+    h = plan.heights_initial.copy()
     out_p, out_q, out_s = [], [], []
     last: I64 | None = None
     cuts = np.nonzero(np.diff(seq.stages))[0] + 1

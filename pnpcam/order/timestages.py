@@ -41,7 +41,7 @@ MAX_MOVES = 25_000
 
 def time_stages(plan: Plan, prof: MachineProfile) -> Plan:
     """``plan``'s scene sequenced by LOS with each stage's assignment on estimated time (pure)."""
-    h = column_heights(plan.world_initial()).astype(np.int64)
+    h = plan.heights_initial.copy()
     hf = column_heights(plan.world_final()).astype(np.int64)
     picks: list[IntArray] = []
     places: list[IntArray] = []

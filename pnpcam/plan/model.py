@@ -9,6 +9,7 @@ example — which fixes the rows and columns of every cost matrix.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ import numpy as np
 from pnpcam.errors import PlanError
 from pnpcam.plan.cost import pair_costs
 from pnpcam.plan.physics import Violation, validate
-from pnpcam.voxel.grid import BoolGrid, IntArray
+from pnpcam.voxel.grid import BoolGrid, IntArray, column_heights
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,14 @@ class Plan:
 
     def world_initial(self) -> BoolGrid:
         return cells_to_grid(self.grid_shape, self.source, self.stock_initial)
+
+    @functools.cached_property
+    def heights_initial(self) -> IntArray:
+        """Column heights of :meth:`world_initial`, ``int64 (NX, NY)``, read-only: derived once per
+        plan and shared by the objective, the toolpath and the timing bound (copy to change)."""
+        h = np.ascontiguousarray(column_heights(self.world_initial()), dtype=np.int64)
+        h.setflags(write=False)
+        return h
 
     def world_final(self) -> BoolGrid:
         return cells_to_grid(self.grid_shape, self.destination, self.stock_final)

@@ -71,7 +71,6 @@ from pnpcam.geometry import MARGIN_TOL_MM
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.passheight import margin_levels, travel_levels
-from pnpcam.voxel.grid import column_heights
 
 ASSIGN_MAX = 4000
 
@@ -255,7 +254,7 @@ def _travel_bounds(plan: Plan, prof: MachineProfile, margins: bool) -> tuple[Bou
     rise = 0.0 if separate else prof.approach_mm  # Z from the contact up to the approach point, when it is in the travel
     tol = prof.pick_tolerance_mm
     pick_at, place_at = _approach_points(plan, prof)
-    h0 = column_heights(plan.world_initial()).astype(np.int64)
+    h0 = plan.heights_initial
     levels, empty_levels = travel_levels(h0, seq.picks, seq.places)
     margins = margins and _margins(prof)
     ml = margin_levels(h0, seq.picks, seq.places) if margins else None

@@ -54,7 +54,7 @@ from pnpcam.toolpath.overlap import (
     pull_taut,
     taut_paths,
 )
-from pnpcam.voxel.grid import IntArray, column_heights
+from pnpcam.voxel.grid import IntArray
 
 NAN = float("nan")
 T = TypeVar("T")
@@ -241,7 +241,7 @@ def overlap_travels_beside(plan: Plan, prof: MachineProfile, beside: Callable[[]
     place_tip = cell_top_mm(prof, seq.places).tolist()
     ap = prof.approach_mm
     path_lift = prof.lift == "path"
-    h0 = column_heights(plan.world_initial()).astype(np.int64)
+    h0 = plan.heights_initial
     # per travel: its straight job (from, to, carrying, lift) and (chain start, lift end, contact)
     jobs: list[TautJob] = []
     ends: list[tuple[Point, Point | None, Point]] = []
@@ -496,7 +496,7 @@ def travel_heights(plan: Plan, prof: MachineProfile) -> np.ndarray:
     p = prof.part_mm
     oz = prof.grid_origin_mm[2]
     m = prof.clearance_margin_mm
-    h = column_heights(plan.world_initial())
+    h = plan.heights_initial.copy()
     nx, ny = h.shape
     split = prof.travel == "x_then_y"
     out = np.full(n, prof.clearance_mm)
