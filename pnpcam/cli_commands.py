@@ -446,7 +446,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str | None, align_
 
             rep("writing the report")
             write_atomic(report_path, report_text(output.name, p, job.toolpath, job.timing, prof, report,
-                                                  job.program.text, tuple(inputs_doc(loaded))))
+                                                  job.program.text, tuple(inputs_doc(loaded)), jc.why))
         for line in summary_lines(scene, p, loaded, dt, jc.why):
             click.echo(line)
         for line in (jc.strategy_line(), jc.turn_line()):
@@ -553,6 +553,18 @@ def plan_inputs(path: Path) -> tuple[dict[str, Any], ...]:
         return ()
     raw = doc.get("inputs") if isinstance(doc, dict) else None
     return tuple(d for d in raw if isinstance(d, dict)) if isinstance(raw, list) else ()
+
+
+def plan_placement(path: Path) -> str | None:
+    """The ``job_choice.why`` of the plan JSON at ``path`` (where the destination sits and why),
+    or None when it has none."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    jc = doc.get("job_choice") if isinstance(doc, dict) else None
+    why = jc.get("why") if isinstance(jc, dict) else None
+    return why if isinstance(why, str) else None
 
 
 def picture_title(name: str, p: Plan, inputs: tuple[dict[str, Any], ...], machine: str | None) -> str:

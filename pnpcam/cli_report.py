@@ -20,10 +20,11 @@ from pnpcam.verify.simulate import Report
 
 
 def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, rep: Report | None,
-                program: str | None = None, inputs: tuple[dict[str, Any], ...] = ()) -> str:
+                program: str | None = None, inputs: tuple[dict[str, Any], ...] = (), placement: str | None = None) -> str:
     """The report page of a built job: with the ``program`` text, the 3-D view draws what the
     file commands and each move knows its G-code lines; ``inputs``: the plan JSON's records of
-    the files it was made from (for the setup sheet)."""
+    the files it was made from (for the setup sheet); ``placement``: where the destination sits
+    and why (the plan JSON's ``job_choice.why``)."""
     from pnpcam.errors import RenderError
     from pnpcam.report.model import summary, viewer_data
     from pnpcam.report.page import report_html
@@ -42,7 +43,7 @@ def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProf
         note = f"stage sheet left out: {exc}"
     bound = machine_time_lower_bound(p, prof).total_s if p.sequence.feasible else None
     return report_html(summary(title, p, prof, tm, rep, bound), viewer_data(p, tp, tm, prof, program, rep), png, note,
-                       setup_sheet(p, prof, inputs))
+                       setup_sheet(p, prof, inputs, placement))
 
 
 @main.command("report")
@@ -60,7 +61,14 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Write a self-contained HTML report of PROGRAM (a built job with its NAME.plan.json): summary,
     3-D view with a slider over the moves, stage sheet. Opens offline in any browser."""
-    from pnpcam.cli_commands import machine_for, plan_inputs, plan_path_for, read_plan, read_program
+    from pnpcam.cli_commands import (
+        machine_for,
+        plan_inputs,
+        plan_path_for,
+        plan_placement,
+        read_plan,
+        read_program,
+    )
     from pnpcam.job import start_position
     from pnpcam.machine.profile import load_profile
     from pnpcam.timing.ruckig_timing import time_toolpath
@@ -78,6 +86,7 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
         rep = None if no_verify else verify_program(text, prof, p)
         out = output or program.with_suffix(".html")
         write_atomic(out, report_text(program.name, p, tp, tm, prof, rep, text,
-                                      plan_inputs(plan_path or plan_path_for(program))))
+                                      plan_inputs(plan_path or plan_path_for(program)),
+                                      plan_placement(plan_path or plan_path_for(program))))
         verdict = "" if rep is None else ("; verified safe" if rep.ok else f"; {len(rep.violations)} VIOLATIONS")
         click.echo(f"wrote {out} ({p.n_moves} moves{verdict})")

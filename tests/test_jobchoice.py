@@ -85,13 +85,20 @@ def test_placements_are_sorted_by_bound_and_hold_the_paper():
 def test_build_records_the_choice_and_align_overlap_keeps_the_paper(tmp_path):
     run = CliRunner().invoke
     out = tmp_path / "j.gcode"
-    r = run(main, ["build", "castle", "starfish", "--voxels", "300", "-o", str(out), "-q"])
+    r = run(main, ["build", "castle", "starfish", "--voxels", "300", "-o", str(out), "-q",
+                   "--report", str(tmp_path / "j.html")])
     assert r.exit_code == 0, r.output
     doc = json.loads((tmp_path / "j.plan.json").read_text())
     jc = doc["job_choice"]
     assert jc["strategies"] == ["los", "opt"] and jc["strategy"] == doc["strategy"]
     assert jc["placement"]["eq1_bound"] <= jc["paper_placement"]["eq1_bound"]
     assert jc["why"] in r.output and "strategy by time:" in r.output
+    from html import escape
+
+    assert f"<th>placement</th><td>{escape(jc['why'])}</td>" in (tmp_path / "j.html").read_text()
+    rr = run(main, ["report", str(out), "-o", str(tmp_path / "again.html"), "--no-verify"])
+    assert rr.exit_code == 0, rr.output
+    assert escape(jc["why"]) in (tmp_path / "again.html").read_text()
     shift = jc["placement"]["shift"]
     assert f"(placement shift [{shift[0]}, {shift[1]}]" in out.read_text()  # in the program's header
     r2 = run(main, ["build", "castle", "starfish", "--voxels", "300", "-o", str(tmp_path / "p.gcode"), "-q",

@@ -169,6 +169,8 @@ def setup_html(sh: SetupSheet) -> str:
     if sh.footprint_end_mm is not None:
         fx, fy = sh.footprint_end_mm
         bed.append(("footprint at the end", f"X {_range(fx)}, Y {_range(fy)} mm"))
+    if sh.placement:
+        bed.append(("placement", sh.placement))
     bed_rows = "".join(f"<tr><th>{escape(k)}</th><td>{escape(v)}</td></tr>" for k, v in bed)
     req = "".join(f"<tr><td><code>{escape(r.setting)}</code></td><td>{escape(r.value)}</td><td>{escape(r.why)}</td></tr>"
                   for r in sh.requirements)

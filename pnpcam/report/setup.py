@@ -62,6 +62,7 @@ class SetupSheet:
     requirements: tuple[Requirement, ...]
     columns_start: tuple[tuple[int, int], ...] = ()  # (i, j) of every column the source stands on
     columns_end: tuple[tuple[int, int], ...] = ()  # … and the destination
+    placement: str | None = None  # where the destination sits and why (the plan JSON's job_choice)
 
 
 def _f(v: float) -> str:
@@ -117,9 +118,10 @@ def _input(d: dict[str, Any]) -> InputFile:
                      None if d.get("parts") is None else int(d["parts"]))
 
 
-def setup_sheet(p: Plan, prof: MachineProfile, inputs: tuple[dict[str, Any], ...] = ()) -> SetupSheet:
+def setup_sheet(p: Plan, prof: MachineProfile, inputs: tuple[dict[str, Any], ...] = (),
+                placement: str | None = None) -> SetupSheet:
     """The setup sheet of plan ``p`` on ``prof``; ``inputs``: the plan JSON's ``inputs`` records
-    (empty when the plan file has none)."""
+    (empty when the plan file has none); ``placement``: its ``job_choice.why``."""
     start = np.concatenate([p.source, p.stock_initial]) if len(p.stock_initial) else p.source
     end = np.concatenate([p.destination, p.stock_final]) if len(p.stock_final) else p.destination
     return SetupSheet(
@@ -129,7 +131,7 @@ def setup_sheet(p: Plan, prof: MachineProfile, inputs: tuple[dict[str, Any], ...
         footprint_start_mm=footprint(start, prof), footprint_end_mm=footprint(end, prof),
         stock_in=spots(p.stock_initial, prof), stock_out=spots(p.stock_final, prof),
         work_zero=work_zero(prof), requirements=controller_requirements(prof),
-        columns_start=_columns(p.source), columns_end=_columns(p.destination))
+        columns_start=_columns(p.source), columns_end=_columns(p.destination), placement=placement)
 
 
 def _columns(cells: npt.NDArray[np.int64]) -> tuple[tuple[int, int], ...]:
