@@ -157,9 +157,13 @@ def test_a_program_that_skims_a_column_is_refused_where_the_profile_keeps_margin
     assert v.line in (k + 1, k + 2) and v.move is not None
     assert "within motion.side_margin_mm = 1 mm" in v.reason and "clearance_margin_mm = 4 mm" in v.reason
     assert all("margin" in x.reason for x in rep.violations)  # 2 mm lower still misses every part
-    # a profile that promises no margins (fixed clearance, adaptive) does not check them
+    # every clearance mode keeps the margins: fixed and adaptive profiles refuse it too
     for mode in ("fixed", "adaptive"):
-        assert verify_program("\n".join(lowered) + "\n", dataclasses.replace(prof, clearance_mode=mode), job.plan).ok
+        other = verify_program("\n".join(lowered) + "\n", dataclasses.replace(prof, clearance_mode=mode), job.plan)
+        assert [(x.line, x.reason) for x in other.violations] == [(x.line, x.reason) for x in rep.violations]
+    # with no margins asked for (0 mm beside and above), the same program only has to miss the parts
+    bare = dataclasses.replace(prof, side_margin_mm=0.0, clearance_margin_mm=0.0)
+    assert verify_program("\n".join(lowered) + "\n", bare, job.plan).ok
 
 
 @settings(max_examples=80, deadline=None)
@@ -211,7 +215,8 @@ def test_a_column_with_a_gap_drops_by_the_gap_when_its_top_is_taken():
     program = "\n".join(["M9", "G0 X45 Y45 Z240", "G0 X45 Y45 Z30", "M8", "G4 P0.3", "G0 X45 Y45 Z50",
                          "G0 X65 Y45 Z20", "G1 X65 Y45 Z10 F600", "M9", "G4 P0.2", "G0 X65 Y45 Z15",
                          "G0 X45 Y45 Z15", "G0 X45 Y45 Z240"]) + "\n"
-    prof = profile("grbl-gantry-paper")
+    # the sweep alone: a hand-written program that keeps no margins (every clearance mode checks them)
+    prof = dataclasses.replace(profile("grbl-gantry-paper"), side_margin_mm=0.0, clearance_margin_mm=0.0)
     assert verify_program(program, prof, _Worlds(start, goal)).ok
     low = program.replace("G0 X45 Y45 Z15", "G0 X45 Y45 Z9")  # now it meets the part under the gap
     rep = verify_program(low, prof, _Worlds(start, goal))

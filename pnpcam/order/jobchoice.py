@@ -4,14 +4,15 @@ faces (quarter turns, opt-in) and which strategy's plan is built.
 The paper aligns by maximum overlap (ties broken by centring, :func:`pnpcam.plan.align.align`)
 and builds one strategy.  Here the candidates are
 
-* *placements*: the :data:`N_SHIFTS` shifts of largest overlap and every shift tied with them
+* *placements*: the :data:`N_SHIFTS` shifts of largest overlap (fewer on scenes of more than
+  :data:`SCORE_COLUMNS` columns, :func:`shifts_to_score`) and every shift tied with them
   (:func:`~pnpcam.plan.align.best_shifts`), for the file's orientation and, with ``rotate``, the
   destination turned by 90°, 180° and 270° about Z; each scored by its Eq. 1 transport bound
   (the GOS cost, one column flow: a few ms).  Only the paper's alignment and the
   :data:`FEW` − 1 best others whose bound is below the paper's by more than :data:`MIN_GAIN` go
   on (with ``rotate``: that many in the file's orientation and that many turned, so the set
-  holds the one without ``rotate``): all others are pruned by their bound before any toolpath
-  is built;
+  holds the one without ``rotate``; beyond :data:`LARGE_MOVES` moves only the least bound):
+  all others are pruned by their bound before any toolpath is built;
 * *strategies*: each placement left is planned with every strategy asked for (``build``
   without ``-s``: LOS and OPT), and each plan's candidate sequences (its order, the time
   pairing, LOS's stages by time: :mod:`pnpcam.order.objective`) are timed with straight travels;
@@ -51,6 +52,18 @@ HINT_SHIFTS = 12
 FEW = 3
 #: a placement goes on only if its Eq. 1 bound is below the paper's by more than this fraction
 MIN_GAIN = 0.005
+#: columns of a scene up to which :data:`N_SHIFTS` shifts are scored; larger scenes score
+#: proportionally fewer (not below :data:`MIN_SHIFTS`): one column flow takes ~5 ms at 2,500
+#: columns, ~50 ms at 11,000, ~0.4 s at 25,000
+SCORE_COLUMNS = 5_000
+MIN_SHIFTS = 4
+#: beyond this many moves only one placement is timed (the least Eq. 1 bound, the paper's on ties)
+LARGE_MOVES = 25_000
+
+
+def shifts_to_score(columns: int, n: int = N_SHIFTS) -> int:
+    """How many best-overlap shifts to score on a scene of ``columns`` columns (module constants)."""
+    return max(MIN_SHIFTS, min(n, n * SCORE_COLUMNS // max(columns, 1)))
 
 
 @dataclass(frozen=True)
@@ -222,7 +235,9 @@ def choose_job(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: Ma
     turns = (0, 1, 2, 3) if rotate and search else (0,)
     budget.tick("choosing the job: placements scored", 0, 1)
     if search:
-        scored = [ps for ps in placements(source, dest, sopts, turns) if ps[0].paper or fits(ps[1])]
+        sc0 = make_scene(source, dest, sopts)
+        n = shifts_to_score(sc0.shape[0] * sc0.shape[1])
+        scored = [ps for ps in placements(source, dest, sopts, turns, n) if ps[0].paper or fits(ps[1])]
         paper = next(ps for ps in scored if ps[0].paper)
     else:
         sc0 = make_scene(source, dest, sopts)
@@ -241,6 +256,8 @@ def choose_job(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: Ma
     chosen = [paper, *[ps for ps in better if ps[0].turn == 0][: FEW - 1],
               *[ps for ps in better if ps[0].turn != 0][: FEW - 1]]
     chosen.sort(key=lambda ps: scored.index(ps))
+    if paper[1].n_movers + len(paper[1].stock_initial) > LARGE_MOVES:  # a large job: the least bound only
+        chosen = chosen[:1]
     plans: list[tuple[str, Plan]] = []
     index: list[tuple[int, str]] = []
     for k, (pl, sc) in enumerate(chosen):
@@ -273,7 +290,9 @@ def turn_hint(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: Mac
     kept plan won by (``kept_s``, s; :func:`~pnpcam.order.objective.quick_best_s`); None if no
     turned placement's Eq. 1 bound is below ``kept_bound`` by more than :data:`MIN_GAIN`, or it
     is not faster."""
-    turned_ = [ps for ps in placements(source, dest, sopts, (1, 2, 3), HINT_SHIFTS) if fits(ps[1])]
+    cols = max(source.shape[0] * source.shape[1], dest.shape[0] * dest.shape[1])
+    turned_ = [ps for ps in placements(source, dest, sopts, (1, 2, 3), min(HINT_SHIFTS, shifts_to_score(4 * cols)))
+               if fits(ps[1])]
     if not turned_ or turned_[0][0].bound >= kept_bound * (1 - MIN_GAIN):
         return None
     pl, sc = turned_[0]
