@@ -212,12 +212,15 @@ def _scene(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, turn: int, a
 
 
 def placements(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, turns: tuple[int, ...],
-               n_shifts: int = N_SHIFTS) -> list[tuple[Placement, Scene]]:
+               n_shifts: int = N_SHIFTS, budget: Budget = NO_BUDGET) -> list[tuple[Placement, Scene]]:
     """Every candidate placement for ``turns`` (quarter turns), scored by its Eq. 1 bound, least
-    first (ties: turn, then the overlap ranking); the paper's among them when 0 is in ``turns``."""
+    first (ties: turn, then the overlap ranking); the paper's among them when 0 is in ``turns``.
+    ``budget`` hears how many are scored."""
     out: list[tuple[Placement, Scene]] = []
-    for turn in turns:
-        for k, al in enumerate(best_shifts(source.occ, turned(dest, turn).occ, n_shifts)):
+    for t, turn in enumerate(turns):
+        shifts = best_shifts(source.occ, turned(dest, turn).occ, n_shifts)
+        for k, al in enumerate(shifts):
+            budget.tick("choosing the job: placements scored", t * len(shifts) + k, len(turns) * len(shifts))
             sc = _scene(source, dest, sopts, turn, al)
             out.append((Placement(turn, al, lower_bound(sc), turn == 0 and k == 0), sc))
     out.sort(key=lambda ps: (ps[0].bound, ps[0].turn))  # stable: the overlap ranking on ties
@@ -233,11 +236,10 @@ def choose_job(source: VoxelGrid, dest: VoxelGrid, sopts: SceneOptions, prof: Ma
     paper's scene; ``fits``: whether a placement's scene fits the machine (others are dropped)."""
     search = search and sopts.align
     turns = (0, 1, 2, 3) if rotate and search else (0,)
-    budget.tick("choosing the job: placements scored", 0, 1)
     if search:
         sc0 = make_scene(source, dest, sopts)
         n = shifts_to_score(sc0.shape[0] * sc0.shape[1])
-        scored = [ps for ps in placements(source, dest, sopts, turns, n) if ps[0].paper or fits(ps[1])]
+        scored = [ps for ps in placements(source, dest, sopts, turns, n, budget) if ps[0].paper or fits(ps[1])]
         paper = next(ps for ps in scored if ps[0].paper)
     else:
         sc0 = make_scene(source, dest, sopts)
