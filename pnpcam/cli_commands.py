@@ -39,7 +39,6 @@ from pnpcam.plan.planner import (
     bound_for,
     columns,
     lower_bound,
-    plan,
     plan_to_dict,
     sequence,
 )
@@ -77,10 +76,7 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
     read, repair, scale (``--units``, ``--scale``, ``--voxels``, ``--fit``), guard sizes,
     rasterize, align.  Raises PnpcamError subclasses; the notes say what was done."""
     lo = build_load_options(structure, part_mm)
-    sopts = SceneOptions(align=not structure.no_align,
-                         stock=build_stock(base_stock, structure.stock_side, structure.stock_gap,
-                                           structure.stock_row, structure.stock_layers),
-                         z_max=structure.z_max, pitch_mm=part_mm)
+    sopts = scene_options(structure, base_stock, part_mm)
     if structure.fit is None:
         return load_scene(source, dest, lo, sopts, rep, strategy, max_plan_bytes(structure))
     from pnpcam.machine.profile import load_profile
@@ -111,6 +107,14 @@ def load_scene_from_args(structure: StructureArgs, source: str, dest: str, base_
     return fit_scene(rp, fit_opts, sopts, cap, fits, target.name, rep)
 
 
+def scene_options(structure: StructureArgs, base_stock: StockSpec, part_mm: float) -> SceneOptions:
+    """The alignment/stock options of a command line."""
+    return SceneOptions(align=not structure.no_align,
+                        stock=build_stock(base_stock, structure.stock_side, structure.stock_gap,
+                                          structure.stock_row, structure.stock_layers),
+                        z_max=structure.z_max, pitch_mm=part_mm)
+
+
 def inputs_doc(loaded: Loaded) -> list[dict[str, Any]]:
     """The plan JSON's ``inputs``: what was read and how it was scaled and repaired."""
     return [r.to_dict() for r in loaded.inputs]
@@ -137,12 +141,14 @@ max_seconds_option = click.option(
     help="Stop planning with an error after this many seconds (default: no limit).")
 
 
-def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float) -> list[str]:
+def summary_lines(scene: Scene, p: Plan, loaded: Loaded, compute_s: float, why: str | None = None) -> list[str]:
     al = scene.alignment
     lines = [f"source {scene.names[0]}: {loaded.source.count} parts {loaded.source.shape}; "
              f"destination {scene.names[1]}: {loaded.destination.count} parts {loaded.destination.shape}"]
     lines += list(loaded.notes)
-    if al is not None:
+    if why is not None:
+        lines.append(f"alignment: {why}")
+    elif al is not None:
         lines.append(f"alignment: shift {list(al.shift)} cells, overlap {al.overlap} parts"
                      + (f" ({al.ties} equally good shifts, tie broken by centring)" if al.ties > 1 else ""))
     else:
@@ -225,10 +231,13 @@ def max_plan_bytes(structure: StructureArgs) -> int:
     return limit_bytes(MAX_CELLS_DEFAULT if structure.max_cells is None else structure.max_cells)
 
 
-def plan_doc(p: Plan, loaded: Loaded) -> dict[str, Any]:
-    """The plan JSON with its ``inputs`` record (files, scale, pitch, repairs)."""
+def plan_doc(p: Plan, loaded: Loaded, job_choice: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The plan JSON with its ``inputs`` record (files, scale, pitch, repairs) and, from
+    ``build``, its ``job_choice`` (placement, strategy and why: :mod:`pnpcam.order.jobchoice`)."""
     doc = plan_to_dict(p)
     doc["inputs"] = inputs_doc(loaded)
+    if job_choice is not None:
+        doc["job_choice"] = job_choice
     return doc
 
 
@@ -298,8 +307,31 @@ def compare_cmd(source: str, dest: str, seed: int, strategies: str, machine: str
                  else "the strategy's own sequence (build's default --objective time is never slower)")
         click.echo(f"compute s: time to sequence on this computer; machine time: estimate on "
                    f"{prof.name} (firmware junction model) of {whose}, homing excluded; bound: its lower bound")
+        if not structure.no_align:
+            turn = _turn_line(loaded, scene, prof, structure, names, seed, rep)
+            if turn is not None:
+                click.echo(turn)
         for line in loaded.notes:  # after the table, which scripts read by its rows
             click.echo(line)
+
+
+def _turn_line(loaded: Loaded, scene: Scene, prof: Any, structure: StructureArgs, names: list[str], seed: int,
+               rep: Reporter) -> str | None:
+    """``compare``'s line on what a quarter turn of the destination would save (build --rotate),
+    with the first of LOS/OPT compared (else LOS), on the straight-travel estimates."""
+    from pnpcam.order.jobchoice import turn_hint
+    from pnpcam.order.objective import quick_best_s
+    from pnpcam.plan.planner import plan as plan_scene
+
+    st = next((n for n in names if n in ("los", "opt")), "los")
+    rep("what a quarter turn would save (build --rotate)")
+    kept_s = quick_best_s(plan_scene(scene, st, seed), prof)
+    h = turn_hint(loaded.source, loaded.destination, scene_options(structure, prof.stock, structure.pitch_mm or prof.part_mm),
+                  prof, lower_bound(scene), kept_s, st, seed)
+    if h is None:
+        return f"--rotate: no quarter turn of the destination is faster with {st.upper()} (Eq. 1 bounds and straight travels)"
+    return (f"--rotate: {90 * h.turn}° saves {_hms(h.saving_s)} with {st.upper()} (straight-travel estimates, the "
+            f"paper's alignment against the best turned one; Eq. 1 bound {h.bound} against {lower_bound(scene)})")
 
 
 def dump_json(doc: dict[str, Any]) -> str:
@@ -364,7 +396,15 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @click.argument("source")
 @click.argument("dest")
 @click.option("--machine", "-m", default=DEFAULT_MACHINE, show_default=True, help="Machine profile name or .toml path.")
-@click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default="los", show_default=True)
+@click.option("--strategy", "-s", type=click.Choice(STRATEGIES), default=None,
+              help="Build this strategy only (default: LOS and OPT, the fastest program kept; with "
+                   "--objective cost: los).")
+@click.option("--align", "align_mode", type=click.Choice(["time", "overlap"]), default="time", show_default=True,
+              help="time: of the best-overlap shifts, the one the machine runs fastest (scored by the Eq. 1 "
+                   "bound first); overlap: the paper's choice (maximum overlap, ties broken by centring).")
+@click.option("--rotate", is_flag=True,
+              help="Let the destination turn by 90°, 180° or 270° about Z when that is faster (default: the "
+                   "file's orientation; build says how much a turn would save).")
 @seed_option
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=Path("job.gcode"),
               show_default=True, help="G-code file to write (the plan goes beside it as NAME.plan.json); - for "
@@ -381,8 +421,9 @@ def machines_show(ctx: click.Context, name: str) -> None:
 @machines_dir_option
 @dialects_dir_option
 @structure_options
-def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, output: Path,
-              plan_out: Path | None, no_verify: bool, report_path: Path | None, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
+def build_cmd(source: str, dest: str, machine: str, strategy: str | None, align_mode: str, rotate: bool,
+              seed: int, output: Path, plan_out: Path | None,
+              no_verify: bool, report_path: Path | None, objective: str, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...],
               structure: StructureArgs) -> None:
     """Plan SOURCE -> DEST and write a verified G-code program for a machine."""
     from pnpcam.job import build_job
@@ -404,6 +445,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
         # error (checked first) is the one that tells the user what to change
         loaded, scene = load_scene_from_args(structure, source, dest, prof.stock, prof.part_mm, rep,
                                              machines_dirs, dialects_dirs)
+        t_start = time.perf_counter()
         try:
             check_grid_fits(prof, scene.shape, scene.pitch_mm)
         except ToolpathError as exc:
@@ -413,21 +455,12 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                 raise
             raise ToolpathError(f"{exc}; or let pnpcam scale the meshes to the machine: "
                                 f"--fit {shlex.quote(machine)}") from exc
-        check_plan_size(scene, strategy, max_plan_bytes(structure))
-        rep(f"sequencing with {strategy}")
-        t0 = time.perf_counter()
-        p = plan(scene, strategy, seed)
-        dt = time.perf_counter() - t0
-        choice = None
-        if objective == "time":
-            from pnpcam.order.objective import fastest
-
-            rep("choosing the fastest sequence (objective time)")
-            # progress only (the --max-seconds limit is the planner's)
-            choice = fastest(p, prof, Budget(None, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}")))
-            p = choice.plan
+        jc = choose_build(loaded, scene, prof, structure, strategy, align_mode, rotate, seed, objective, rep)
+        scene, p, choice = jc.scene, jc.plan, jc.choice
+        dt = time.perf_counter() - t_start
         rep("toolpaths, timing and post-processing")
-        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {strategy}",),
+        job = build_job(p, prof, (f"job {scene.names[0]} -> {scene.names[1]}, strategy {p.strategy}",
+                                  f"placement {jc.why}"),
                         choice.toolpath if choice is not None else None, choice.timing if choice is not None else None,
                         choice.time_bound if choice is not None else None)
         report = None
@@ -443,7 +476,7 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
                 )
         items: list[tuple[Target, str]] = [(outs["program"], job.program.text)]
         if "plan" in outs:
-            items.append((outs["plan"], dump_json(plan_doc(p, loaded))))
+            items.append((outs["plan"], dump_json(plan_doc(p, loaded, jc.to_dict()))))
         if "report" in outs:
             from pnpcam.cli_report import report_text
 
@@ -451,10 +484,13 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str, seed: int, ou
             title = "job.gcode" if outs["program"].kind == "stdout" else output.name
             items.append((outs["report"], report_text(title, p, job.toolpath, job.timing, prof, report,
                                                       job.program.text, tuple(inputs_doc(loaded)),
-                                                      job.time_bound.total_s)))
+                                                      job.time_bound.total_s, jc.why)))
         write_outputs(items, inputs)  # all of them or none
-        for line in summary_lines(scene, p, loaded, dt):
+        for line in summary_lines(scene, p, loaded, dt, jc.why):
             click.echo(line, err=err)
+        for line in (jc.strategy_line(), jc.turn_line()):
+            if line is not None:
+                click.echo(line, err=err)
         if choice is not None:
             click.echo(f"objective time: kept the {choice.kept} (" +
                        ", ".join(f"{name} {_hms(t)}" for name, t in choice.times_s) +
@@ -485,6 +521,48 @@ def build_targets(output: Path, plan_out: Path | None, report_path: Path | None,
     return {role: t for (role, *_), t in zip(specs, targets, strict=True)}
 
 
+
+
+def choose_build(loaded: Loaded, scene: Scene, prof: Any, structure: StructureArgs, strategy: str | None,
+                 align_mode: str, rotate: bool, seed: int, objective: str, rep: Reporter) -> Any:
+    """``build``'s job: placement, orientation and strategy (:func:`pnpcam.order.jobchoice.choose_job`);
+    the strategies whose dense matrices are over the limit are left out of the default pair."""
+    from pnpcam.order.jobchoice import choose_job
+    from pnpcam.toolpath.generate import check_grid_fits
+
+    if strategy is not None:
+        check_plan_size(scene, strategy, max_plan_bytes(structure))
+        names: tuple[str, ...] = (strategy,)
+    elif objective == "cost":
+        check_plan_size(scene, "los", max_plan_bytes(structure))
+        names = ("los",)
+    else:
+        names = tuple(s for s in ("los", "opt") if _fits_size(scene, s, structure))
+
+    def fits(sc: Scene) -> bool:
+        try:
+            check_grid_fits(prof, sc.shape, sc.pitch_mm)
+        except ToolpathError:
+            return False
+        return True
+
+    if rotate and structure.no_align:
+        raise InputError("--rotate turns the destination to a better placement; --no-align keeps the given "
+                         "positions: give one of them")
+    rep("choosing the job: placement, " + ("orientation, " if rotate else "") + "strategy ("
+        + ", ".join(names) + ")")
+    return choose_job(loaded.source, loaded.destination, scene_options(structure, prof.stock, prof.part_mm), prof,
+                      names, objective == "time", rotate, seed,
+                      Budget(None, lambda what, done, total: rep(f"{what}: {done:,} of {total:,}")),
+                      align_mode == "time", fits)
+
+
+def _fits_size(scene: Scene, strategy: str, structure: StructureArgs) -> bool:
+    try:
+        check_plan_size(scene, strategy, max_plan_bytes(structure))
+    except PlanError:
+        return False
+    return True
 
 
 def plan_path_for(program: Path) -> Path:
@@ -532,6 +610,18 @@ def plan_inputs(path: Path) -> tuple[dict[str, Any], ...]:
         return ()
     raw = doc.get("inputs") if isinstance(doc, dict) else None
     return tuple(d for d in raw if isinstance(d, dict)) if isinstance(raw, list) else ()
+
+
+def plan_placement(path: Path) -> str | None:
+    """The ``job_choice.why`` of the plan JSON at ``path`` (where the destination sits and why),
+    or None when it has none."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    jc = doc.get("job_choice") if isinstance(doc, dict) else None
+    why = jc.get("why") if isinstance(jc, dict) else None
+    return why if isinstance(why, str) else None
 
 
 def picture_title(name: str, p: Plan, inputs: tuple[dict[str, Any], ...], machine: str | None) -> str:

@@ -21,11 +21,12 @@ from pnpcam.verify.simulate import Report
 
 def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, rep: Report | None,
                 program: str | None = None, inputs: tuple[dict[str, Any], ...] = (),
-                time_bound_s: float | None = None) -> str:
+                time_bound_s: float | None = None, placement: str | None = None) -> str:
     """The report page of a built job: with the ``program`` text, the 3-D view draws what the
     file commands and each move knows its G-code lines; ``inputs``: the plan JSON's records of
     the files it was made from (for the setup sheet); ``time_bound_s``: the plan's machine-time
-    lower bound when the caller has it (``build`` does), else it is computed here."""
+    lower bound when the caller has it (``build`` does), else it is computed here;
+    ``placement``: where the destination sits and why (the plan JSON's ``job_choice.why``)."""
     from pnpcam.errors import RenderError
     from pnpcam.report.model import summary, viewer_data
     from pnpcam.report.page import report_html
@@ -46,7 +47,7 @@ def report_text(title: str, p: Plan, tp: Toolpath, tm: Timing, prof: MachineProf
     if bound is None and p.sequence.feasible:
         bound = machine_time_lower_bound(p, prof).total_s
     return report_html(summary(title, p, prof, tm, rep, bound), viewer_data(p, tp, tm, prof, program, rep), png, note,
-                       setup_sheet(p, prof, inputs))
+                       setup_sheet(p, prof, inputs, placement))
 
 
 @main.command("report")
@@ -68,6 +69,7 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
         machine_for,
         plan_inputs,
         plan_path_for,
+        plan_placement,
         profile_inputs,
         read_plan,
         read_program,
@@ -91,7 +93,8 @@ def report_cmd(program: Path, output: Path | None, machine: str | None, plan_pat
         tp = toolpath(p, prof)
         tm = time_toolpath(tp, prof, start_position(prof))
         rep = None if no_verify else verify_program(text, prof, p, trace=True)
-        write_outputs([(out, report_text(program.name, p, tp, tm, prof, rep, text,
-                                         plan_inputs(plan_path or plan_path_for(program))))], inputs)
+        pj = plan_path or plan_path_for(program)
+        write_outputs([(out, report_text(program.name, p, tp, tm, prof, rep, text, plan_inputs(pj),
+                                         placement=plan_placement(pj)))], inputs)
         verdict = "" if rep is None else ("; verified safe" if rep.ok else f"; {len(rep.violations)} VIOLATIONS")
         click.echo(f"wrote {out.shown} ({p.n_moves} moves{verdict})", err=out.kind == "stdout")
