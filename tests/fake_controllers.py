@@ -94,6 +94,20 @@ class Faults:
     corrupt: set[int] = field(default_factory=set)  # garble the n-th raw numbered line (noise)
     busy_every: int | None = None  # "echo:busy: processing" before every n-th ok
     unknown: set[str] = field(default_factory=set)  # command words this build lacks (skipped)
+    stale_resend_at: int | None = None  # on receiving line n: an Error/Resend/ok group asking again for
+    #   line n-1, already acknowledged (a late answer to noise on an earlier line); line n is then taken
+    # the fault matrix of issue 20
+    power_cycle_at: int | None = None  # the board is switched off and on as the n-th line starts executing:
+    #   motion stops, outputs off, position lost; GRBL with $22=1 boots into the homing lock (main.c
+    #   HOMING_INIT_LOCK): banner, "[MSG:'$H'|'$X' to unlock]", Alarm, every G-code line error:9 until $H/$X
+    reset_when: Callable[[int, str], bool] | None = None  # a spontaneous reset (brown-out) as a line for
+    #   which this is true starts executing, e.g. pnpcam's own set-down after a stop (any line, counted or not)
+    noise_at: int | None = None  # from the arrival of the n-th line: line noise — every ok garbled and an
+    #   unreadable line every noise_every_s; status reports stay readable (with Bf: only when $10 has bit 2,
+    #   GRBL report.c: $10=1 reports MPos without the buffer field); set noise_at None to end it
+    noise_every_s: float = 0.01
+    check_bare_ok: bool = False  # GRBL: $C answered with a bare "ok" (no [MSG:Enabled] / [MSG:Disabled], as
+    #   builds with messages off and clones); the mode is entered and left all the same
     # legacy spellings (answer-time faults of the first fake), mapped onto the above
     alarm_after: int | None = None  # = alarm_at n+1
     reset_after: int | None = None  # = reset_at n+1
@@ -278,6 +292,7 @@ class FakeController(threading.Thread):
         self._last_begun = 0
         self._cur_line = ""  # GRBL: the line being executed, as received
         self._queued_n = 0
+        self._noise_t = 0.0
         self._gc_init()
         if kind == "grbl" and locked and self.settings[22]:
             self.state = "Alarm"
@@ -398,10 +413,23 @@ class FakeController(threading.Thread):
             os.write(self.master, data)
 
     def _answer(self, n: int, text: str) -> None:
+        if text.startswith("ok") and self._noisy():
+            self._out(b"o\xfek\r\n")
+            return
         if n and self.faults.garbage_at == n and text.startswith("ok"):
             self._out(b"o\xfek\r\n")
             return
         self.send(text)
+
+    def _noisy(self) -> bool:
+        f = self.faults
+        return f.noise_at is not None and len(self.received) >= f.noise_at
+
+    def _noise_tick(self, now: float) -> None:
+        """Line noise (``faults.noise_at``): an unreadable line every ``noise_every_s``."""
+        if self._noisy() and now - self._noise_t >= self.faults.noise_every_s:
+            self._noise_t = now
+            self._out(b"\xfe\x07r\xff\xe0k\r\n")
 
     def _greet(self) -> None:
         if self.kind == "grbl":
@@ -438,6 +466,7 @@ class FakeController(threading.Thread):
             with self._mx:
                 now = time.monotonic()
                 self._greet_when_booted()
+                self._noise_tick(now)
                 self._step_motion(now)
                 self._step_main()
             if not busy and self.port_lost:
@@ -551,6 +580,11 @@ class FakeController(threading.Thread):
         f = self.faults
         epoch = self._epoch
         if not n or n == self._last_begun:
+            if not n and f.reset_when is not None and line and f.reset_when(0, line):
+                f.reset_when = None
+                self._power_up("brown-out")
+                if epoch != self._epoch:
+                    raise _Abort
             return  # once per line
         self._last_begun = n
         if f.on_execute is not None:
@@ -561,6 +595,11 @@ class FakeController(threading.Thread):
             self._hard_limit(n)
         elif n and n == f.reset_at:
             self._power_up("brown-out")
+        elif n and n == f.power_cycle_at:
+            self._power_up("power-cycle") if self.kind != "klipper" else self._klipper_shutdown(n)
+        elif f.reset_when is not None and f.reset_when(n, line):
+            f.reset_when = None  # once
+            self._power_up("brown-out") if self.kind != "klipper" else self._klipper_shutdown(n)
         elif n and n == f.reboot_at and self.kind != "grbl":
             self._power_up("reboot")
         if epoch != self._epoch:
@@ -871,7 +910,8 @@ class FakeController(threading.Thread):
         if code == "$C":
             if self.state == "Check":  # system.c: leaving check mode resets
                 self._log("other", "$C")
-                self.send("[MSG:Disabled]")
+                if not f.check_bare_ok:
+                    self.send("[MSG:Disabled]")  # report.c MESSAGE_DISABLED
                 self.send("ok")
                 self._stop_motion()
                 self._outputs_off("reset")
@@ -883,7 +923,8 @@ class FakeController(threading.Thread):
                 return
             self.state = "Check"
             self.checked = []
-            self.send("[MSG:Enabled]")
+            if not f.check_bare_ok:
+                self.send("[MSG:Enabled]")  # report.c MESSAGE_ENABLED
             self.send("ok")
             return
         self.received.append(line)
@@ -1243,6 +1284,11 @@ class FakeController(threading.Thread):
                 self._line_error("checksum mismatch")
                 return
             nxt = len(self.received) + 1
+            if f.stale_resend_at == nxt and "M110" not in code and num > 1:
+                # a late Error/Resend/ok group for line num-1, which was taken and acknowledged
+                self.send(f"Error:checksum mismatch, Last Line: {num - 2}")
+                self.send(f"Resend: {num - 1}")
+                self.send("ok")
             if f.bogus_resend_at == nxt and "M110" not in code:
                 # a confused line counter: asks again for a line it already acknowledged
                 k = max(1, num - 4)
@@ -1389,9 +1435,8 @@ class FakeController(threading.Thread):
         elif word == "M211":
             if "S" in w:
                 self.soft_endstops = bool(w["S"])
-            lo, hi = (0.0, 0.0, 0.0), self.travel_mm
-            self.send(f"echo:Soft endstops: {'On' if self.soft_endstops else 'Off'}   "
-                      f"Min:  X{lo[0]:.2f} Y{lo[1]:.2f} Z{lo[2]:.2f}   Max:  X{hi[0]:.2f} Y{hi[1]:.2f} Z{hi[2]:.2f}")
+            for text in self._m211():
+                self.send(text)
         elif word == "M503":
             for text in self._m503():
                 self.send(text)
@@ -1412,7 +1457,15 @@ class FakeController(threading.Thread):
                 "echo:; Advanced (B<min_segment_time_us> S<min_feedrate> T<min_travel_feedrate> J<junc_dev>):",
                 "echo:  M205 B20000.00 S0.00 T0.00 J0.01",
                 "echo:; Home offset:", "echo:  M206 X0.00 Y0.00 Z0.00",
-                "echo:; Soft endstops:", f"echo:  M211 S{int(self.soft_endstops)}"]
+                "echo:; Soft endstops:", *self._m211()]
+
+    def _m211(self) -> list[str]:
+        """Marlin 2.1 M211.cpp M211_report(): the replayable line, then both bounds (logical mm;
+        STR_SOFT_MIN "  Min: ", STR_SOFT_MAX "  Max: ", each axis " X" value)."""
+        lo, hi = (0.0, 0.0, 0.0), self.travel_mm
+        on = self.soft_endstops
+        return [f"echo:  M211 S{int(on)} ; {'ON' if on else 'OFF'}",
+                f"echo:  Min:  X{lo[0]:.2f} Y{lo[1]:.2f} Z{lo[2]:.2f}   Max:  X{hi[0]:.2f} Y{hi[1]:.2f} Z{hi[2]:.2f}"]
 
     def _plan_end(self) -> Vec:
         return self.planner[-1].target if self.planner else self.mpos

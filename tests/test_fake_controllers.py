@@ -584,10 +584,10 @@ def test_marlin_reports_m503_m211_and_clamping_soft_endstops() -> None:
         got = cl.until(lambda x: x == "ok")
         assert "echo:  M92 X80.00 Y80.00 Z400.00" in got and "echo:  M203 X150.00 Y150.00 Z20.00" in got
         assert "echo:  M201 X1000.00 Y1000.00 Z100.00" in got and "echo:  M206 X0.00 Y0.00 Z0.00" in got
-        assert "echo:  M211 S1" in got and any(x.startswith("echo:  M204 P") for x in got)
+        assert "echo:  M211 S1 ; ON" in got and any(x.startswith("echo:  M204 P") for x in got)
         cl.send("M211\n")
-        assert cl.oks(1)[0] == ("echo:Soft endstops: On   Min:  X0.00 Y0.00 Z0.00   "
-                                "Max:  X700.00 Y700.00 Z300.00")
+        assert cl.oks(1)[:2] == ["echo:  M211 S1 ; ON",  # Marlin 2.1 M211.cpp M211_report()
+                                 "echo:  Min:  X0.00 Y0.00 Z0.00   Max:  X700.00 Y700.00 Z300.00"]
         cl.send("G0 X800 Y-5 Z10\nM400\n")  # clamped to the soft endstops, no error
         cl.oks(2)
         assert fake.position_mm == (700.0, 0.0, 10.0)
@@ -663,3 +663,71 @@ def test_estop_button() -> None:
         cl.send("M114\n")
         with pytest.raises(TimeoutError):
             cl.line(0.1)  # halted: nothing is answered until a reset
+
+
+def test_grbl_power_cycle_boots_into_the_homing_lock() -> None:
+    """$22=1: banner, the lock message, Alarm at MPos 0; G-code error:9 until $H."""
+    with grbl(Faults(power_cycle_at=3), time_scale=0.01) as (fake, cl):
+        cl.send("M8\nG0 X700 Y10 Z200\nG0 X10 Y10 Z200\n")
+        got = cl.until(lambda x: x == BANNER)
+        assert "ALARM:3" not in got and cl.line() == "[MSG:'$H'|'$X' to unlock]"
+        assert fake.position_lost and not fake.vacuum and fake.alarm
+        assert fake.executed[-1].cause == "power-cycle"
+        assert cl.status().startswith("<Alarm|MPos:0.000,0.000,0.000|")
+        cl.send("G0 X1\n")
+        assert cl.line() == "error:9"
+        cl.send("$H\n")
+        assert cl.oks(1)[-1] == "ok" and not fake.position_lost and not fake.alarm
+
+
+def test_grbl_line_noise_with_and_without_the_buffer_field() -> None:
+    for mask, bf in ((3, True), (1, False)):
+        with grbl(Faults(noise_at=2), time_scale=0.001, settings={10: mask}) as (fake, cl):
+            cl.send("G21\n")
+            assert cl.line() == "ok"
+            cl.send("G0 X10 Y10 Z10\n")
+            raw = b""
+            while raw.count(b"\n") < 4:
+                raw += cl.port.read(64)
+            assert b"o\xfek" in raw and b"\xfe\x07" in raw  # the ok garbled, noise between
+            assert fake.wait(lambda f: len(motions(f)) == 1)  # the line ran all the same
+            cl.buf = b""
+            cl.send("?")
+            st = cl.until(lambda x: x.startswith("<"))[-1]
+            assert ("|Bf:" in st) == bf
+            fake.faults.noise_at = None
+            cl.port.reset_input_buffer()
+            cl.buf = b""
+            cl.send("G4 P0\n")
+            assert cl.until(lambda x: x == "ok")
+
+
+def test_grbl_check_mode_answers_and_a_bare_ok() -> None:
+    with grbl() as (fake, cl):
+        cl.send("$C\n")
+        assert cl.oks(1) == ["[MSG:Enabled]", "ok"] and fake.check_mode
+        cl.send("$C\n")
+        assert cl.until(lambda x: x == BANNER)[:2] == ["[MSG:Disabled]", "ok"] and not fake.check_mode
+    with grbl(Faults(check_bare_ok=True)) as (fake, cl):
+        cl.send("$C\n")
+        assert cl.oks(1) == ["ok"] and fake.check_mode
+        assert cl.status().startswith("<Check|")
+        cl.send("$C\n")
+        assert cl.until(lambda x: x == BANNER)[0] == "ok" and not fake.check_mode
+
+
+def test_grbl_reset_when_a_line_starts() -> None:
+    with grbl(Faults(reset_when=lambda n, line: line.startswith("M9")), time_scale=0.01) as (fake, cl):
+        cl.send("M8\nG0 X10 Y10 Z10\nM9\n")
+        cl.until(lambda x: x == BANNER)
+        assert fake.executed[-1].kind == "reset" and fake.position_lost and fake.faults.reset_when is None
+
+
+def test_marlin_stale_resend_for_an_acknowledged_line() -> None:
+    with board("marlin", Faults(stale_resend_at=3)) as (fake, cl):
+        cl.send(nline(1, "G90") + nline(2, "G0 X1"))
+        cl.oks(2)
+        cl.send(nline(3, "M400"))
+        got = cl.oks(2)
+        assert got == ["Error:checksum mismatch, Last Line: 1", "Resend: 2", "ok", "ok"]
+        assert fake.received == ["G90", "G0 X1", "M400"]  # line 3 taken all the same, line 2 once
