@@ -158,6 +158,19 @@ def report_stop(exc: StreamStopped, program: Path, port: str, homes: bool) -> No
     click.echo(f"  next: {next_command(exc, program, port, homes)}", err=True)
 
 
+def _confirm_home(home_ok: bool) -> Any:
+    """The operator's word that the machine may home: ``--home``, else a prompt on a terminal,
+    else no."""
+    def confirm(question: str) -> bool:
+        if home_ok:
+            return True
+        if not sys.stdin.isatty():
+            return False
+        return click.confirm(f"\n{question}", default=False, err=True)
+
+    return confirm
+
+
 class _Interrupts:
     """Counts Ctrl-C presses instead of raising KeyboardInterrupt mid-write."""
 
@@ -217,6 +230,10 @@ class _ProgressFeed:
                    "its place cell: placed).")
 @click.option("--from-move", type=click.IntRange(min=1), default=None,
               help="Experts: start at this move boundary (the preamble is sent first, then a lift to clearance).")
+@click.option("--home", "home_ok", is_flag=True,
+              help="The machine is clear and the gripper empty: if the controller has lost its position "
+                   "(power-up, reset) and reports homing enabled (GRBL $22=1), home it ($H) before the job. "
+                   "Without it pnpcam asks on a terminal and refuses otherwise.")
 @click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
               help="Give up after this many seconds without an answer.")
 @click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
@@ -236,7 +253,7 @@ class _ProgressFeed:
 def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, resume: bool,
                held_part: str | None, from_move: int | None, timeout_s: float, startup_wait_s: float,
                plan_path: Path | None, no_verify: bool, quiet: bool, check_only: bool, preflight: bool,
-               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
+               home_ok: bool, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Send PROGRAM to the controller at PORT with the machine's flow control; stop safely and
     resume exactly once."""
     from pnpcam.machine.profile import load_profile
@@ -266,12 +283,14 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         moves_done = 0
         runs = 1
         position_lost = False
+        kept_alarm = False  # the last run stopped at an alarm that keeps the position (GRBL ALARM:2)
         if resume:
             old = read_journal(jpath)
             rp = resume_point(old, str(jpath), sha, prof.name, held_part, prof.home_at_start)
             moves_done, start = rp.moves_done, rp.from_move
             runs = old.runs + 1
             position_lost = old.position_lost
+            kept_alarm = not position_lost and old.ended is not None and old.ended.reason == "alarm"
         else:
             start = from_move or 1
             moves_done = start - 1
@@ -295,7 +314,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
                            messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
-                           link=prof.dialect.link)
+                           link=prof.dialect.link, home=prof.dialect.home)
         interrupts = _Interrupts()
         jfile = JournalFile(jpath)
         journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
@@ -303,7 +322,9 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         job = Job(out=out, facts=facts(out, prof, unguarded=unguarded), cells=cells_by_move(text), journal=journal,
                   write_journal=jfile.write, moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost, check_first=preflight and start == 1 and not resume,
+                  may_unlock=kept_alarm,
+                  check_first=preflight and start == 1 and moves_done == 0,
+                  confirm_home=_confirm_home(home_ok),
                   queries=queries(prof) if preflight else (),
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         from pnpcam.render.progress import Progress

@@ -5,6 +5,8 @@ Only the CLI maps these to exit codes (see ``EXIT_CODES`` in :mod:`pnpcam.cli`).
 
 from __future__ import annotations
 
+import enum
+
 
 class PnpcamError(Exception):
     """Root of every error pnpcam raises on purpose."""
@@ -54,39 +56,69 @@ class RenderError(PnpcamError):
     """A picture cannot be drawn (e.g. Pillow, the ``preview`` extra, is not installed)."""
 
 
+class StopReason(enum.StrEnum):
+    """Why a streaming run stopped (the values are the journal's and the report's words)."""
+
+    ERROR = "error"  # the controller rejected a line
+    ALARM = "alarm"
+    RESET = "reset"  # the controller (re)started: a banner, a reboot, an MCU shutdown
+    PORT_LOST = "port-lost"
+    TIMEOUT = "timeout"  # no answer within the deadline
+    INTERRUPT = "interrupt"  # Ctrl-C (or a signal handled like it)
+    GARBLED = "garbled"  # an answer to a line arrived unreadable
+    LINE_NOISE = "line noise"  # a burst of unreadable answers
+    RESEND_REFUSED = "resend-refused"
+    HALT = "halt"
+    UNKNOWN_COMMAND = "unknown-command"
+    REFUSED = "refused"  # pre-flight: nothing of the program ran
+
+
+class HeldStatus(enum.StrEnum):
+    """Where the part of the stop's move is (the values are the report's words)."""
+
+    NONE = ""  # no part involved
+    HELD = "held"  # in the gripper, vacuum on
+    MAY_HAVE_FALLEN = "may have fallen"  # it was in the gripper when the vacuum went off
+    UNCERTAIN = "uncertain"  # may or may not have been gripped
+    PLACED = "placed"  # pnpcam set it down at its place cell
+    RETURNED = "returned"  # pnpcam put it back at its pick cell
+
+
 class StreamStopped(StreamError):
     """A streaming run stopped before the end.  Carries what the CLI reports (never parsed
     back from the message).
 
     Attributes:
-        reason: ``error``, ``alarm``, ``reset``, ``port-lost``, ``timeout``, ``interrupt``,
-            ``garbled``, ``resend-refused``, ``halt``, ``unknown-command``, ``refused``.
+        reason: a :class:`StopReason` (a ``str``: compares equal to its value).
         detail: the controller's words or what happened, in plain text.
         line, move: program file line and 1-based move the stop concerns (0 = preamble).
         moves_done, n_moves: moves whose part is placed / moves in the program.
-        held: the part in the gripper ``(move, pick, place)`` or None.
-        held_status: ``"held"``, ``"may have fallen"``, ``"placed"`` / ``"returned"`` (pnpcam set
-            it down), ``"uncertain"`` or ``""`` (no part involved).
+        held: the part of the stop's move ``(move, pick, place)`` or None.
+        held_status: a :class:`HeldStatus` (a ``str``).
         machine_now: what the machine is doing now, in plain words.
         position_lost: a reset or alarm may have lost the machine position (re-home).
         resumable: ``--resume`` can continue (possibly after ``--held-part``).
+        ran_to_line: the last program file line known to have run (0 = none), for the report.
     """
 
     def __init__(self, reason: str, detail: str, line: int, move: int, moves_done: int, n_moves: int,
                  held: tuple[int, tuple[int, int, int], tuple[int, int, int]] | None, held_status: str,
-                 machine_now: str, position_lost: bool, resumable: bool = True) -> None:
+                 machine_now: str, position_lost: bool, resumable: bool = True, ran_to_line: int = 0) -> None:
         super().__init__(f"line {line} (move {move}): {detail}")
-        self.reason = reason
+        self.reason = StopReason(reason)
         self.detail = detail
         self.line = line
         self.move = move
         self.moves_done = moves_done
         self.n_moves = n_moves
         self.held = held
-        self.held_status = held_status
+        self.held_status = HeldStatus(held_status)
         self.machine_now = machine_now
         self.position_lost = position_lost
         self.resumable = resumable
+        self.ran_to_line = ran_to_line
+
+
 class OutputError(PnpcamError):
     """An output file (plan, program, picture) cannot be written: missing folder, permissions,
     full disk.  Not the input's fault, so it has its own exit code."""

@@ -302,7 +302,7 @@ def test_grbl_check_mode_reports_the_rejected_line_and_leaves_the_mode(controlle
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
 def test_grbl_check_mode_needs_an_idle_controller(controller, grbl_program):
     controller.alarm = True
-    with pytest.raises(StreamError, match=r"\$X"):
+    with pytest.raises(StreamError, match=r"home it first"):
         check_to(controller, grbl_program)
 
 

@@ -431,13 +431,14 @@ def test_a_crash_of_pnpcam_leaves_a_journal_the_resume_finishes_from(job_files):
     """``kill -9`` of pnpcam in the middle of a carry on a board that resets when DTR rises: the
     board runs on with what it had received (the port was closed with HUPCL cleared, so no
     reset); the journal on disk is readable and says which part may be held; after the operator's
-    word the resume finishes — every part placed once, no collision, nothing run twice."""
+    word the resume finishes — every part placed once, no collision, nothing run twice.  The
+    first open resets the board into GRBL's homing lock ($22=1): the operator's --home homes it."""
     prog, job = job_files
     fake = FakeController("grbl", None, time_scale=0.01, reset_on_open=True)
     fake.start()
     try:
         cmd = [sys.executable, "-m", "pnpcam", "stream", str(prog), "--port", fake.path, "--startup-wait", "0",
-               "--timeout", "3", "--no-preflight", "-q"]
+               "--timeout", "3", "--no-preflight", "-q", "--home"]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             assert fake.wait(lambda f: any(e.kind == "vacuum_on" for e in f.executed), timeout_s=30)

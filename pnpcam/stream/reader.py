@@ -1,0 +1,127 @@
+"""The one read loop of the streamer: answer lines against a deadline that no answer extends.
+
+Every wait of :mod:`pnpcam.stream.streamer` (the stream, the drains, the handshake, the
+pre-flight queries, check mode, the set-down) reads through :meth:`Reader.next`: it returns the
+next classified answer, or None once ``deadline`` (the clock's monotonic seconds) has passed —
+or the operator has pressed Ctrl-C since the caller last looked — with none.  A deadline is set
+by the caller when its wait begins; answers that carry no progress (status reports, ``echo:``
+chatter, garbage) never move it, so line noise cannot keep a wait alive for ever (issue 20).
+
+A burst of unreadable answers is itself a fault: after ``noise_burst`` garbled lines with no
+readable answer to a line in between (status reports do not count: GRBL's are short and get
+through noise that garbles the rest) :class:`LineNoise` is raised.  Port failures (``OSError``
+and pyserial's ``SerialException``, by class name) raise :class:`PortLost`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+from pnpcam.post.dialect import Link
+from pnpcam.stream.answers import Answer, Kind, classify
+
+
+class Port(Protocol):
+    def write(self, data: bytes) -> int | None: ...
+
+    def readline(self) -> bytes: ...
+
+    def reset_input_buffer(self) -> None: ...
+
+
+class Clock(Protocol):
+    def monotonic(self) -> float: ...
+
+    def sleep(self, s: float) -> None: ...
+
+
+class PortLost(Exception):
+    """The port raised an error (the cable, the driver): ``cause`` is the port's exception."""
+
+    def __init__(self, cause: BaseException) -> None:
+        super().__init__(str(cause))
+        self.cause = cause
+
+
+class LineNoise(Exception):
+    """``count`` unreadable answers in a row; ``last`` is the last of them, as received."""
+
+    def __init__(self, count: int, last: str) -> None:
+        super().__init__(f"{count} unreadable answers in a row, the last {last!r}")
+        self.count, self.last = count, last
+
+
+def port_error(exc: BaseException) -> bool:
+    """Whether ``exc`` from a port means the port failed."""
+    return isinstance(exc, OSError) or "Serial" in type(exc).__name__
+
+
+#: garbled answers in a row that make a line-noise stop
+NOISE_BURST = 8
+
+
+class Reader:
+    """Reads classified answers from ``port`` (see module doc).
+
+    Args:
+        port: the serial port (``readline`` returns within its own short timeout).
+        link: the dialect's answer patterns.
+        clock: monotonic time.
+        interrupts: how many times the operator pressed Ctrl-C so far.
+        noise_burst: garbled answers in a row that raise :class:`LineNoise`.
+    """
+
+    def __init__(self, port: Port, link: Link, clock: Clock, interrupts: Callable[[], int] = lambda: 0,
+                 noise_burst: int = NOISE_BURST) -> None:
+        self.port = port
+        self.link = link
+        self.clock = clock
+        self.interrupts = interrupts
+        self.noise_burst = noise_burst
+        self.garbled = 0  # garbled answers since the last readable answer to a line
+        self.seen_interrupts = 0  # Ctrl-C presses the caller has looked at
+        self.heard = 0.0  # when the last answer (any) arrived
+
+    def line(self) -> str:
+        """One raw line (stripped; "" after the port's own timeout). PortLost on a port failure."""
+        try:
+            raw = self.port.readline()
+        except Exception as exc:
+            if port_error(exc):
+                raise PortLost(exc) from exc
+            raise
+        return raw.decode("latin-1").strip()
+
+    def next(self, deadline: float) -> Answer | None:
+        """The next answer; None when ``deadline`` passed first, or the operator pressed Ctrl-C
+        since :attr:`seen_interrupts`.  LineNoise after a burst of garbled answers."""
+        while True:
+            text = self.line()
+            if text:
+                self.heard = self.clock.monotonic()
+                a = classify(text, self.link)
+                if a.kind is Kind.GARBLED:
+                    self.garbled += 1
+                    if self.garbled >= self.noise_burst:
+                        n, self.garbled = self.garbled, 0
+                        raise LineNoise(n, text)
+                elif a.kind is not Kind.STATUS:
+                    self.garbled = 0
+                return a
+            if self.interrupts() > self.seen_interrupts or self.clock.monotonic() >= deadline:
+                return None
+
+    def interrupted(self) -> int:
+        """Ctrl-C presses so far, marking them seen."""
+        self.seen_interrupts = self.interrupts()
+        return self.seen_interrupts
+
+    def drop_input(self) -> None:
+        """Discard what the port has received and not yet read."""
+        try:
+            self.port.reset_input_buffer()
+        except Exception as exc:
+            if port_error(exc):
+                raise PortLost(exc) from exc
+            raise
