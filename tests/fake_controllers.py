@@ -94,8 +94,9 @@ class Faults:
     corrupt: set[int] = field(default_factory=set)  # garble the n-th raw numbered line (noise)
     busy_every: int | None = None  # "echo:busy: processing" before every n-th ok
     unknown: set[str] = field(default_factory=set)  # command words this build lacks (skipped)
-    stale_resend_at: int | None = None  # on receiving line n: an Error/Resend/ok group asking again for
-    #   line n-1, already acknowledged (a late answer to noise on an earlier line); line n is then taken
+    stale_resend_at: int | str | None = None  # on receiving line n (or the first line received as exactly
+    #   this text, e.g. "M400" unnumbered: pnpcam's drain): an Error/Resend/ok group asking again for the
+    #   last line taken, already acknowledged (a late answer to noise on an earlier line); the line is then taken
     # the fault matrix of issue 20
     power_cycle_at: int | None = None  # the board is switched off and on as the n-th line starts executing:
     #   motion stops, outputs off, position lost; GRBL with $22=1 boots into the homing lock (main.c
@@ -403,6 +404,9 @@ class FakeController(threading.Thread):
 
     # -- output ----------------------------------------------------------------------
     def send(self, text: str) -> None:
+        if text.startswith("ok") and self._noisy():
+            self._out(b"o\xfek\r\n")
+            return
         self._out((text + "\r\n").encode(errors="replace"))
 
     def _out(self, data: bytes) -> None:
@@ -413,9 +417,6 @@ class FakeController(threading.Thread):
             os.write(self.master, data)
 
     def _answer(self, n: int, text: str) -> None:
-        if text.startswith("ok") and self._noisy():
-            self._out(b"o\xfek\r\n")
-            return
         if n and self.faults.garbage_at == n and text.startswith("ok"):
             self._out(b"o\xfek\r\n")
             return
@@ -1284,11 +1285,8 @@ class FakeController(threading.Thread):
                 self._line_error("checksum mismatch")
                 return
             nxt = len(self.received) + 1
-            if f.stale_resend_at == nxt and "M110" not in code and num > 1:
-                # a late Error/Resend/ok group for line num-1, which was taken and acknowledged
-                self.send(f"Error:checksum mismatch, Last Line: {num - 2}")
-                self.send(f"Resend: {num - 1}")
-                self.send("ok")
+            if f.stale_resend_at == nxt and "M110" not in code:
+                self._stale_resend()
             if f.bogus_resend_at == nxt and "M110" not in code:
                 # a confused line counter: asks again for a line it already acknowledged
                 k = max(1, num - 4)
@@ -1301,6 +1299,8 @@ class FakeController(threading.Thread):
             self.last_line = num
         else:
             code = line
+            if f.stale_resend_at == line:
+                self._stale_resend()
         code = code.split(";", 1)[0].strip()
         if not code:
             return
@@ -1312,6 +1312,14 @@ class FakeController(threading.Thread):
         if f.port_loss_at == n:
             self._lose_port()
         self._queue.append((n, code))
+
+    def _stale_resend(self) -> None:
+        """A late Error/Resend/ok group for the last line taken (acknowledged already)."""
+        self.faults.stale_resend_at = None  # once
+        last = self.last_line
+        self.send(f"Error:checksum mismatch, Last Line: {last - 1}")
+        self.send(f"Resend: {last}")
+        self.send("ok")
 
     def _emergency_scan(self, chunk: bytes) -> None:
         """Marlin's emergency parser watches the bytes as they arrive (serial ISR)."""

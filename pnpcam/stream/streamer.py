@@ -1154,9 +1154,9 @@ class Streamer:
             if held is not None and not held.certain:
                 status = HeldStatus.UNCERTAIN
             ran = self.job.out.file_line[self.exec_idx] if self.exec_idx >= 0 else 0
-            now = (f"held at rest, then emptied by a soft reset (position {'kept' if kept else 'lost'}): lines up to "
-                   f"file line {ran} ran, nothing after line {self.job.out.file_line[max(self.acked - 1, 0)]} will; "
-                   "vacuum off")
+            now = (f"held at rest, then emptied by a soft reset (position {'kept' if kept else 'lost'}): the lines "
+                   f"up to file line {ran} ran, perhaps a few motions after it, and nothing more will (a cycle "
+                   "start runs nothing); vacuum off")
             return held, status, now, kept
         held = self._doubt(self._held_part())
         status = HeldStatus.NONE if held is None else (HeldStatus.HELD if held.certain else HeldStatus.UNCERTAIN)
