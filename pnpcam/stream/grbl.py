@@ -11,13 +11,13 @@ What a banner or an alarm means is the dialect's data (``[link]``: ``reset``, ``
 from __future__ import annotations
 
 import re
-from collections import deque
 
 from pnpcam.errors import StopReason, StreamError
 from pnpcam.stream.answers import Answer, Kind
 from pnpcam.stream.prepare import Outgoing
 from pnpcam.stream.session import Controller, Session, Stop
 from pnpcam.stream.state import State
+from pnpcam.stream.window import CharCount
 
 _HOMING = re.compile(r"^\$22=(\d+)", re.MULTILINE)  # GRBL $$: homing cycle enabled (settings.c, report.c)
 
@@ -49,8 +49,7 @@ def drain(s: Session) -> None:
                     and st.rx_free >= s._rx_max and (st.planner_free or 0) >= s._planner_max:
                 # idle, planner and receive buffer empty: the unanswered lines never arrived
                 s.log(f"{len(s.pending)} lines sent were never received (lost on the line)")
-                s.rejected.update(i for i, _ in s.pending)
-                s.pending.clear()
+                s.rejected.update(s.win.rewind())
                 return
             if st is not None and st.state == "Hold" and st.sub == 1:
                 continue  # GRBL report.c: Hold:1 still decelerating, Hold:0 complete
@@ -61,7 +60,7 @@ def drain(s: Session) -> None:
         elif a.kind is Kind.OK and s.pending:
             s._ack()
         elif a.kind is Kind.ERROR and s.pending:
-            s.rejected.add(s.pending.popleft()[0])  # rejected: it never runs
+            s.rejected.add(s.win.answered())  # rejected: it never runs
         elif a.kind in (Kind.ALARM, Kind.RESET):
             raise Stop(StopReason.ALARM if a.kind is Kind.ALARM else StopReason.RESET, s._concern(),
                         f"controller reported {s._why(a.text)} while draining",
@@ -129,7 +128,7 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
         elif a.kind is Kind.OK and s.pending:
             s._ack()
         elif a.kind is Kind.ERROR and s.pending:
-            s.rejected.add(s.pending.popleft()[0])
+            s.rejected.add(s.win.answered())
         elif a.kind in (Kind.ALARM, Kind.RESET):
             return True, False
     s.log("the hold has come to rest: soft reset to empty the controller (position kept)")
@@ -155,10 +154,9 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
         elif a.kind is Kind.OK and s.pending:
             s._ack()
         elif a.kind is Kind.ERROR and s.pending:
-            s.rejected.add(s.pending.popleft()[0])
+            s.rejected.add(s.win.answered())
     # every line not answered by now was dropped with the buffers: it never runs
-    s.rejected.update(i for i, _ in s.pending)
-    s.pending.clear()
+    s.rejected.update(s.win.rewind())
     s.status = s._query_status()
     return True, kept
 
@@ -206,26 +204,20 @@ def _check_answer(s: Session, deadline: float) -> Answer:
 
 
 def _check_lines(s: Session, out: Outgoing) -> int:
-    cap = s.cfg.rx_buffer_bytes - 1
-    pending: deque[tuple[int, int]] = deque()
-    used = i = acked = 0
+    win = CharCount(s.cfg.rx_buffer_bytes - 1)  # check mode streams by character counting too
+    i = acked = 0
     n = len(out.text)
     deadline = s.clock.monotonic() + s.cfg.timeout_s
     while acked < n:
-        while i < n:
-            size = len(out.text[i]) + 1
-            if used + size > cap:
-                break
+        while i < n and win.room(len(out.text[i]) + 1):
             s._send(out.text[i])
-            pending.append((i, size))
-            used += size
+            win.sent(i, len(out.text[i]) + 1)
             i += 1
         a = _check_answer(s, deadline)
-        if a.kind in (Kind.OK, Kind.ERROR) and pending:
+        if a.kind in (Kind.OK, Kind.ERROR) and win.pending:
             deadline = s.clock.monotonic() + s.cfg.timeout_s
-            idx, size = pending.popleft()
-            used -= size
-            s._in_flight = len(pending)
+            idx = win.answered()
+            s._in_flight = len(win.pending)
             if a.kind is Kind.ERROR:
                 raise StreamError(f"line {out.file_line[idx]} (move {out.move[idx]}): controller answered "
                                   f"{s._why(a.text)} to {out.text[idx]!r}")

@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-from collections import deque
-
 from pnpcam.errors import StopReason
 from pnpcam.stream.answers import Kind
 from pnpcam.stream.session import Controller, Session, Stop
@@ -64,16 +62,15 @@ def drain(s: Session) -> None:
             if num is not None and num > s.acked and s.pending:
                 # a line in flight refused: Marlin refuses every numbered line behind it too
                 # (each with its own group), nothing of them runs; the sync line is unnumbered
-                refused = [i for i, _ in s.pending if i + 1 >= num]
+                refused = s.win.drop_from(num - 1)
                 s.rejected.update(refused)
                 s._skip_oks += max(0, len(refused) - 1)
                 waiting -= len(refused)
-                s.pending = deque(e for e in s.pending if e[0] + 1 < num)
                 s.log(f"lines from {num} refused while draining ({a.text}): they never run")
             else:
                 s.log(f"stale {a.text!r} for a line already acknowledged: ignored")
         elif a.kind is Kind.ERROR and s.pending:
-            s.rejected.add(s.pending.popleft()[0])
+            s.rejected.add(s.win.answered())
             waiting -= 1
         elif a.kind in (Kind.RESET, Kind.HALT):
             raise Stop(StopReason.RESET if a.kind is Kind.RESET else StopReason.HALT, s._concern(),

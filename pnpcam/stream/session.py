@@ -26,6 +26,7 @@ from pnpcam.stream.prepare import Outgoing
 from pnpcam.stream.reader import Clock, LineNoise, Port, PortLost, Reader, port_error
 from pnpcam.stream.state import State, transition
 from pnpcam.stream.tracker import Tracker
+from pnpcam.stream.window import CharCount, OkPerLine, Window
 
 
 class SystemClock:
@@ -98,6 +99,13 @@ def _noprogress(_a: int, _b: int, _c: int, _d: int) -> None:
     return None
 
 
+def window_for(cfg: StreamConfig) -> Window:
+    """The send window of ``cfg``'s protocol (:mod:`pnpcam.stream.window`)."""
+    if cfg.protocol == "char-count":
+        return CharCount(cfg.rx_buffer_bytes - 1)
+    return OkPerLine(cfg.max_in_flight)
+
+
 class Stop(Exception):
     """A stop: its reason, the index of the line it concerns, what happened, and whether the
     machine position survives it (data, never parsed back from ``detail``)."""
@@ -168,8 +176,7 @@ class Session:
         self._last_q = 0.0  # when the last status query went out
         self._moved_at: tuple[object, ...] | None = None  # last status position (progress = it changed)
         # per run (reset by stream())
-        self.pending: deque[tuple[int, int]] = deque()  # (index, bytes) sent, not yet answered
-        self._used = 0  # bytes of the pending lines
+        self.win = window_for(cfg)  # the lines sent, not yet answered
         self.sent = self.acked = 0
         self._skip_oks = 0
         self.doubtful: set[int] = set()  # lines whose answer arrived unreadable
@@ -364,9 +371,13 @@ class Session:
                 and (st.planner_free is None or st.planner_free >= self._planner_max)):
             self._mark_executed(self.acked - 1)
 
+    @property
+    def pending(self) -> deque[tuple[int, int]]:
+        """(index, bytes) of the lines sent and not yet answered, oldest first."""
+        return self.win.pending
+
     def _ack(self) -> int:
-        idx, size = self.pending.popleft()
-        self._used -= size
+        idx = self.win.answered()
         self.acked = max(self.acked, idx + 1)
         f = self.job.facts
         if f.proves[idx] or (f.kind[idx] != MOTION and self.exec_idx == idx - 1):

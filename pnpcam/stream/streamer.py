@@ -45,7 +45,6 @@ in its class name) are the ``port-lost`` stop.
 from __future__ import annotations
 
 import re
-from collections import deque
 from collections.abc import Callable
 
 from pnpcam.errors import StopReason, StreamError
@@ -67,9 +66,11 @@ from pnpcam.stream.session import (
     SystemClock,
     _nolog,
     _noprogress,
+    window_for,
 )
 from pnpcam.stream.state import State
 from pnpcam.stream.tracker import Tracker
+from pnpcam.stream.window import CharCount
 
 __all__ = ["Clock", "Job", "Port", "StreamConfig", "StreamResult", "Streamer", "SystemClock"]
 
@@ -98,8 +99,7 @@ class Streamer(Session):
         out, f = job.out, job.facts
         n = len(out.text)
         self.trk = Tracker(out, f, job.cells, job.moves_before)
-        self.pending = deque()
-        self._used = 0
+        self.win = window_for(self.cfg)
         self.sent = self.acked = 0
         self._skip_oks = 0
         self._strays = 0
@@ -273,32 +273,28 @@ class Streamer(Session):
 
     def _fill(self, n: int) -> None:
         f = self.job.facts
-        cap = self.cfg.rx_buffer_bytes - 1
-        count = self.cfg.protocol == "char-count"
-        pending, special, wire = self.pending, self._special, self._wire
-        used = self._used
+        win = self.win
+        count = isinstance(win, CharCount)
+        pending, special, wire = win.pending, self._special, self._wire
         while self.sent < n:
             i = self.sent
             if pending and (special[i] or special[pending[-1][0]]) and self._held_back(i):
                 break
             data = wire[i] if wire else (numbered(i + 1, self.job.out.text[i]) + "\n").encode("ascii")
             size = len(data)
-            if count:
-                if size > cap:
-                    raise Stop(StopReason.REFUSED, i, f"a line of {size} bytes exceeds the {cap}-byte receive buffer")
-                if used + size > cap:
-                    break
-            elif len(pending) >= self.cfg.max_in_flight:
+            if not win.room(size):
+                if not win.fits(size):
+                    raise Stop(StopReason.REFUSED, i, f"a line of {size} bytes exceeds the "
+                               f"{self.cfg.rx_buffer_bytes - 1}-byte receive buffer")
                 break
             if f.fence[i]:
                 self._journal_before_vacuum(i)
             if not pending:
                 self._last_heard = self.clock.monotonic()  # silence counts from here
             self._write(data)
-            pending.append((i, size))
-            used += size
-            self._used = used
+            win.sent(i, size)
             self.sent += 1
+        used = win.used
         if count:
             now = self.clock.monotonic()
             if self._area_t0 is None:
@@ -337,8 +333,7 @@ class Streamer(Session):
                 idx = int(m.group(1)) if m and self.acked <= int(m.group(1)) < self.sent else self._concern()
                 self._expect_resend = (idx, a.text)  # Marlin follows with "Resend: N"
                 return
-            idx = self.pending.popleft()[0] if self.pending else self._concern()
-            self._used = sum(s for _, s in self.pending)
+            idx = self.win.answered() if self.pending else self._concern()
             self.rejected.add(idx)
             if self.link.error_ok:
                 self._skip_oks += 1  # Klipper answers ok after the error line too
@@ -372,9 +367,7 @@ class Streamer(Session):
         assert self._expect_resend is not None
         idx, said = self._expect_resend
         self._expect_resend = None
-        for entry in [e for e in self.pending if e[0] == idx]:
-            self.pending.remove(entry)
-            self._used = sum(s for _, s in self.pending)
+        self.win.drop(idx)
         self.rejected.add(idx)
         return Stop(StopReason.ERROR, idx, f"controller reported {said!r} and did not ask to resend the line")
 
@@ -398,9 +391,8 @@ class Streamer(Session):
                         f"(a board that rebooted, or noise): refused, so nothing runs twice")
         self.log(f"resend from line {num}")
         self._strays = max(0, len(self.pending) - 1)
-        self.pending.clear()
+        self.win.rewind()
         self.sent = num - 1
-        self._used = sum(s for _, s in self.pending)
 
     def _await_executed(self) -> None:
         """After the last ack: wait until the controller has run everything (journal done)."""
