@@ -191,6 +191,15 @@ class Streamer(Session):
         resuming = self.job.journal.runs > 1
         zero = self.status is not None and self.status.mpos_mm == (0.0, 0.0, 0.0)
         lost = (self.reset_seen and (resuming or alarm)) or (alarm and (not self.job.may_unlock or zero))
+        if lost and not alarm and self.link.status:
+            # GRBL with homing enabled powers up locked (main.c HOMING_INIT_LOCK): a banner with
+            # the controller idle is a soft reset while idle, which keeps sys_position (main.c
+            # clears it at power-up only; mc_reset() raises ALARM:3 when it comes during motion)
+            if self.homing_enabled is None:
+                grbl.ask_homing(self)
+            if self.homing_enabled:
+                self.log("the controller was reset while idle: GRBL keeps its position")
+                lost = False
         if homes and (alarm or lost):
             # GRBL refuses every G-code line in alarm (error:9), the preamble's modal codes
             # included: home first (it clears the lock), before the check-mode pass
