@@ -94,9 +94,9 @@ class Faults:
     corrupt: set[int] = field(default_factory=set)  # garble the n-th raw numbered line (noise)
     busy_every: int | None = None  # "echo:busy: processing" before every n-th ok
     unknown: set[str] = field(default_factory=set)  # command words this build lacks (skipped)
-    stale_resend_at: int | str | None = None  # on receiving line n (or the first line received as exactly
-    #   this text, e.g. "M400" unnumbered: pnpcam's drain): an Error/Resend/ok group asking again for the
-    #   last line taken, already acknowledged (a late answer to noise on an earlier line); the line is then taken
+    stale_resend_at: int | str | None = None  # on receiving line n (or the first line whose code, number and
+    #   checksum aside, is this text, e.g. "M400": pnpcam's drain): an Error/Resend/ok group asking again for
+    #   the last line taken, already acknowledged (a late answer to noise on an earlier line); the line is then taken
     # the fault matrix of issue 20
     power_cycle_at: int | None = None  # the board is switched off and on as the n-th line starts executing:
     #   motion stops, outputs off, position lost; GRBL with $22=1 boots into the homing lock (main.c
@@ -1285,7 +1285,7 @@ class FakeController(threading.Thread):
                 self._line_error("checksum mismatch")
                 return
             nxt = len(self.received) + 1
-            if f.stale_resend_at == nxt and "M110" not in code:
+            if (f.stale_resend_at == nxt or f.stale_resend_at == code) and "M110" not in code:
                 self._stale_resend()
             if f.bogus_resend_at == nxt and "M110" not in code:
                 # a confused line counter: asks again for a line it already acknowledged

@@ -241,7 +241,7 @@ def test_klipper_error(controller):
         stream_to(controller, KLIPPER, program)
     assert "line " in str(exc.value)
     # nothing sent past the failing line; then M400 proves everything accepted has run (the drain)
-    assert controller.received == [*code_lines(program)[:12], "M400"]
+    assert controller.received == [*code_lines(program)[:12], "M400", "M114"]  # the drain
 
 
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)

@@ -218,17 +218,18 @@ def test_marlin_stale_resend_while_draining_is_not_silence(tmp_path: Path):
 
     def interrupt(n: int, line: str) -> None:
         if n == k:
+            fake.faults.stale_resend_at = "M400"  # the next M400 to arrive: the stop's drain
             os.kill(os.getpid(), signal.SIGINT)
 
-    fake = FakeController("marlin", Faults(on_execute=interrupt, stale_resend_at="M400"), time_scale=0.0005)
+    fake = FakeController("marlin", Faults(on_execute=interrupt), time_scale=0.0005)
     fake.start()
     try:
         r = CliRunner().invoke(main, ["stream", str(prog), "--port", fake.path, "--startup-wait", "0",
-                                      "--timeout", "3", "-q"])
+                                      "--timeout", "3", "-q", "--no-preflight"])  # k counts program lines
         assert r.exit_code == 9 and "stopped: interrupt" in r.output, r.output
         assert fake.faults.stale_resend_at is None  # the group was sent
-        assert "stopped answering" not in r.output
-        assert "set down" in r.output or "no part in the gripper" in r.output, r.output
+        assert "stopped answering" not in r.output and "resend-refused" not in r.output
+        assert "set down at its" in r.output, r.output
         assert not fake.vacuum
         assert read_journal(journal_path(prog)).held_part is None
     finally:

@@ -289,9 +289,9 @@ def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
         code = list(guarded(job.program.text, "marlin-xyz", job.plan).out.text)  # program lines and guards
         rec = [x for x in fake.received if x not in ("M503", "M211")]  # pre-flight queries first
         p = next(i for i, (a, b) in enumerate(zip(rec, code, strict=False)) if a != b)
-        assert rec[p] == "M400"  # the drain after the stop: everything accepted has run
+        assert rec[p:p + 2] == ["M400", "M114"]  # the drain after the stop: everything accepted has run
         assert rec[:p] == code[:p]  # before it, nothing ran twice, nothing out of order
-        tail = rec[p + 1:]  # then only pnpcam's set-down lines, if a part was held
+        tail = rec[p + 2:]  # then only pnpcam's set-down lines, if a part was held
         assert all(x.split()[0] in ("G0", "G1", "G4", "M107", "M400") for x in tail)
         assert bool(tail) == ("set down" in r.output)
         assert re.search(r"next: .*--resume", r.output)

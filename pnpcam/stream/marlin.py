@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 from pnpcam.errors import StopReason
 from pnpcam.stream.answers import Kind
 from pnpcam.stream.session import Controller, Session, Stop
@@ -26,57 +28,83 @@ def no_empty(s: Session) -> tuple[bool, bool]:
     return False, True
 
 
+#: the position report that ends a drain: Marlin gcode/host/M114.cpp
+#: (report_current_position_projected: "X:… Y:… Z:… E:… Count …"), Klipper gcode.py cmd_M114
+#: ("X:… Y:… Z:… E:…"); sent unnumbered after the sync line, it marks the end of its answers
+REPORT = "M114"
+_REPORT = re.compile(r"^X:\s*-?\d")
+
+
 def drain(s: Session) -> None:
-    """Send the firmware's sync line (M400) and wait for its ok (Marlin, Klipper).  Marlin's
-    refusal of a line is a group — ``Error:`` naming the line, ``Resend: N``, ``ok`` — whose
-    ok answers no line: a group for a line already acknowledged (stale) changes nothing; one
-    for a line in flight means it and every line behind it were refused (never run)."""
+    """Send the firmware's sync line (M400), then ``M114``, and read every answer up to the
+    position report and its ok (Marlin, Klipper): then every line sent before has been
+    answered.  Both go unnumbered, so Marlin takes them whatever its line counter says.
+
+    Marlin's refusal of a line is a group — ``Error:`` naming the line, ``Resend: N``, ``ok`` —
+    whose ok answers no line.  A group may be stale (late noise about a line Marlin took: that
+    line's ok still comes) or real (line N and every numbered line behind it refused, none of
+    them run).  So once a group names a line in flight, the oks that follow are counted, not
+    matched, until the report: the lines from N on that got an ok are the first of them (all
+    but the sync line's), the rest were refused."""
     sync = sync_line(s)
     if sync is None:
         return  # nothing proves execution on this link: the lines acknowledged stand
     s._send(sync)
-    waiting = len(s.pending) + 1
+    s._send(REPORT)
+    named: int | None = None  # the line a group named, while it is in doubt
+    held_oks = 0  # oks since then
+    reported = False
     deadline = s.clock.monotonic() + s.cfg.timeout_s
-    while waiting:
+    while True:
         if s._pressed() >= 2:
             raise Stop(StopReason.INTERRUPT, s._concern(), "interrupted again (Ctrl-C): stopped")
         a = s._answer(deadline)
         if a is None:
             if s.clock.monotonic() >= deadline:
                 raise Stop(StopReason.TIMEOUT, s._concern(), f"the controller stopped answering {sync} "
-                            f"while draining ({s.cfg.timeout_s:g} s)")
+                           f"while draining ({s.cfg.timeout_s:g} s)")
             continue
         if s._progress(a):
             deadline = s.clock.monotonic() + s.cfg.timeout_s
         if a.kind is Kind.OK and s._skip_oks:
             s._skip_oks -= 1
+        elif a.kind is Kind.OK and reported:
+            break  # the report's ok: everything sent before it has been answered
         elif a.kind is Kind.OK:
-            waiting -= 1
-            if s.pending:
+            if named is not None:
+                held_oks += 1
+            elif s.pending:
                 s._ack()
         elif a.kind is Kind.ERROR and s._line_error(a):
             continue  # its Resend follows
         elif a.kind is Kind.RESEND:
             s._skip_oks += 1  # the group's ok answers no line
             num = a.number
-            if num is not None and num > s.acked and s.pending:
-                # a line in flight refused: Marlin refuses every numbered line behind it too
-                # (each with its own group), nothing of them runs; the sync line is unnumbered
-                refused = s.win.drop_from(num - 1)
-                s.rejected.update(refused)
-                s._skip_oks += max(0, len(refused) - 1)
-                waiting -= len(refused)
-                s.log(f"lines from {num} refused while draining ({a.text}): they never run")
-            else:
+            if num is None or num <= s.acked:
                 s.log(f"stale {a.text!r} for a line already acknowledged: ignored")
-        elif a.kind is Kind.ERROR and s.pending:
+            elif named is None:
+                named = num
+        elif a.kind is Kind.ERROR and s.pending and named is None:
             s.rejected.add(s.win.answered())
-            waiting -= 1
         elif a.kind in (Kind.RESET, Kind.HALT):
             raise Stop(StopReason.RESET if a.kind is Kind.RESET else StopReason.HALT, s._concern(),
-                        f"controller reported {a.text!r} while draining", position_lost=True)
+                       f"controller reported {a.text!r} while draining", position_lost=True)
+        elif _REPORT.match(a.text):
+            reported = True
         else:
             s.log(a.text)
+    if named is not None:
+        while s.pending and s.pending[0][0] + 1 < named and held_oks > 1:
+            s._ack()  # lines before the named one
+            held_oks -= 1
+        taken = held_oks - 1  # one of them was the sync line's
+        while s.pending and taken > 0:
+            s._ack()
+            taken -= 1
+        refused = s.win.rewind()
+        s.rejected.update(refused)
+        if refused:
+            s.log(f"{len(refused)} lines from line {refused[0] + 1} were refused while draining: they never run")
     s._mark_executed(s.acked - 1)
 
 

@@ -81,7 +81,7 @@ class Reader:
         self.noise_burst = noise_burst
         self.garbled = 0  # garbled answers since the last readable answer to a line
         self.seen_interrupts = 0  # Ctrl-C presses the caller has looked at
-        self.heard = 0.0  # when the last answer (any) arrived
+        self._ok = {t: Answer(Kind.OK, t) for t in link.ok}  # one answer object each, reused
 
     def line(self) -> str:
         """One raw line (stripped; "" after the port's own timeout). PortLost on a port failure."""
@@ -97,9 +97,17 @@ class Reader:
         """The next answer; None when ``deadline`` passed first, or the operator pressed Ctrl-C
         since :attr:`seen_interrupts`.  LineNoise after a burst of garbled answers."""
         while True:
-            text = self.line()
+            try:
+                text = self.port.readline().decode("latin-1").strip()
+            except Exception as exc:
+                if port_error(exc):
+                    raise PortLost(exc) from exc
+                raise
             if text:
-                self.heard = self.clock.monotonic()
+                ok = self._ok.get(text)
+                if ok is not None:  # nearly every answer: no classification needed
+                    self.garbled = 0
+                    return ok
                 a = classify(text, self.link)
                 if a.kind is Kind.GARBLED:
                     self.garbled += 1

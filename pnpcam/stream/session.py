@@ -426,6 +426,15 @@ class Session:
                 continue
             if self._progress(a):
                 deadline = self.clock.monotonic() + self.cfg.timeout_s
+            if a.kind is Kind.OK and self._skip_oks:
+                self._skip_oks -= 1  # the ok of a Marlin Error/Resend/ok group
+                continue
+            if (a.kind is Kind.ERROR and self._line_error(a)) or a.kind is Kind.RESEND:
+                # Marlin: a group about a numbered line (this one goes unnumbered, taken as it
+                # comes): its ok answers no line
+                self._skip_oks += a.kind is Kind.RESEND
+                self.log(f"{a.text!r} while waiting for the ok to {line!r}: not about it")
+                continue
             if a.kind is Kind.OK:
                 return
             if a.kind in (Kind.RESET, Kind.HALT):

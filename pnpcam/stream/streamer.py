@@ -45,6 +45,7 @@ in its class name) are the ``port-lost`` stop.
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Callable
 
 from pnpcam.errors import StopReason, StreamError
@@ -53,7 +54,7 @@ from pnpcam.stream import grbl, klipper, marlin, stop
 from pnpcam.stream.answers import Answer, Kind
 from pnpcam.stream.facts import HOME, MOTION, VAC_OFF, VAC_ON
 from pnpcam.stream.prepare import Outgoing
-from pnpcam.stream.reader import Clock, Port
+from pnpcam.stream.reader import Clock, LineNoise, Port, PortLost, port_error
 from pnpcam.stream.session import (
     Controller,
     Job,
@@ -252,22 +253,77 @@ class Streamer(Session):
             self.status = self._query_status()
 
     def _loop(self, n: int) -> None:
-        status_due = self.clock.monotonic()
+        """Send and answer until every line is acknowledged.  The common answer, a plain ``ok``
+        to a line with nothing unusual pending, takes the short way (the window, the tracker);
+        every other answer goes through :meth:`_handle`."""
+        try:
+            self._loop_on(n)
+        except PortLost as exc:
+            raise Stop(StopReason.PORT_LOST, self._concern(), f"the serial port failed ({exc.cause})") from exc
+        except LineNoise as exc:
+            raise Stop(StopReason.LINE_NOISE, self._concern(), f"line noise: {exc}") from exc
+        except Exception as exc:
+            if port_error(exc):
+                raise Stop(StopReason.PORT_LOST, self._concern(), f"the serial port failed ({exc})") from exc
+            raise
+
+    def _loop_on(self, n: int) -> None:
+        clock = time.monotonic if isinstance(self.clock, SystemClock) else self.clock.monotonic
+        status_due = clock()
         poll = bool(self.link.status)
         timeout = self.cfg.timeout_s
+        reader, win = self.reader, self.win
+        read = reader.next
+        interrupts = self.interrupts
+        f = self.job.facts
+        proves, kinds = f.proves, f.kind
+        trk = self.trk
+        n_moves = self.job.journal.n_moves
+        pending = win.pending
+        ok = Kind.OK
+        done = -1
+        # the short way of filling: plain lines into GRBL's byte window, inline (see _fill)
+        fast = isinstance(win, CharCount) and bool(self._wire)
+        cap = win.cap if isinstance(win, CharCount) else 0
+        special, wire, write = self._special, self._wire, self.port.write
         while self.acked < n:
-            if self._pressed():
+            if interrupts() > reader.seen_interrupts and self._pressed():
                 raise Stop(StopReason.INTERRUPT, self._concern(), "interrupted (Ctrl-C)")
-            self._fill(n)
-            now = self.clock.monotonic()
+            now = clock()
+            if fast:
+                sent, used = self.sent, win.used
+                while sent < n:
+                    data = wire[sent]
+                    size = len(data)
+                    if used + size > cap or special[sent] or (pending and special[pending[-1][0]]):
+                        break
+                    if not pending:
+                        self._last_heard = now  # silence counts from here
+                    write(data)
+                    pending.append((sent, size))
+                    used += size
+                    sent += 1
+                win.used, self.sent = used, sent
+                if (sent < n and special[sent]) or (pending and special[pending[-1][0]]):
+                    self._fill_slow(n)
+                    used = win.used
+                if self._area_t0 is None:  # the fill statistics (StreamResult)
+                    self._area_t0 = now
+                else:
+                    self._area += self._area_bytes * (now - self._area_t)
+                self._area_t, self._area_bytes = now, used
+                if used:
+                    self._fill_sum += used
+                    self._fill_n += 1
+            else:
+                self._fill(n, now)
             if poll and now >= status_due:
                 self._rt(self.link.status)
                 status_due = now + self.cfg.status_s
-            silence = timeout if self._expect_resend is None else min(2.0, timeout)
-            deadline = self._last_heard + silence
-            a = self._answer(min(deadline, status_due) if poll else deadline)
+            deadline = self._last_heard + (timeout if self._expect_resend is None else min(2.0, timeout))
+            a = read(status_due if poll and status_due < deadline else deadline)
             if a is None:
-                if self.pending and self.clock.monotonic() >= deadline:
+                if self.pending and clock() >= deadline:
                     if self._expect_resend is not None:
                         # Marlin names the line it refused and then asks for it ("Resend: N") at
                         # once; an Error about a line with no Resend is reported as itself
@@ -275,15 +331,66 @@ class Streamer(Session):
                     raise Stop(StopReason.TIMEOUT, self._concern(),
                                 f"no answer from the controller for {timeout:g} s")
                 continue
-            if self._progress(a):
-                self._last_heard = self.clock.monotonic()
-            self._handle(a)
-            self.progress(self._moves_done(), self.job.journal.n_moves, self.acked, n)
+            if a.kind is ok and pending and not self._skip_oks and self._expect_resend is None:
+                self._last_heard = now
+                idx, size = pending.popleft()  # the short way: Window.answered() and _ack()
+                win.used -= size
+                if idx >= self.acked:
+                    self.acked = idx + 1
+                if proves[idx] or (kinds[idx] != MOTION and trk.exec_idx == idx - 1):
+                    self._mark_executed(idx)
+            else:
+                if self._progress(a):
+                    self._last_heard = clock()
+                self._handle(a)
+            if trk.exec_idx != done:  # moves change only with the executed line
+                done = trk.exec_idx
+                self.progress(self._moves_done(), n_moves, self.acked, n)
+        self.progress(self._moves_done(), n_moves, self.acked, n)
 
-    def _fill(self, n: int) -> None:
+    def _fill(self, n: int, now: float) -> None:
+        win = self.win
+        pending, special, wire = win.pending, self._special, self._wire
+        count = isinstance(win, CharCount)
+        full = False
+        if isinstance(win, CharCount) and wire:
+            # the short way: plain lines into the byte window (GRBL)
+            cap, used, write = win.cap, win.used, self.port.write
+            sent = self.sent
+            while sent < n:
+                data = wire[sent]
+                if special[sent] or (pending and special[pending[-1][0]]):
+                    break
+                size = len(data)
+                if used + size > cap:
+                    full = True  # nothing for the slow way either
+                    break
+                if not pending:
+                    self._last_heard = now  # silence counts from here
+                write(data)
+                pending.append((sent, size))
+                used += size
+                sent += 1
+            win.used = used
+            self.sent = sent
+        if not full:
+            self._fill_slow(n)
+        if count:
+            used = win.used
+            if self._area_t0 is None:
+                self._area_t0 = now
+            else:
+                self._area += self._area_bytes * (now - self._area_t)
+            self._area_t, self._area_bytes = now, used
+            if used:
+                self._fill_sum += used
+                self._fill_n += 1
+
+    def _fill_slow(self, n: int) -> None:
+        """Send what the window takes, line by line with every rule (barriers, lines sent
+        alone, fences and their write-ahead journal, Marlin's line numbers)."""
         f = self.job.facts
         win = self.win
-        count = isinstance(win, CharCount)
         pending, special, wire = win.pending, self._special, self._wire
         while self.sent < n:
             i = self.sent
@@ -303,17 +410,6 @@ class Streamer(Session):
             self._write(data)
             win.sent(i, size)
             self.sent += 1
-        used = win.used
-        if count:
-            now = self.clock.monotonic()
-            if self._area_t0 is None:
-                self._area_t0 = now
-            else:
-                self._area += self._area_bytes * (now - self._area_t)
-            self._area_t, self._area_bytes = now, used
-            if used:
-                self._fill_sum += used
-                self._fill_n += 1
 
     def _held_back(self, i: int) -> bool:
         """Line ``i`` waits while lines are in flight: a barrier, a line sent alone or after one
