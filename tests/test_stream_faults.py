@@ -189,14 +189,19 @@ def test_a_second_ctrl_c_holds_then_empties_the_controller(job_files, scale, lat
     try:
         r = run_stream(prog, fake)
         assert r.exit_code == 9 and "stopped: interrupt" in r.output, r.output
-        assert "emptied by a soft reset" in r.output and "Traceback" not in r.output
+        assert "Traceback" not in r.output
         assert not fake.planner and not fake.position_lost
         assert not read_journal(journal_path(prog)).position_lost
         ev = list(fake.executed)
-        reset = max(i for i, e in enumerate(ev) if e.kind == "reset")
-        vac = [e.kind for e in ev[:reset] if e.kind in ("vacuum_on", "vacuum_off") and e.cause != "reset"]
+        resets = [i for i, e in enumerate(ev) if e.kind == "reset"]
+        # emptied by a soft reset unless nothing was left in it (a reset would let a part go)
+        assert bool(resets) == ("emptied by a soft reset" in r.output), r.output
+        assert bool(resets) or "nothing left in the controller" in r.output, r.output
+        upto = resets[-1] if resets else len(ev)
+        vac = [e.kind for e in ev[:upto] if e.kind in ("vacuum_on", "vacuum_off") and e.cause != "reset"]
         was_on = bool(vac) and vac[-1] == "vacuum_on"
-        assert ("may have fallen" in r.output) == was_on, r.output
+        part = "may have fallen" if resets else "is in the gripper"
+        assert (part in r.output) == was_on, r.output
         assert ("no part in the gripper" in r.output) == (not was_on)
         n = len(fake.executed)
         fake.cycle_start()

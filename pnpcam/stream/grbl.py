@@ -131,6 +131,10 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
             s.rejected.add(s.win.answered())
         elif a.kind in (Kind.ALARM, Kind.RESET):
             return True, False
+    st = s.status
+    if (not s.pending and st is not None and st.planner_free is not None and s._planner_max
+            and st.planner_free >= s._planner_max):
+        return False, True  # nothing left in the controller: no reset (it would let a part go)
     s.log("the hold has come to rest: soft reset to empty the controller (position kept)")
     s._rt(s.link.soft_reset)
     kept = True

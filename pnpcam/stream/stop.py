@@ -216,6 +216,9 @@ def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, Hel
         return held, status, now, kept
     held = doubt(s, s._held_part())
     status = HeldStatus.NONE if held is None else (HeldStatus.HELD if held.certain else HeldStatus.UNCERTAIN)
+    st = s.status
+    if not s.pending and st is not None and st.planner_free is not None and st.planner_free >= s._planner_max:
+        return held, status, "feed hold with nothing left in the controller (a cycle start runs nothing)", kept
     return held, status, ("feed hold: motion stopped where it was; the controller still holds lines "
                           "(a cycle start would run them)"), kept
 
