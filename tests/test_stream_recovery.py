@@ -289,9 +289,9 @@ def test_marlin_resend_of_an_acknowledged_line_is_refused(tmp_path: Path):
         code = list(guarded(job.program.text, "marlin-xyz", job.plan).out.text)  # program lines and guards
         rec = [x for x in fake.received if x not in ("M503", "M211")]  # pre-flight queries first
         p = next(i for i, (a, b) in enumerate(zip(rec, code, strict=False)) if a != b)
-        assert rec[p] == "M400"  # the drain after the stop: everything accepted has run
+        assert rec[p:p + 2] == ["M400", "M114"]  # the drain after the stop: everything accepted has run
         assert rec[:p] == code[:p]  # before it, nothing ran twice, nothing out of order
-        tail = rec[p + 1:]  # then only pnpcam's set-down lines, if a part was held
+        tail = rec[p + 2:]  # then only pnpcam's set-down lines, if a part was held
         assert all(x.split()[0] in ("G0", "G1", "G4", "M107", "M400") for x in tail)
         assert bool(tail) == ("set down" in r.output)
         assert re.search(r"next: .*--resume", r.output)
@@ -431,13 +431,14 @@ def test_a_crash_of_pnpcam_leaves_a_journal_the_resume_finishes_from(job_files):
     """``kill -9`` of pnpcam in the middle of a carry on a board that resets when DTR rises: the
     board runs on with what it had received (the port was closed with HUPCL cleared, so no
     reset); the journal on disk is readable and says which part may be held; after the operator's
-    word the resume finishes — every part placed once, no collision, nothing run twice."""
+    word the resume finishes — every part placed once, no collision, nothing run twice.  The
+    first open resets the board into GRBL's homing lock ($22=1): the operator's --home homes it."""
     prog, job = job_files
     fake = FakeController("grbl", None, time_scale=0.01, reset_on_open=True)
     fake.start()
     try:
         cmd = [sys.executable, "-m", "pnpcam", "stream", str(prog), "--port", fake.path, "--startup-wait", "0",
-               "--timeout", "3", "--no-preflight", "-q"]
+               "--timeout", "3", "--no-preflight", "-q", "--home"]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             assert fake.wait(lambda f: any(e.kind == "vacuum_on" for e in f.executed), timeout_s=30)
