@@ -7,4 +7,4 @@ Pipeline (each stage a pure function, see ``docs/algorithms.md``)::
       --verify--> Report              (and the serial streamer sends G-code)
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
