@@ -3,7 +3,7 @@
 ``build`` on a 2,400-part job spends ~1.3 s (on one core) in two places that split into
 independent halves: timing the ``--objective time`` candidates
 (:func:`pnpcam.order.objective.fastest`) and the kept sequence's detour walk, with the plan's
-machine-time bound beside it (:func:`pnpcam.toolpath.generate.overlap_travels_beside`).  :func:`both`
+machine-time bound beside it (:class:`pnpcam.job.TwoCoreWalk`).  :func:`both`
 runs one half in a child made by ``os.fork`` — it starts at once with the parent's memory, so
 nothing is imported or sent to it — and the other in this process, and returns both results;
 the child sends its result back pickled through a pipe.  The results are the same values,

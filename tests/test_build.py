@@ -335,3 +335,21 @@ def test_every_clearance_mode_keeps_the_side_margin(machine):
         assert all("side_margin_mm" in v.reason for v in rep.violations)
     else:  # the fixed plane is above everything: no sideways motion comes near a column
         assert rep.ok and text == job.program.text
+
+
+def test_every_clearance_mode_the_profile_admits_has_a_builder():
+    """The machine profile's ``motion.clearance_mode`` choices are the registry's modes, and an
+    unknown mode is refused by name with the choices."""
+    import dataclasses
+
+    from pnpcam.machine import profile as profile_mod
+    from pnpcam.toolpath.registry import CLEARANCE_MODES, clearance_mode
+
+    src = Path(profile_mod.__file__).read_text()
+    assert f"choices={CLEARANCE_MODES!r}" in src.replace('"', "'")
+    for name in CLEARANCE_MODES:
+        assert callable(clearance_mode(name))
+    job = tiny_job("grbl-gantry")
+    with pytest.raises(ToolpathError, match=r"unknown motion\.clearance_mode 'sideways'; choose one of fixed, adaptive, overlap"):
+        from pnpcam.toolpath.generate import toolpath
+        toolpath(job.plan, dataclasses.replace(profile("grbl-gantry"), clearance_mode="sideways"))

@@ -193,3 +193,22 @@ def test_the_command_writes_the_same_program_on_one_and_two_cores(tmp_path):
                         "-o", str(out), "--quiet"], check=True, capture_output=True, env=env, timeout=120)
         outs.append((out.read_bytes(), out.with_name(out.stem + ".plan.json").read_bytes()))
     assert outs[0] == outs[1]
+
+
+def test_the_walk_split_in_two_ranges_gives_the_walk_in_one():
+    """The detour walk run by the caller in two ranges (``TwoCoreWalk``, with and without a
+    computation beside it) gives the travels of the walk in one range, and the beside result."""
+    from jobs import sample_job
+
+    from pnpcam.job import TwoCoreWalk
+    from pnpcam.toolpath.overlap import overlap_travels
+
+    job = sample_job("grbl-gantry", "castle", "starfish")
+    prof = profile("grbl-gantry")
+    whole = overlap_travels(job.plan, prof)
+    assert any(len(tr.candidates) > 1 for tr in whole)  # detours were made
+    halves = TwoCoreWalk()
+    assert overlap_travels(job.plan, prof, run=halves) == whole
+    beside = TwoCoreWalk(lambda: len(whole))
+    assert overlap_travels(job.plan, prof, run=beside) == whole
+    assert beside.beside_result() == len(whole) and halves.beside_result() is None

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from jobs import profile, sample_job
+from overlap_reference import travel_candidates
 
 from pnpcam.timing.bound import _margin_height
 from pnpcam.timing.passheight import margin_level, margin_levels
-from pnpcam.toolpath.overlap import travel_candidates
 
 
 def _corner_minimax(h: np.ndarray, s: tuple[int, int], t: tuple[int, int]) -> int:
@@ -103,7 +103,7 @@ def test_every_candidate_travel_takes_at_least_its_bound(machine):
     bound plus the approach's."""
     from pnpcam.timing.bound import _approach_s, travel_bounds_s
     from pnpcam.timing.planner import segments_durations_s
-    from pnpcam.toolpath.generate import overlap_travels
+    from pnpcam.toolpath.overlap import overlap_travels
 
     prof = profile(machine)
     job = sample_job(machine, "pyramid", "igloo")

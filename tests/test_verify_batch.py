@@ -171,7 +171,7 @@ def test_a_program_that_skims_a_column_is_refused_where_the_profile_keeps_margin
        st.integers(0, 6), st.integers(0, 6), st.booleans(), st.booleans())
 def test_every_overlap_candidate_keeps_the_margins(heights, ai, aj, bi, bj, carrying, path_lift):
     """Every candidate path the overlapped toolpath makes passes the verifier's margin check."""
-    from pnpcam.toolpath.overlap import travel_candidates
+    from overlap_reference import travel_candidates
 
     prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
     h = np.asarray(heights, dtype=np.int64).reshape(7, 7)

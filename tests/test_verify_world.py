@@ -170,7 +170,7 @@ def test_overlap_travel_is_clear_and_taut(heights, ai, aj, bi, bj, carrying, pat
     lift in the path it is ``approach_mm`` above the contact before it leaves the start column."""
     import dataclasses
 
-    from pnpcam.toolpath.overlap import travel_candidates
+    from overlap_reference import travel_candidates
 
     prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
     h = np.asarray(heights, dtype=np.int64).reshape(7, 7)
@@ -267,8 +267,9 @@ def test_height_log_is_the_replayed_heights(heights, changes, data):
 def test_overlap_travels_at_once_are_the_per_travel_candidates():
     """The batched walk (all straight paths, then all detours, over the HeightLog) gives exactly
     the candidates travel_candidates makes travel by travel over the live heights."""
-    from pnpcam.toolpath.generate import overlap_travels
-    from pnpcam.toolpath.overlap import travel_candidates
+    from overlap_reference import travel_candidates
+
+    from pnpcam.toolpath.overlap import overlap_travels
     from pnpcam.voxel.grid import column_heights
 
     job = sample_job("grbl-gantry", "pyramid", "igloo")
@@ -293,12 +294,13 @@ def test_overlap_travels_at_once_are_the_per_travel_candidates():
 def _taut_reference(h, prof, job):
     """One job's taut path the plain way (the per-job code the batched taut_paths replaced): every
     column of each leg's bounding block clipped on its own, the corners above the chord, the
-    upper hull of :func:`~pnpcam.toolpath.overlap.upper_hull`, vertical ends, back onto the legs."""
+    upper hull of :func:`overlap_reference.upper_hull`, vertical ends, back onto the legs."""
     import bisect
     import math
 
+    from overlap_reference import upper_hull
+
     from pnpcam.geometry import clip_to_columns
-    from pnpcam.toolpath.overlap import upper_hull
 
     p, o, zc = prof.part_mm, prof.grid_origin_mm, prof.clearance_mm
     a, b = job.a, job.b
@@ -373,7 +375,7 @@ def test_taut_paths_at_once_are_each_jobs_own(heights, specs):
     heights, ends on or off the column centres, detour waypoints, same-column jobs, lifts."""
     import dataclasses
 
-    from pnpcam.toolpath.overlap import TautJob, taut_paths
+    from pnpcam.toolpath.taut import TautJob, taut_paths
 
     prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
     h = np.asarray(heights, dtype=np.int64).reshape(6, 6)
@@ -393,7 +395,7 @@ def test_corner_map_follows_the_walk(heights, changes):
     afresh."""
     from scipy import ndimage
 
-    from pnpcam.toolpath.overlap import CornerMap, _corner_heights, _free_graph, _round_any
+    from pnpcam.toolpath.routes import CornerMap, _corner_heights, _free_graph, _round_any
 
     h = np.asarray(heights, dtype=np.int64).reshape(4, 5)
     cm = CornerMap(h)
@@ -417,7 +419,7 @@ def test_corner_map_follows_the_walk(heights, changes):
 def test_free_graph_is_the_grid_graph_without_blocked_steps(cx, cy, data):
     """The free-corner graph has exactly the unit steps between 4-neighbouring free corners, each
     row's neighbours ascending (the CSR dijkstra reads)."""
-    from pnpcam.toolpath.overlap import _free_graph
+    from pnpcam.toolpath.routes import _free_graph
 
     free = np.asarray(data.draw(st.lists(st.booleans(), min_size=cx * cy, max_size=cx * cy))).reshape(cx, cy)
     g = _free_graph(free)
@@ -440,16 +442,16 @@ def test_bounded_route_search_is_the_full_one(heights, ai, aj, bi, bj, below, ra
     import dataclasses
     from unittest import mock
 
-    from pnpcam.toolpath import overlap
-    from pnpcam.toolpath.overlap import route_corners
+    from pnpcam.toolpath import routes
+    from pnpcam.toolpath.routes import route_corners
 
     prof = dataclasses.replace(profile("grbl-gantry"), grid_origin_mm=(0.0, 0.0, 0.0))
     h = np.asarray(heights, dtype=np.int64).reshape(8, 8)
     p = prof.part_mm
     a, b = ((ai + 0.5) * p, (aj + 0.5) * p, 0.0), ((bi + 0.5) * p, (bj + 0.5) * p, 0.0)
-    with mock.patch.object(overlap, "_search_radius", lambda near: 10**9):
+    with mock.patch.object(routes, "_search_radius", lambda near: 10**9):
         full = route_corners(h, prof, a, b, below)
-    with mock.patch.object(overlap, "_search_radius", lambda near: radius):
+    with mock.patch.object(routes, "_search_radius", lambda near: radius):
         bounded = route_corners(h, prof, a, b, below)
     assert (full is None) == (bounded is None)
     if full is not None and bounded is not None:
@@ -493,7 +495,7 @@ def test_points_sorted_by_packed_ranks_are_the_lexsort(points):
     """The one unstable sort of packed dense ranks orders the taut-path corners exactly as
     np.lexsort((z, s, g)) does (points equal in all three are the same point, so their order
     does not matter), and the dense rank is np.unique's inverse: ties, signed zeros, near ties."""
-    from pnpcam.toolpath.overlap import _by_group_s_z, _dense_rank
+    from pnpcam.toolpath.taut import _by_group_s_z, _dense_rank
 
     g = np.array([p[0] for p in points], dtype=np.intp)
     s = np.array([p[1] for p in points], dtype=np.float64)
@@ -508,15 +510,17 @@ def test_points_sorted_by_packed_ranks_are_the_lexsort(points):
 def test_batches_of_the_overlapped_toolpath_give_the_same_travels(monkeypatch):
     """Taut paths, grid routes pulled taut and the walk's pulls, taken in batches as small as one
     job (the memory caps of large jobs), give exactly the travels of one batch."""
-    import pnpcam.toolpath.generate as gen
+    import pnpcam.toolpath.detours as det
     import pnpcam.toolpath.overlap as ov
+    import pnpcam.toolpath.routes as rt
+    import pnpcam.toolpath.taut as tt
 
     job = sample_job("grbl-gantry", "castle", "starfish")
     prof = profile("grbl-gantry")
-    whole = gen.overlap_travels(job.plan, prof)
+    whole = ov.overlap_travels(job.plan, prof)
     assert any(len(c) > 1 for *_, c in whole)  # detours were made
     calls = {"taut": 0, "pull": 0}
-    taut, pull = ov._taut_batch, ov._pull_batch
+    taut, pull = tt._taut_batch, rt._pull_batch
 
     def count(name, f):
         def inner(*a, **k):
@@ -524,10 +528,10 @@ def test_batches_of_the_overlapped_toolpath_give_the_same_travels(monkeypatch):
             return f(*a, **k)
         return inner
 
-    monkeypatch.setattr(ov, "_taut_batch", count("taut", taut))
-    monkeypatch.setattr(ov, "_pull_batch", count("pull", pull))
-    monkeypatch.setattr(ov, "TAUT_BATCH_CELLS", 20_000)
-    monkeypatch.setattr(ov, "PULL_BATCH", 2_000)
-    monkeypatch.setattr(gen, "PULL_EVERY", 7)
-    assert gen.overlap_travels(job.plan, prof) == whole
+    monkeypatch.setattr(tt, "_taut_batch", count("taut", taut))
+    monkeypatch.setattr(rt, "_pull_batch", count("pull", pull))
+    monkeypatch.setattr(tt, "TAUT_BATCH_CELLS", 20_000)
+    monkeypatch.setattr(rt, "PULL_BATCH", 2_000)
+    monkeypatch.setattr(det, "PULL_EVERY", 7)
+    assert ov.overlap_travels(job.plan, prof) == whole
     assert calls["taut"] > 10 and calls["pull"] > 10

@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
-from pnpcam.job import start_position
+from pnpcam.job import TwoCoreWalk, start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.timepair import time_pairing
 from pnpcam.order.timestages import MAX_MOVES, time_stages
@@ -27,15 +27,9 @@ from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.bound import TimeBound, machine_time_lower_bound
 from pnpcam.timing.ruckig_timing import Timing, time_toolpath
-from pnpcam.toolpath.generate import (
-    Travel,
-    check_fits,
-    overlap_travels,
-    overlap_travels_beside,
-    toolpath,
-    travels_toolpath,
-)
+from pnpcam.toolpath.generate import check_fits, toolpath
 from pnpcam.toolpath.ops import Toolpath
+from pnpcam.toolpath.overlap import Travel, overlap_travels, travels_toolpath
 
 
 @dataclass(frozen=True)
@@ -121,7 +115,7 @@ def quick_best_s(plan: Plan, prof: MachineProfile) -> float:
     if prof.clearance_mode == "overlap" and all(q is not None for _, _, q in cands):
         return min(q[1] for _, _, q in cands if q is not None)
     start = start_position(prof)
-    return min(time_toolpath(toolpath(p, prof), prof, start).total_s for _, p, _ in cands)
+    return min(time_toolpath(toolpath(p, prof, walk=TwoCoreWalk()), prof, start).total_s for _, p, _ in cands)
 
 
 def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budget = NO_BUDGET
@@ -153,8 +147,10 @@ def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budg
         for k in near:
             _, _, kept, (straight, _) = timed[k]
             # the kept plan's machine-time bound beside the second half of its detour walk
-            travels, tb = overlap_travels_beside(kept, prof, functools.partial(machine_time_lower_bound, kept, prof),
-                                                 True, straight, budget)
+            walk = TwoCoreWalk(functools.partial(machine_time_lower_bound, kept, prof))
+            travels = overlap_travels(kept, prof, True, straight, budget, run=walk)
+            tb = walk.beside_result()
+            assert tb is not None
             tp = travels_toolpath(kept, prof, travels)
             tm = time_toolpath(tp, prof, start)
             built.append((tm.total_s, k, tp, tm, tb))
@@ -164,7 +160,7 @@ def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budg
         full = tuple((timed[b[1]][1], b[0]) for b in built)
         per_plan = tuple(min(q[1] for j, _, _, q in timed if j == m) for m in range(len(plans)))
         return i, Choice(kept, tp, name, (*quick_times, *full), plans[i][1].cost, tm, tb), per_plan
-    tps = [toolpath(p, prof) for _, _, p, _ in cands]
+    tps = [toolpath(p, prof, walk=TwoCoreWalk()) for _, _, p, _ in cands]
     tms = [time_toolpath(tp, prof, start) for tp in tps]
     times = [(name, tm.total_s) for (_, name, _, _), tm in zip(cands, tms, strict=True)]
     best = min(range(len(cands)), key=lambda k: times[k][1])
