@@ -15,6 +15,13 @@ from __future__ import annotations
 
 import re
 
+#: a G-code number as the firmwares read it (sign, digits, an optional point: ``-1``, ``2.``,
+#: ``.5``), a regular-expression fragment without a group: the one spelling every reader of
+#: program text and controller answers builds its patterns from
+NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)"
+#: a G-code word: its letter (group 1) and its number (group 2)
+WORD = re.compile(r"([A-Z])\s*(" + NUMBER + r")")
+
 _PAREN = re.compile(r"\([^)]*\)")
 _MOVE = re.compile(r"move (\d+)/(\d+)")
 _BUILT_FOR = re.compile(r"^\s*[;(]\s*pnpcam \S+ for machine (\S+) [\[(]")

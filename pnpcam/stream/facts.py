@@ -33,12 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnpcam.machine.profile import MachineProfile
-from pnpcam.program_text import code_text
+from pnpcam.program_text import NUMBER, code_text
 from pnpcam.stream.prepare import Outgoing
 
 MOTION, VAC_ON, VAC_OFF, HOME, SYNC, OTHER = "motion", "vac_on", "vac_off", "home", "sync", "other"
 
-_AXIS = re.compile(r"([XYZ])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+_AXIS = re.compile(r"([XYZ])\s*(" + NUMBER + r")")
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from pnpcam.program_text import NUMBER
 from pnpcam.verify.parser import Line, parse_line
 
 MAX_DWELL_S = 60.0
@@ -162,7 +163,7 @@ def decode(ln: Line, cx: Ctx) -> Decoded:
 
 
 
-_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+))"
+_NUM = rf"({NUMBER})"
 _PLAIN = re.compile(rf"G([01]) X{_NUM} Y{_NUM} Z{_NUM}(?: F{_NUM})?")
 
 

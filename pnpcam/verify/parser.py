@@ -12,11 +12,11 @@ import re
 from dataclasses import dataclass
 
 from pnpcam.errors import VerifyError
-from pnpcam.program_text import move_marker
+from pnpcam.program_text import NUMBER, WORD, move_marker
 
-_WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+_WORD = WORD
 _EXT = re.compile(r"^[A-Z_][A-Z0-9_]*(\s+[A-Z0-9_]+=\S+)*$")
-_LINE = re.compile(r"(?:\s*[A-Z]\s*[-+]?(?:\d+\.?\d*|\.\d+))*\s*")
+_LINE = re.compile(r"(?:\s*[A-Z]\s*" + NUMBER + r")*\s*")
 _FIRST = re.compile(r"[A-Z][-+]?[\d.]+")
 _N = re.compile(r"N\s*\d+\s*")
 

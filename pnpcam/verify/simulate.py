@@ -56,7 +56,6 @@ after every line (the streamer's journal uses it).
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -66,7 +65,7 @@ import numpy.typing as npt
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.physics import pick_problem, place_problem
-from pnpcam.program_text import code_text, strip_comment
+from pnpcam.program_text import WORD, code_text, strip_comment
 from pnpcam.timing.chain import ChainTimer
 from pnpcam.verify.batch import MarginMiss, Margins, SegmentLog
 from pnpcam.verify.decode import signature
@@ -362,7 +361,7 @@ class _Run:
         self.last_motion, self.syncs_since = None, []
 
 
-_WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+_WORD = WORD
 
 
 def _motion_guard(code: str, start: Point | None, end: Point | None, absolute: bool) -> str | None:
