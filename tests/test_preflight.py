@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from jobs import profile, tiny_job
 
 from pnpcam.errors import StreamError
+from pnpcam.machine.profile import MachineProfile
 from pnpcam.stream import preflight as pf
 
 # ---------------------------------------------------------------------------- captured answers
@@ -126,23 +127,62 @@ def test_grbl_modal_parse() -> None:
         pf.parse_grbl_modal("ok\n")
 
 
+# Two readings of GRBL's answers nothing in pnpcam uses yet (the streamer reads the status
+# report's own fields): kept here, with their tests, as the reading a resume or a status
+# parser would start from.
+
+def vacuum_on(modal: pf.GrblModal | str, profile: MachineProfile | None = None) -> bool:
+    """Whether GRBL's ``$G`` state (parsed or raw text) has the vacuum output on.
+
+    With ``profile``: only the output the profile's vacuum-on line switches counts (M8/M7 for a
+    coolant relay, M3/M4 for the spindle output).  Without: any of M3, M4, M7, M8.
+    """
+    st = pf.parse_grbl_modal(modal) if isinstance(modal, str) else modal
+    spindle_on = st.spindle in ("M3", "M4")
+    coolant_on = any(c in ("M7", "M8") for c in st.coolant)
+    if profile is None:
+        return spindle_on or coolant_on
+    words = profile.vacuum_lines(True)[-1].upper().split()
+    if any(w in ("M3", "M4", "M03", "M04") for w in words):
+        return spindle_on
+    if "M7" in words or "M07" in words:
+        return "M7" in st.coolant
+    if "M8" in words or "M08" in words:
+        return "M8" in st.coolant
+    return spindle_on or coolant_on
+
+
+def status_mpos(st: pf.GrblSettings) -> bool | None:
+    """True when ``?`` reports ``MPos:`` ($10 bit 0 set), False for ``WPos:``, None if $10
+    is unknown.  GRBL 1.1 also sends ``WCO:`` every few reports, so either can be converted
+    (MPos = WPos + WCO)."""
+    v = st.settings.get(10)
+    return None if v is None else bool(int(v) & 1)
+
+
+def status_buffer(st: pf.GrblSettings) -> bool | None:
+    """True when ``?`` reports ``Bf:<planner blocks free>,<rx bytes free>`` ($10 bit 1)."""
+    v = st.settings.get(10)
+    return None if v is None else bool(int(v) & 2)
+
+
 def test_vacuum_on_from_modal_state() -> None:
     coolant, spindle = profile("grbl-gantry"), profile("grbl-gantry-spindle")
     off = "[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]"
     m8 = "[GC:G1 G54 G17 G21 G90 G94 M5 M8 T0 F600 S0]"
     m3 = "[GC:G1 G54 G17 G21 G90 G94 M3 M9 T0 F600 S1000]"
     m4 = "[GC:G1 G54 G17 G21 G90 G94 M4 M9 T0 F600 S1000]"
-    assert [pf.vacuum_on(t) for t in (off, m8, m3, m4)] == [False, True, True, True]
-    assert [pf.vacuum_on(t, coolant) for t in (off, m8, m3, m4)] == [False, True, False, False]
-    assert [pf.vacuum_on(t, spindle) for t in (off, m8, m3, m4)] == [False, False, True, True]
-    assert pf.vacuum_on(pf.parse_grbl_modal(m8), coolant)
+    assert [vacuum_on(t) for t in (off, m8, m3, m4)] == [False, True, True, True]
+    assert [vacuum_on(t, coolant) for t in (off, m8, m3, m4)] == [False, True, False, False]
+    assert [vacuum_on(t, spindle) for t in (off, m8, m3, m4)] == [False, False, True, True]
+    assert vacuum_on(pf.parse_grbl_modal(m8), coolant)
 
 
 @pytest.mark.parametrize(("mask", "mpos", "buf"), [(0, False, False), (1, True, False), (2, False, True), (3, True, True)])
 def test_status_report_mask(mask: int, mpos: bool, buf: bool) -> None:
     s = grbl({10: mask})
-    assert (s.status_mpos, s.status_buffer) == (mpos, buf)
-    assert pf.GrblSettings({}).status_mpos is None
+    assert (status_mpos(s), status_buffer(s)) == (mpos, buf)
+    assert status_mpos(pf.GrblSettings({})) is None
 
 
 # ---------------------------------------------------------------------------- GRBL rules
