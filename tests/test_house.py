@@ -1,0 +1,78 @@
+"""The house rules, checked from the tree (issue 25): modules with one job (under 600 lines), no
+import cycle between pnpcam's modules counting imports inside functions, and every dotted
+``pnpcam.…`` name the code's text, the README and docs/ cite resolves.  The streamer and CLI
+files another change is rewriting (:data:`house.ELSEWHERE`) are held apart, as strict xfails:
+once that change lands and meets the rule, the xfail passes and fails the suite, so its mark is
+taken off."""
+
+from __future__ import annotations
+
+import re
+
+import house
+import pytest
+
+MAX_LINES = 600
+
+
+def _lines(name: str) -> int:
+    return len(house.modules()[name].read_text(encoding="utf-8").splitlines())
+
+
+def test_the_tree_is_read():
+    """The readers see what is there: the modules, a known import edge, a cycle in a made-up graph."""
+    mods = house.modules()
+    assert "pnpcam.toolpath.taut" in mods and "pnpcam.stream.preflight" in mods
+    assert "pnpcam.toolpath.taut" in house.import_graph()["pnpcam.toolpath.routes"]
+    assert "pnpcam.toolpath.generate" in house.import_graph()["pnpcam.cli_report"]  # an import inside a function
+    assert house.cycles({"a": frozenset({"b"}), "b": frozenset({"a", "c"}), "c": frozenset()}) == [[("a", "b"), ("b", "a")]]
+    assert house.resolves("pnpcam.toolpath.taut.TautJob") and not house.resolves("pnpcam.toolpath.taut.NoSuch")
+
+
+def test_modules_stay_under_600_lines():
+    over = {m: _lines(m) for m in house.modules() if m not in house.ELSEWHERE and _lines(m) > MAX_LINES}
+    assert not over, f"modules over {MAX_LINES} lines (split them by job): {over}"
+
+
+@pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py has 1,113 lines: the stream split (issue 20) makes it several modules")
+def test_the_streamer_files_stay_under_600_lines():
+    over = {m: _lines(m) for m in house.modules() if m in house.ELSEWHERE and _lines(m) > MAX_LINES}
+    assert not over, over
+
+
+def _cycles(elsewhere: bool) -> list[list[tuple[str, str]]]:
+    return [c for c in house.cycles(house.import_graph()) if any(a in house.ELSEWHERE for a, _ in c) == elsewhere]
+
+
+def test_no_import_cycle():
+    """No cycle of imports (module level or in functions) between pnpcam's modules."""
+    assert not _cycles(False)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the CLI's modules import each other: pnpcam.cli -> cli_commands, cli_report, cli_stream (the "
+    "register-the-subcommands import); pnpcam.cli_commands -> cli, cli_report; pnpcam.cli_report -> cli, "
+    "cli_commands; pnpcam.cli_stream -> cli, cli_commands (issue 25, section 2: the cli package)"))
+def test_no_import_cycle_in_the_cli_and_streamer():
+    assert not _cycles(True)
+
+
+def _stale(elsewhere: bool) -> list[tuple[str, str]]:
+    return [(where, name) for where, name in house.cited_names()
+            if (where.split(":")[0].removesuffix(".py").replace("/", ".").removesuffix(".__init__") in house.ELSEWHERE) == elsewhere
+            and not house.resolves(name)]
+
+
+def test_every_cited_pnpcam_name_resolves():
+    """Every dotted ``pnpcam.…`` name in a docstring, a comment, README.md or docs/*.md is a module
+    or an attribute of one; every ``pnpcam/….py`` path they give exists."""
+    assert not _stale(False)
+    paths = [(f.name, p) for f in [house.ROOT / "README.md", *sorted((house.ROOT / "docs").glob("*.md"))]
+             for p in re.findall(r"\bpnpcam/[\w/]+\.py\b", f.read_text(encoding="utf-8"))]
+    assert paths and not [(f, p) for f, p in paths if not (house.ROOT / p).exists()]
+
+
+@pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py:3 names pnpcam.stream.window, "
+                   "which the stream split (issue 20) adds")
+def test_every_pnpcam_name_the_streamer_and_cli_cite_resolves():
+    assert not _stale(True)
