@@ -3,8 +3,10 @@
 Pipeline (each stage a pure function, see ``docs/algorithms.md``)::
 
     mesh/voxel file --load--> VoxelGrid --align/classify--> Scene --plan--> Plan
-      --toolpath--> Toolpath --timing--> TimedToolpath --post--> G-code text
+      --toolpath--> Toolpath --timing--> Timing --post--> Program (G-code text)
       --verify--> Report              (and the serial streamer sends G-code)
+
+The stages, their modules and the data each passes on: ``docs/architecture.md``.
 """
 
 __version__ = "0.2.0"

@@ -67,7 +67,7 @@ class StreamError(PnpcamError):
 
 
 class RenderError(PnpcamError):
-    """A picture cannot be drawn (e.g. Pillow, the ``preview`` extra, is not installed)."""
+    """A picture cannot be drawn (e.g. Pillow, a core dependency, fails to load)."""
 
 
 class StreamStopped(StreamError):

@@ -2,7 +2,9 @@
 
 :func:`load_pair` reads files (resource loading) and says what it did; :func:`load_scene`
 adds the size guards and the pure alignment stage.  Every command that reads two structures
-goes through :func:`load_scene`, so they all scale, repair, guard and report alike.
+and plans one alignment goes through :func:`load_scene`, so they all scale, repair, guard and
+report alike, except ``--fit``: it reads the pair once (:func:`read_pair`) and tries pitches
+with :func:`fit_scene`, which makes each scene itself.
 """
 
 from __future__ import annotations

@@ -36,9 +36,10 @@ import numpy as np
 from pnpcam.job import build_job
 from pnpcam.machine.profile import load_profile
 from pnpcam.plan.cost import pair_costs
+from pnpcam.plan.model import Sequence
 from pnpcam.plan.planner import assemble, columns, sequence
 from pnpcam.plan.scene import SceneOptions, make_scene
-from pnpcam.plan.strategies import Sequence, gos
+from pnpcam.plan.strategies import gos
 from pnpcam.resources import SAMPLE_NAMES, bundled_sample
 from pnpcam.verify.simulate import verify_program
 from pnpcam.voxel.grid import VoxelGrid

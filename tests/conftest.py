@@ -7,7 +7,6 @@ from pnpcam.console import blas_one_thread
 blas_one_thread()
 
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +15,6 @@ from pnpcam.plan.scene import Scene, SceneOptions, make_scene
 from pnpcam.resources import sample_path
 from pnpcam.voxel.grid import VoxelGrid
 from pnpcam.voxel.io import RasterSpec, load_structure
-
-DATA = Path(__file__).parent / "data"
 
 # The paper's worked example (Figs. 2-7): (x, z) of source 1..8 and destination 1'..8'.
 WORKED_SOURCE = [(-1, 0), (0, 0), (1, 0), (2, 0), (3, 0), (0, 1), (1, 1), (2, 1)]

@@ -68,3 +68,19 @@ def test_grid_helpers():
     assert sorted(map(tuple, g.top_accessible().tolist())) == [(0, 0, 2), (1, 0, 2), (2, 0, 2)]
     assert g.floating_cells().tolist() == [[1, 0, 2]]
     assert block().floating_cells().shape == (0, 3)
+
+
+def test_place_faults_carry_whether_the_part_lands():
+    """Each way a place can be wrong, as data: only a part released onto air still lands in its cell."""
+    import numpy as np
+
+    from pnpcam.plan.physics import place_fault, place_problem
+
+    w = np.zeros((2, 1, 3), dtype=bool)
+    w[0, 0, 0] = w[0, 0, 2] = True
+    cases = {(0, 0, 1): ("place under a part (no top access)", False), (0, 0, 0): ("place into an occupied cell", False),
+             (1, 0, 1): ("place onto air (nothing below)", True), (2, 0, 0): ("place outside the grid", False)}
+    for c, (why, lands) in cases.items():
+        f = place_fault(w, c)
+        assert f is not None and (f.why, f.lands) == (why, lands) and place_problem(w, c) == why
+    assert place_fault(w, (1, 0, 0)) is None and place_problem(w, (1, 0, 0)) is None

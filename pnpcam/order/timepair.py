@@ -24,8 +24,8 @@ from scipy.optimize import linear_sum_assignment
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.cost import pair_costs
+from pnpcam.plan.model import Sequence
 from pnpcam.plan.planner import Plan
-from pnpcam.plan.strategies import Sequence
 from pnpcam.timing.passheight import corner_levels
 
 SAMPLES = 11

@@ -49,19 +49,35 @@ def pick_problem(world: BoolGrid, c: tuple[int, int, int]) -> str | None:
     return None
 
 
-def place_problem(world: BoolGrid, c: tuple[int, int, int]) -> str | None:
-    """Why a part cannot be placed into ``c`` now, or None if it can."""
+@dataclass(frozen=True)
+class PlaceFault:
+    """Why a part cannot be placed into a cell: ``why``, one phrase; ``lands``: the released part
+    still ends up in that cell (placed onto air it is free to drop there; into an occupied cell,
+    under a part or off the grid it cannot)."""
+
+    why: str
+    lands: bool
+
+
+def place_fault(world: BoolGrid, c: tuple[int, int, int]) -> PlaceFault | None:
+    """Why a part cannot be placed into ``c`` now, as data, or None if it can."""
     i, j, k = c
     nx, ny, nz = world.shape
     if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz):
-        return "place outside the grid"
+        return PlaceFault("place outside the grid", False)
     if world[i, j, k]:
-        return "place into an occupied cell"
+        return PlaceFault("place into an occupied cell", False)
     if world[i, j, k + 1 :].any():
-        return "place under a part (no top access)"
+        return PlaceFault("place under a part (no top access)", False)
     if k > 0 and not world[i, j, k - 1]:
-        return "place onto air (nothing below)"
+        return PlaceFault("place onto air (nothing below)", True)
     return None
+
+
+def place_problem(world: BoolGrid, c: tuple[int, int, int]) -> str | None:
+    """Why a part cannot be placed into ``c`` now (:func:`place_fault`'s phrase), or None if it can."""
+    fault = place_fault(world, c)
+    return None if fault is None else fault.why
 
 
 def validate(

@@ -1,4 +1,7 @@
-"""The paper's four sequencing strategies (§3.5) on the column model.
+"""The paper's four sequencing strategies (§3.5: GOS, LOS, GSS, RSS) on the column model.
+
+The fifth strategy pnpcam offers, OPT, is not the paper's and lives in :mod:`pnpcam.plan.flow`
+(listed last below); every strategy is run by name through :mod:`pnpcam.plan.registry`.
 
 Both structures and the stock are solid stacks (checked by :func:`make_scene`), so every
 column either only loses parts (source height ``h0`` > final height ``hf``: movers
@@ -41,8 +44,7 @@ from pnpcam.plan.order import nearest_neighbour_order
 from pnpcam.plan.transport import decompose, grid_graph, solve
 from pnpcam.voxel.grid import IntArray
 
-__all__ = ["Columns", "Sequence", "gos", "gss", "los", "movers", "nearest_neighbour_order", "pack_sequence", "rss",
-           "stage_pairs", "voids"]
+__all__ = ["gos", "gss", "los", "movers", "rss", "stage_pairs", "voids"]
 
 #: GOS builds a dense n×n float64 matrix (8·n² bytes) and runs an O(n³) assignment: refuse
 #: beyond this many movers.

@@ -51,7 +51,7 @@ accepts but the simulator cannot follow (arcs, G92 …) is a violation too (the 
 be proven safe); mode codes with no motion (G17, G94, G40, G49, G61, G64, M84 …) pass.
 
 :func:`trace_program` gives, without any world, the tip position and whether a part is held
-after every line (the streamer's journal uses it).
+after every line (the report's program view uses it, :mod:`pnpcam.report.model`).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pnpcam.machine.profile import MachineProfile
-from pnpcam.plan.physics import pick_problem, place_problem
+from pnpcam.plan.physics import pick_problem, place_fault, place_problem
 from pnpcam.program_text import WORD, code_text, strip_comment
 from pnpcam.timing.chain import ChainTimer
 from pnpcam.verify.batch import MarginMiss, Margins, SegmentLog
@@ -508,7 +508,7 @@ def _place_cell(world: HeightWorld, tip: Point) -> tuple[tuple[int, int, int] | 
     c, why = _cell_under_tip(world, tip, "vacuum off")
     if c is None:
         return None, why + " (the part would drop)"
-    why = place_problem(world.occ, c) or ""
-    if not why:
+    fault = place_fault(world.occ, c)
+    if fault is None:
         return c, ""
-    return (c if "onto air" in why else None), f"vacuum off into cell {list(c)}: {why}"
+    return (c if fault.lands else None), f"vacuum off into cell {list(c)}: {fault.why}"
