@@ -14,7 +14,7 @@ from jobs import profile, tiny_job
 
 from pnpcam.job import build_job
 from pnpcam.machine.profile import Limits, TimingModel
-from pnpcam.timing.ruckig_timing import segment_duration_s
+from pnpcam.timing.planner import segment_duration_s
 
 
 def scurve_time(d: float, v: float, a: float, j: float) -> float:

@@ -15,10 +15,10 @@ import numpy as np
 import numpy.typing as npt
 
 from pnpcam.machine.profile import MachineProfile
-from pnpcam.timing.planner import segment_duration_s, segments_durations_s
+from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, Toolpath
 
-__all__ = ["Timing", "segment_duration_s", "time_toolpath"]
+__all__ = ["Timing", "time_toolpath"]
 
 
 @dataclass(frozen=True)
