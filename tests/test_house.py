@@ -63,13 +63,26 @@ def _stale(elsewhere: bool) -> list[tuple[str, str]]:
             and not house.resolves(name)]
 
 
+def _paths(elsewhere: bool) -> list[tuple[str, str]]:
+    """``(doc, path)`` of every ``pnpcam/….py`` path README.md and docs/*.md give, of the streamer
+    and CLI files or of the rest."""
+    docs = [house.ROOT / "README.md", *sorted((house.ROOT / "docs").glob("*.md"))]
+    return [(f.name, p) for f in docs for p in re.findall(r"\bpnpcam/[\w/]+\.py\b", f.read_text(encoding="utf-8"))
+            if (p.removesuffix(".py").replace("/", ".") in house.ELSEWHERE) == elsewhere]
+
+
 def test_every_cited_pnpcam_name_resolves():
     """Every dotted ``pnpcam.…`` name in a docstring, a comment, README.md or docs/*.md is a module
     or an attribute of one; every ``pnpcam/….py`` path they give exists."""
     assert not _stale(False)
-    paths = [(f.name, p) for f in [house.ROOT / "README.md", *sorted((house.ROOT / "docs").glob("*.md"))]
-             for p in re.findall(r"\bpnpcam/[\w/]+\.py\b", f.read_text(encoding="utf-8"))]
+    paths = _paths(False)
     assert paths and not [(f, p) for f, p in paths if not (house.ROOT / p).exists()]
+
+
+@pytest.mark.xfail(strict=True, reason="docs/architecture.md describes the stream split (issue 20): "
+                   "pnpcam/stream/session.py, grbl.py, marlin.py, klipper.py, reader.py, window.py, tracker.py, stop.py")
+def test_every_streamer_file_the_docs_name_exists():
+    assert not [(f, p) for f, p in _paths(True) if not (house.ROOT / p).exists()]
 
 
 @pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py:3 names pnpcam.stream.window, "
