@@ -89,3 +89,14 @@ def test_every_streamer_file_the_docs_name_exists():
                    "which the stream split (issue 20) adds")
 def test_every_pnpcam_name_the_streamer_and_cli_cite_resolves():
     assert not _stale(True)
+
+
+def test_every_slow_test_named_exists():
+    """Every test tests/conftest.py marks ``slow`` is still defined in its file (a renamed test
+    would silently join the fast subset)."""
+    from conftest import SLOW
+
+    for file, names in SLOW.items():
+        text = (house.ROOT / "tests" / file).read_text(encoding="utf-8")
+        for name in names:
+            assert re.search(rf"^(?:async )?def {name}\(", text, re.MULTILINE), f"{file}: no test {name}"
