@@ -34,7 +34,8 @@ def test_modules_stay_under_600_lines():
     assert not over, f"modules over {MAX_LINES} lines (split them by job): {over}"
 
 
-@pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py has 1,113 lines: the stream split (issue 20) makes it several modules")
+@pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py has 1,113 lines (the stream split, issue 20, makes it "
+                   "several modules) and pnpcam/cli_commands.py 769 (issue 25, section 2: the cli package)")
 def test_the_streamer_files_stay_under_600_lines():
     over = {m: _lines(m) for m in house.modules() if m in house.ELSEWHERE and _lines(m) > MAX_LINES}
     assert not over, over
