@@ -1,9 +1,9 @@
 """The house rules, checked from the tree (issue 25): modules with one job (under 600 lines), no
 import cycle between pnpcam's modules counting imports inside functions, and every dotted
 ``pnpcam.…`` name the code's text, the README and docs/ cite resolves.  The streamer and CLI
-files another change is rewriting (:data:`house.ELSEWHERE`) are held apart, as strict xfails:
-once that change lands and meets the rule, the xfail passes and fails the suite, so its mark is
-taken off."""
+files another change is rewriting (:data:`house.ELSEWHERE`) are held apart, as strict xfails
+(those the stream split mends only until it is in the tree, :data:`SPLIT`): once a change meets
+the rule, its xfail passes and fails the suite, so its mark is taken off."""
 
 from __future__ import annotations
 
@@ -13,6 +13,9 @@ import house
 import pytest
 
 MAX_LINES = 600
+#: whether the stream split (issue 20: pnpcam/stream/session.py, window.py, …) is in this tree;
+#: before it, the streamer's stale name and the docs' paths to its modules are expected to fail
+SPLIT = (house.PACKAGE / "stream" / "window.py").exists()
 
 
 def _lines(name: str) -> int:
@@ -34,8 +37,8 @@ def test_modules_stay_under_600_lines():
     assert not over, f"modules over {MAX_LINES} lines (split them by job): {over}"
 
 
-@pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py has 1,113 lines (the stream split, issue 20, makes it "
-                   "several modules) and pnpcam/cli_commands.py 769 (issue 25, section 2: the cli package)")
+@pytest.mark.xfail(strict=True, reason="pnpcam/cli_commands.py has 769 lines (issue 25, section 2: the cli package); "
+                   "before the stream split (issue 20) pnpcam/stream/streamer.py has 1,113")
 def test_the_streamer_files_stay_under_600_lines():
     over = {m: _lines(m) for m in house.modules() if m in house.ELSEWHERE and _lines(m) > MAX_LINES}
     assert not over, over
@@ -80,13 +83,13 @@ def test_every_cited_pnpcam_name_resolves():
     assert paths and not [(f, p) for f, p in paths if not (house.ROOT / p).exists()]
 
 
-@pytest.mark.xfail(strict=True, reason="docs/architecture.md describes the stream split (issue 20): "
+@pytest.mark.xfail(not SPLIT, strict=True, reason="docs/architecture.md describes the stream split (issue 20): "
                    "pnpcam/stream/session.py, grbl.py, marlin.py, klipper.py, reader.py, window.py, tracker.py, stop.py")
 def test_every_streamer_file_the_docs_name_exists():
     assert not [(f, p) for f, p in _paths(True) if not (house.ROOT / p).exists()]
 
 
-@pytest.mark.xfail(strict=True, reason="pnpcam/stream/streamer.py:3 names pnpcam.stream.window, "
+@pytest.mark.xfail(not SPLIT, strict=True, reason="pnpcam/stream/streamer.py:3 names pnpcam.stream.window, "
                    "which the stream split (issue 20) adds")
 def test_every_pnpcam_name_the_streamer_and_cli_cite_resolves():
     assert not _stale(True)
