@@ -53,7 +53,7 @@ def tiny_pair() -> tuple[VoxelGrid, VoxelGrid]:
     return VoxelGrid(src, 10.0, "tiny-src"), VoxelGrid(dst, 10.0, "tiny-dst")
 
 
-#: the tests marked ``slow`` (each over ~0.85 s on two cores, most over 1.5 s: whole sample jobs through the CLI,
+#: the tests marked ``slow`` (each over ~0.75 s on two cores at low load, most over 1.5 s: whole sample jobs through the CLI,
 #: Hypothesis over built programs, headless Chromium, the streamer's fault matrix), by file and
 #: function (every parameter): ``python -m pytest -m "not slow"`` leaves them out for the
 #: edit-test loop; CI runs everything.  Kept here, in one table, so that files being rewritten
@@ -61,6 +61,7 @@ def tiny_pair() -> tuple[VoxelGrid, VoxelGrid]:
 SLOW: dict[str, tuple[str, ...]] = {
     "test_build.py": (
         "test_adaptive_clearance_is_faster_and_verified",
+        "test_build_cli_writes_program_and_plan",
         "test_build_leaves_nothing_when_verification_fails",
         "test_job_too_big_for_envelope",
         "test_more_samples_verify",
@@ -79,13 +80,16 @@ SLOW: dict[str, tuple[str, ...]] = {
         "test_plan_file_hygiene",
     ),
     "test_jobchoice.py": (
+        "test_build_records_the_choice_and_align_overlap_keeps_the_paper",
         "test_choice_is_never_worse_than_the_paper_and_turns_never_slower",
     ),
     "test_kernels_nojit.py": (
         "test_no_jit_plans_the_compiled_kernels_moves",
     ),
     "test_objective.py": (
+        "test_stages_by_time_are_los_stages",
         "test_time_objective_is_never_slower_than_the_strategy",
+        "test_time_pairing_never_breaks_top_access_or_support",
     ),
     "test_outputs.py": (
         "test_a_failing_build_leaves_the_previous_job",
@@ -114,6 +118,7 @@ SLOW: dict[str, tuple[str, ...]] = {
     "test_report_setup.py": (
         "test_page_lists_inputs_stock_in_mm_settings_and_lines",
         "test_setup_sheet_and_line_links_in_headless_chromium",
+        "test_setup_sheet_puts_each_stock_part_at_its_cell_in_mm",
     ),
     "test_stream.py": (
         "test_grbl_char_count_streams_everything_without_overflow",
@@ -121,9 +126,14 @@ SLOW: dict[str, tuple[str, ...]] = {
         "test_grbl_error_anywhere_names_its_line",
         "test_grbl_that_resets_on_open_gets_every_line_once",
         "test_marlin_that_resets_on_open_gets_every_line_once",
+        "test_progress_counts_whole_moves",
         "test_resume_from_a_move",
         "test_silent_controller_times_out",
         "test_stream_cli",
+    ),
+    "test_stream_faults.py": (  # the stream split's (issue 20); not in the tree before it
+        "test_a_second_ctrl_c_holds_then_empties_the_controller",
+        "test_line_noise_stops_in_time_with_or_without_the_buffer_field",
     ),
     "test_stream_recovery.py": (
         "test_a_crash_of_pnpcam_leaves_a_journal_the_resume_finishes_from",

@@ -101,6 +101,9 @@ def test_every_slow_test_named_exists():
     from conftest import SLOW
 
     for file, names in SLOW.items():
-        text = (house.ROOT / "tests" / file).read_text(encoding="utf-8")
+        path = house.ROOT / "tests" / file
+        if file == "test_stream_faults.py" and not SPLIT:
+            continue  # the stream split's tests, not in the tree before it
+        text = path.read_text(encoding="utf-8")
         for name in names:
             assert re.search(rf"^(?:async )?def {name}\(", text, re.MULTILINE), f"{file}: no test {name}"
