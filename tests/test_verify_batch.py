@@ -52,7 +52,8 @@ def brute_miss(top: np.ndarray, own: set[tuple[int, int]], a, b, carrying: bool,
                slack: float, n: int = 3000) -> bool:
     """Sample the segment at ``n`` points: a miss is a column (not ``own``, not empty) whose square
     the footprint of half-width ``half + m.side_mm + slack`` overlaps while the tip is lower than
-    the column's requirement less ``slack``."""
+    the column's requirement plus ``slack`` (a positive slack finds every miss the check can report,
+    a negative one only misses the check must report: a tip exactly at the requirement is clear)."""
     t = np.linspace(0.0, 1.0, n)[:, None]
     pts = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
     w = half + m.side_mm + slack
@@ -64,7 +65,7 @@ def brute_miss(top: np.ndarray, own: set[tuple[int, int]], a, b, carrying: bool,
     mx = (x + w > i * P) & (x - w < (i + 1) * P)
     my = (y + w > j * P) & (y - w < (j + 1) * P)
     req = np.minimum(top[None] * P + below + m.clear_mm, m.cap_mm)
-    bad = mx & my & (z < req - slack) & (top[None] > 0)
+    bad = mx & my & (z < req + slack) & (top[None] > 0)
     for c in own:
         bad[:, c[0], c[1]] = False
     return bool(bad.any())
