@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
@@ -20,6 +21,7 @@ import click
 
 from pnpcam.cli import dialects_dir_option, errors_to_exit, machines_dir_option, main
 from pnpcam.cli_commands import MAX_SHOWN, _hms, machine_for, plan_path_for, read_plan, read_program
+from pnpcam.cli_stream_report import Command, SafeText, num, report_stop, standing, ways_text
 from pnpcam.errors import PnpcamError, StreamError, StreamStopped, VerifyError
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.planner import Plan
@@ -120,57 +122,47 @@ def make_recover(prof: MachineProfile, plan: Plan, moves_before: int) -> Any:
     return recover
 
 
-def next_command(exc: StreamStopped, program: Path, port: str, homes: bool) -> str:
-    """What the operator does next, in one or two sentences ending with the command."""
-    base = f"pnpcam stream {program} --port {port} --resume"
-    if exc.moves_done >= exc.n_moves and (exc.held is None or exc.held_status in ("placed", "returned")):
-        return "nothing: every part is placed (only the program's last lines were not confirmed)"
-    if not exc.resumable:
-        return f"fix the cause, then: pnpcam stream {program} --port {port}"
-    rehome = " (it re-homes the machine first)" if exc.position_lost and homes else ""
-    if exc.held is not None and exc.held_status in ("held", "may have fallen", "uncertain"):
-        move, pick, place = exc.held
-        return (f"find the part of move {move}: take it out of the gripper if it is there, put it back at its pick "
-                f"cell {list(pick)} and run `{base} --held-part returned`{rehome}; or put it at its place cell "
-                f"{list(place)} and run `{base} --held-part placed`")
-    if exc.position_lost and not homes:
-        return (f"the position may be lost: home the machine and set the work offset by hand, then run "
-                f"`pnpcam stream {program} --port {port} --from-move {exc.moves_done + 1}`")
-    return f"after fixing the cause, run `{base}`{rehome}"
-
-
-def report_stop(exc: StreamStopped, program: Path, port: str, homes: bool) -> None:
-    click.echo(f"stopped: {exc.reason} at line {exc.line} (move {exc.move}): {exc.detail}", err=True)
-    click.echo(f"  machine now: {exc.machine_now}", err=True)
-    click.echo(f"  moves done: {exc.moves_done} of {exc.n_moves}", err=True)
-    if exc.held is not None:
-        move, pick, place = exc.held
-        status = {"held": "is in the gripper", "may have fallen": "may have fallen (the vacuum went off)",
-                  "uncertain": "may or may not be in the gripper",
-                  "placed": f"was set down at its place cell {list(place)} by pnpcam",
-                  "returned": f"was put back at its pick cell {list(pick)} by pnpcam"}.get(exc.held_status,
-                                                                                      exc.held_status)
-        click.echo(f"  part of move {move} (pick {list(pick)}, place {list(place)}): {status}", err=True)
-    else:
-        click.echo("  no part in the gripper", err=True)
-    if exc.position_lost:
-        click.echo("  the machine position may be lost", err=True)
-    click.echo(f"  next: {next_command(exc, program, port, homes)}", err=True)
-
-
 class _Interrupts:
-    """Counts Ctrl-C presses instead of raising KeyboardInterrupt mid-write."""
+    """Counts stop requests instead of raising KeyboardInterrupt mid-write: Ctrl-C (a second
+    press holds the machine at once), and SIGTERM / SIGHUP (``systemctl stop``, ``docker
+    stop``, ``kill``, a closed terminal), which stop as the first Ctrl-C does and never
+    escalate to the hold."""
 
-    def __init__(self) -> None:
+    SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+    def __init__(self, err: Any) -> None:
         self.count = 0
+        self.err = err
 
     def __call__(self) -> int:
         return self.count
 
-    def handler(self, _sig: int, _frame: FrameType | None) -> None:
-        self.count += 1
-        if self.count == 1:
-            click.echo("\ninterrupt: stopping safely (press Ctrl-C again to feed-hold at once)", err=True)
+    def handler(self, sig: int, _frame: FrameType | None) -> None:
+        if sig == signal.SIGINT:
+            self.count += 1
+        else:
+            self.count = max(self.count, 1)
+        if self.count == 1 and sig == signal.SIGINT:
+            self._say("\ninterrupt: stopping safely (press Ctrl-C again to feed-hold at once)")
+        elif sig != signal.SIGINT:
+            self._say(f"\n{signal.Signals(sig).name}: stopping safely")
+
+    def _say(self, text: str) -> None:
+        with contextlib.suppress(OSError, RuntimeError, ValueError):  # the terminal may be gone
+            self.err.write(text + "\n")
+            self.err.flush()
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[None]:
+        """The handler on SIGINT, SIGTERM and SIGHUP for the ``with`` block; the old ones after."""
+        old = {s: signal.getsignal(s) for s in self.SIGNALS}
+        try:
+            for s in self.SIGNALS:
+                signal.signal(s, self.handler)
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
 
 
 def move_estimates_s(plan: Plan | None, prof: MachineProfile, n_moves: int, text: str) -> Any:
@@ -216,7 +208,11 @@ class _ProgressFeed:
               help="With --resume, after a stop with a part held: where you put it (its pick cell: returned; "
                    "its place cell: placed).")
 @click.option("--from-move", type=click.IntRange(min=1), default=None,
-              help="Experts: start at this move boundary (the preamble is sent first, then a lift to clearance).")
+              help="Experts: start at this move boundary (the preamble is sent first, then a lift to clearance); "
+                   "below the journal's moves done only with --restart.")
+@click.option("--restart", is_flag=True,
+              help="Start a new job over the journal of an unfinished one: you say the structure is back as the "
+                   "start expects (every part at its pick cell; with --from-move N, as after move N-1).")
 @click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
               help="Give up after this many seconds without an answer.")
 @click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
@@ -234,26 +230,88 @@ class _ProgressFeed:
 @machines_dir_option
 @dialects_dir_option
 def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, resume: bool,
-               held_part: str | None, from_move: int | None, timeout_s: float, startup_wait_s: float,
+               held_part: str | None, from_move: int | None, restart: bool, timeout_s: float, startup_wait_s: float,
                plan_path: Path | None, no_verify: bool, quiet: bool, check_only: bool, preflight: bool,
                machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Send PROGRAM to the controller at PORT with the machine's flow control; stop safely and
-    resume exactly once."""
+    resume exactly once.  SIGTERM and SIGHUP stop as the first Ctrl-C does."""
+    cmd = Command(program, port, carried_options(click.get_current_context()))
+    err = SafeText(sys.stderr)
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = SafeText(sys.stdout), err
+    try:
+        _stream(cmd, machine, baud, resume, held_part, from_move, restart, timeout_s, startup_wait_s, plan_path,
+                no_verify, quiet, check_only, preflight, machines_dirs, dialects_dirs, err)
+    finally:
+        sys.stdout, sys.stderr = saved
+
+
+def carried_options(ctx: click.Context) -> tuple[str, ...]:
+    """The options the operator gave that every next run of the job needs, as arguments (the
+    printed next command carries them)."""
+    from click.core import ParameterSource
+
+    p = ctx.params
+
+    def given(name: str) -> bool:
+        return ctx.get_parameter_source(name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT)
+
+    out: list[str] = []
+    if given("machine") and p["machine"] is not None:
+        out += ["--machine", str(p["machine"])]
+    for d in p["machines_dirs"]:
+        out += ["--machines-dir", str(d)]
+    for d in p["dialects_dirs"]:
+        out += ["--dialects-dir", str(d)]
+    if given("baud") and p["baud"] is not None:
+        out += ["--baud", str(p["baud"])]
+    if given("plan_path") and p["plan_path"] is not None:
+        out += ["--plan", str(p["plan_path"])]
+    if given("timeout_s"):
+        out += ["--timeout", num(p["timeout_s"])]
+    if given("startup_wait_s"):
+        out += ["--startup-wait", num(p["startup_wait_s"])]
+    if p["no_verify"]:
+        out.append("--no-verify")
+    if not p["preflight"]:
+        out.append("--no-preflight")
+    if p["quiet"]:
+        out.append("-q")
+    return tuple(out)
+
+
+def refuse_start(j: Journal, jpath: Path, conflict: str, cmd: Command, homes: bool, from_move: int | None) -> None:
+    """A new run beside an unfinished job's journal: say where the job stands and the ways on."""
+    again = ["--restart"] + (["--from-move", str(from_move)] if from_move is not None else [])
+    raise StreamError(
+        f"{jpath}: the job is not finished ({standing(j)}): {conflict}. To carry it on: "
+        f"{ways_text(j, homes, cmd, 'as it stands')}. Or, if the structure is back "
+        + ("at its start (every part at its pick cell)" if from_move is None else f"as after move {from_move - 1}")
+        + f", start again: `{cmd.line(again)}`")
+
+
+def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, held_part: str | None,
+            from_move: int | None, restart: bool, timeout_s: float, startup_wait_s: float, plan_path: Path | None,
+            no_verify: bool, quiet: bool, check_only: bool, preflight: bool, machines_dirs: tuple[Path, ...],
+            dialects_dirs: tuple[Path, ...], err: SafeText) -> None:
     from pnpcam.machine.profile import load_profile
     from pnpcam.stream.facts import facts
     from pnpcam.stream.guards import by_file_line, guard_for
     from pnpcam.stream.preflight import preflight as run_preflight
     from pnpcam.stream.preflight import queries
     from pnpcam.stream.prepare import prepare
-    from pnpcam.stream.resume import resume_point
+    from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict
     from pnpcam.stream.streamer import Job, StreamConfig, Streamer
     from pnpcam.verify.simulate import verify_program
 
+    program, port = cmd.program, cmd.port
     with errors_to_exit():
         if held_part is not None and not resume:
             raise StreamError("--held-part goes with --resume")
         if resume and from_move is not None:
             raise StreamError("give either --resume or --from-move, not both")
+        if resume and restart:
+            raise StreamError("give either --resume or --restart, not both")
         text = read_program(program)
         name = machine_for(program, text, machine)
         prof = load_profile(name, machines_dirs, dialects_dirs)
@@ -268,11 +326,25 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
         position_lost = False
         if resume:
             old = read_journal(jpath)
-            rp = resume_point(old, str(jpath), sha, prof.name, held_part, prof.home_at_start)
+            try:
+                rp = resume_point(old, str(jpath), sha, prof.name, held_part, prof.home_at_start)
+            except ResumeRefused as exc:
+                raise StreamError(f"{exc}. Next: {ways_text(old, prof.home_at_start, cmd)}") from exc
             moves_done, start = rp.moves_done, rp.from_move
             runs = old.runs + 1
             position_lost = old.position_lost
         else:
+            if not restart and not check_only and jpath.exists():
+                try:
+                    old = read_journal(jpath)
+                except StreamError as exc:
+                    raise StreamError(f"{exc}. Where the job stands is unknown: check the structure by hand; if "
+                                      f"it is at its start, run `{cmd.line(['--restart'])}`, else "
+                                      f"`{cmd.line(['--restart', '--from-move', 'N'])}` with N the first move "
+                                      "not done") from exc
+                conflict = start_conflict(old, sha, from_move)
+                if conflict is not None:
+                    refuse_start(old, jpath, conflict, cmd, prof.home_at_start, from_move)
             start = from_move or 1
             moves_done = start - 1
         out = prepare(text, start, (lift_line(prof),) if start > 1 else ())
@@ -296,7 +368,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
                            messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
                            link=prof.dialect.link)
-        interrupts = _Interrupts()
+        interrupts = _Interrupts(err)
         jfile = JournalFile(jpath)
         journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
                           moves_done=moves_done, runs=runs, position_lost=position_lost)
@@ -308,35 +380,35 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         from pnpcam.render.progress import Progress
 
-        progress = Progress(move_estimates_s(plan, prof, out.n_moves, text), sys.stderr, quiet=quiet,
+        progress = Progress(move_estimates_s(plan, prof, out.n_moves, text), err, quiet=quiet,
                             start_move=start - 1)
         echo = (lambda m: None) if quiet else progress.message
-        ser = open_port(port, baud or s.baud, prof)
-        old_handler = signal.getsignal(signal.SIGINT)
-        try:
-            signal.signal(signal.SIGINT, interrupts.handler)
-            streamer = Streamer(ser, cfg, lambda m: echo(f"  controller: {m}"), _ProgressFeed(progress),
-                                interrupts=interrupts)
-            if check_only:
-                click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check mode "
-                           f"at {port} (nothing moves)")
-                res = streamer.check(out)
-                click.echo(f"checked: the controller accepted all {res.lines_acked} lines, {_hms(res.elapsed_s)}")
-                return
-            guards = f", {n_guards} of them guard lines" if n_guards else ""
-            click.echo(f"streaming {len(out.text)} lines{guards} (moves {start}..{out.n_moves}) to {port} "
-                       f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
+        with interrupts.installed():
+            ser = open_port(port, baud or s.baud, prof)
             try:
-                res = streamer.stream(job)
-            except StreamStopped as exc:
+                streamer = Streamer(ser, cfg, lambda m: echo(f"  controller: {m}"), _ProgressFeed(progress),
+                                    interrupts=interrupts)
+                if check_only:
+                    click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check "
+                               f"mode at {port} (nothing moves)")
+                    res = streamer.check(out)
+                    click.echo(f"checked: the controller accepted all {res.lines_acked} lines, "
+                               f"{_hms(res.elapsed_s)}")
+                    return
+                guards = f", {n_guards} of them guard lines" if n_guards else ""
+                click.echo(f"streaming {len(out.text)} lines{guards} (moves {start}..{out.n_moves}) to {port} "
+                           f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
+                try:
+                    res = streamer.stream(job)
+                except StreamStopped as exc:
+                    progress.update(job.journal.moves_done, job.journal.moves_done)  # as the report says
+                    progress.finish()
+                    report_stop(exc, job.journal, cmd, prof.home_at_start)
+                    sys.exit(9)
                 progress.finish()
-                report_stop(exc, program, port, prof.home_at_start)
-                sys.exit(9)
-            progress.finish()
-        finally:
-            signal.signal(signal.SIGINT, old_handler)
-            jfile.close()
-            with contextlib.suppress(OSError):
-                ser.close()
+            finally:
+                jfile.close()
+                with contextlib.suppress(OSError):
+                    ser.close()
         click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "
                    f"{_hms(res.elapsed_s)}")

@@ -249,7 +249,9 @@ def test_resume_bad_input_sends_nothing(job_files, tmp_path: Path, held):
         jp.write_text("{not json")
         r = run_stream(prog, fake, "--resume")
         assert r.exit_code == 9 and "corrupt stream journal" in r.output
-        r = run_stream(prog, fake)  # a fresh run writes a journal …
+        r = run_stream(prog, fake)  # a plain run cannot tell where the job stands: refused …
+        assert r.exit_code == 9 and "--restart`" in r.output, r.output
+        r = run_stream(prog, fake, "--restart")  # … a new run (the operator's word) writes a journal …
         assert r.exit_code == 0, r.output
         doc = json.loads(jp.read_text())
         doc["state"], doc["moves_done"] = "stopped", 1
