@@ -87,6 +87,40 @@ def lift_line(prof: MachineProfile) -> str:
             + (f" F{fmt_num(prof.rapid_feed_mm_min, dec)}" if prof.dialect.rapid_needs_feed else ""))
 
 
+def entry_lines(prof: MachineProfile, text: str, start: int) -> tuple[str, ...]:
+    """How a run that starts at move ``start`` > 1 joins the program: a vertical lift to the
+    clearance height, then travel at that height to above where the move's first motion line
+    goes (X then Y on ``x_then_y`` machines), so that line is a vertical descent, as the move's
+    travel expects: it leaves from above the previous move's place cell."""
+    import re
+
+    from pnpcam.post.emit import fmt_num
+
+    lift = lift_line(prof)
+    target: tuple[float, float] | None = None
+    current = 0
+    for raw in text.splitlines():
+        m = move_marker(raw) if ("(" in raw or ";" in raw) else None
+        if m:
+            current = m[0]
+            continue
+        if current == start:
+            x = re.search(r"X(-?[\d.]+)", raw)
+            y = re.search(r"Y(-?[\d.]+)", raw)
+            if raw.split()[:1] in (["G0"], ["G1"]) and x and y:
+                target = (float(x.group(1)), float(y.group(1)))
+                break
+    if target is None:
+        return (lift,)
+    d = prof.dialect
+    z = fmt_num(prof.clearance_mm - prof.tool_offset_mm[2], d.decimals)
+    rapid = f" F{fmt_num(prof.rapid_feed_mm_min, d.decimals)}" if d.rapid_needs_feed else ""
+    xs, ys = fmt_num(target[0], d.decimals), fmt_num(target[1], d.decimals)
+    if prof.travel == "x_then_y":
+        return (lift, f"G0 X{xs} Z{z}{rapid}", f"G0 X{xs} Y{ys} Z{z}{rapid}")
+    return (lift, f"G0 X{xs} Y{ys} Z{z}{rapid}")
+
+
 def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: int) -> Report:
     """The resumed lines are proven safe from the world after ``moves_done`` moves (the report's
     hazards are numbered by line of ``out``, 1-based)."""
@@ -95,7 +129,9 @@ def verify_resume(out: Outgoing, prof: MachineProfile, plan: Plan, moves_done: i
 
     s = plan.sequence
     w = world_after(plan.world_initial(), s.picks, s.places, moves_done)
-    rep = verify_program("\n".join(out.text) + "\n", prof, _World(w, plan.world_final()), hazards=True)
+    joined = (int(s.places[moves_done - 1][0]), int(s.places[moves_done - 1][1])) if moves_done else None
+    rep = verify_program("\n".join(out.text) + "\n", prof, _World(w, plan.world_final()), hazards=True,
+                         joined_from=joined)
     if not rep.ok:
         for v in rep.violations[:MAX_SHOWN]:
             click.echo(f"  resume: {v}", err=True)
@@ -347,7 +383,7 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
                     refuse_start(old, jpath, conflict, cmd, prof.home_at_start, from_move)
             start = from_move or 1
             moves_done = start - 1
-        out = prepare(text, start, (lift_line(prof),) if start > 1 else ())
+        out = prepare(text, start, entry_lines(prof, text, start) if start > 1 else ())
         unguarded: frozenset[int] | None = None  # no proof: the blunt barriers
         n_guards = 0
         if plan is not None and start == 1:
@@ -375,7 +411,7 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
         job = Job(out=out, facts=facts(out, prof, unguarded=unguarded), cells=cells_by_move(text), journal=journal,
                   write_journal=jfile.write, moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost, check_first=preflight and start == 1 and not resume,
+                  may_unlock=not position_lost, check_first=preflight and start == 1,
                   queries=queries(prof) if preflight else (),
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         from pnpcam.render.progress import Progress

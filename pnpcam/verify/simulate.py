@@ -343,12 +343,17 @@ def _motion_guard(code: str, start: Point | None, end: Point | None, absolute: b
     return " ".join(out)
 
 
-def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool = False) -> Report:
+def verify_program(text: str, prof: MachineProfile, plan: Worlds, hazards: bool = False,
+                   joined_from: tuple[int, int] | None = None) -> Report:
     """Dry-run ``text`` on ``prof`` from ``plan``'s initial world to its final world (pure);
     with ``hazards`` also list the rejection hazards (for the streamer's guards: about as much
-    work again as the dry run)."""
+    work again as the dry run).  ``joined_from``: the column ``(i, j)`` the program's first
+    travel leaves (a program resumed at a move boundary: the previous move's place cell), one of
+    the two columns that travel joins, as when the whole program runs."""
     geom = GridGeometry(prof.part_mm, prof.grid_origin_mm, prof.pick_tolerance_mm, prof.tool_footprint_mm / 2)
     run = _Run(prof, HeightWorld(plan.world_initial(), geom), hazards)
+    if joined_from is not None:
+        run.segments.change(joined_from, 0)  # no height change: only where the first travel starts
     interp = Interpreter(prof)
     lines = text.splitlines()
     for n, raw in enumerate(lines, start=1):
