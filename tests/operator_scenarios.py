@@ -175,7 +175,7 @@ def hand_home(fake: FakeController) -> None:
         fake._log("home", "by hand")
 
 
-def first_faults(kind: str, k: int, firmware: str, fake_ref: list[FakeController], trigger: Any) -> Faults:
+def first_faults(kind: str, k: int, firmware: str, fake_ref: list[FakeController], sc: Any) -> Faults:
     """The fault of ``kind`` at received line ``k`` (``trigger(n)`` is called as each line starts
     executing, for the signals)."""
     if kind in SIGNALS:
@@ -194,7 +194,7 @@ def first_faults(kind: str, k: int, firmware: str, fake_ref: list[FakeController
         def setdown(n: int, line: str) -> bool:
             rec = fake_ref[0].received
             i = n - 1 - off
-            return (n > k and line.split()[:1] in (["G0"], ["G1"]) and 0 <= n - 1 < len(rec)
+            return (n > sc.k and line.split()[:1] in (["G0"], ["G1"]) and 0 <= n - 1 < len(rec)
                     and (i >= len(code) or rec[n - 1] != code[i]))
         return Faults(error_at=k, reset_when=setdown)
     raise ValueError(kind)
@@ -247,6 +247,9 @@ class Scenario:
         self.mdir.mkdir(exist_ok=True)
         (self.mdir / "grbl-home.toml").write_text(GRBL_HOME)
         self.proc: subprocess.Popen[bytes] | None = None
+        self._arm: tuple[str, int] | None = None  # a GRBL fault armed once streaming starts (after $C)
+        self.k = 0
+        self._tty: int | None = None
         self.lost_at_motion = 0
         self.t_fault: float | None = None
 
@@ -254,6 +257,11 @@ class Scenario:
     def _recorder(self, trigger_k: int | None) -> Any:
         def on_execute(n: int, line: str) -> None:
             fake = self.fake
+            if self._arm is not None and not fake.check_mode:  # GRBL: the check-mode pass is over
+                name, k = self._arm
+                self._arm = None
+                self.k = max(k, len(fake.received) + 1)
+                setattr(fake.faults, name, self.k)
             if fake.position_lost and line.split()[:1] in (["G0"], ["G1"], ["G2"], ["G3"]):
                 self.lost_at_motion += 1
             if trigger_k is not None and n == trigger_k and self.t_fault is None:
@@ -283,7 +291,13 @@ class Scenario:
     def _invoke(self, args: list[str], subprocess_run: bool) -> _Run:
         t0 = time.monotonic()
         if not subprocess_run:
-            r = CliRunner().invoke(main, args[1:])
+            limit = clean_wall_s(self.firmware, False) + TIMEOUT_S + 2.0 + 8.0 if self.kind != "clean" else 60.0
+            watchdog = threading.Timer(limit, self._break_hang)
+            watchdog.start()
+            try:
+                r = CliRunner().invoke(main, args[1:])
+            finally:
+                watchdog.cancel()
             tb = r.exception is not None and not isinstance(r.exception, SystemExit)
             return _Run(r.exit_code, r.output, time.monotonic() - t0, tb or "Traceback" in r.output)
         self._tty = None
@@ -319,6 +333,12 @@ class Scenario:
             out = data.decode(errors="replace")
         self.proc = None
         return _Run(code, out, time.monotonic() - t0, "Traceback" in out)
+
+    def _break_hang(self) -> None:
+        """A run that hangs: record it and pull the cable (the port disappears) to end it."""
+        self.o.hangs.append("a run hung: ended by pulling the port")
+        with self.fake._mx:
+            self.fake._lose_port()
 
     def _wait(self) -> int:
         assert self.proc is not None
@@ -377,7 +397,13 @@ class Scenario:
         k = (carry_k(fw, self.where) if kind == "set-down-reset"
              else QUERIES[fw] + 1 + int(self.where * (len(lines) - 1)))
         fake_ref: list[FakeController] = []
-        faults = first_faults(kind, k, fw, fake_ref, None)
+        self.k = k
+        faults = first_faults(kind, k, fw, fake_ref, self)
+        if fw == "grbl":  # GRBL's check-mode pass counts lines too: the fault is for the streaming
+            for name in ("error_at", "garbage_at", "port_loss_at", "silent_after", "noise_at"):
+                if getattr(faults, name) is not None:
+                    self._arm = (name, getattr(faults, name))
+                    setattr(faults, name, None)
         self.fake = FakeController(fw, faults, time_scale=TIME_SCALE, **({"settings": settings} if settings else {}))
         fake_ref.append(self.fake)
         faults.on_execute = self._recorder(k if kind in SIGNALS else None)
@@ -434,13 +460,14 @@ class Scenario:
                 return
             m_true, _out_of_cells = t
             text = r.out
-            if kind in ("kill-9", "sighup") and run == 1 or kind == "rerun" and run == 1:
+            if run == 1 and kind in ("kill-9", "sighup", "rerun"):
                 # the report is gone (or not read): the command from the shell history again
                 if jr is not None and (jr.state == "done" or (jr.held_part is None and jr.moves_done >= self.n)):
                     if m_true != self.n:
                         self.o.parts.append(f"the journal says complete, {m_true} of {self.n} placed")
                     return
                 sent_before = len(self.fake.received)
+                n0 = len(self.fake.executed)
                 r2 = self._invoke(first, False)
                 self.o.log.append(f"$ {shlex.join(first)}  (from the shell history)\n  -> exit {r2.code}\n"
                                   + "\n".join("  | " + x for x in r2.out.strip().splitlines()[-4:]))
@@ -450,7 +477,6 @@ class Scenario:
                         return
                     text = r2.out
                 else:  # nothing was built: a plain re-run is the right thing
-                    n0 = len(self.fake.executed)
                     if r2.code == 0:
                         t2 = self.truth(list(self.fake.executed)[n0:], 0, None)
                         if t2 != (self.n, False):
