@@ -341,7 +341,8 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
     from pnpcam.verify.simulate import verify_program
 
     program, port = cmd.program, cmd.port
-    with errors_to_exit():
+    interrupts = _Interrupts(err)
+    with errors_to_exit(), interrupts.installed():  # a stop request while checking: nothing is sent
         if held_part is not None and not resume:
             raise StreamError("--held-part goes with --resume")
         if resume and from_move is not None:
@@ -404,7 +405,6 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
                            messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
                            link=prof.dialect.link)
-        interrupts = _Interrupts(err)
         jfile = JournalFile(jpath)
         journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
                           moves_done=moves_done, runs=runs, position_lost=position_lost)
@@ -419,32 +419,34 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
         progress = Progress(move_estimates_s(plan, prof, out.n_moves, text), err, quiet=quiet,
                             start_move=start - 1)
         echo = (lambda m: None) if quiet else progress.message
-        with interrupts.installed():
-            ser = open_port(port, baud or s.baud, prof)
+        if interrupts():
+            raise StreamError("stopped (interrupt or SIGTERM/SIGHUP) before the port was opened: nothing was sent, "
+                              "the journal is as it was")
+        ser = open_port(port, baud or s.baud, prof)
+        try:
+            streamer = Streamer(ser, cfg, lambda m: echo(f"  controller: {m}"), _ProgressFeed(progress),
+                                interrupts=interrupts)
+            if check_only:
+                click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check "
+                           f"mode at {port} (nothing moves)")
+                res = streamer.check(out)
+                click.echo(f"checked: the controller accepted all {res.lines_acked} lines, "
+                           f"{_hms(res.elapsed_s)}")
+                return
+            guards = f", {n_guards} of them guard lines" if n_guards else ""
+            click.echo(f"streaming {len(out.text)} lines{guards} (moves {start}..{out.n_moves}) to {port} "
+                       f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
             try:
-                streamer = Streamer(ser, cfg, lambda m: echo(f"  controller: {m}"), _ProgressFeed(progress),
-                                    interrupts=interrupts)
-                if check_only:
-                    click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check "
-                               f"mode at {port} (nothing moves)")
-                    res = streamer.check(out)
-                    click.echo(f"checked: the controller accepted all {res.lines_acked} lines, "
-                               f"{_hms(res.elapsed_s)}")
-                    return
-                guards = f", {n_guards} of them guard lines" if n_guards else ""
-                click.echo(f"streaming {len(out.text)} lines{guards} (moves {start}..{out.n_moves}) to {port} "
-                           f"({s.protocol}, {baud or s.baud} baud); journal {jpath}")
-                try:
-                    res = streamer.stream(job)
-                except StreamStopped as exc:
-                    progress.update(job.journal.moves_done, job.journal.moves_done)  # as the report says
-                    progress.finish()
-                    report_stop(exc, job.journal, cmd, prof.home_at_start)
-                    sys.exit(9)
+                res = streamer.stream(job)
+            except StreamStopped as exc:
+                progress.update(job.journal.moves_done, job.journal.moves_done)  # as the report says
                 progress.finish()
-            finally:
-                jfile.close()
-                with contextlib.suppress(OSError):
-                    ser.close()
+                report_stop(exc, job.journal, cmd, prof.home_at_start)
+                sys.exit(9)
+            progress.finish()
+        finally:
+            jfile.close()
+            with contextlib.suppress(OSError):
+                ser.close()
         click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "
                    f"{_hms(res.elapsed_s)}")

@@ -132,6 +132,8 @@ def replay_text(events: list[Event], prof: MachineProfile) -> str:
     """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
     on, off = prof.vacuum_lines(True), prof.vacuum_lines(False)  # with the dialect's sync first (M400)
     out = [*off]
+    while events and events[0].kind != "vacuum_on" and events[0].kind != "motion":
+        events = events[1:]  # the preamble's vacuum-off of a gripper the operator emptied by hand
     for e in events:
         if e.kind == "motion" or e.kind == "dwell":
             out.append(e.line)
@@ -334,6 +336,18 @@ class Scenario:
         self.proc = None
         return _Run(code, out, time.monotonic() - t0, "Traceback" in out)
 
+    def fix_halt(self) -> None:
+        """What the operator does to a controller that halted and waits for them: Marlin after
+        kill() (the reset button: a power-up), Klipper after a shutdown (FIRMWARE_RESTART in
+        its console)."""
+        f = self.fake
+        with f._mx:
+            if f.kind == "klipper" and f.state == "Shutdown":
+                f.state = "Idle"
+                f.send("// Klipper state: Ready")
+            elif f.kind == "marlin" and f._killed:
+                f._power_up("reset-button")
+
     def _break_hang(self) -> None:
         """A run that hangs: record it and pull the cable (the port disappears) to end it."""
         self.o.hangs.append("a run hung: ended by pulling the port")
@@ -444,6 +458,7 @@ class Scenario:
                     self.fake.replug()
                 if kind == "silence":
                     self.fake.unmute()
+                self.fix_halt()
             if run > 1 and r.code not in (0, 9):
                 self.o.failed.append(f"run {run}: exit {r.code}")
                 return
