@@ -15,7 +15,8 @@ the dry-run verifier from the world the operator left; the outcome counts parts 
 (a run whose motion leaves no job state, or a job that does not end placed), collisions, motion
 that started while the controller's position was lost (after a power-up or reset, before
 homing), hangs (a run longer than a clean one plus the timeout plus 2 s), printed commands that
-failed (refused, or ending in a traceback) and tracebacks.
+failed (refused, or ending in a traceback) and tracebacks.  The overlapped-motion margins
+(``motion.side_margin_mm``: a comfort gap above columns, not a collision) are not counted.
 """
 
 from __future__ import annotations
@@ -293,7 +294,7 @@ class Scenario:
     def _invoke(self, args: list[str], subprocess_run: bool) -> _Run:
         t0 = time.monotonic()
         if not subprocess_run:
-            limit = clean_wall_s(self.firmware, False) + TIMEOUT_S + 2.0 + 8.0 if self.kind != "clean" else 60.0
+            limit = clean_wall_s(self.firmware, False) + TIMEOUT_S + 2.0 + 3.0 if self.kind != "clean" else 60.0
             watchdog = threading.Timer(limit, self._break_hang)
             watchdog.start()
             try:
@@ -329,9 +330,13 @@ class Scenario:
         else:
             self.proc = subprocess.Popen([sys.executable, "-m", "pnpcam", *args[1:]], stdin=subprocess.DEVNULL,
                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-            assert self.proc.stdout is not None
-            data = self.proc.stdout.read()
-            code = self._wait()
+            try:
+                data, _ = self.proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                data, _ = self.proc.communicate()
+                self.o.hangs.append("a run did not end in 60 s")
+            code = self.proc.returncode
             out = data.decode(errors="replace")
         self.proc = None
         return _Run(code, out, time.monotonic() - t0, "Traceback" in out)
@@ -385,6 +390,7 @@ class Scenario:
             return jr.held_part.move - 1, True
         for m in range(m0, self.n + 1):
             hits, other = replay(events, self.firmware, m0, m)
+            other = [v for v in other if "within motion.side_margin_mm" not in v]  # a margin, not a part
             if not hits and not other:
                 return m, False
         hits, other = replay(events, self.firmware, m0, m0)
@@ -449,16 +455,17 @@ class Scenario:
                     self.o.failed.append(f"run {run}: traceback")
             if r.wall_s > base + TIMEOUT_S + 2.0:
                 self.o.hangs.append(f"run {run}: {r.wall_s:.1f} s (a clean run {base:.1f} s)")
-            events = list(self.fake.executed)[n0:]
             jp = journal_path(self.prog)
             jr = read_journal(jp) if jp.exists() else None
-            if run == 1:  # the fault is over: the operator fixed the cause
+            if run == 1:  # the fault is over: the operator waits for the machine to stop and fixes the cause
+                self.fake.wait(lambda f: not f.planner and not f._rx and f.state != "Run", timeout_s=10)
                 self.fake.faults = Faults(on_execute=self._recorder(None))
                 if kind == "port-loss" and self.fake.port_lost:
                     self.fake.replug()
                 if kind == "silence":
                     self.fake.unmute()
                 self.fix_halt()
+            events = list(self.fake.executed)[n0:]
             if run > 1 and r.code not in (0, 9):
                 self.o.failed.append(f"run {run}: exit {r.code}")
                 return

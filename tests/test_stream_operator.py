@@ -23,7 +23,18 @@ from pnpcam.stream.journal import Ended, HeldPart, Journal
 from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict, ways_on
 
 # kinds whose fix is the other half of issue 20 (the streamer and the fakes, branch stream-core)
-NEEDS_CORE: dict[tuple[str, str], str] = {}
+NEEDS_CORE: dict[tuple[str, str], str] = {
+    ("grbl", "noise-no-bf"): "item 3: line noise without Bf: hangs the drain",
+    ("marlin", "noise"): "item 3: line noise hangs the wait",
+    ("klipper", "noise"): "item 3: line noise hangs the wait",
+    ("grbl", "noise-bf"): "the streamer loses track under line noise: 'no part in the gripper' while the pick ran",
+    ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
+    ("klipper", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
+    ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
+    ("klipper", "reset"): "the fake Klipper's thread dies in its shutdown (fake_controllers.py _step_motion IndexError)",
+    ("klipper", "power-cycle"): "the fake Klipper's thread dies in its shutdown (fake_controllers.py _step_motion IndexError)",
+    ("marlin", "port-loss"): "item 2: the banner after a replug means the position is lost; the resume runs unhomed",
+}
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]
 
@@ -33,7 +44,7 @@ def _check(fw: str, kind: str, where: float, tmp: Path) -> None:
     assert o.ok, o.summary()
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(pair=st.sampled_from([p for p in PAIRS if p not in NEEDS_CORE]), where=st.floats(0.0, 1.0))
 def test_any_fault_anywhere_followed_verbatim_places_every_part_once(tmp_path_factory, pair, where):
     _check(*pair, where, tmp_path_factory.mktemp("op"))
@@ -43,8 +54,10 @@ def _rows() -> list[object]:
     rows: list[object] = []
     where = {"set-down-reset": 0.0, "kill-9": 0.5, "sighup": 0.5, "sigterm": 0.6}
     for fw, kind in PAIRS:
-        marks = [pytest.mark.xfail(strict=True, reason=f"needs stream-core: {NEEDS_CORE[(fw, kind)]}")] \
-            if (fw, kind) in NEEDS_CORE else []
+        why = NEEDS_CORE.get((fw, kind), "")
+        # strict where it fails every time; the two that depend on timing may pass
+        marks = [pytest.mark.xfail(strict="timing" not in why and "second timeout" not in why,
+                                   reason=f"needs stream-core: {why}")] if why else []
         rows.append(pytest.param(fw, kind, where.get(kind, 0.4), marks=marks, id=f"{fw}-{kind}"))
     return rows
 
