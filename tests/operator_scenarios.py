@@ -406,7 +406,9 @@ class Scenario:
         if len(ways) == 1:
             return ways[0]
         hp = jr.held_part if jr is not None else None
-        want = "at its place cell" if hp is not None and m_true == hp.move else "back at its pick cell"
+        if hp is None or m_true not in (hp.move - 1, hp.move):
+            return None  # what the operator sees is neither way (e.g. the machine ran on past the part)
+        want = "at its place cell" if m_true == hp.move else "back at its pick cell"
         pick = [w for w in ways if want in w]
         return pick[0] if pick else None
 
