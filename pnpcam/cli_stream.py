@@ -158,6 +158,19 @@ def make_recover(prof: MachineProfile, plan: Plan, moves_before: int) -> Any:
     return recover
 
 
+def _confirm_home(home_ok: bool) -> Any:
+    """The operator's word that the machine may home: ``--home``, else a prompt on a terminal,
+    else no."""
+    def confirm(question: str) -> bool:
+        if home_ok:
+            return True
+        if not sys.stdin.isatty():
+            return False
+        return click.confirm(f"\n{question}", default=False, err=True)
+
+    return confirm
+
+
 class _Interrupts:
     """Counts stop requests instead of raising KeyboardInterrupt mid-write: Ctrl-C (a second
     press holds the machine at once), and SIGTERM / SIGHUP (``systemctl stop``, ``docker
@@ -249,6 +262,10 @@ class _ProgressFeed:
 @click.option("--restart", is_flag=True,
               help="Start a new job over the journal of an unfinished one: you say the structure is back as the "
                    "start expects (every part at its pick cell; with --from-move N, as after move N-1).")
+@click.option("--home", "home_ok", is_flag=True,
+              help="The machine is clear and the gripper empty: if the controller has lost its position "
+                   "(power-up, reset) and reports homing enabled (GRBL $22=1), home it ($H) before the job. "
+                   "Without it pnpcam asks on a terminal and refuses otherwise.")
 @click.option("--timeout", "timeout_s", type=float, default=60.0, show_default=True,
               help="Give up after this many seconds without an answer.")
 @click.option("--startup-wait", "startup_wait_s", type=float, default=2.0, show_default=True,
@@ -268,7 +285,7 @@ class _ProgressFeed:
 def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, resume: bool,
                held_part: str | None, from_move: int | None, restart: bool, timeout_s: float, startup_wait_s: float,
                plan_path: Path | None, no_verify: bool, quiet: bool, check_only: bool, preflight: bool,
-               machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
+               home_ok: bool, machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...]) -> None:
     """Send PROGRAM to the controller at PORT with the machine's flow control; stop safely and
     resume exactly once.  SIGTERM and SIGHUP stop as the first Ctrl-C does."""
     cmd = Command(program, port, carried_options(click.get_current_context()))
@@ -277,7 +294,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
     sys.stdout, sys.stderr = SafeText(sys.stdout), err
     try:
         _stream(cmd, machine, baud, resume, held_part, from_move, restart, timeout_s, startup_wait_s, plan_path,
-                no_verify, quiet, check_only, preflight, machines_dirs, dialects_dirs, err)
+                no_verify, quiet, check_only, preflight, home_ok, machines_dirs, dialects_dirs, err)
     finally:
         sys.stdout, sys.stderr = saved
 
@@ -313,6 +330,8 @@ def carried_options(ctx: click.Context) -> tuple[str, ...]:
         out.append("--no-preflight")
     if p["quiet"]:
         out.append("-q")
+    if p["home_ok"]:
+        out.append("--home")
     return tuple(out)
 
 
@@ -328,8 +347,8 @@ def refuse_start(j: Journal, jpath: Path, conflict: str, cmd: Command, homes: bo
 
 def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, held_part: str | None,
             from_move: int | None, restart: bool, timeout_s: float, startup_wait_s: float, plan_path: Path | None,
-            no_verify: bool, quiet: bool, check_only: bool, preflight: bool, machines_dirs: tuple[Path, ...],
-            dialects_dirs: tuple[Path, ...], err: SafeText) -> None:
+            no_verify: bool, quiet: bool, check_only: bool, preflight: bool, home_ok: bool,
+            machines_dirs: tuple[Path, ...], dialects_dirs: tuple[Path, ...], err: SafeText) -> None:
     from pnpcam.machine.profile import load_profile
     from pnpcam.stream.facts import facts
     from pnpcam.stream.guards import by_file_line, guard_for
@@ -361,6 +380,7 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
         moves_done = 0
         runs = 1
         position_lost = False
+        kept_alarm = False  # the last run stopped at an alarm that keeps the position (GRBL ALARM:2)
         if resume:
             old = read_journal(jpath)
             try:
@@ -370,6 +390,7 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
             moves_done, start = rp.moves_done, rp.from_move
             runs = old.runs + 1
             position_lost = old.position_lost
+            kept_alarm = not position_lost and old.ended is not None and old.ended.reason == "alarm"
         else:
             if not restart and not check_only and jpath.exists():
                 try:
@@ -404,14 +425,16 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
         cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, max_in_flight=s.max_in_flight,
                            checksums=s.checksums, timeout_s=timeout_s, startup_wait_s=startup_wait_s,
                            messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
-                           link=prof.dialect.link)
+                           link=prof.dialect.link, home=prof.dialect.home)
         jfile = JournalFile(jpath)
         journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
                           moves_done=moves_done, runs=runs, position_lost=position_lost)
         job = Job(out=out, facts=facts(out, prof, unguarded=unguarded), cells=cells_by_move(text), journal=journal,
                   write_journal=jfile.write, moves_before=moves_done,
                   recover=None if plan is None else make_recover(prof, plan, moves_done),
-                  may_unlock=not position_lost, check_first=preflight and start == 1,
+                  may_unlock=kept_alarm,
+                  check_first=preflight and start == 1 and moves_done == 0,
+                  confirm_home=_confirm_home(home_ok),
                   queries=queries(prof) if preflight else (),
                   judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
         from pnpcam.render.progress import Progress

@@ -77,8 +77,12 @@ def _way(w: Way, j: Journal, cmd: Command, lead: str) -> str:
     if w.flags is None:
         return ", ".join(steps) + (": then every part is placed and the job is complete (nothing to run)"
                                    if steps else "")
+    flags = w.flags
+    if w.rehome and "--home" not in cmd.carried:  # the operator's word that the machine may home
+        steps.append("make sure the machine is clear")
+        flags = (*flags, "--home")
     rehome = " (it re-homes the machine first)" if w.rehome else ""
-    run = f"run `{cmd.line(w.flags)}`{rehome}"
+    run = f"run `{cmd.line(flags)}`{rehome}"
     if steps:
         return ", ".join(steps) + ", then " + run
     return f"{lead}, {run}" if lead else run

@@ -241,7 +241,7 @@ def test_klipper_error(controller):
         stream_to(controller, KLIPPER, program)
     assert "line " in str(exc.value)
     # nothing sent past the failing line; then M400 proves everything accepted has run (the drain)
-    assert controller.received == [*code_lines(program)[:12], "M400"]
+    assert controller.received == [*code_lines(program)[:12], "M400", "M114"]  # the drain
 
 
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
@@ -302,7 +302,7 @@ def test_grbl_check_mode_reports_the_rejected_line_and_leaves_the_mode(controlle
 @pytest.mark.parametrize("controller", [("grbl", None)], indirect=True)
 def test_grbl_check_mode_needs_an_idle_controller(controller, grbl_program):
     controller.alarm = True
-    with pytest.raises(StreamError, match=r"\$X"):
+    with pytest.raises(StreamError, match=r"home it first"):
         check_to(controller, grbl_program)
 
 
