@@ -24,10 +24,6 @@ from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict, wa
 
 # kinds whose fix is the other half of issue 20 (the streamer and the fakes, branch stream-core)
 NEEDS_CORE: dict[tuple[str, str], str] = {
-    ("grbl", "noise-no-bf"): "item 3: line noise without Bf: hangs the drain",
-    ("marlin", "noise"): "item 3: line noise hangs the wait",
-    ("klipper", "noise"): "item 3: line noise hangs the wait",
-    ("grbl", "noise-bf"): "the streamer loses track under line noise: 'no part in the gripper' while the pick ran",
     ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
     ("klipper", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
     ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
@@ -104,8 +100,8 @@ def test_resume_point_accepts_exactly_the_printed_resume_ways(moves, held, lost,
             resume_point(j, "j", "abc", "m", word, homes)
     text = ways_text(j, homes, CMD)
     for w in ways:  # every command printed is the way's, pasteable
-        if w.flags is not None:
-            assert f"`{CMD.line(w.flags)}`" in text
+        if w.flags is not None:  # a re-homing resume carries the operator's --home
+            assert f"`{CMD.line((*w.flags, '--home') if w.rehome else w.flags)}`" in text
             assert shlex.split(CMD.line(w.flags))[2] == "my job.gcode"
 
 
