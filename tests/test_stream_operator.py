@@ -27,8 +27,8 @@ NEEDS_CORE: dict[tuple[str, str], str] = {
     ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
     ("klipper", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
     ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
-    ("klipper", "reset"): "the fake Klipper's thread dies in its shutdown (fake_controllers.py _step_motion IndexError)",
-    ("klipper", "power-cycle"): "the fake Klipper's thread dies in its shutdown (fake_controllers.py _step_motion IndexError)",
+    ("klipper", "reset"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
+    ("klipper", "power-cycle"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
     ("marlin", "port-loss"): "item 2: the banner after a replug means the position is lost; the resume runs unhomed",
 }
 
