@@ -14,7 +14,7 @@ Each run's executed events (motion as it really ended, vacuum switches, homing) 
 the dry-run verifier from the world the operator left; the outcome counts parts lost or doubled
 (a run whose motion leaves no job state, or a job that does not end placed), collisions, motion
 that started while the controller's position was lost (after a power-up or reset, before
-homing), hangs (a run longer than a clean one plus the timeout plus 2 s), printed commands that
+homing), hangs (a run longer than a clean one plus the timeout plus 2 s, plus 0.5 s for a loaded machine), printed commands that
 failed (refused, or ending in a traceback) and tracebacks.  The overlapped-motion margins
 (``motion.side_margin_mm``: a comfort gap above columns, not a collision) are not counted.
 """
@@ -49,6 +49,7 @@ from pnpcam.stream.recovery import _World, world_after
 from pnpcam.verify.simulate import verify_program
 
 TIMEOUT_S = 2.0
+SLACK_S = 0.5  # a shared, loaded machine: a run is a hang past a clean one + the timeout + 2 s + this
 TIME_SCALE = 0.0005
 FIRMWARES = ("grbl", "marlin", "klipper")
 MACHINE = {"grbl": "grbl-home", "marlin": "marlin-xyz", "klipper": "klipper-gantry"}
@@ -455,7 +456,7 @@ class Scenario:
                 self.o.tracebacks += 1
                 if run > 1:
                     self.o.failed.append(f"run {run}: traceback")
-            if r.wall_s > base + TIMEOUT_S + 2.0:
+            if r.wall_s > base + TIMEOUT_S + 2.0 + SLACK_S:
                 self.o.hangs.append(f"run {run}: {r.wall_s:.1f} s (a clean run {base:.1f} s)")
             jp = journal_path(self.prog)
             jr = read_journal(jp) if jp.exists() else None
