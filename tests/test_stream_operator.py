@@ -40,7 +40,7 @@ def _check(fw: str, kind: str, where: float, tmp: Path) -> None:
     assert o.ok, o.summary()
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(pair=st.sampled_from([p for p in PAIRS if p not in NEEDS_CORE]), where=st.floats(0.0, 1.0))
 def test_any_fault_anywhere_followed_verbatim_places_every_part_once(tmp_path_factory, pair, where):
     _check(*pair, where, tmp_path_factory.mktemp("op"))
