@@ -172,6 +172,17 @@ def _lowered(text: str, move: int) -> tuple[str, int]:
     return "\n".join(lines) + "\n", i + 1
 
 
+def test_the_page_stores_each_point_once_and_the_viewer_gets_every_polyline_back():
+    job = sample_job(MACHINE, "wall", "pyramid")
+    fp = program_paths(job.program.text, profile(MACHINE), job.plan.n_moves)
+    assert fp is not None
+    pts, start = fp.joined()
+    assert len(pts) == len(fp.points) - int(fp.has_head[1:].sum()) and start[-1] == len(pts)
+    for m in range(job.plan.n_moves):  # what viewer.js does with path_joined
+        a = start[m] - 1 if m > 0 and start[m] > 0 else start[m]
+        assert np.array_equal(pts[a:start[m + 1]], fp.points[fp.start[m]:fp.start[m + 1]]), m
+
+
 def test_the_view_draws_the_file_and_marks_where_it_fails():
     job = tiny_job(MACHINE)
     prof = profile(MACHINE)

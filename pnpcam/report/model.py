@@ -153,6 +153,18 @@ class ProgramPaths:
     start: npt.NDArray[np.int32]
     first_line: npt.NDArray[np.int32]
     tip_mm: npt.NDArray[np.float64]
+    has_head: npt.NDArray[np.bool_]  # ``(n_moves,)``: the polyline begins with the tip before the move
+
+    def joined(self) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]:
+        """``(points, start)`` as the page stores them: without the first point of moves 2…n,
+        which is the last point before them (the viewer puts it back: ``path_joined``), so a
+        large job's page carries each point once."""
+        drop = self.start[1:-1][self.has_head[1:]]
+        keep = np.ones(len(self.points), dtype=bool)
+        keep[drop] = False
+        removed = np.zeros(len(self.start), dtype=np.int64)
+        removed[2:] = np.cumsum(self.has_head[1:])
+        return self.points[keep], (self.start - removed).astype(np.int32)
 
 
 def program_paths(text: str, prof: MachineProfile, n_moves: int,
@@ -195,7 +207,7 @@ def program_paths(text: str, prof: MachineProfile, n_moves: int,
     body[heads] = False
     allp[body] = tip[idx]  # idx is in file order, so grouped by move
     return ProgramPaths(np.round(allp * PATH_SCALE).astype(np.int32), offsets,
-                        (first + 1).astype(np.int32), tip)
+                        (first + 1).astype(np.int32), tip, has_start)
 
 
 def violation_marks(rep: Report | None, paths: ProgramPaths | None) -> dict[str, object]:
@@ -235,7 +247,7 @@ def viewer_data(p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, program
         pts, off = move_paths(tp, prof)
         first_line = np.zeros(0, dtype=np.int32)
     else:
-        pts, off, first_line = paths.points, paths.start, paths.first_line
+        (pts, off), first_line = paths.joined(), paths.first_line
     cum = np.round(np.cumsum(tm.move_dur_s) * 10).astype(np.int64)  # tenths of a second
     return {
         "shape": list(p.grid_shape),
@@ -254,6 +266,7 @@ def viewer_data(p: Plan, tp: Toolpath, tm: Timing, prof: MachineProfile, program
         "origin_mm": list(prof.grid_origin_mm),
         "envelope_mm": [list(r) for r in prof.envelope_mm],
         "path_source": "program" if paths is not None else "plan",
+        "path_joined": paths is not None,
         "first_line": b64(first_line),
         **violation_marks(rep, paths),
     }

@@ -125,6 +125,9 @@
       return out;
     }
     var m = k - 1, a = pstart[m], b = pstart[m + 1], X = [], Y = [], Z = [], zmax = -1e9, top = a;
+    // a joined path stores each move's first point once: it is the previous move's last
+    if (D.path_joined && m > 0 && a > 0) a -= 1;
+    top = a;
     for (var p = a; p < b; p++) {
       X.push(path[3 * p] / S); Y.push(path[3 * p + 1] / S); Z.push(path[3 * p + 2] / S);
       if (path[3 * p + 2] >= zmax) { zmax = path[3 * p + 2]; top = p; }
