@@ -37,7 +37,8 @@ PROFILE_KEYS: dict[str, tuple[str, ...]] = {
                "clearance_mode", "clearance_margin_mm", "side_margin_mm", "lift", "home_at_start"),
     "limits": ("max_velocity_mm_s", "max_accel_mm_s2", "max_jerk_mm_s3"),
     "tool": ("offset_mm", "footprint_mm", "pick_tolerance_mm"),
-    "vacuum": ("method", "params", "confirm", "settle_on_s", "settle_off_s"),
+    "vacuum": ("method", "params", "confirm", "settle_on_s", "settle_off_s", "sense"),
+    "vacuum.sense": ("method", "input", "held_when", "retries", "poll_s", "timeout_s"),
     "work_offset": ("mode", "machine_mm"),
     "serial": ("baud", "flow_control", "rx_buffer_bytes", "max_in_flight", "protocol", "checksums"),
     "timing": ("planner", "junction_deviation_mm", "square_corner_velocity_mm_s", "source", "stop_segments",
@@ -100,6 +101,31 @@ class Serial:
 
 
 @dataclass(frozen=True)
+class Sense:
+    """A vacuum switch that tells whether a part is held (``[vacuum.sense]``).
+
+    Attributes:
+        method: the dialect's way to read it (``[vacuum_sense.NAME]``, see
+            :class:`pnpcam.post.dialect.VacuumSense`).
+        input: which input (GRBL ``probe``; Marlin an M119 label such as ``z_probe``; Klipper a
+            ``[gcode_button]`` name or an endstop; LinuxCNC a ``motion.digital-in`` number).
+        held_when: ``"active"`` (the input reads active while a part is held: a switch that
+            closes at vacuum, GRBL ``P`` in ``Pn:``) or ``"inactive"`` (the opposite wiring).
+        retries: how many times a failed pick is tried again before the job stops.
+        poll_s: streamed machines with status reports (GRBL): the status query period while a
+            part is carried, s.
+        timeout_s: LinuxCNC: how long the program waits for the switch after "vacuum on", s.
+    """
+
+    method: str
+    input: str
+    held_when: str
+    retries: int
+    poll_s: float
+    timeout_s: float
+
+
+@dataclass(frozen=True)
 class MachineProfile:
     """A resolved, validated machine profile (all lengths mm, times s)."""
 
@@ -135,6 +161,7 @@ class MachineProfile:
     serial: Serial
     source: str
     extends: str | None
+    sense: Sense | None = None  # a vacuum switch reports the grip ([vacuum.sense]); None: no sensing
 
     def confirm_lines(self, move: int | None = None) -> list[str]:
         """The lines that wait for the vacuum sensor after "vacuum on" at 1-based ``move``
@@ -203,6 +230,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             raise raw_params.fail(pname, f"must be a number or a plain identifier, got {v!r}")
         params[pname] = str(v)
     raw_params.done()
+    sense = _sense(vac, dialect, confirm)
     wo_mode = wo.str_("mode", "user", choices=("set", "user", "none"))
     if wo_mode == "set" and not dialect.work_offset_set:
         raise wo.fail("mode", f"dialect {dialect.name} cannot set a work offset; use 'user' or 'none'")
@@ -272,12 +300,49 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         ),
         source=where,
         extends=extends,
+        sense=sense,
     )
     for t in (m, env, grid, st, mo, lim, tool, vac, wo, ser, tim):
         t.done()
     top.done()
     _check_consistency(prof)
     return prof
+
+
+def _sense(vac: Table, dialect: Dialect, confirm: bool) -> Sense | None:
+    """``[vacuum.sense]``, checked against the dialect's ``[vacuum_sense.*]`` ways to read a switch."""
+    if not vac.has("sense"):
+        return None
+    t = vac.sub("sense", keys=PROFILE_KEYS["vacuum.sense"])
+    ways = dialect.sense or {}
+    if not ways:
+        raise vac.fail("sense", f"dialect {dialect.name} ({dialect.path}) has no way to read a vacuum switch "
+                                "(no [vacuum_sense.*] table); remove the table")
+    if confirm:
+        raise vac.fail("sense", "vacuum.confirm waits for the switch and [vacuum.sense] checks it and retries: use "
+                                "one of them (remove confirm = true)")
+    method = t.str_("method", next(iter(ways)) if len(ways) == 1 else None, choices=tuple(ways))
+    way = ways[method]
+    raw = t.data.get("input", way.inputs[0] if len(way.inputs) == 1 else None)
+    if raw is None:
+        raise t.fail("input", f"is required: which input the switch is wired to ({', '.join(way.inputs) or 'a name'})")
+    t.used.add("input")
+    if isinstance(raw, bool) or not isinstance(raw, int | str) or not _PARAM.match(str(raw)):
+        raise t.fail("input", f"must be a plain name or number, got {raw!r}")
+    if way.inputs and str(raw) not in way.inputs:
+        raise t.fail("input", f"{raw!r} is not an input {dialect.name} can read this way; use one of "
+                              f"{', '.join(way.inputs)}")
+    if way.how == "program" and not isinstance(raw, int):
+        raise t.fail("input", "is the number of the digital input (motion.digital-in-NN), e.g. 0")
+    sense = Sense(
+        method=method, input=str(raw),
+        held_when=t.str_("held_when", "active", choices=("active", "inactive")),
+        retries=t.int_("retries", 2, lo=0, hi=10),
+        poll_s=t.float_("poll_s", 0.15, lo=0.05, hi=1.0),
+        timeout_s=t.float_("timeout_s", 2.0, lo=0.0, hi=60, lo_open=True),
+    )
+    t.done()
+    return sense
 
 
 def _vec3(v: tuple[float, ...]) -> tuple[float, float, float]:

@@ -61,6 +61,43 @@ class VacuumConfirm:
 
 
 @dataclass(frozen=True)
+class VacuumSense:
+    """How the firmware reads a vacuum switch (one ``[vacuum_sense.NAME]`` table of a dialect;
+    a profile picks one with ``[vacuum.sense] method``).
+
+    Attributes:
+        how: ``"status"`` (the streamer reads a letter of a status-report field: GRBL ``Pn:P``),
+            ``"query"`` (the streamer sends ``query`` and reads the state from the answer:
+            Marlin ``M119``, Klipper ``QUERY_BUTTON``) or ``"program"`` (the program waits,
+            retries and aborts itself: LinuxCNC ``M66`` and O-words).
+        inputs: the names the profile's ``input`` may take (empty: any plain identifier).
+        field, letter: ``status``: the status-report field (``Pn``) and the letter it shows
+            while the input is active (``P``).
+        query: ``query``: the lines sent to read the input (``$input`` substituted); the
+            firmware answers them after every earlier motion ran (``M400`` first).
+        answer: ``query``: a regular expression (``$input`` substituted, escaped) matching the
+            answer line; group 1 is the state word.
+        active: ``query``: the state word while the input is active (``TRIGGERED``, ``PRESSED``).
+        wait_active, wait_inactive: ``program``: the line that waits up to ``$timeout`` s for the
+            input to go active / inactive (``$input``, ``$timeout`` substituted).
+        failed: ``program``: the condition that is true when the wait timed out (``#5399 LT 0``).
+        source: where the behaviour is documented (firmware file and function, or manual page).
+    """
+
+    how: str
+    inputs: tuple[str, ...]
+    field: str
+    letter: str
+    query: tuple[str, ...]
+    answer: str
+    active: str
+    wait_active: str
+    wait_inactive: str
+    failed: str
+    source: str
+
+
+@dataclass(frozen=True)
 class Link:
     """How the firmware talks over the serial link (the dialect's ``[link]`` table).
 
@@ -131,6 +168,8 @@ class Dialect:
     confirm: VacuumConfirm | None = None
     #: how the firmware answers on the serial link (``[link]``)
     link: Link = Link()
+    #: ways to read a vacuum switch (``[vacuum_sense.NAME]``), by name
+    sense: dict[str, VacuumSense] | None = None
 
 
 def _lines(t: Table, k: str) -> tuple[tuple[str, ...], ...]:
@@ -180,6 +219,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         confirm = VacuumConfirm(wait, on_fail, cparams, vc.str_("source"))
         vc.done()
     link = _link(top.sub("link"))
+    sense = _sense(top.sub("vacuum_sense"))
     dialect = Dialect(
         name=d.str_("name"),
         firmware=d.str_("firmware"),
@@ -208,6 +248,7 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
         messages=messages,
         confirm=confirm,
         link=link,
+        sense=sense or None,
     )
     for t in (d, fmt, prog, dwell, wo):
         t.done()
@@ -215,6 +256,41 @@ def dialect_from_dict(doc: dict[str, Any], where: str) -> Dialect:
     _check_accepted(dialect)
     _check_modes(dialect)
     return dialect
+
+
+_SENSE_KEYS = {
+    "status": ("how", "inputs", "field", "letter", "source"),
+    "query": ("how", "inputs", "query", "answer", "active", "source"),
+    "program": ("how", "inputs", "wait_active", "wait_inactive", "failed", "source"),
+}
+
+
+def _sense(t: Table) -> dict[str, VacuumSense]:
+    """``[vacuum_sense.NAME]`` tables: how the firmware reads a vacuum switch."""
+    out: dict[str, VacuumSense] = {}
+    for name in list(t.data):
+        m = t.sub(name)
+        how = m.str_("how", choices=tuple(_SENSE_KEYS))
+        for k in m.data:
+            if k not in _SENSE_KEYS[how]:
+                raise m.fail(k, f"is not a key of a '{how}' sense (keys: {', '.join(_SENSE_KEYS[how])})")
+        if how == "query":
+            try:
+                re.compile(m.str_("answer").replace("$input", "x"))
+            except re.error as exc:
+                raise m.fail("answer", f"is not a regular expression ({exc})") from exc
+        out[name] = VacuumSense(
+            how=how, inputs=m.str_list("inputs", []),
+            field=m.str_("field") if how == "status" else "", letter=m.str_("letter") if how == "status" else "",
+            query=m.str_list("query") if how == "query" else (),
+            answer=m.str_("answer") if how == "query" else "", active=m.str_("active") if how == "query" else "",
+            wait_active=m.str_("wait_active") if how == "program" else "",
+            wait_inactive=m.str_("wait_inactive") if how == "program" else "",
+            failed=m.str_("failed") if how == "program" else "",
+            source=m.str_("source"))
+        m.done()
+    t.done()
+    return out
 
 
 _REALTIME = {"": "", "!": "!", "~": "~", "?": "?", "ctrl-x": "\x18"}
