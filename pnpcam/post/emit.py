@@ -44,6 +44,55 @@ def comment(d: Dialect, text: str) -> str:
     return f"({clean})" if d.comment == "paren" else f"; {clean}"
 
 
+def program_sense(prof: MachineProfile) -> bool:
+    """Whether the program itself reads the vacuum switch (a ``program`` sense: LinuxCNC)."""
+    s = prof.sense
+    ways = prof.dialect.sense or {}
+    return s is not None and s.method in ways and ways[s.method].how == "program"
+
+
+SENSE_TRIES = "#<_pnp_tries>"  # the named parameter counting a pick's retries
+
+
+def sense_loop(prof: MachineProfile, move: int, pick: tuple[int, ...], z_pick_mm: float) -> list[str]:
+    """The lines after "vacuum on" of 1-based ``move`` that wait for the switch and retry the pick
+    (tip at ``z_pick_mm``, commanded work mm) up to ``sense.retries`` times, then abort (LinuxCNC):
+    ``M66`` leaves -1 in ``#5399`` on a timeout; an O-word while loop switches the vacuum off, rises
+    ``approach_mm``, descends again, switches it on and waits again; when the retries run out the
+    vacuum goes off, the head rises and ``(abort, …)`` ends the program with a message.  Labels are
+    ``o<move><1|2>``: unique per program (rs274 rejects a duplicate O-word label)."""
+    s = prof.sense
+    assert s is not None and prof.dialect.sense is not None
+    way = prof.dialect.sense[s.method]
+    d = prof.dialect
+    dec = d.decimals
+    wait = (way.wait_active if s.held_when == "active" else way.wait_inactive)
+    wait = wait.replace("$input", s.input).replace("$timeout", fmt_num(s.timeout_s, dec))
+    feed = f"F{fmt_num(prof.approach_feed_mm_min, dec)}"
+    z_up = f"Z{fmt_num(z_pick_mm + prof.approach_mm, dec)}"
+    z_down = f"Z{fmt_num(z_pick_mm, dec)}"
+
+    def dwell(v: float) -> list[str]:
+        v *= 1000.0 if d.dwell_units == "ms" else 1.0
+        return [f"G4 {d.dwell_word}{fmt_num(v, 0 if d.dwell_units == 'ms' else dec)}"] if v > 0 else []
+
+    off, on = prof.vacuum_lines(False), prof.vacuum_lines(True)
+    cell = "[" + ", ".join(str(int(c)) for c in pick) + "]"
+    tries = s.retries + 1
+    return [
+        wait, f"{SENSE_TRIES} = 0",
+        f"o{move}1 while [[{way.failed}] AND [{SENSE_TRIES} LT {s.retries}]]",
+        *off, *dwell(prof.settle_off_s), f"G1 {z_up} {feed}", f"G1 {z_down} {feed}", *on,
+        wait, f"{SENSE_TRIES} = [{SENSE_TRIES} + 1]",
+        f"o{move}1 endwhile",
+        f"o{move}2 if [{way.failed}]",
+        *off, *dwell(prof.settle_off_s), f"G1 {z_up} {feed}",
+        comment(d, f"abort, pick of move {move} at {cell} failed {tries} time{'s' if tries > 1 else ''}: the cell "
+                   "may be empty or the part stuck"),
+        f"o{move}2 endif",
+    ]
+
+
 def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Program:
     """Post-process ``tp`` for ``prof``'s dialect (pure)."""
     d = prof.dialect
@@ -61,6 +110,7 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
         out.append(d.work_offset_select)
     on_lines = prof.vacuum_lines(True)
     confirm = bool(prof.confirm_lines())  # wait for the vacuum sensor after each "vacuum on"
+    in_program = program_sense(prof)  # LinuxCNC: the program itself checks, retries and aborts
     off_lines = prof.vacuum_lines(False)
     out += off_lines  # start with the vacuum off whatever state the machine was left in
     if prof.home_at_start and not d.home_first:
@@ -83,8 +133,10 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
             w = words_of[(letter, v)] = f"{letter}{fmt_num(v, dec)}"
         return w
 
+    cur = [float("nan")] * 3
     for n, k in enumerate(kinds):
         if k in (RAPID, FEED):
+            cur = [v if v == v else c for v, c in zip(xyz[n], cur, strict=True)]
             words = ["G0" if k == RAPID else "G1"]
             for letter, v in zip("XYZ", xyz[n], strict=True):
                 if v == v:  # not NaN
@@ -103,6 +155,8 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
             out += on_lines
             if confirm:
                 out += prof.confirm_lines(moves[n] + 1)
+            elif in_program:
+                out += sense_loop(prof, moves[n] + 1, tuple(picks[moves[n]]), cur[2])
         elif k == VAC_OFF:
             out += off_lines
         elif k == DWELL:

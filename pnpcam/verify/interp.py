@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 from pnpcam.errors import VerifyError
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.post.emit import fmt_num
 from pnpcam.program_text import code_text
 from pnpcam.verify.decode import HARMLESS, Ctx, Decoded, decode, decode_plain, signature
 from pnpcam.verify.parser import parse_line
@@ -52,6 +53,9 @@ class Step(NamedTuple):
     feed_mm_min: float = 0.0
 
 
+_OWORD = re.compile(r"^[oO](\d+)\s+(while|if|endwhile|endif)\b", re.IGNORECASE)
+
+
 class Interpreter:
     """Modal state of the controller for one program on one machine profile."""
 
@@ -73,6 +77,16 @@ class Interpreter:
         waits = sorted({code_text(c) for c in prof.confirm_lines()} - {""})
         self.confirm = (re.compile("|".join(re.escape(t).replace(re.escape("$MOVE"), r"\d+") for t in waits))
                         if waits else None)
+        # a program that reads the vacuum switch itself (LinuxCNC [vacuum.sense]): its waits and
+        # counters are sensor lines, and its O-word blocks (the retry loop, the abort) are the
+        # branches a confirmed grip never takes: the verifier follows the confirmed run
+        self.sense_wait = ""
+        if prof.sense is not None and prof.dialect.sense and prof.dialect.sense[prof.sense.method].how == "program":
+            way = prof.dialect.sense[prof.sense.method]
+            wait = way.wait_active if prof.sense.held_when == "active" else way.wait_inactive
+            self.sense_wait = code_text(wait.replace("$input", prof.sense.input).replace(
+                "$timeout", fmt_num(prof.sense.timeout_s, d.decimals)))
+        self._block: str | None = None  # the O-word label of the block being skipped
         self.literal = bool(self.home_lines) or self.confirm is not None
         # whether a homing or sensor line could itself be a plain G0/G1 line (decode_plain): else
         # those lines skip the literal checks
@@ -97,8 +111,27 @@ class Interpreter:
         p0, p1, p2 = pos
         self._tip = None if p0 is None or p1 is None or p2 is None else (p0 + o[0], p1 + o[1], p2 + o[2])
 
+    def _sense_step(self, raw: str) -> Step | None:
+        """A line of a program's own sensor check (see ``sense_wait``), or None."""
+        t = raw.strip()
+        m = _OWORD.match(t)
+        if self._block is not None:
+            if m and m.group(1) == self._block and m.group(2).lower() in ("endwhile", "endif"):
+                self._block = None
+            return Step(CONFIRM, None)
+        if m:
+            self._block = m.group(1)
+            return Step(CONFIRM, None)
+        if t.startswith("#<") or code_text(t) == self.sense_wait:
+            return Step(CONFIRM, None)
+        return None
+
     def step(self, raw: str, n: int) -> Step:
         """Interpret line ``n`` (1-based) and update the modal state."""
+        if self.sense_wait:
+            st = self._sense_step(raw)
+            if st is not None:
+                return st
         dec = self._cache.get(raw)  # a cached line is neither a sensor wait nor a homing line
         if dec is None:
             dec = decode_plain(raw, self.cx)
