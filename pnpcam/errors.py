@@ -87,6 +87,9 @@ class StopReason(enum.StrEnum):
     HALT = "halt"
     UNKNOWN_COMMAND = "unknown-command"
     REFUSED = "refused"  # pre-flight: nothing of the program ran
+    PICK_FAILED = "pick-failed"  # the vacuum switch never showed the part held, retries included
+    PART_LOST = "part-lost"  # the vacuum switch showed the part gone while it was carried
+    NO_SENSOR = "no-sensor"  # the vacuum switch could not be read
 
 
 class HeldStatus(enum.StrEnum):
