@@ -24,6 +24,7 @@ from pnpcam.stream.facts import MOTION, Facts
 from pnpcam.stream.journal import HeldPart, Journal
 from pnpcam.stream.prepare import Outgoing
 from pnpcam.stream.reader import Clock, LineNoise, Port, PortLost, Reader, port_error
+from pnpcam.stream.sense import SenseJob, at, held_in_status
 from pnpcam.stream.state import State, transition
 from pnpcam.stream.tracker import Tracker
 from pnpcam.stream.window import CharCount, OkPerLine, Window
@@ -82,6 +83,7 @@ class StreamResult:
     mean_fill_bytes: float = 0.0
     time_fill_bytes: float = 0.0
     streaming_s: float = 0.0  # from the first program line sent to the last answer
+    retries: int = 0  # picks tried again after the vacuum switch showed them not held
 
 
 Log = Callable[[str], None]
@@ -147,6 +149,7 @@ class Job:
     queries: tuple[str, ...] = ()  # pre-flight: lines whose answers report the firmware's settings
     judge: Callable[[dict[str, str]], tuple[tuple[bool, str], ...]] | None = None  # answers -> (fatal, message)
     confirm_home: Callable[[str], bool] = lambda _question: False  # the operator says the machine is clear
+    sense: SenseJob | None = None  # the vacuum switch: grip checks, retries, carry watch (pnpcam.stream.sense)
 
 
 class Session:
@@ -195,6 +198,10 @@ class Session:
         self._area_t0: float | None = None
         self._area_t = 0.0
         self._area_bytes = 0
+        self.retries = 0  # picks tried again (vacuum switch)
+        self._sensed = -1  # the last sense point read
+        self._carrying: int | None = None  # the move whose part the switch confirmed, until its vacuum-off ran
+        self._extra: list[str] = []  # lines sent outside the program this run (retries), in order
 
     @property
     def exec_idx(self) -> int:
@@ -361,6 +368,8 @@ class Session:
         if st is None:
             return
         self.status = st
+        if self._carrying is not None:
+            self._watch_carry(text)
         if st.wco_mm is not None:
             self.trk.wco_mm = st.wco_mm
         if st.planner_free is not None:
@@ -370,6 +379,23 @@ class Session:
         if (st.state == "Idle" and not self.pending and self.acked > 0
                 and (st.planner_free is None or st.planner_free >= self._planner_max)):
             self._mark_executed(self.acked - 1)
+
+    def _watch_carry(self, text: str) -> None:
+        """A status report while a part is carried (GRBL): the switch must still show it held,
+        unless the tip stands at the place (the vacuum-off ran before its ok came)."""
+        sj, move = self.job.sense, self._carrying
+        assert sj is not None and move is not None
+        if self.exec_idx >= sj.carry_end[move]:
+            self._carrying = None
+            return
+        if self.state is not State.STREAMING or held_in_status(sj, text) is not False:
+            return
+        tip = self._tip()
+        if at(tip, sj.place_mm[move], 0.05):
+            return
+        self._carrying = None
+        self._rt(self.link.feed_hold)  # at once: the stop procedure follows
+        raise Stop(StopReason.PART_LOST, max(self.exec_idx, 0), lost_text(self, move, tip))
 
     @property
     def pending(self) -> deque[tuple[int, int]]:
@@ -507,6 +533,15 @@ class Session:
                 if not reset_sent:
                     self._note_start(a)
                 self.log(a.text)  # start-up chatter: "start", "echo:…", the "Grbl 1.1h" banner
+
+
+def lost_text(s: Session, move: int, tip: tuple[float, float, float] | None) -> str:
+    """The stop's words when the switch showed move ``move``'s part gone in the carry."""
+    cells = s.job.cells.get(move)
+    where = "" if tip is None else f" with the tip at ({tip[0]:.1f}, {tip[1]:.1f}, {tip[2]:.1f}) mm"
+    pick = f" (picked from {list(cells[0])})" if cells else ""
+    return (f"the vacuum switch lost the part of move {move}{pick} while carrying it{where}: the part may lie on "
+            "the structure below; nothing more was set down")
 
 
 @dataclass(frozen=True)

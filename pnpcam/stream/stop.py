@@ -121,6 +121,9 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
             # the firmware dropped its planner and switched its outputs off: the vacuum is off
             held, held_status = part_after_reset(s)
             machine_now = "reset by the controller itself: motion stopped, vacuum off, planner empty"
+        elif reason is StopReason.PART_LOST:
+            held, held_status, machine_now, kept = part_lost(s, ctrl, out.move[min(max(e.idx, 0), len(out.text) - 1)])
+            lost = lost or not kept
         elif reason is StopReason.LINE_NOISE:
             s._rt(s.link.feed_hold)
             held, held_status, machine_now, kept = held_and_emptied(s, ctrl)
@@ -198,6 +201,33 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
     return StopReport(reason, detail, line, move, s._moves_done(), s.job.journal.n_moves,
                       None if held is None else (held.move, held.pick, held.place), held_status, machine_now,
                       lost, reason is not StopReason.REFUSED, ran)
+
+
+def part_lost(s: Session, ctrl: Controller, move: int) -> tuple[HeldPart | None, HeldStatus, str, bool]:
+    """The vacuum switch showed the carried part of ``move`` gone: never go on, never place air.
+    GRBL (feed hold already sent): the hold comes to rest and a soft reset empties the controller
+    with the position kept (the vacuum goes off with it).  Marlin, Klipper: nothing is in flight
+    (the descent onto the place waits for the switch), so the vacuum goes off where the head
+    stands.  (part, "may have fallen", machine now, position kept)."""
+    part = s.trk.part_of(move, certain=True)
+    kept = True
+    if s.link.feed_hold:
+        if s.state is not State.HOLDING:
+            s._to(State.HOLDING)
+        emptied, kept = ctrl.empty(s)
+        now = ("feed hold at once, then emptied by a soft reset (position "
+               f"{'kept' if kept else 'lost'}): stopped where the grip was lost, vacuum off" if emptied else
+               "feed hold at once: stopped where the grip was lost, vacuum still on (nothing was emptied: reset the "
+               "controller before a cycle start)")
+    else:
+        s._to(State.DRAINING)
+        for line in s.job.sense.vacuum_off if s.job.sense is not None else ():
+            s._send(line)
+            s._await_ok(line)
+        ctrl.settle(s)
+        now = "stopped above the place before setting anything down, vacuum off"
+    s.trk.released()
+    return part, HeldStatus.MAY_HAVE_FALLEN, now, kept
 
 
 def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, HeldStatus, str, bool]:

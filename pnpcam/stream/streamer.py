@@ -44,13 +44,14 @@ in its class name) are the ``port-lost`` stop.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 from collections.abc import Callable
 
 from pnpcam.errors import StopReason, StreamError
 from pnpcam.program_text import numbered
-from pnpcam.stream import grbl, klipper, marlin, stop
+from pnpcam.stream import grbl, grip, klipper, marlin, stop
 from pnpcam.stream.answers import Answer, Kind
 from pnpcam.stream.facts import HOME, MOTION, VAC_OFF, VAC_ON
 from pnpcam.stream.prepare import Outgoing
@@ -109,12 +110,16 @@ class Streamer(Session):
         self._rx_max = 0
         self.doubtful: set[int] = set()  # lines whose answer arrived unreadable
         self._last_journal = self.clock.monotonic()
+        self.retries, self._sensed, self._carrying, self._extra = 0, -1, None, []
+        sense_at = job.sense.points() if job.sense is not None else frozenset()
+        if job.sense is not None and job.sense.how == "status" and self.link.status:
+            self.cfg = dataclasses.replace(self.cfg, status_s=min(self.cfg.status_s, job.sense.poll_s))
         words = {w.upper() for w in self.cfg.stream_alone}
         self._alone_at = frozenset(i for i, t in enumerate(out.text)
                                    if ("$" in words and t[:1] == "$") or t.split(" ", 1)[0].upper() in words)
         # per line, whether _fill must look closer (barrier, alone, fence), and its bytes on the wire
-        self._special = [b or fe or i in self._alone_at for i, (b, fe) in enumerate(zip(f.barrier, f.fence,
-                                                                                        strict=True))]
+        self._special = [b or fe or i in self._alone_at or i in sense_at
+                         for i, (b, fe) in enumerate(zip(f.barrier, f.fence, strict=True))]
         self._wire = [] if self.cfg.checksums else [(t + "\n").encode("ascii") for t in out.text]
         self._fill_sum = 0.0
         self._fill_n = 0
@@ -134,7 +139,7 @@ class Streamer(Session):
         mean = self._fill_sum / self._fill_n if self._fill_n else 0.0
         span = self._area_t - self._area_t0 if self._area_t0 is not None else 0.0
         return StreamResult(self.acked, self._moves_done(), self.clock.monotonic() - t0, mean,
-                            self._area / span if span > 0 else 0.0, span)
+                            self._area / span if span > 0 else 0.0, span, self.retries)
 
     def _handshake(self) -> None:
         if self.cfg.protocol == "char-count":
@@ -392,8 +397,14 @@ class Streamer(Session):
         f = self.job.facts
         win = self.win
         pending, special, wire = win.pending, self._special, self._wire
+        sense = self.job.sense
         while self.sent < n:
             i = self.sent
+            if sense is not None and self._sensed < i and (i in sense.grip or i in sense.carry):
+                if pending:
+                    break  # read the switch with nothing in flight
+                grip.check(self, self.ctrl, i)
+                self._sensed = i
             if pending and (special[i] or special[pending[-1][0]]) and self._held_back(i):
                 break
             data = wire[i] if wire else (numbered(i + 1, self.job.out.text[i]) + "\n").encode("ascii")
