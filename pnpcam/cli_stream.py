@@ -270,6 +270,7 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
     from pnpcam.stream.preflight import queries
     from pnpcam.stream.prepare import prepare
     from pnpcam.stream.resume import resume_point
+    from pnpcam.stream.sense import sense_for
     from pnpcam.stream.streamer import Job, StreamConfig, Streamer
     from pnpcam.verify.simulate import verify_program
 
@@ -337,7 +338,8 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
                   check_first=preflight and start == 1 and moves_done == 0,
                   confirm_home=_confirm_home(home_ok),
                   queries=queries(prof) if preflight else (),
-                  judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
+                  judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)),
+                  sense=sense_for(prof, out, facts(out, prof, unguarded=unguarded), plan, moves_done))
         from pnpcam.render.progress import Progress
 
         progress = Progress(move_estimates_s(plan, prof, out.n_moves, text), sys.stderr, quiet=quiet,
@@ -371,4 +373,4 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
             with contextlib.suppress(OSError):
                 ser.close()
         click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "
-                   f"{_hms(res.elapsed_s)}")
+                   f"{_hms(res.elapsed_s)}" + (f", {res.retries} picks retried" if job.sense is not None else ""))

@@ -120,6 +120,22 @@ class Faults:
             self.reset_at = self.reset_after + 1
 
 
+@dataclass
+class Grip:
+    """A vacuum switch over a modelled grip (issue 23).  The n-th vacuum-on (1-based, counting
+    every switch-on, retries included) grips its part unless ``fails(n)``; a held part drops
+    when the motion of received line n ends and ``drop_when(n, line)``; with ``silent`` the switch
+    never reports (GRBL: no ``Pn:`` field, ever; Marlin ``M119`` and Klipper ``QUERY_BUTTON``:
+    no line for the input).  The switch reads active while a part is held (``active_when_held``;
+    False: the opposite wiring).  Inputs: GRBL the probe (``Pn:P``, report.c), Marlin
+    ``z_probe`` (endstops.cpp M119), Klipper the ``[gcode_button vacuum]`` (gcode_button.py)."""
+
+    fails: Callable[[int], bool] = lambda n: False
+    drop_when: Callable[[int, str], bool] | None = None
+    silent: bool = False
+    active_when_held: bool = True
+
+
 @dataclass(frozen=True)
 class Event:
     """One thing the machine did.
@@ -221,8 +237,15 @@ class FakeController(threading.Thread):
                  settings: dict[int, float] | None = None, g54_mm: Vec = (-800.0, -800.0, -300.0),
                  reset_on_open: bool = False, locked: bool = False, vacuum_output: str = "coolant",
                  travel_mm: Vec | None = None, marlin_flush_rx: bool = False,
-                 hold_parses: bool = False, emergency_parser: bool = False) -> None:
+                 hold_parses: bool = False, emergency_parser: bool = False, grip: Grip | None = None) -> None:
         super().__init__(daemon=True)
+        self.grip = grip or Grip()
+        self.gripping = False  # a part is in the gripper (the grip model)
+        self.vacuum_ons = 0
+        self.parts_placed = 0  # vacuum-offs with a part, away from where the vacuum went on
+        self.releases: list[tuple[Vec, bool]] = []  # each program vacuum-off: (tip, work mm; a part was held)
+        self.drops: list[Vec] = []  # where held parts dropped (tip, work mm)
+        self._on_at: Vec = (0.0, 0.0, 0.0)
         if kind not in PLANNER_BLOCKS:
             raise ValueError(f"unknown controller kind {kind!r}")
         self.kind = kind
@@ -450,7 +473,30 @@ class FakeController(threading.Thread):
         """Work coordinate offset: the active system (only G54 has an offset here) + G92."""
         return _add(self.g54 if self.coord == 54 else (0.0, 0.0, 0.0), self.g92)
 
+    def switch_active(self) -> bool:
+        """The vacuum switch's input: active while a part is held (or the opposite wiring)."""
+        held = self.vacuum and self.gripping
+        return held == self.grip.active_when_held
+
+    def _grip_event(self, kind: str, line: str, n: int, cause: str) -> None:
+        here = _sub(self._now_mpos(), self._wco())
+        if kind == "vacuum_on":
+            self.vacuum_ons += 1
+            self.gripping = not self.grip.fails(self.vacuum_ons)
+            self._on_at = here
+        elif kind == "vacuum_off":
+            away = max(abs(a - b) for a, b in zip(here, self._on_at, strict=True)) > 0.5
+            if not cause:  # a line's vacuum-off, not a reset's
+                self.releases.append((here, self.gripping))
+                self.parts_placed += self.gripping and away
+            self.gripping = False
+        elif kind == "motion" and self.gripping and self.grip.drop_when is not None and self.grip.drop_when(n, line):
+            self.gripping = False
+            self.drops.append(here)
+
     def _log(self, kind: str, line: str, n: int = 0, cause: str = "") -> None:
+        if kind in ("vacuum_on", "vacuum_off", "motion"):
+            self._grip_event(kind, line, n, cause)
         self.executed.append(Event(kind, line, _sub(self._now_mpos(), self._wco()), self.vacuum,
                                    time.monotonic(), n, cause))
 
@@ -761,6 +807,8 @@ class FakeController(threading.Thread):
             parts.append(f"Bf:{PLANNER_BLOCKS['grbl'] - len(self.planner)},{RX_BYTES - len(self._rx)}")
         rate = self.planner[0].feed_mm_min if self.state == "Run" and self.planner else 0.0
         parts.append(f"FS:{rate:.0f},{self.spindle_speed if self.spindle else 0:.0f}")
+        if self.switch_active() and not self.grip.silent:
+            parts.append("Pn:P")  # report.c: |Pn: with P while the probe input is active
         busy = self.state in ("Home", "Run", "Hold")
         if self._wco_counter > 0:
             self._wco_counter -= 1
@@ -1440,6 +1488,12 @@ class FakeController(threading.Thread):
             p = self._gc_pos
             cnt = " ".join(f"{a}:{round(p[i] * self.STEPS_PER_MM[i])}" for i, a in enumerate("XYZ"))
             self.send(f"X:{p[0]:.2f} Y:{p[1]:.2f} Z:{p[2]:.2f} E:0.00 Count {cnt}")
+        elif word == "M119":
+            self.send("Reporting endstop status")
+            for name in ("x_min", "y_min", "z_min"):
+                self.send(f"{name}: open")
+            if not self.grip.silent:
+                self.send(f"z_probe: {'TRIGGERED' if self.switch_active() else 'open'}")
         elif word == "M211":
             if "S" in w:
                 self.soft_endstops = bool(w["S"])
@@ -1589,6 +1643,9 @@ class FakeController(threading.Thread):
         elif word == "M114":
             p = self._gc_pos
             self.send(f"X:{p[0]:.3f} Y:{p[1]:.3f} Z:{p[2]:.3f} E:0.000")
+        elif word == "QUERY_BUTTON":
+            if "BUTTON=VACUUM" in code.upper() and not self.grip.silent:
+                self.send(f"// vacuum: {'PRESSED' if self.switch_active() else 'RELEASED'}")
         elif word in ("G21", "M82", "M83", "M84", "M117", "M118"):
             pass
         else:

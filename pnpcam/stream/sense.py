@@ -169,7 +169,9 @@ def sense_job(prof: MachineProfile, out: Outgoing, fx: Facts, prove: Prove | Non
             release[move] = _lines(prof, here, False)
         elif k == VAC_OFF:
             place[move], end[move] = here, i
-            last = next((t for t in range(i - 1, -1, -1) if fx.kind[t] == MOTION), None)
+            # the descent onto the place: the last motion that moves (a guard repeats its end)
+            last = next((t for t in range(i - 1, 0, -1) if fx.kind[t] == MOTION
+                         and not np.array_equal(fx.pos_mm[t], fx.pos_mm[t - 1])), None)
             if way.how == "query" and last is not None and out.move[last] == move and last not in grip:
                 carry[last] = move
     answer = None
@@ -206,3 +208,13 @@ def make_prove(prof: MachineProfile, initial: np.ndarray, picks: np.ndarray, pla
         return not [v for v in rep.violations if v.line > len(executed)]
 
     return prove
+
+
+def sense_for(prof: MachineProfile, out: Outgoing, fx: Facts, plan: object | None, moves_before: int) -> SenseJob | None:
+    """:func:`sense_job` with the verifier of ``plan`` (a :class:`~pnpcam.plan.planner.Plan`, or
+    None for an unproven program) on the world after ``moves_before`` moves."""
+    prove = None
+    if plan is not None:
+        seq = plan.sequence  # type: ignore[attr-defined]
+        prove = make_prove(prof, plan.world_initial(), seq.picks, seq.places, moves_before)  # type: ignore[attr-defined]
+    return sense_job(prof, out, fx, prove)

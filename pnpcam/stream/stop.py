@@ -70,7 +70,7 @@ def doubt(s: Session, held: HeldPart | None) -> HeldPart | None:
     return held
 
 
-def set_down(s: Session, ctrl: Controller, held: HeldPart, notes: list[str]) -> tuple[HeldPart, HeldStatus, str]:
+def set_down(s: Session, ctrl: Controller, held: HeldPart, notes: list[str], why: str = "") -> tuple[HeldPart, HeldStatus, str]:
     """Send verified lines that set ``held`` down; (part, status, machine now)."""
     tip = s._tip()
     if s.job.recover is None or tip is None:
@@ -96,8 +96,8 @@ def set_down(s: Session, ctrl: Controller, held: HeldPart, notes: list[str]) -> 
         s.trk.moves_before += 1
     s.trk.released()
     if not held.certain:
-        notes.append(f"the settle dwell after the vacuum switch was rejected, so the head moved on at once: the "
-                     f"part of move {held.move} may not have been gripped; the gripper was set down at its "
+        notes.append(f"{why or 'the settle dwell after the vacuum switch was rejected, so the head moved on at once'}: "
+                     f"the part of move {held.move} may not have been gripped; the gripper was set down at its "
                      f"{cell} cell and released — check where the part is")
         return held, HeldStatus.UNCERTAIN, f"stopped, gripper set down at the {cell} cell, vacuum off"
     return held, HeldStatus(where), (f"stopped, the part of move {held.move} set down at its {cell} cell "
@@ -137,8 +137,11 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
             ctrl.drain(s)
             held = doubt(s, s._held_part())
             unsure = s.trk.effective(s.exec_idx)[2]
+            why = ""
+            if held is not None and reason is StopReason.NO_SENSOR:
+                held, why = HeldPart(held.move, held.pick, held.place, False), "the vacuum switch could not be read"
             if held is not None:
-                held, held_status, machine_now = set_down(s, ctrl, held, notes)
+                held, held_status, machine_now = set_down(s, ctrl, held, notes, why)
             elif unsure is not None:
                 held, held_status = s.trk.part_of(unsure, certain=False), HeldStatus.UNCERTAIN
                 machine_now = "stopped, nothing left to run, vacuum off"

@@ -1,0 +1,220 @@
+"""The vacuum switch while streaming (issue 23), through the CLI against the fake controllers
+with a grip model (:class:`fake_controllers.Grip`): a pick that fails k times and then holds, an
+empty cell (every retry fails), a part that drops at a chosen line of its carry, a switch that
+never reports.  Each is streamed to the end by following the printed next command (putting the
+part back in its stock cell where the report asks), and the executed motion of every run is
+replayed through the dry-run verifier: no collision; in the end every part placed exactly once,
+and never a vacuum-off with no part away from where the vacuum went on (no part placed on air).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from fake_controllers import FakeController, Grip
+from jobs import tiny_job
+
+from pnpcam.cli import main
+from pnpcam.machine.profile import load_profile
+from pnpcam.plan.planner import plan_to_dict
+from pnpcam.stream.facts import facts
+from pnpcam.stream.journal import journal_path, read_journal
+from pnpcam.stream.prepare import prepare
+from pnpcam.stream.recovery import _World, world_after
+from pnpcam.verify.simulate import verify_program
+
+SENSING = {"grbl": "grbl-gantry-sensor", "marlin": "marlin-xyz-sensor", "klipper": "klipper-gantry-sensor"}
+
+
+def files(tmp_path: Path, machine: str):
+    job = tiny_job(machine)
+    prog = tmp_path / f"{machine}.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / f"{machine}.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    return prog, job
+
+
+def stream(prog: Path, fake: FakeController, machine: str, *extra: str):
+    args = ["stream", str(prog), "--port", fake.path, "--machine", machine, "--startup-wait", "0",
+            "--timeout", "3", "--no-preflight", "-q", *extra]
+    return CliRunner().invoke(main, args)
+
+
+def replay(events, machine: str) -> str:
+    """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
+    prof = load_profile(machine)
+    on, off = "\n".join(prof.vacuum_lines(True)), "\n".join(prof.vacuum_lines(False))  # with Marlin's M400
+    out = [off]
+    for e in events:
+        if e.kind == "motion":
+            out.append(e.line)
+        elif e.kind == "vacuum_on":
+            out.append(on)
+        elif e.kind == "vacuum_off":
+            out.append(off)
+        elif e.kind == "dwell":
+            out.append(e.line)
+        elif e.kind == "home":
+            out.append(e.line if e.line in prof.dialect.home else "\n".join(prof.dialect.home))
+    return "\n".join(out) + "\n"
+
+
+def collision_free(events, job, machine: str, moves_from: int, moves_to: int, exact: bool) -> None:
+    """The executed events sweep through no part on the world after ``moves_from`` moves; with
+    ``exact`` they end in the world after ``moves_to`` moves."""
+    prof = load_profile(machine)
+    s = job.plan.sequence
+    w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
+    w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
+    rep = verify_program(replay(events, machine), prof, _World(w0, w1))
+    hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
+    assert not hits, hits
+    if exact:
+        assert rep.ok, [str(v) for v in rep.violations]
+
+
+def air_places(fake: FakeController, job, machine: str) -> int:
+    """Vacuum-offs with no part in the gripper at a place of the plan: a part placed on air."""
+    prof = load_profile(machine)
+    out = prepare(job.program.text)
+    fx = facts(out, prof)
+    seats = [fx.pos_mm[i] for i, k in enumerate(fx.kind) if k == "vac_off" and i > 0 and fx.held[i - 1]]
+    return sum(1 for here, held in fake.releases if not held
+               and any(max(abs(a - b) for a, b in zip(here, p, strict=True)) < 0.5 for p in seats))
+
+
+def next_command(output: str) -> list[str]:
+    """The extra options of the report's next command (``--resume``, ``--held-part …``)."""
+    m = re.search(r"next:.*?`pnpcam stream ([^`]*)`", output, re.S)
+    assert m, output
+    words = m.group(1).split()
+    return [w for w in words if w.startswith("--resume") or w.startswith("--held-part")] + (
+        [words[words.index("--held-part") + 1]] if "--held-part" in words else [])
+
+
+def run_to_end(prog: Path, job, fake: FakeController, machine: str, refill=None, max_runs: int = 8):
+    """Stream, follow each printed next command until the job is done; return the outputs.
+    ``refill(fake)`` is what the operator does between runs (put a part back, fix the cell)."""
+    outputs = []
+    r = stream(prog, fake, machine)
+    outputs.append(r.output)
+    moves = 0
+    start = 0
+    for _ in range(max_runs):
+        j = read_journal(journal_path(prog))
+        events = list(fake.executed)[start:]
+        collision_free(events, job, machine, moves, j.moves_done, exact=False)
+        start = len(fake.executed)
+        if r.exit_code == 0:
+            assert j.state == "done"
+            return outputs
+        assert r.exit_code == 9, r.output
+        if refill is not None:
+            refill(fake)
+        moves = j.moves_done
+        r = stream(prog, fake, machine, *next_command(r.output))
+        outputs.append(r.output)
+    raise AssertionError(f"not done after {max_runs} runs: {outputs}")
+
+
+@pytest.mark.parametrize("kind", ["grbl", "marlin", "klipper"])
+def test_a_pick_that_fails_twice_is_retried_and_the_job_ends(tmp_path: Path, kind: str):
+    machine = SENSING[kind]
+    prog, job = files(tmp_path, machine)
+    fake = FakeController(kind, grip=Grip(fails=lambda n: n <= 2), time_scale=0.0002)
+    fake.start()
+    try:
+        r = stream(prog, fake, machine)
+        assert r.exit_code == 0, r.output
+        assert "2 picks retried" in r.output
+        assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
+        assert fake.vacuum_ons == job.plan.n_moves + 2
+        collision_free(list(fake.executed), job, machine, 0, job.plan.n_moves, exact=True)
+    finally:
+        fake.close()
+
+
+@pytest.mark.parametrize("kind", ["grbl", "marlin", "klipper"])
+def test_an_empty_cell_stops_after_the_retries_and_resume_retries_that_pick(tmp_path: Path, kind: str):
+    machine = SENSING[kind]
+    prog, job = files(tmp_path, machine)
+    fake = FakeController(kind, grip=Grip(fails=lambda n: True), time_scale=0.0002)
+    fake.start()
+    pick = [int(v) for v in job.plan.sequence.picks[0]]
+
+    def refill(f: FakeController) -> None:  # the operator puts a part into the empty cell
+        f.grip.fails = lambda n: False
+
+    try:
+        outputs = run_to_end(prog, job, fake, machine, refill)
+        assert len(outputs) == 2
+        assert "stopped: pick-failed" in outputs[0], outputs[0]
+        assert f"pick of move 1 at {pick} failed 3 times: the cell may be empty or the part stuck" in outputs[0]
+        assert "--resume" in outputs[0].split("next:")[1]
+        assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
+        assert fake.vacuum_ons == 3 + job.plan.n_moves  # three tries, then each pick once
+        assert "0 picks retried" in outputs[1]
+    finally:
+        fake.close()
+
+
+@pytest.mark.parametrize("kind", ["grbl", "marlin", "klipper"])
+def test_a_part_lost_in_the_carry_stops_at_once_and_is_never_placed(tmp_path: Path, kind: str):
+    machine = SENSING[kind]
+    prog, job = files(tmp_path, machine)
+    seen = []
+
+    def drop(n: int, line: str) -> bool:  # the second motion of the first carry
+        seen.append(n)
+        return len(seen) == 2
+
+    extra: tuple[str, ...] = ()
+    if kind == "grbl":  # polled: a carry long enough in real time for a few status reports
+        mdir = tmp_path / "machines"
+        mdir.mkdir()
+        (mdir / "grbl-poll.toml").write_text(f'extends = "{machine}"\n[machine]\nname = "grbl-poll"\n'
+                                             '[vacuum.sense]\npoll_s = 0.05\n')
+        extra = ("--machines-dir", str(mdir))
+    fake = FakeController(kind, grip=Grip(drop_when=drop), time_scale=0.0002 if kind != "grbl" else 0.2)
+    fake.start()
+    try:
+        r = stream(prog, fake, machine, *extra)
+        assert r.exit_code == 9, r.output
+        assert "stopped: part-lost" in r.output and "may lie on the structure below" in r.output, r.output
+        assert fake.drops and air_places(fake, job, machine) == 0 and fake.parts_placed == 0
+        assert not fake.vacuum
+        j = read_journal(journal_path(prog))
+        assert j.moves_done == 0 and j.held_part is not None and j.held_part.move == 1
+        collision_free(list(fake.executed), job, machine, 0, 0, exact=False)
+        # the operator puts the part back into its stock cell and says so (the next command)
+        n0 = len(fake.executed)
+        fake.time_scale = 0.0002
+        r = stream(prog, fake, machine, *extra, *next_command(r.output))
+        assert r.exit_code == 0, r.output
+        collision_free(list(fake.executed)[n0:], job, machine, 0, job.plan.n_moves, exact=True)
+        assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
+    finally:
+        fake.close()
+
+
+@pytest.mark.parametrize("kind", ["grbl", "marlin", "klipper"])
+def test_a_switch_that_never_reports_stops_with_nothing_placed_on_air(tmp_path: Path, kind: str):
+    machine = SENSING[kind]
+    prog, job = files(tmp_path, machine)
+    fake = FakeController(kind, grip=Grip(silent=True), time_scale=0.0002)
+    fake.start()
+    try:
+        r = stream(prog, fake, machine)
+        assert r.exit_code == 9, r.output
+        # GRBL: a probe input never active is a pick that never holds; Marlin, Klipper: no answer line
+        assert ("stopped: pick-failed" if kind == "grbl" else "stopped: no-sensor") in r.output, r.output
+        assert air_places(fake, job, machine) == 0 and fake.parts_placed == 0 and not fake.vacuum
+        j = read_journal(journal_path(prog))
+        assert j.moves_done == 0
+        collision_free(list(fake.executed), job, machine, 0, 0, exact=True)
+    finally:
+        fake.close()
