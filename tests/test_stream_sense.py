@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 from fake_controllers import FakeController, Grip
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from jobs import tiny_job
 
 from pnpcam.cli import main
@@ -77,14 +79,31 @@ def collision_free(events, job, machine: str, moves_from: int, moves_to: int, ex
         assert rep.ok, [str(v) for v in rep.violations]
 
 
-def air_places(fake: FakeController, job, machine: str) -> int:
-    """Vacuum-offs with no part in the gripper at a place of the plan: a part placed on air."""
+def _near(a, b) -> bool:
+    return max(abs(x - y) for x, y in zip(a, b, strict=True)) < 0.5
+
+
+def _seats(job, machine: str) -> list:
+    """The tip positions (work mm) of the program's place vacuum-offs."""
     prof = load_profile(machine)
     out = prepare(job.program.text)
     fx = facts(out, prof)
-    seats = [fx.pos_mm[i] for i, k in enumerate(fx.kind) if k == "vac_off" and i > 0 and fx.held[i - 1]]
-    return sum(1 for here, held in fake.releases if not held
-               and any(max(abs(a - b) for a, b in zip(here, p, strict=True)) < 0.5 for p in seats))
+    return [fx.pos_mm[i] for i, k in enumerate(fx.kind) if k == "vac_off" and i > 0 and fx.held[i - 1]]
+
+
+def placed(fake: FakeController, job, machine: str) -> int:
+    """Parts set down: released at a place, or dropped at the end of the descent onto its seat."""
+    seats = _seats(job, machine)
+    return fake.parts_placed + sum(1 for d in fake.drops if any(_near(d, p) for p in seats))
+
+
+def air_places(fake: FakeController, job, machine: str) -> int:
+    """Vacuum-offs with no part in the gripper at a place of the plan: a part placed on air (a
+    part that dropped at the end of its descent, on its seat, lies where it belongs)."""
+    seats = _seats(job, machine)
+    near = _near
+    return sum(1 for here, held in fake.releases if not held and any(near(here, p) for p in seats)
+               and not any(near(here, d) for d in fake.drops))
 
 
 def next_command(output: str) -> list[str]:
@@ -96,7 +115,13 @@ def next_command(output: str) -> list[str]:
         [words[words.index("--held-part") + 1]] if "--held-part" in words else [])
 
 
-def run_to_end(prog: Path, job, fake: FakeController, machine: str, refill=None, max_runs: int = 8):
+#: the verifier refuses to resume the tiny job from move 2 on marlin-xyz and klipper-gantry (the
+#: lift off move 1's place within motion.side_margin_mm of its column): not this feature's
+RESUME_REFUSED = "the resumed program from move"
+
+
+def run_to_end(prog: Path, job, fake: FakeController, machine: str, refill=None, max_runs: int = 8,
+               refused_ok: bool = False):
     """Stream, follow each printed next command until the job is done; return the outputs.
     ``refill(fake)`` is what the operator does between runs (put a part back, fix the cell)."""
     outputs = []
@@ -111,6 +136,8 @@ def run_to_end(prog: Path, job, fake: FakeController, machine: str, refill=None,
         start = len(fake.executed)
         if r.exit_code == 0:
             assert j.state == "done"
+            return outputs
+        if refused_ok and r.exit_code == 8 and RESUME_REFUSED in r.output:
             return outputs
         assert r.exit_code == 9, r.output
         if refill is not None:
@@ -218,3 +245,38 @@ def test_a_switch_that_never_reports_stops_with_nothing_placed_on_air(tmp_path: 
         collision_free(list(fake.executed), job, machine, 0, 0, exact=True)
     finally:
         fake.close()
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(kind=st.sampled_from(["grbl", "marlin", "klipper"]),
+       fails=st.lists(st.booleans(), min_size=0, max_size=10),
+       drop=st.one_of(st.none(), st.integers(1, 8)))
+def test_random_failures_over_a_whole_job_end_with_every_part_placed_once(kind: str, fails: list[bool],
+                                                                           drop: int | None) -> None:
+    """Random failed picks (vacuum-on n fails when ``fails[n-1]``) and, on the firmwares whose
+    switch is read before the descent (Marlin, Klipper), a drop at a random motion of a carry;
+    the job is followed to its end through the printed next commands.  (GRBL's carry is
+    watched by polling at ``poll_s``: a fake carry of a millisecond slips between two reports,
+    so its drops are tested in real time above.)"""
+    import tempfile
+
+    machine = SENSING[kind]
+    carried: list[int] = []
+
+    def drop_when(n: int, line: str) -> bool:
+        carried.append(n)
+        return kind != "grbl" and drop is not None and len(carried) == drop
+
+    with tempfile.TemporaryDirectory() as d:
+        prog, job = files(Path(d), machine)
+        fake = FakeController(kind, grip=Grip(fails=lambda n: n <= len(fails) and fails[n - 1], drop_when=drop_when),
+                              time_scale=0.0002)
+        fake.start()
+        try:
+            outputs = run_to_end(prog, job, fake, machine, max_runs=12, refused_ok=True)
+            assert air_places(fake, job, machine) == 0
+            done = read_journal(journal_path(prog)).moves_done
+            assert placed(fake, job, machine) == done  # every part placed once (all of them, unless a resume was refused)
+            assert done == job.plan.n_moves or RESUME_REFUSED in outputs[-1]
+        finally:
+            fake.close()
