@@ -501,6 +501,8 @@ def build_cmd(source: str, dest: str, machine: str, strategy: str | None, align_
         if report is not None:
             click.echo(f"verified: {report.picks} picks, {report.places} places, {report.distance_mm / 1000:.1f} m travel",
                        err=err)
+        if prof.sense is not None:
+            click.echo(prof.sense_text(), err=err)
         click.echo("wrote " + " and ".join(t.shown for t, _ in items), err=err)
 
 

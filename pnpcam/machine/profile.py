@@ -163,6 +163,24 @@ class MachineProfile:
     extends: str | None
     sense: Sense | None = None  # a vacuum switch reports the grip ([vacuum.sense]); None: no sensing
 
+    def retry_s(self) -> float:
+        """Machine time of one retry of a failed pick (s): the two vacuum settle dwells and
+        ``approach_mm`` up and down at the approach feed."""
+        return self.settle_off_s + self.settle_on_s + 2 * self.approach_mm / (self.approach_feed_mm_min / 60.0)
+
+    def sense_text(self) -> str:
+        """What the profile's vacuum switch does, in words ("" without ``[vacuum.sense]``): who
+        reads it, how many retries and what one costs (the estimate assumes none)."""
+        s = self.sense
+        if s is None:
+            return ""
+        way = (self.dialect.sense or {})[s.method]
+        by = ("the program itself (M66 and an O-word retry loop)" if way.how == "program"
+              else f"the streamer ({'the status report' if way.how == 'status' else ' + '.join(way.query)})")
+        return (f"picks sensed: a vacuum switch on {s.input} ({s.method}, held when {s.held_when}) read by {by}; "
+                f"a failed pick is retried up to {s.retries} times, {self.retry_s():.1f} s each "
+                "(the estimate assumes no retry)")
+
     def confirm_lines(self, move: int | None = None) -> list[str]:
         """The lines that wait for the vacuum sensor after "vacuum on" at 1-based ``move``
         (``$move`` left in place when None); empty when the profile does not confirm."""

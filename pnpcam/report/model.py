@@ -77,6 +77,7 @@ class Summary:
     timing_model: str = ""
     time_bound_s: float | None = None
     first_violation_line: int | None = None
+    sense: str = ""  # what the vacuum switch does (MachineProfile.sense_text), "" without one
 
 
 def timing_model_text(prof: MachineProfile) -> str:
@@ -104,7 +105,7 @@ def summary(title: str, p: Plan, prof: MachineProfile, tm: Timing, rep: Report |
                    len(p.stock_initial), len(p.stock_final), p.n_moves, p.n_stages, p.cost, p.lower_bound,
                    tm.total_s, None if rep is None else rep.distance_mm / 1000.0, verdict, ok,
                    prof.part_mm, timing_model_text(prof), time_bound_s,
-                   rep.violations[0].line if rep is not None and rep.violations else None)
+                   rep.violations[0].line if rep is not None and rep.violations else None, prof.sense_text())
 
 
 def b64(a: npt.NDArray[np.integer]) -> str:

@@ -61,6 +61,8 @@ def _rows(s: Summary) -> list[tuple[str, str]]:
                                                  f"{s.machine_time_s / max(s.time_bound_s, 1e-9):.2f}× the bound)"))
     if s.travel_m is not None:
         rows.append(("travel", f"{s.travel_m:,.1f} m"))
+    if s.sense:
+        rows.append(("vacuum switch", s.sense))
     rows.append(("verification", s.verdict))
     return rows
 

@@ -113,12 +113,6 @@ def held_in_answer(sj: SenseJob, lines: list[str]) -> bool | None:
     return None
 
 
-def retry_cost_s(prof: MachineProfile) -> float:
-    """Machine time of one retry: the two vacuum settle dwells and ``approach_mm`` up and down at
-    the approach feed (s)."""
-    return prof.settle_off_s + prof.settle_on_s + 2 * prof.approach_mm / (prof.approach_feed_mm_min / 60.0)
-
-
 def _lines(prof: MachineProfile, here: tuple[float, float, float], retry: bool) -> tuple[str, ...]:
     d = prof.dialect
     dec = d.decimals
@@ -182,7 +176,7 @@ def sense_job(prof: MachineProfile, out: Outgoing, fx: Facts, prove: Prove | Non
         query=tuple(q.replace("$input", s.input) for q in way.query), answer=answer, active=way.active,
         held_when_active=s.held_when == "active", retries=s.retries, poll_s=s.poll_s,
         grip=grip, carry=carry, place_mm=place, carry_end=end, retry_lines=retry, release_lines=release,
-        vacuum_off=tuple(prof.vacuum_lines(False)), prove=prove, retry_s=retry_cost_s(prof))
+        vacuum_off=tuple(prof.vacuum_lines(False)), prove=prove, retry_s=prof.retry_s())
 
 
 def at(a: tuple[float, float, float] | None, b: tuple[float, float, float], tol_mm: float) -> bool:
