@@ -385,7 +385,8 @@ class Session:
         unless the tip stands at the place (the vacuum-off ran before its ok came)."""
         sj, move = self.job.sense, self._carrying
         assert sj is not None and move is not None
-        if self.exec_idx >= sj.carry_end[move]:
+        end = sj.carry_end.get(move)
+        if end is None or self.exec_idx >= end:
             self._carrying = None
             return
         if self.state is not State.STREAMING or held_in_status(sj, text) is not False:
