@@ -12,7 +12,9 @@ difference sensing on - off, paired by move, over ``--repeat`` interleaved runs.
 The added time is a round trip on the link and the streamer's work (and, on Marlin, the stop
 before the descent onto the place): it does not scale with ``--scale``.  So the whole-job
 overhead is that added time per pick times the picks, against the job's machine time in real
-time (the estimate of ``build``).
+time (the estimate of ``build``).  On Marlin and Klipper the descent onto each place waits for
+the switch, so the machine comes to rest above the place: that machine time is taken from the
+profile's timing model (the toolpath timed with a rest there, against as built).
 
 Run: ``python scripts/bench_sense.py`` (about two minutes). Prints a Markdown table.
 """
@@ -20,6 +22,7 @@ Run: ``python scripts/bench_sense.py`` (about two minutes). Prints a Markdown ta
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import sys
@@ -56,7 +59,35 @@ def run(kind: str, machine: str, scale: float, d: Path) -> list[float]:
         ons = [e.t_s for e in fake.executed if e.kind == "vacuum_on"]
     finally:
         fake.close()
-    return [b - a for a, b in zip(ons, ons[1:], strict=False)]
+    return [b - a for a, b in itertools.pairwise(ons)]
+
+
+def rest_before_place_s(machine: str) -> float:
+    """Machine time the stop before the descent onto each place adds (Marlin, Klipper: the
+    streamer holds the descent until the switch was read), from the profile's timing model: the
+    job's toolpath timed as built and with a rest (a zero dwell, where the planner's chains end)
+    before the last motion of each place."""
+    import dataclasses
+
+    import numpy as np
+
+    from pnpcam.job import start_position
+    from pnpcam.machine.profile import load_profile
+    from pnpcam.timing.ruckig_timing import time_toolpath
+    from pnpcam.toolpath.ops import DWELL, FEED, RAPID, VAC_OFF
+
+    prof = load_profile(machine)
+    job = sample_job(machine, "pyramid", "igloo")
+    tp = job.toolpath
+    at = [max(t for t in range(i) if tp.kind[t] in (RAPID, FEED)) for i in np.flatnonzero(tp.kind == VAC_OFF)]
+    idx = np.array(at)
+    nan3 = np.full((len(idx), 3), np.nan)
+    rest = dataclasses.replace(
+        tp, kind=np.insert(tp.kind, idx, DWELL).astype(np.int8), xyz_mm=np.insert(tp.xyz_mm, idx, nan3, axis=0),
+        feed_mm_min=np.insert(tp.feed_mm_min, idx, 0.0), dwell_s=np.insert(tp.dwell_s, idx, 0.0),
+        move=np.insert(tp.move, idx, tp.move[idx]).astype(np.int32))
+    start = start_position(prof)
+    return time_toolpath(rest, prof, start).total_s - time_toolpath(tp, prof, start).total_s
 
 
 def main_() -> None:
@@ -65,8 +96,9 @@ def main_() -> None:
     ap.add_argument("--scale", type=float, default=0.01)
     ap.add_argument("--kinds", default="grbl,marlin")
     a = ap.parse_args()
-    print("| firmware | picks | machine time (est.) | added wall time per pick (median) | whole job overhead |")
-    print("|---|---:|---:|---:|---:|")
+    print("| firmware | picks | machine time (est.) | added wall time per pick (median) | whole job overhead | "
+          "rest before the place, per pick (of the machine time) |")
+    print("|---|---:|---:|---:|---:|---:|")
     with tempfile.TemporaryDirectory() as td:
         d = Path(td)
         for kind in a.kinds.split(","):
@@ -79,8 +111,9 @@ def main_() -> None:
             med = statistics.median(added)
             job = sample_job(sensing, "pyramid", "igloo")
             n, total = job.plan.n_moves, job.timing.total_s
+            rest = rest_before_place_s(sensing) if kind != "grbl" else 0.0
             print(f"| {kind} ({sensing}) | {n} | {total:.0f} s | {med * 1000:.1f} ms | "
-                  f"{med * n / total * 100:.2f} % |")
+                  f"{med * n / total * 100:.2f} % | {rest / n * 1000:.0f} ms ({rest / total * 100:.2f} %) |")
 
 
 if __name__ == "__main__":
