@@ -15,6 +15,13 @@ from __future__ import annotations
 
 import re
 
+#: a G-code number as the firmwares read it (sign, digits, an optional point: ``-1``, ``2.``,
+#: ``.5``), a regular-expression fragment without a group: the one spelling every reader of
+#: program text and controller answers builds its patterns from
+NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)"
+#: a G-code word: its letter (group 1) and its number (group 2)
+WORD = re.compile(r"([A-Z])\s*(" + NUMBER + r")")
+
 _PAREN = re.compile(r"\([^)]*\)")
 _MOVE = re.compile(r"move (\d+)/(\d+)")
 _BUILT_FOR = re.compile(r"^\s*[;(]\s*pnpcam \S+ for machine (\S+) [\[(]")
@@ -39,8 +46,8 @@ def header_text(version: str, machine: str, firmware: str) -> str:
 def built_for(text: str) -> str | None:
     """The machine profile named in a pnpcam program's first line, or None.
 
-    Inverse of :func:`header_text` as emitted: ``(pnpcam 0.2.0 for machine NAME [FIRMWARE])``
-    or ``; pnpcam 0.2.0 for machine NAME [FIRMWARE]``.
+    Inverse of :func:`header_text` as emitted: ``(pnpcam 0.3.0 for machine NAME [FIRMWARE])``
+    or ``; pnpcam 0.3.0 for machine NAME [FIRMWARE]``.
     """
     first = text.split("\n", 1)[0]
     m = _BUILT_FOR.match(first)
