@@ -1643,6 +1643,9 @@ class FakeController(threading.Thread):
         elif word == "M114":
             p = self._gc_pos
             self.send(f"X:{p[0]:.3f} Y:{p[1]:.3f} Z:{p[2]:.3f} E:0.000")
+        elif word == "QUERY_ENDSTOPS":  # query_endstops.py: "x:open y:open z:TRIGGERED"
+            z = "" if self.grip.silent else f" z:{'TRIGGERED' if self.switch_active() else 'open'}"
+            self.send(f"x:open y:open{z}")
         elif word == "QUERY_BUTTON":
             if "BUTTON=VACUUM" in code.upper() and not self.grip.silent:
                 self.send(f"// vacuum: {'PRESSED' if self.switch_active() else 'RELEASED'}")

@@ -280,3 +280,46 @@ def test_random_failures_over_a_whole_job_end_with_every_part_placed_once(kind: 
             assert done == job.plan.n_moves or RESUME_REFUSED in outputs[-1]
         finally:
             fake.close()
+
+
+@pytest.mark.parametrize(("kind", "base", "table", "active_when_held"), [
+    ("grbl", "grbl-gantry-sensor", 'held_when = "inactive"', False),  # a switch that opens at vacuum
+    ("klipper", "klipper-gantry-sensor", 'method = "endstop"\ninput = "z"', True),  # QUERY_ENDSTOPS
+    ("marlin", "marlin-xyz-sensor", 'held_when = "inactive"', False),
+])
+def test_the_other_wirings_and_inputs(tmp_path: Path, kind: str, base: str, table: str, active_when_held: bool):
+    mdir = tmp_path / "machines"
+    mdir.mkdir()
+    (mdir / "other.toml").write_text(f'extends = "{base}"\n[machine]\nname = "other"\n[vacuum.sense]\n{table}\n')
+    prog, job = files(tmp_path, base)
+    fake = FakeController(kind, grip=Grip(fails=lambda n: n == 2, active_when_held=active_when_held),
+                          time_scale=0.0002)
+    fake.start()
+    try:
+        r = stream(prog, fake, "other", "--machines-dir", str(mdir))
+        assert r.exit_code == 0, r.output
+        assert "1 picks retried" in r.output
+        assert air_places(fake, job, base) == 0 and fake.parts_placed == job.plan.n_moves
+    finally:
+        fake.close()
+
+
+def test_what_the_answers_say() -> None:
+    from pnpcam.stream.sense import held_in_answer, held_in_status, pins, sense_job
+
+    assert pins("<Idle|MPos:0.000,0.000,0.000|FS:0,0|Pn:PZ|WCO:0,0,0>") == "PZ"
+    assert pins("<Run|MPos:0.000,0.000,0.000|FS:0,0>") == ""  # no input active: no field (report.c)
+    assert pins("ok") is None
+    prof = load_profile("marlin-xyz-sensor")
+    job = tiny_job("marlin-xyz-sensor")
+    out = prepare(job.program.text)
+    sj = sense_job(prof, out, facts(out, prof), None)
+    assert sj is not None and sj.query == ("M400", "M119")
+    assert held_in_answer(sj, ["Reporting endstop status", "x_min: open", "z_probe: TRIGGERED"]) is True
+    assert held_in_answer(sj, ["Reporting endstop status", "z_probe: open"]) is False
+    assert held_in_answer(sj, ["Reporting endstop status", "z_min: TRIGGERED"]) is None  # not its input
+    assert held_in_status(sj, "<Idle|Pn:P>") is None  # Marlin's switch is not read from status reports
+    assert len(sj.grip) == len(sj.carry) == job.plan.n_moves
+    assert all(out.text[i].startswith(("G0", "G1")) for i in (*sj.grip, *sj.carry))
+    assert sense_job(load_profile("marlin-xyz"), out, facts(out, prof), None) is None
+    assert sense_job(load_profile("linuxcnc-gantry-retry"), out, facts(out, prof), None) is None  # in the program

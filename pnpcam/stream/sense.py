@@ -96,8 +96,9 @@ def pins(text: str, field: str = "Pn") -> str | None:
 
 
 def held_in_status(sj: SenseJob, text: str) -> bool | None:
-    """Whether the status report ``text`` says a part is held (None: not a status report)."""
-    p = pins(text, sj.field)
+    """Whether the status report ``text`` says a part is held (None: not a status report, or the
+    switch is not read from status reports)."""
+    p = pins(text, sj.field) if sj.how == "status" else None
     if p is None:
         return None
     return (sj.letter in p) == sj.held_when_active
