@@ -373,4 +373,4 @@ def stream_cmd(program: Path, port: str, machine: str | None, baud: int | None, 
             with contextlib.suppress(OSError):
                 ser.close()
         click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "
-                   f"{_hms(res.elapsed_s)}" + (f", {res.retries} picks retried" if job.sense is not None else ""))
+                   f"{_hms(res.elapsed_s)}" + (f", {res.retries} pick retr{'y' if res.retries == 1 else 'ies'}" if job.sense is not None else ""))

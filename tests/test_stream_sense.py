@@ -157,7 +157,7 @@ def test_a_pick_that_fails_twice_is_retried_and_the_job_ends(tmp_path: Path, kin
     try:
         r = stream(prog, fake, machine)
         assert r.exit_code == 0, r.output
-        assert "2 picks retried" in r.output
+        assert "2 pick retries" in r.output
         assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
         assert fake.vacuum_ons == job.plan.n_moves + 2
         collision_free(list(fake.executed), job, machine, 0, job.plan.n_moves, exact=True)
@@ -184,7 +184,7 @@ def test_an_empty_cell_stops_after_the_retries_and_resume_retries_that_pick(tmp_
         assert "--resume" in outputs[0].split("next:")[1]
         assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
         assert fake.vacuum_ons == 3 + job.plan.n_moves  # three tries, then each pick once
-        assert "0 picks retried" in outputs[1]
+        assert "0 pick retries" in outputs[1]
     finally:
         fake.close()
 
@@ -298,7 +298,7 @@ def test_the_other_wirings_and_inputs(tmp_path: Path, kind: str, base: str, tabl
     try:
         r = stream(prog, fake, "other", "--machines-dir", str(mdir))
         assert r.exit_code == 0, r.output
-        assert "1 picks retried" in r.output
+        assert "1 pick retry" in r.output
         assert air_places(fake, job, base) == 0 and fake.parts_placed == job.plan.n_moves
     finally:
         fake.close()

@@ -94,7 +94,8 @@ def check(s: Session, ctrl: Controller, i: int) -> None:
             _give_up(s, ctrl, sj, move, tries, "; a retry could not be proven safe on the live world")
         s.retries += 1
         where = f" at {list(cells[0])}" if cells else ""
-        s.log(f"pick of move {move}{where} not held: retry {tries} of {sj.retries}")
+        s.log(f"pick of move {move}{where} not held: retry {tries} of {sj.retries} ({s.retries} pick "
+              f"retr{'y' if s.retries == 1 else 'ies'} so far)")
         _send_all(s, ctrl, lines)
         tries += 1
     if sj.how == "status":
