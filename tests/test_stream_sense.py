@@ -121,7 +121,7 @@ RESUME_REFUSED = "the resumed program from move"
 
 
 def run_to_end(prog: Path, job, fake: FakeController, machine: str, refill=None, max_runs: int = 8,
-               refused_ok: bool = False):
+               refused_ok: bool = False, journals: list | None = None):
     """Stream, follow each printed next command until the job is done; return the outputs.
     ``refill(fake)`` is what the operator does between runs (put a part back, fix the cell)."""
     outputs = []
@@ -131,6 +131,8 @@ def run_to_end(prog: Path, job, fake: FakeController, machine: str, refill=None,
     start = 0
     for _ in range(max_runs):
         j = read_journal(journal_path(prog))
+        if journals is not None:
+            journals.append(j)
         events = list(fake.executed)[start:]
         collision_free(events, job, machine, moves, j.moves_done, exact=False)
         start = len(fake.executed)
@@ -177,11 +179,17 @@ def test_an_empty_cell_stops_after_the_retries_and_resume_retries_that_pick(tmp_
         f.grip.fails = lambda n: False
 
     try:
-        outputs = run_to_end(prog, job, fake, machine, refill)
+        journals: list = []
+        outputs = run_to_end(prog, job, fake, machine, refill, journals=journals)
         assert len(outputs) == 2
+        first = journals[0]  # the journal records the stop: no part held, vacuum off, move 1 to do
+        assert first.state == "stopped" and first.ended is not None and first.ended.reason == "pick-failed"
+        assert f"pick of move 1 at {pick} failed 3 times" in first.ended.detail
+        assert first.moves_done == 0 and first.held_part is None and first.vacuum == "off"
         assert "stopped: pick-failed" in outputs[0], outputs[0]
         assert f"pick of move 1 at {pick} failed 3 times: the cell may be empty or the part stuck" in outputs[0]
         assert "--resume" in outputs[0].split("next:")[1]
+        assert journals[-1].state == "done" and journals[-1].moves_done == job.plan.n_moves
         assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
         assert fake.vacuum_ons == 3 + job.plan.n_moves  # three tries, then each pick once
         assert "0 pick retries" in outputs[1]
