@@ -86,3 +86,27 @@ def canon_calls_upto_abort(out: Path) -> list[str]:
 def test_programs_without_the_sense_have_no_loop() -> None:
     for machine in ("linuxcnc-gantry", "linuxcnc-gantry-sensor"):
         assert " while " not in tiny_job(machine).program.text
+
+
+def test_the_retry_taken_at_every_pick_passes_the_verifier() -> None:
+    """The verifier follows the confirmed run (it skips the O-word blocks); this proves the other
+    branch: with every loop body taken once — vacuum off, up, down, vacuum on at each pick — the
+    program still passes."""
+    import re
+
+    from pnpcam.verify.simulate import verify_program
+
+    job = sample_job(MACHINE, "pyramid", "igloo")
+    prof = profile(MACHINE)
+    out, skip = [], False
+    for line in job.program.text.splitlines():
+        m = re.match(r"o\d+ (while|endwhile|if|endif)\b", line)
+        if m:
+            skip = m.group(1) == "if"  # the abort block: left out; the while body: taken once
+            continue
+        if not skip and not line.startswith("#<"):
+            out.append(line)
+    text = "\n".join(out) + "\n"
+    assert text.count("M64 P0") == 2 * job.plan.n_moves  # every pick and its retry
+    rep = verify_program(text, prof, job.plan)
+    assert rep.ok, [str(v) for v in rep.violations[:5]]
