@@ -32,7 +32,9 @@ What each fake models, with the source it follows:
 
 Attributes a test reads: ``received`` (code lines as the controller took them), ``executed``
 (:class:`Event` list), ``realtime``, ``lost``, ``overflow``, ``max_buffered_bytes``, ``vacuum``,
-``state``, ``position_mm`` (physical tip position in work coordinates), ``position_lost``.
+``state``, ``position_mm`` (physical tip position in work coordinates), ``position_lost``; with a
+:class:`Grip` (the vacuum switch, issue 23) ``gripping``, ``vacuum_ons``, ``releases`` (each
+program vacuum-off: where, and whether a part was held), ``parts_placed`` and ``drops``.
 """
 
 from __future__ import annotations
