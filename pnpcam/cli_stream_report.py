@@ -130,7 +130,8 @@ def report_stop(exc: StreamStopped, journal: Journal, cmd: Command, homes: bool)
         click.echo("  no part in the gripper", err=True)
     if journal.position_lost:
         click.echo("  the machine position may be lost", err=True)
-    lead = "to carry on" if exc.reason == "interrupt" else "after fixing the cause"
+    lead = {"interrupt": "to carry on", "pick-failed": "once the cell holds a part that comes free (the pick is "
+            "tried again)"}.get(exc.reason, "after fixing the cause")
     click.echo(f"  next: {ways_text(journal, homes, cmd, lead)}", err=True)
 
 

@@ -188,7 +188,7 @@ def test_an_empty_cell_stops_after_the_retries_and_resume_retries_that_pick(tmp_
         assert first.moves_done == 0 and first.held_part is None and first.vacuum == "off"
         assert "stopped: pick-failed" in outputs[0], outputs[0]
         assert f"pick of move 1 at {pick} failed 3 times: the cell may be empty or the part stuck" in outputs[0]
-        assert "--resume" in outputs[0].split("next:")[1]
+        assert "once the cell holds a part" in outputs[0] and "--resume" in outputs[0].split("next:")[1]
         assert journals[-1].state == "done" and journals[-1].moves_done == job.plan.n_moves
         assert air_places(fake, job, machine) == 0 and fake.parts_placed == job.plan.n_moves
         assert fake.vacuum_ons == 3 + job.plan.n_moves  # three tries, then each pick once
