@@ -41,9 +41,15 @@ from pnpcam.plan.planner import plan_to_dict
 PAIRS = {"grbl": ("grbl-gantry", "grbl-gantry-sensor"), "marlin": ("marlin-xyz", "marlin-xyz-sensor")}
 
 
-def run(kind: str, machine: str, scale: float, d: Path) -> list[float]:
+def the_job(machine: str, tiny: bool):  # type: ignore[no-untyped-def]
+    from jobs import tiny_job
+
+    return tiny_job(machine) if tiny else sample_job(machine, "pyramid", "igloo")
+
+
+def run(kind: str, machine: str, scale: float, d: Path, tiny: bool = False) -> list[float]:
     """Wall time (s) from each vacuum-on to the next one, over one streamed job."""
-    job = sample_job(machine, "pyramid", "igloo")
+    job = the_job(machine, tiny)
     prog = d / f"{machine}.gcode"
     prog.write_text(job.program.text)
     (d / f"{machine}.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
@@ -95,6 +101,7 @@ def main_() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--scale", type=float, default=0.01)
     ap.add_argument("--kinds", default="grbl,marlin")
+    ap.add_argument("--tiny", action="store_true", help="the tests' 2-move job (for --scale 1: real-time dwells)")
     a = ap.parse_args()
     print("| firmware | picks | machine time (est.) | added wall time per pick (median) | whole job overhead | "
           "rest before the place, per pick (of the machine time) |")
@@ -105,13 +112,13 @@ def main_() -> None:
             plain, sensing = PAIRS[kind]
             added: list[float] = []
             for _ in range(a.repeat):
-                off = run(kind, plain, a.scale, d)
-                on = run(kind, sensing, a.scale, d)
+                off = run(kind, plain, a.scale, d, a.tiny)
+                on = run(kind, sensing, a.scale, d, a.tiny)
                 added += [y - x for x, y in zip(off, on, strict=True)]
             med = statistics.median(added)
-            job = sample_job(sensing, "pyramid", "igloo")
+            job = the_job(sensing, a.tiny)
             n, total = job.plan.n_moves, job.timing.total_s
-            rest = rest_before_place_s(sensing) if kind != "grbl" else 0.0
+            rest = rest_before_place_s(sensing) if kind != "grbl" and not a.tiny else 0.0
             print(f"| {kind} ({sensing}) | {n} | {total:.0f} s | {med * 1000:.1f} ms | "
                   f"{med * n / total * 100:.2f} % | {rest / n * 1000:.0f} ms ({rest / total * 100:.2f} %) |")
 
