@@ -363,6 +363,7 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
     from pnpcam.stream.preflight import queries
     from pnpcam.stream.prepare import prepare
     from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict
+    from pnpcam.stream.sense import sense_for
     from pnpcam.stream.streamer import Job, StreamConfig, Streamer
     from pnpcam.verify.simulate import verify_program
 
@@ -447,7 +448,8 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
                   check_first=preflight and start == 1 and moves_done == 0,
                   confirm_home=_confirm_home(home_ok),
                   queries=queries(prof) if preflight else (),
-                  judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)))
+                  judge=lambda answers: tuple((f.fatal, str(f)) for f in run_preflight(prof, text, answers)),
+                  sense=sense_for(prof, out, facts(out, prof, unguarded=unguarded), plan, moves_done))
         from pnpcam.render.progress import Progress
 
         progress = Progress(move_estimates_s(plan, prof, out.n_moves, text), err, quiet=quiet,
@@ -483,4 +485,4 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
             with contextlib.suppress(OSError):
                 ser.close()
         click.echo(f"done: {res.lines_acked} lines acknowledged, {res.moves_done} of {out.n_moves} moves placed, "
-                   f"{_hms(res.elapsed_s)}")
+                   f"{_hms(res.elapsed_s)}" + (f", {res.retries} pick retr{'y' if res.retries == 1 else 'ies'}" if job.sense is not None else ""))

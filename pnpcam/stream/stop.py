@@ -70,7 +70,7 @@ def doubt(s: Session, held: HeldPart | None) -> HeldPart | None:
     return held
 
 
-def set_down(s: Session, ctrl: Controller, held: HeldPart, notes: list[str]) -> tuple[HeldPart, HeldStatus, str]:
+def set_down(s: Session, ctrl: Controller, held: HeldPart, notes: list[str], why: str = "") -> tuple[HeldPart, HeldStatus, str]:
     """Send verified lines that set ``held`` down; (part, status, machine now)."""
     tip = s._tip()
     if s.job.recover is None or tip is None:
@@ -96,8 +96,8 @@ def set_down(s: Session, ctrl: Controller, held: HeldPart, notes: list[str]) -> 
         s.trk.moves_before += 1
     s.trk.released()
     if not held.certain:
-        notes.append(f"the settle dwell after the vacuum switch was rejected, so the head moved on at once: the "
-                     f"part of move {held.move} may not have been gripped; the gripper was set down at its "
+        notes.append(f"{why or 'the settle dwell after the vacuum switch was rejected, so the head moved on at once'}: "
+                     f"the part of move {held.move} may not have been gripped; the gripper was set down at its "
                      f"{cell} cell and released — check where the part is")
         return held, HeldStatus.UNCERTAIN, f"stopped, gripper set down at the {cell} cell, vacuum off"
     return held, HeldStatus(where), (f"stopped, the part of move {held.move} set down at its {cell} cell "
@@ -121,6 +121,9 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
             # the firmware dropped its planner and switched its outputs off: the vacuum is off
             held, held_status = part_after_reset(s)
             machine_now = "reset by the controller itself: motion stopped, vacuum off, planner empty"
+        elif reason is StopReason.PART_LOST:
+            held, held_status, machine_now, kept = part_lost(s, ctrl, out.move[min(max(e.idx, 0), len(out.text) - 1)])
+            lost = lost or not kept
         elif reason is StopReason.LINE_NOISE:
             s._rt(s.link.feed_hold)
             held, held_status, machine_now, kept = held_and_emptied(s, ctrl)
@@ -134,8 +137,11 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
             ctrl.drain(s)
             held = doubt(s, s._held_part())
             unsure = s.trk.effective(s.exec_idx)[2]
+            why = ""
+            if held is not None and reason is StopReason.NO_SENSOR:
+                held, why = HeldPart(held.move, held.pick, held.place, False), "the vacuum switch could not be read"
             if held is not None:
-                held, held_status, machine_now = set_down(s, ctrl, held, notes)
+                held, held_status, machine_now = set_down(s, ctrl, held, notes, why)
             elif unsure is not None:
                 held, held_status = s.trk.part_of(unsure, certain=False), HeldStatus.UNCERTAIN
                 machine_now = "stopped, nothing left to run, vacuum off"
@@ -198,6 +204,33 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
     return StopReport(reason, detail, line, move, s._moves_done(), s.job.journal.n_moves,
                       None if held is None else (held.move, held.pick, held.place), held_status, machine_now,
                       lost, reason is not StopReason.REFUSED, ran)
+
+
+def part_lost(s: Session, ctrl: Controller, move: int) -> tuple[HeldPart | None, HeldStatus, str, bool]:
+    """The vacuum switch showed the carried part of ``move`` gone: never go on, never place air.
+    GRBL (feed hold already sent): the hold comes to rest and a soft reset empties the controller
+    with the position kept (the vacuum goes off with it).  Marlin, Klipper: nothing is in flight
+    (the descent onto the place waits for the switch), so the vacuum goes off where the head
+    stands.  (part, "may have fallen", machine now, position kept)."""
+    part = s.trk.part_of(move, certain=True)
+    kept = True
+    if s.link.feed_hold:
+        if s.state is not State.HOLDING:
+            s._to(State.HOLDING)
+        emptied, kept = ctrl.empty(s)
+        now = ("feed hold at once, then emptied by a soft reset (position "
+               f"{'kept' if kept else 'lost'}): stopped where the grip was lost, vacuum off" if emptied else
+               "feed hold at once: stopped where the grip was lost, vacuum still on (nothing was emptied: reset the "
+               "controller before a cycle start)")
+    else:
+        s._to(State.DRAINING)
+        for line in s.job.sense.vacuum_off if s.job.sense is not None else ():
+            s._send(line)
+            s._await_ok(line)
+        ctrl.settle(s)
+        now = "stopped above the place before setting anything down, vacuum off"
+    s.trk.released()
+    return part, HeldStatus.MAY_HAVE_FALLEN, now, kept
 
 
 def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, HeldStatus, str, bool]:
