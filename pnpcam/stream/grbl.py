@@ -104,7 +104,9 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
     protocol.c (``EXEC_CYCLE_STOP``) has cleared that flag and the state is HOLD, and
     main.c zeroes ``sys_position`` only at power-up.  The reset does switch the spindle
     and coolant off (``mc_reset()``: ``spindle_stop()``, ``coolant_stop()``): a held part
-    is let go.  Line noise meanwhile is tolerated: status reports get through."""
+    is let go.  Line noise meanwhile is tolerated: status reports get through.  When no report
+    says the hold came to rest before the deadline, the controller is reset all the same and
+    the position counted lost: nothing it holds may run on a later cycle start."""
     if not (s.link.feed_hold and s.link.soft_reset and s.link.status):
         return False, True
     end = s.clock.monotonic() + min(10.0, s.cfg.timeout_s)
@@ -118,7 +120,7 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
             continue
         if a is None:
             if s.clock.monotonic() >= end:
-                return False, True  # not at rest in time: a reset now would lose the position
+                break  # no report of rest in time: empty it all the same, the position then lost
             s._pressed()
             continue
         if a.kind is Kind.STATUS:
@@ -132,12 +134,17 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
         elif a.kind in (Kind.ALARM, Kind.RESET):
             return True, False
     st = s.status
-    if (not s.pending and st is not None and st.planner_free is not None and s._planner_max
+    if (at_rest and not s.pending and st is not None and st.planner_free is not None and s._planner_max
             and st.planner_free >= s._planner_max):
         return False, True  # nothing left in the controller: no reset (it would let a part go)
-    s.log("the hold has come to rest: soft reset to empty the controller (position kept)")
+    if at_rest:
+        s.log("the hold has come to rest: soft reset to empty the controller (position kept)")
+    else:
+        # a loaded planner that a cycle start would run unwatched is worse than a lost position
+        # (the resume then homes first, or asks for the hand-homing steps)
+        s.log("no report that the hold came to rest: soft reset to empty the controller (position lost)")
     s._rt(s.link.soft_reset)
-    kept = True
+    kept = at_rest
     end = s.clock.monotonic() + min(10.0, s.cfg.timeout_s)
     while True:
         try:
