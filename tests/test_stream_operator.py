@@ -29,7 +29,6 @@ NEEDS_CORE: dict[tuple[str, str], str] = {
     ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
     ("klipper", "reset"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
     ("klipper", "power-cycle"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
-    ("marlin", "port-loss"): "item 2: the banner after a replug means the position is lost; the resume runs unhomed",
 }
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]

@@ -99,6 +99,18 @@ def _noprogress(_a: int, _b: int, _c: int, _d: int) -> None:
     return None
 
 
+def _in_waiting(port: Port) -> int | None:
+    """Bytes the port holds (pyserial ``in_waiting``), None where it cannot say (then a
+    read tells, within the port's own timeout)."""
+    try:
+        n = getattr(port, "in_waiting", None)
+    except Exception as exc:  # a failed port: the read that follows raises PortLost
+        if port_error(exc):
+            return None
+        raise
+    return n if isinstance(n, int) else None
+
+
 def window_for(cfg: StreamConfig) -> Window:
     """The send window of ``cfg``'s protocol (:mod:`pnpcam.stream.window`)."""
     if cfg.protocol == "char-count":
@@ -278,8 +290,12 @@ class Session:
 
     def wake(self) -> None:
         """Let the controller start (``startup_wait_s``), reading its start-up chatter: a
-        banner means it has just started (:attr:`reset_seen`)."""
+        banner means it has just started (:attr:`reset_seen`).  With no wait, what the port
+        already holds is still read (a board replugged or reset before the port was opened
+        has printed its banner: Marlin MarlinCore.cpp setup() ``SERIAL_ECHOLNPGM("start")``),
+        then the rest dropped."""
         if self.cfg.startup_wait_s <= 0:
+            self._read_waiting()
             try:
                 self.reader.drop_input()
             except PortLost as exc:
@@ -299,6 +315,24 @@ class Session:
                 continue
             self._note_start(a)
             self.log(a.text)
+
+    def _read_waiting(self) -> None:
+        """Read the complete lines the port holds now (no wait), noting a banner."""
+        waiting = _in_waiting(self.port)
+        for _ in range(256):
+            if waiting is not None and not waiting:
+                return
+            try:
+                a = self._answer(self.clock.monotonic())
+            except Stop as s:
+                if s.reason is not StopReason.LINE_NOISE:
+                    raise
+                continue
+            if a is None:
+                return
+            self._note_start(a)
+            self.log(a.text)
+            waiting = _in_waiting(self.port)
 
     def _note_start(self, a: Answer) -> None:
         """A banner or lock message seen where pnpcam did not cause it."""

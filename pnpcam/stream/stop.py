@@ -108,7 +108,12 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
     """The safe stop after ``e`` (see module doc): what the report says."""
     out = s.job.out
     reason = e.reason
-    lost = e.position_lost
+    # a controller with no status report (Marlin, Klipper) shows nothing after a reboot but its
+    # banner (Marlin MarlinCore.cpp setup(): SERIAL_ECHOLNPGM("start"), then current_position =
+    # home_offset, every axis unhomed; Klipper gcode.py _respond_state("Ready")), and a banner
+    # printed while the port was gone is lost with it (pyserial flushes the input at open):
+    # a replugged USB-powered board has rebooted unseen, so a port loss loses the position
+    lost = e.position_lost or (reason is StopReason.PORT_LOST and not s.link.status)
     machine_reset = reason in (StopReason.ALARM, StopReason.RESET, StopReason.HALT)
     notes: list[str] = []
     held_status = HeldStatus.NONE

@@ -191,7 +191,8 @@ class Streamer(Session):
         homes = [self.job.out.text[i] for i in range(first_motion) if f.kind[i] == HOME]
         resuming = self.job.journal.runs > 1
         zero = self.status is not None and self.status.mpos_mm == (0.0, 0.0, 0.0)
-        lost = (self.reset_seen and (resuming or alarm)) or (alarm and (not self.job.may_unlock or zero))
+        lost = ((self.reset_seen and (resuming or alarm)) or (alarm and (not self.job.may_unlock or zero))
+                or (resuming and self.job.journal.position_lost))  # the last run lost it (a reset, a port loss)
         if lost and not alarm and self.link.status:
             # GRBL with homing enabled powers up locked (main.c HOMING_INIT_LOCK): a banner with
             # the controller idle is a soft reset while idle, which keeps sys_position (main.c
@@ -249,6 +250,8 @@ class Streamer(Session):
             self._send(line)
             self._await_ok(line)
         self.reset_seen = self.locked = False
+        if self.job.journal.position_lost:
+            self._journal(position_lost=False)  # homed: the position is known again
         if self.link.status:
             self.status = self._query_status()
 
