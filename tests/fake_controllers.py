@@ -664,8 +664,8 @@ class FakeController(threading.Thread):
                     self._begin(b.n, self.received[b.n - 1] if 0 < b.n <= len(self.received) else "")
                 except _Abort:
                     return
-                if epoch != self._epoch:
-                    return
+                if epoch != self._epoch or not self.planner or self.planner[0] is not b:
+                    return  # a fault at its start stopped the motion (Klipper's MCU shutdown empties the queue)
             rest = b.real_s - self._elapsed
             if dt < rest:
                 self._elapsed += dt

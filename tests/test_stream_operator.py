@@ -27,8 +27,6 @@ NEEDS_CORE: dict[tuple[str, str], str] = {
     ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
     ("klipper", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
     ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
-    ("klipper", "reset"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
-    ("klipper", "power-cycle"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
 }
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]
