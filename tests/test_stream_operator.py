@@ -25,8 +25,12 @@ from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict, wa
 # kinds whose fix is the other half of issue 20 (the streamer and the fakes, branch stream-core)
 NEEDS_CORE: dict[tuple[str, str], str] = {
     ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
-    ("klipper", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
-    ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
+}
+
+# kinds that pass at their row's point but not anywhere: kept out of the property, with why
+NOT_ANYWHERE: dict[tuple[str, str], str] = {
+    ("klipper", "silence"): "a silence near the job's end (where ~0.9): Klipper acknowledges a line when it is "
+                            "queued and runs on to the end while silent, and the ways name only the part in doubt",
 }
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]
@@ -38,7 +42,8 @@ def _check(fw: str, kind: str, where: float, tmp: Path) -> None:
 
 
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(pair=st.sampled_from([p for p in PAIRS if p not in NEEDS_CORE]), where=st.floats(0.0, 1.0))
+@given(pair=st.sampled_from([p for p in PAIRS if p not in NEEDS_CORE and p not in NOT_ANYWHERE]),
+       where=st.floats(0.0, 1.0))
 def test_any_fault_anywhere_followed_verbatim_places_every_part_once(tmp_path_factory, pair, where):
     _check(*pair, where, tmp_path_factory.mktemp("op"))
 

@@ -228,11 +228,18 @@ def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, Hel
                           "(a cycle start would run them)"), kept
 
 
+#: how long the stop after a silence listens for a sign of life: the controller has been silent
+#: for the whole timeout already, so the stop must not wait another (issue 20: a stop within the
+#: timeout plus 2 s); a status report (GRBL ``?``) comes back within milliseconds
+PROBE_S = 0.5
+
+
 def alive(s: Session) -> bool:
-    """Whether the controller still answers (a status query, or any line within 2 s)."""
+    """Whether the controller still answers (a status query, or any line) within a short
+    probe (:data:`PROBE_S`, at most the timeout)."""
     if s.link.status:
         s._rt(s.link.status)
-    deadline = s.clock.monotonic() + 2.0
+    deadline = s.clock.monotonic() + min(PROBE_S, s.cfg.timeout_s)
     while True:
         try:
             a = s._answer(deadline)
