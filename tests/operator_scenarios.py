@@ -284,11 +284,19 @@ class Scenario:
             with contextlib.suppress(OSError):
                 os.close(self._tty)  # the terminal window closes
             self._tty = None
+        fake = self.fake
+        n_rt, n_rx = len(fake.realtime), len(fake.received)  # called under the fake's lock
         with contextlib.suppress(ProcessLookupError):
             os.kill(p.pid, sig)
         if self.kind == "double-sigint":
+            def stopping(f: FakeController) -> bool:
+                # pnpcam took the first Ctrl-C: its stop began (GRBL's feed hold, Marlin/Klipper's M400);
+                # a press before that may merge with the first (CPython runs a handler once for
+                # signals that arrive together), one after the run ends finds no handler
+                return "!" in f.realtime[n_rt:] or any("M400" in x for x in f.received[n_rx:])
+
             def again() -> None:
-                time.sleep(0.05)
+                fake.wait(stopping, timeout_s=5.0)
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(p.pid, signal.SIGINT)
             threading.Thread(target=again, daemon=True).start()

@@ -24,7 +24,6 @@ from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict, wa
 
 # kinds whose fix is the other half of issue 20 (the streamer and the fakes, branch stream-core)
 NEEDS_CORE: dict[tuple[str, str], str] = {
-    ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
 }
 
 # kinds that pass at their row's point but not anywhere: kept out of the property, with why
