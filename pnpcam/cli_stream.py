@@ -189,11 +189,17 @@ class _Interrupts:
     def __init__(self, err: Any) -> None:
         self.count = 0
         self.err = err
+        self.first = ""  # the first stop request: "Ctrl-C", "SIGTERM", "SIGHUP" (the report says which)
 
     def __call__(self) -> int:
         return self.count
 
+    def source(self) -> str:
+        return self.first or "Ctrl-C"
+
     def handler(self, sig: int, _frame: FrameType | None) -> None:
+        if not self.first:
+            self.first = "Ctrl-C" if sig == signal.SIGINT else signal.Signals(sig).name
         if sig == signal.SIGINT:
             self.count += 1
         else:
@@ -459,7 +465,7 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
         ser = open_port(port, baud or s.baud, prof)
         try:
             streamer = Streamer(ser, cfg, lambda m: echo(f"  controller: {m}"), _ProgressFeed(progress),
-                                interrupts=interrupts)
+                                interrupts=interrupts, interrupted_by=interrupts.source)
             if check_only:
                 click.echo(f"checking {len(out.text)} lines ({out.n_moves} moves) in the controller's check "
                            f"mode at {port} (nothing moves)")

@@ -144,3 +144,32 @@ def test_safe_text_survives_a_gone_terminal():
     assert t.write("report\n") == 7
     t.flush()
     assert t.gone and not t.isatty()
+
+
+@pytest.mark.parametrize(("kind", "name"), [("sigterm", "SIGTERM"), ("sigint", "Ctrl-C")])
+def test_the_stop_names_the_signal_that_stopped_it(tmp_path: Path, kind: str, name: str) -> None:
+    """The CLI's handler records the first stop request; the report (and the journal's
+    ended detail) says which it was, not "Ctrl-C" for every signal (SIGHUP: its terminal is
+    gone, so its report is not read here; the handler's record of it is checked below)."""
+    o = run_scenario("grbl", kind, 0.6, tmp_path)
+    assert o.ok, o.summary()
+    stopped = [x for x in o.log[0].splitlines() if "stopped:" in x]
+    assert stopped and f"interrupted ({name})" in stopped[0], o.log[0]
+    others = {"SIGTERM", "SIGHUP", "Ctrl-C"} - {name}
+    assert not any(f"interrupted ({n})" in stopped[0] for n in others)
+
+
+@pytest.mark.parametrize(("sigs", "count"), [(("SIGHUP",), 1), (("SIGHUP", "SIGTERM"), 1), (("SIGTERM", "SIGINT"), 2),
+                                             (("SIGINT", "SIGTERM"), 1), (("SIGINT", "SIGINT"), 2)])
+def test_the_handler_records_the_first_stop_request(sigs: tuple[str, ...], count: int) -> None:
+    import signal
+
+    from pnpcam.cli_stream import _Interrupts
+
+    it = _Interrupts(io.StringIO())
+    assert it.source() == "Ctrl-C" and it() == 0  # nothing asked yet
+    for name in sigs:
+        it.handler(getattr(signal, name), None)
+    first = "Ctrl-C" if sigs[0] == "SIGINT" else sigs[0]
+    assert it.source() == first
+    assert it() == count  # a signal stops as the first Ctrl-C does; only a Ctrl-C counts on

@@ -200,7 +200,7 @@ def _check_answer(s: Session, deadline: float) -> Answer:
     a = s._answer(deadline)
     while a is None:
         if s._pressed():
-            raise Stop(StopReason.INTERRUPT, 0, "interrupted (Ctrl-C) in check mode, before anything moved")
+            raise Stop(StopReason.INTERRUPT, 0, f"interrupted ({s.interrupted_by()}) in check mode, before anything moved")
         if s.clock.monotonic() >= deadline:
             raise Stop(StopReason.TIMEOUT, 0, f"no answer from the controller for {s.cfg.timeout_s:g} s")
         a = s._answer(deadline)

@@ -168,7 +168,8 @@ class Session:
     trk: Tracker  # what the machine has done (set by Streamer.stream)
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
-                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0) -> None:
+                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
+                 interrupted_by: Callable[[], str] = lambda: "Ctrl-C") -> None:
         if cfg.protocol not in ("char-count", "ok-per-line"):
             raise StreamError(f"unknown serial protocol {cfg.protocol!r}")
         self.port = port
@@ -178,6 +179,7 @@ class Session:
         self.progress = progress
         self.clock = clock or SystemClock()
         self.interrupts = interrupts  # how many times the operator pressed Ctrl-C
+        self.interrupted_by = interrupted_by  # what the first stop request was: "Ctrl-C", "SIGTERM", "SIGHUP"
         self.reader = Reader(port, cfg.link, self.clock, interrupts)
         self.state = State.HANDSHAKE
         self.reset_seen = False  # the controller announced a (re)start pnpcam did not cause: position lost
@@ -431,7 +433,7 @@ class Session:
             a = self._answer(deadline)
             if a is None:
                 if self._pressed():
-                    raise Stop(StopReason.INTERRUPT, 0, "interrupted (Ctrl-C) before anything moved")
+                    raise Stop(StopReason.INTERRUPT, 0, f"interrupted ({self.interrupted_by()}) before anything moved")
                 if self.clock.monotonic() >= deadline:
                     raise Stop(StopReason.TIMEOUT, 0, f"the controller stopped answering to {query!r}")
                 continue

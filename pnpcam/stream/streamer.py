@@ -90,8 +90,9 @@ class Streamer(Session):
     """Streams a :class:`Job` to a :class:`Port` (see module doc)."""
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
-                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0) -> None:
-        super().__init__(port, cfg, log, progress, clock, interrupts)
+                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
+                 interrupted_by: Callable[[], str] = lambda: "Ctrl-C") -> None:
+        super().__init__(port, cfg, log, progress, clock, interrupts, interrupted_by)
         self.ctrl = controller_for(cfg)
 
     def stream(self, job: Job) -> StreamResult:
@@ -291,7 +292,7 @@ class Streamer(Session):
         special, wire, write = self._special, self._wire, self.port.write
         while self.acked < n:
             if interrupts() > reader.seen_interrupts and self._pressed():
-                raise Stop(StopReason.INTERRUPT, self._concern(), "interrupted (Ctrl-C)")
+                raise Stop(StopReason.INTERRUPT, self._concern(), f"interrupted ({self.interrupted_by()})")
             now = clock()
             if fast:
                 sent, used = self.sent, win.used
