@@ -194,7 +194,7 @@ class Streamer(Session):
         zero = self.status is not None and self.status.mpos_mm == (0.0, 0.0, 0.0)
         lost = ((self.reset_seen and (resuming or alarm)) or (alarm and (not self.job.may_unlock or zero))
                 or (resuming and self.job.journal.position_lost))  # the last run lost it (a reset, a port loss)
-        if lost and not alarm and self.link.status:
+        if lost and not alarm and self.reset_seen and self.link.status:
             # GRBL with homing enabled powers up locked (main.c HOMING_INIT_LOCK): a banner with
             # the controller idle is a soft reset while idle, which keeps sys_position (main.c
             # clears it at power-up only; mc_reset() raises ALARM:3 when it comes during motion)
