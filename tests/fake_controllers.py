@@ -1562,6 +1562,8 @@ class FakeController(threading.Thread):
             while self._buffered_s() > 2.0 * self.time_scale:  # BUFFER_TIME_HIGH
                 self._auto_cycle_start()
                 yield
+            if self.state == "Shutdown":  # shut down while this move waited for room: it is dropped
+                return "Printer is not ready"
             target: Vec = (tgt[0], tgt[1], tgt[2])
             if target != self._gc_pos:
                 self.planner.append(self._block(n, word == "G0", _add(target, self._bo),
