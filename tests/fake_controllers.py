@@ -712,8 +712,8 @@ class FakeController(threading.Thread):
                     self._begin(b.n, self.received[b.n - 1] if 0 < b.n <= len(self.received) else "")
                 except _Abort:
                     return
-                if epoch != self._epoch:
-                    return
+                if epoch != self._epoch or not self.planner or self.planner[0] is not b:
+                    return  # a fault at its start stopped the motion (Klipper's MCU shutdown empties the queue)
             rest = b.real_s - self._elapsed
             if dt < rest:
                 self._elapsed += dt
@@ -1618,6 +1618,8 @@ class FakeController(threading.Thread):
             while self._buffered_s() > 2.0 * self.time_scale:  # BUFFER_TIME_HIGH
                 self._auto_cycle_start()
                 yield
+            if self.state == "Shutdown":  # shut down while this move waited for room: it is dropped
+                return "Printer is not ready"
             target: Vec = (tgt[0], tgt[1], tgt[2])
             if target != self._gc_pos:
                 self.planner.append(self._block(n, word == "G0", _add(target, self._bo),

@@ -24,12 +24,12 @@ from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict, wa
 
 # kinds whose fix is the other half of issue 20 (the streamer and the fakes, branch stream-core)
 NEEDS_CORE: dict[tuple[str, str], str] = {
-    ("grbl", "double-sigint"): "item 5: the hold of a second Ctrl-C (timing: not every run)",
-    ("klipper", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
-    ("marlin", "silence"): "item 3: the stop's drain waits a second timeout after the first (4 s for --timeout 2)",
-    ("klipper", "reset"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
-    ("klipper", "power-cycle"): "the fake Klipper's thread may die in its shutdown (timing: _step_motion IndexError)",
-    ("marlin", "port-loss"): "item 2: the banner after a replug means the position is lost; the resume runs unhomed",
+}
+
+# kinds that pass at their row's point but not anywhere: kept out of the property, with why
+NOT_ANYWHERE: dict[tuple[str, str], str] = {
+    ("klipper", "silence"): "a silence near the job's end (where ~0.9): Klipper acknowledges a line when it is "
+                            "queued and runs on to the end while silent, and the ways name only the part in doubt",
 }
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]
@@ -41,7 +41,8 @@ def _check(fw: str, kind: str, where: float, tmp: Path) -> None:
 
 
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(pair=st.sampled_from([p for p in PAIRS if p not in NEEDS_CORE]), where=st.floats(0.0, 1.0))
+@given(pair=st.sampled_from([p for p in PAIRS if p not in NEEDS_CORE and p not in NOT_ANYWHERE]),
+       where=st.floats(0.0, 1.0))
 def test_any_fault_anywhere_followed_verbatim_places_every_part_once(tmp_path_factory, pair, where):
     _check(*pair, where, tmp_path_factory.mktemp("op"))
 
@@ -143,3 +144,32 @@ def test_safe_text_survives_a_gone_terminal():
     assert t.write("report\n") == 7
     t.flush()
     assert t.gone and not t.isatty()
+
+
+@pytest.mark.parametrize(("kind", "name"), [("sigterm", "SIGTERM"), ("sigint", "Ctrl-C")])
+def test_the_stop_names_the_signal_that_stopped_it(tmp_path: Path, kind: str, name: str) -> None:
+    """The CLI's handler records the first stop request; the report (and the journal's
+    ended detail) says which it was, not "Ctrl-C" for every signal (SIGHUP: its terminal is
+    gone, so its report is not read here; the handler's record of it is checked below)."""
+    o = run_scenario("grbl", kind, 0.6, tmp_path)
+    assert o.ok, o.summary()
+    stopped = [x for x in o.log[0].splitlines() if "stopped:" in x]
+    assert stopped and f"interrupted ({name})" in stopped[0], o.log[0]
+    others = {"SIGTERM", "SIGHUP", "Ctrl-C"} - {name}
+    assert not any(f"interrupted ({n})" in stopped[0] for n in others)
+
+
+@pytest.mark.parametrize(("sigs", "count"), [(("SIGHUP",), 1), (("SIGHUP", "SIGTERM"), 1), (("SIGTERM", "SIGINT"), 2),
+                                             (("SIGINT", "SIGTERM"), 1), (("SIGINT", "SIGINT"), 2)])
+def test_the_handler_records_the_first_stop_request(sigs: tuple[str, ...], count: int) -> None:
+    import signal
+
+    from pnpcam.cli_stream import _Interrupts
+
+    it = _Interrupts(io.StringIO())
+    assert it.source() == "Ctrl-C" and it() == 0  # nothing asked yet
+    for name in sigs:
+        it.handler(getattr(signal, name), None)
+    first = "Ctrl-C" if sigs[0] == "SIGINT" else sigs[0]
+    assert it.source() == first
+    assert it() == count  # a signal stops as the first Ctrl-C does; only a Ctrl-C counts on

@@ -101,6 +101,18 @@ def _noprogress(_a: int, _b: int, _c: int, _d: int) -> None:
     return None
 
 
+def _in_waiting(port: Port) -> int | None:
+    """Bytes the port holds (pyserial ``in_waiting``), None where it cannot say (then a
+    read tells, within the port's own timeout)."""
+    try:
+        n = getattr(port, "in_waiting", None)
+    except Exception as exc:  # a failed port: the read that follows raises PortLost
+        if port_error(exc):
+            return None
+        raise
+    return n if isinstance(n, int) else None
+
+
 def window_for(cfg: StreamConfig) -> Window:
     """The send window of ``cfg``'s protocol (:mod:`pnpcam.stream.window`)."""
     if cfg.protocol == "char-count":
@@ -159,7 +171,8 @@ class Session:
     trk: Tracker  # what the machine has done (set by Streamer.stream)
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
-                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0) -> None:
+                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
+                 interrupted_by: Callable[[], str] = lambda: "Ctrl-C") -> None:
         if cfg.protocol not in ("char-count", "ok-per-line"):
             raise StreamError(f"unknown serial protocol {cfg.protocol!r}")
         self.port = port
@@ -169,6 +182,7 @@ class Session:
         self.progress = progress
         self.clock = clock or SystemClock()
         self.interrupts = interrupts  # how many times the operator pressed Ctrl-C
+        self.interrupted_by = interrupted_by  # what the first stop request was: "Ctrl-C", "SIGTERM", "SIGHUP"
         self.reader = Reader(port, cfg.link, self.clock, interrupts)
         self.state = State.HANDSHAKE
         self.reset_seen = False  # the controller announced a (re)start pnpcam did not cause: position lost
@@ -285,8 +299,12 @@ class Session:
 
     def wake(self) -> None:
         """Let the controller start (``startup_wait_s``), reading its start-up chatter: a
-        banner means it has just started (:attr:`reset_seen`)."""
+        banner means it has just started (:attr:`reset_seen`).  With no wait, what the port
+        already holds is still read (a board replugged or reset before the port was opened
+        has printed its banner: Marlin MarlinCore.cpp setup() ``SERIAL_ECHOLNPGM("start")``),
+        then the rest dropped."""
         if self.cfg.startup_wait_s <= 0:
+            self._read_waiting()
             try:
                 self.reader.drop_input()
             except PortLost as exc:
@@ -306,6 +324,24 @@ class Session:
                 continue
             self._note_start(a)
             self.log(a.text)
+
+    def _read_waiting(self) -> None:
+        """Read the complete lines the port holds now (no wait), noting a banner."""
+        waiting = _in_waiting(self.port)
+        for _ in range(256):
+            if waiting is not None and not waiting:
+                return
+            try:
+                a = self._answer(self.clock.monotonic())
+            except Stop as s:
+                if s.reason is not StopReason.LINE_NOISE:
+                    raise
+                continue
+            if a is None:
+                return
+            self._note_start(a)
+            self.log(a.text)
+            waiting = _in_waiting(self.port)
 
     def _note_start(self, a: Answer) -> None:
         """A banner or lock message seen where pnpcam did not cause it."""
@@ -424,7 +460,7 @@ class Session:
             a = self._answer(deadline)
             if a is None:
                 if self._pressed():
-                    raise Stop(StopReason.INTERRUPT, 0, "interrupted (Ctrl-C) before anything moved")
+                    raise Stop(StopReason.INTERRUPT, 0, f"interrupted ({self.interrupted_by()}) before anything moved")
                 if self.clock.monotonic() >= deadline:
                     raise Stop(StopReason.TIMEOUT, 0, f"the controller stopped answering to {query!r}")
                 continue

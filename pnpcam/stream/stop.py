@@ -108,7 +108,12 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
     """The safe stop after ``e`` (see module doc): what the report says."""
     out = s.job.out
     reason = e.reason
-    lost = e.position_lost
+    # a controller with no status report (Marlin, Klipper) shows nothing after a reboot but its
+    # banner (Marlin MarlinCore.cpp setup(): SERIAL_ECHOLNPGM("start"), then current_position =
+    # home_offset, every axis unhomed; Klipper gcode.py _respond_state("Ready")), and a banner
+    # printed while the port was gone is lost with it (pyserial flushes the input at open):
+    # a replugged USB-powered board has rebooted unseen, so a port loss loses the position
+    lost = e.position_lost or (reason is StopReason.PORT_LOST and not s.link.status)
     machine_reset = reason in (StopReason.ALARM, StopReason.RESET, StopReason.HALT)
     notes: list[str] = []
     held_status = HeldStatus.NONE
@@ -256,11 +261,18 @@ def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, Hel
                           "(a cycle start would run them)"), kept
 
 
+#: how long the stop after a silence listens for a sign of life: the controller has been silent
+#: for the whole timeout already, so the stop must not wait another (issue 20: a stop within the
+#: timeout plus 2 s); a status report (GRBL ``?``) comes back within milliseconds
+PROBE_S = 0.5
+
+
 def alive(s: Session) -> bool:
-    """Whether the controller still answers (a status query, or any line within 2 s)."""
+    """Whether the controller still answers (a status query, or any line) within a short
+    probe (:data:`PROBE_S`, at most the timeout)."""
     if s.link.status:
         s._rt(s.link.status)
-    deadline = s.clock.monotonic() + 2.0
+    deadline = s.clock.monotonic() + min(PROBE_S, s.cfg.timeout_s)
     while True:
         try:
             a = s._answer(deadline)

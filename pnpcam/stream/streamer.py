@@ -91,8 +91,9 @@ class Streamer(Session):
     """Streams a :class:`Job` to a :class:`Port` (see module doc)."""
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
-                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0) -> None:
-        super().__init__(port, cfg, log, progress, clock, interrupts)
+                 clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
+                 interrupted_by: Callable[[], str] = lambda: "Ctrl-C") -> None:
+        super().__init__(port, cfg, log, progress, clock, interrupts, interrupted_by)
         self.ctrl = controller_for(cfg)
 
     def stream(self, job: Job) -> StreamResult:
@@ -196,8 +197,9 @@ class Streamer(Session):
         homes = [self.job.out.text[i] for i in range(first_motion) if f.kind[i] == HOME]
         resuming = self.job.journal.runs > 1
         zero = self.status is not None and self.status.mpos_mm == (0.0, 0.0, 0.0)
-        lost = (self.reset_seen and (resuming or alarm)) or (alarm and (not self.job.may_unlock or zero))
-        if lost and not alarm and self.link.status:
+        lost = ((self.reset_seen and (resuming or alarm)) or (alarm and (not self.job.may_unlock or zero))
+                or (resuming and self.job.journal.position_lost))  # the last run lost it (a reset, a port loss)
+        if lost and not alarm and self.reset_seen and self.link.status:
             # GRBL with homing enabled powers up locked (main.c HOMING_INIT_LOCK): a banner with
             # the controller idle is a soft reset while idle, which keeps sys_position (main.c
             # clears it at power-up only; mc_reset() raises ALARM:3 when it comes during motion)
@@ -254,6 +256,8 @@ class Streamer(Session):
             self._send(line)
             self._await_ok(line)
         self.reset_seen = self.locked = False
+        if self.job.journal.position_lost:
+            self._journal(position_lost=False)  # homed: the position is known again
         if self.link.status:
             self.status = self._query_status()
 
@@ -293,7 +297,7 @@ class Streamer(Session):
         special, wire, write = self._special, self._wire, self.port.write
         while self.acked < n:
             if interrupts() > reader.seen_interrupts and self._pressed():
-                raise Stop(StopReason.INTERRUPT, self._concern(), "interrupted (Ctrl-C)")
+                raise Stop(StopReason.INTERRUPT, self._concern(), f"interrupted ({self.interrupted_by()})")
             now = clock()
             if fast:
                 sent, used = self.sent, win.used
