@@ -335,6 +335,7 @@ def _faults(kind: str, k: int) -> Faults:
 @example(kind="alarm", where=0.0)  # the first line: GRBL then waits for a soft reset
 @example(kind="port-loss", where=0.4)  # the cable yanked mid-job, plugged back (the board resets)
 @example(kind="silence", where=0.4)  # the controller stops answering, runs on, then answers again
+@example(kind="garbage", where=1.0)  # a garbled answer to the program's last line
 def test_any_stop_then_the_printed_command_places_every_part_once(tmp_path_factory, kind, where):
     """Wherever a fault strikes (while carrying included), the run stops with exit 9; following
     the printed next command (the operator puts a fallen part back at its pick cell) finishes

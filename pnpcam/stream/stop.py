@@ -60,9 +60,18 @@ def part_after_reset(s: Session) -> tuple[HeldPart | None, HeldStatus]:
 
 
 def doubt(s: Session, held: HeldPart | None) -> HeldPart | None:
-    """``held`` made uncertain when a vacuum line's answer arrived unreadable."""
+    """``held`` made uncertain when a vacuum line's answer arrived unreadable — unless a later
+    line of the same kind and move (the guard that repeats it) was answered ``ok`` and is known
+    executed: the vacuum is then in that state whatever became of the first."""
     f = s.job.facts
-    moves = {s.job.out.move[i] for i in s.doubtful if f.kind[i] in (VAC_ON, VAC_OFF)}
+    out = s.job.out
+    last = s.trk.exec_idx
+
+    def settled(i: int) -> bool:
+        return any(f.kind[j] == f.kind[i] and out.move[j] == out.move[i] and j not in s.rejected
+                   and j not in s.doubtful for j in range(i + 1, last + 1))
+
+    moves = {out.move[i] for i in s.doubtful if f.kind[i] in (VAC_ON, VAC_OFF) and not settled(i)}
     if held is not None and held.move in moves:
         return HeldPart(held.move, held.pick, held.place, False)
     if held is None and moves:
