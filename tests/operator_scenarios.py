@@ -39,6 +39,7 @@ from typing import Any
 from click.testing import CliRunner
 from fake_controllers import Event, FakeController, Faults
 from jobs import guarded, tiny_job
+from replay import executed_gcode
 
 from pnpcam.cli import main
 from pnpcam.job import Job
@@ -130,22 +131,6 @@ def code_lines(firmware: str) -> tuple[str, ...]:
     return tuple(guarded(job.program.text, profile(firmware), job.plan).out.text)
 
 
-def replay_text(events: list[Event], prof: MachineProfile) -> str:
-    """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
-    on, off = prof.vacuum_lines(True), prof.vacuum_lines(False)  # with the dialect's sync first (M400)
-    out = [*off]
-    while events and events[0].kind != "vacuum_on" and events[0].kind != "motion":
-        events = events[1:]  # the preamble's vacuum-off of a gripper the operator emptied by hand
-    for e in events:
-        if e.kind == "motion" or e.kind == "dwell":
-            out.append(e.line)
-        elif e.kind == "vacuum_on":
-            out += on
-        elif e.kind == "vacuum_off":
-            out += off
-    return "\n".join(out) + "\n"
-
-
 def _after_home(events: list[Event]) -> list[Event]:
     homes = [i for i, e in enumerate(events) if e.kind == "home"]
     return events[homes[-1] + 1:] if homes else events
@@ -159,7 +144,7 @@ def replay(events: list[Event], firmware: str, m0: int, m1: int) -> tuple[list[s
     w0 = world_after(job.plan.world_initial(), s.picks, s.places, m0)
     w1 = world_after(job.plan.world_initial(), s.picks, s.places, m1)
     joined = (int(s.places[m0 - 1][0]), int(s.places[m0 - 1][1])) if m0 else None
-    rep = verify_program(replay_text(_after_home(events), prof), prof, _World(w0, w1), joined_from=joined)
+    rep = verify_program(executed_gcode(_after_home(events), prof, skip_preamble_off=True), prof, _World(w0, w1), joined_from=joined)
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     return hits, [str(v) for v in rep.violations if str(v) not in hits]
 

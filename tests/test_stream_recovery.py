@@ -23,6 +23,7 @@ from fake_controllers import FakeController, Faults
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from jobs import guarded, tiny_job
+from replay import executed_gcode
 
 from pnpcam.cli import main
 from pnpcam.machine.profile import load_profile
@@ -49,24 +50,6 @@ def run_stream(prog: Path, fake: FakeController, *extra: str):
     return CliRunner().invoke(main, args)
 
 
-def replay_text(events, prof) -> str:
-    """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
-    on, off = prof.vacuum_lines(True)[-1], prof.vacuum_lines(False)[-1]
-    out = [off]  # the fake starts (and resets) with the vacuum off
-    for e in events:
-        if e.kind == "motion":
-            out.append(e.line)
-        elif e.kind == "vacuum_on":
-            out.append(on)
-        elif e.kind == "vacuum_off":
-            out.append(off)
-        elif e.kind == "dwell":
-            out.append(e.line)
-        elif e.kind == "home":
-            out.append("$H")
-    return "\n".join(out) + "\n"
-
-
 def check_run(events, job, moves_from: int, moves_to: int, dropped: bool = False) -> None:
     """The run's executed events are collision-free on the world after ``moves_from`` moves
     and (unless a part was dropped) end in the world after ``moves_to`` moves."""
@@ -74,7 +57,7 @@ def check_run(events, job, moves_from: int, moves_to: int, dropped: bool = False
     s = job.plan.sequence
     w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
     w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
-    rep = verify_program(replay_text(events, prof), prof, _World(w0, w1))
+    rep = verify_program(executed_gcode(events, prof), prof, _World(w0, w1))
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     assert not hits, hits
     if not dropped:

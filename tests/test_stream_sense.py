@@ -19,6 +19,7 @@ from fake_controllers import FakeController, Grip
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from jobs import tiny_job
+from replay import executed_gcode
 
 from pnpcam.cli import main
 from pnpcam.machine.profile import load_profile
@@ -46,25 +47,6 @@ def stream(prog: Path, fake: FakeController, machine: str, *extra: str):
     return CliRunner().invoke(main, args)
 
 
-def replay(events, machine: str) -> str:
-    """G-code of what the machine executed (motion as it really ended, vacuum as switched)."""
-    prof = load_profile(machine)
-    on, off = "\n".join(prof.vacuum_lines(True)), "\n".join(prof.vacuum_lines(False))  # with Marlin's M400
-    out = [off]
-    for e in events:
-        if e.kind == "motion":
-            out.append(e.line)
-        elif e.kind == "vacuum_on":
-            out.append(on)
-        elif e.kind == "vacuum_off":
-            out.append(off)
-        elif e.kind == "dwell":
-            out.append(e.line)
-        elif e.kind == "home":
-            out.append(e.line if e.line in prof.dialect.home else "\n".join(prof.dialect.home))
-    return "\n".join(out) + "\n"
-
-
 def collision_free(events, job, machine: str, moves_from: int, moves_to: int, exact: bool) -> None:
     """The executed events sweep through no part on the world after ``moves_from`` moves; with
     ``exact`` they end in the world after ``moves_to`` moves."""
@@ -72,7 +54,7 @@ def collision_free(events, job, machine: str, moves_from: int, moves_to: int, ex
     s = job.plan.sequence
     w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
     w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
-    rep = verify_program(replay(events, machine), prof, _World(w0, w1))
+    rep = verify_program(executed_gcode(events, prof), prof, _World(w0, w1))
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     assert not hits, hits
     if exact:
