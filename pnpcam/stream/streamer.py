@@ -291,41 +291,11 @@ class Streamer(Session):
         pending = win.pending
         ok = Kind.OK
         done = -1
-        # the short way of filling: plain lines into GRBL's byte window, inline (see _fill)
-        fast = isinstance(win, CharCount) and bool(self._wire)
-        cap = win.cap if isinstance(win, CharCount) else 0
-        special, wire, write = self._special, self._wire, self.port.write
         while self.acked < n:
             if interrupts() > reader.seen_interrupts and self._pressed():
                 raise Stop(StopReason.INTERRUPT, self._concern(), f"interrupted ({self.interrupted_by()})")
             now = clock()
-            if fast:
-                sent, used = self.sent, win.used
-                while sent < n:
-                    data = wire[sent]
-                    size = len(data)
-                    if used + size > cap or special[sent] or (pending and special[pending[-1][0]]):
-                        break
-                    if not pending:
-                        self._last_heard = now  # silence counts from here
-                    write(data)
-                    pending.append((sent, size))
-                    used += size
-                    sent += 1
-                win.used, self.sent = used, sent
-                if (sent < n and special[sent]) or (pending and special[pending[-1][0]]):
-                    self._fill_slow(n)
-                    used = win.used
-                if self._area_t0 is None:  # the fill statistics (StreamResult)
-                    self._area_t0 = now
-                else:
-                    self._area += self._area_bytes * (now - self._area_t)
-                self._area_t, self._area_bytes = now, used
-                if used:
-                    self._fill_sum += used
-                    self._fill_n += 1
-            else:
-                self._fill(n, now)
+            self._fill(n, now)  # plain lines the short way, the rest with every rule
             if poll and now >= status_due:
                 self._rt(self.link.status)
                 status_due = now + self.cfg.status_s
