@@ -112,12 +112,7 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
     end = s.clock.monotonic() + min(10.0, s.cfg.timeout_s)
     at_rest = False
     while not at_rest:
-        try:
-            a = s._answer(end, poll=True)
-        except Stop as e:
-            if e.reason is not StopReason.LINE_NOISE:
-                raise
-            continue
+        a = s._answer_through_noise(end, poll=True)
         if a is None:
             if s.clock.monotonic() >= end:
                 break  # no report of rest in time: empty it all the same, the position then lost
@@ -147,12 +142,7 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
     kept = at_rest
     end = s.clock.monotonic() + min(10.0, s.cfg.timeout_s)
     while True:
-        try:
-            a = s._answer(end)
-        except Stop as e:
-            if e.reason is not StopReason.LINE_NOISE:
-                raise
-            continue
+        a = s._answer_through_noise(end)
         if a is None:
             if s.clock.monotonic() >= end:
                 break

@@ -278,6 +278,16 @@ class Session:
             if self.interrupts() > self.reader.seen_interrupts or self.clock.monotonic() >= deadline:
                 return None
 
+    def _answer_through_noise(self, deadline: float, poll: bool = False) -> Answer | None:
+        """:meth:`_answer`, with a burst of line noise read as no answer (for the waits that
+        must reach their own end: the start-up chatter, GRBL's hold and reset)."""
+        try:
+            return self._answer(deadline, poll)
+        except Stop as e:
+            if e.reason is not StopReason.LINE_NOISE:
+                raise
+            return None
+
     def _pressed(self) -> int:
         """Ctrl-C presses so far (looked at)."""
         return self.reader.interrupted()
@@ -312,12 +322,7 @@ class Session:
             return
         end = self.clock.monotonic() + self.cfg.startup_wait_s
         while True:
-            try:
-                a = self._answer(end)
-            except Stop as s:
-                if s.reason is not StopReason.LINE_NOISE:
-                    raise
-                continue  # a bootloader's garbage while the board starts
+            a = self._answer_through_noise(end)  # a bootloader's garbage while the board starts
             if a is None:
                 if self.clock.monotonic() >= end:
                     return
