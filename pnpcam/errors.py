@@ -1,6 +1,6 @@
 """The exception tree.  ``PnpcamError`` is the one root; each stage has its own subclass.
 
-Only the CLI maps these to exit codes (see ``EXIT_CODES`` in :mod:`pnpcam.cli`).
+Only the CLI maps these to exit codes (see ``EXIT_CODES`` in :mod:`pnpcam.cli.common`).
 """
 
 from __future__ import annotations
@@ -56,12 +56,34 @@ class ToolpathError(PnpcamError):
     """A plan cannot be turned into safe toolpaths on the chosen machine."""
 
 
+class JobTooLarge(ToolpathError):
+    """The job's grid does not fit the machine (``build``); ``notes`` are the loading notes
+    (the scale lines say why the job is this big)."""
+
+    def __init__(self, message: str, notes: tuple[str, ...]) -> None:
+        super().__init__(message)
+        self.notes = notes
+
+
 class TimingError(PnpcamError):
     """Jerk-limited timing failed for a segment."""
 
 
 class VerifyError(PnpcamError):
     """The dry-run interpreter found the program unsafe or unreadable."""
+
+
+class UnsafeProgram(VerifyError):
+    """A program the job made or was to stream failed the dry run: ``violations`` are the
+    verifier's (:class:`pnpcam.verify.simulate.Violation`, in program order)."""
+
+    def __init__(self, message: str, violations: tuple[object, ...]) -> None:
+        super().__init__(message)
+        self.violations = violations
+
+
+class UnsafeResume(UnsafeProgram):
+    """The resumed part of a program is not safe on the world the moves done left."""
 
 
 class StreamError(PnpcamError):
@@ -152,3 +174,9 @@ class OutputError(PnpcamError):
         super().__init__(message)
         self.path = path
         self.other = other
+
+
+class StdoutClosed(OutputError):
+    """Standard output was closed before an output written there was (EPIPE: ``| head``).  The
+    CLI stops quietly on it (exit 141, :func:`pnpcam.cli.group.run`)."""
+

@@ -18,7 +18,9 @@ The rules (docs/user-guide.md, "Outputs"):
   fails, the files already renamed are put back as they were.  An existing output survives
   every failure.
 
-Errors are :class:`~pnpcam.errors.OutputError` naming the file (exit 11).
+Errors are :class:`~pnpcam.errors.OutputError` naming the file (exit 11), or
+:class:`~pnpcam.errors.StdoutClosed` when standard output was closed under the write (EPIPE: the
+reader of a pipe went away; the files are put back as for any failure and the CLI stops quietly).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from pnpcam.errors import OutputError
+from pnpcam.errors import OutputError, StdoutClosed
 
 #: the output name that means standard output
 STDOUT = "-"
@@ -168,6 +170,8 @@ def _tmp_name(path: Path, tag: str) -> str:
 
 
 def _fail(t: Target, exc: OSError, done: str) -> OutputError:
+    if t.kind == "stdout" and isinstance(exc, BrokenPipeError):
+        return StdoutClosed(f"{t.given}: cannot write {t.what}: standard output was closed; {done}", path=t.given)
     return OutputError(f"{t.given}: cannot write {t.what} ({exc.strerror or exc}); {done}", path=t.given)
 
 

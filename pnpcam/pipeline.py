@@ -1,10 +1,11 @@
-"""Composition of the stages into jobs used by the CLI and the benchmarks.
+"""Loading two structures into a scene, with the size guards: used by :mod:`pnpcam.app` (the
+jobs the CLI runs) and the benchmarks.
 
 :func:`load_pair` reads files (resource loading) and says what it did; :func:`load_scene`
-adds the size guards and the pure alignment stage.  Every command that reads two structures
-and plans one alignment goes through :func:`load_scene`, so they all scale, repair, guard and
-report alike, except ``--fit``: it reads the pair once (:func:`read_pair`) and tries pitches
-with :func:`fit_scene`, which makes each scene itself.
+adds the size guards and the pure alignment stage.  Every job that reads two structures and
+plans one alignment goes through :func:`load_scene`, so they all scale, repair, guard and
+report alike, except ``--fit`` (:func:`load_fitted`): it reads the pair once (:func:`read_pair`)
+and tries pitches with :func:`fit_scene`, which makes each scene itself.
 """
 
 from __future__ import annotations
@@ -344,16 +345,7 @@ def precheck_pair(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions) -> None:
     The pitch of ``--voxels N`` is estimated as ``(volume / N)^(1/3)``; a grid as
     ``extent / pitch`` cells per axis and ``volume / pitch³`` parts.
     """
-    meshes = {i: m for i, m in enumerate(rp.items) if isinstance(m, MeshData)}
-    pitch: dict[int, float] = {}
-    if opts.voxels is not None:
-        if len(meshes) == 2 and not opts.voxels_each:
-            big = max(meshes.values(), key=lambda m: m.volume)
-            pitch = dict.fromkeys(meshes, (big.volume / opts.voxels) ** (1 / 3))
-        else:
-            pitch = {i: (m.volume / opts.voxels) ** (1 / 3) for i, m in meshes.items()}
-    else:
-        pitch = dict.fromkeys(meshes, opts.pitch_mm if opts.pitch_mm is not None else opts.part_mm)
+    pitch = _estimated_pitches(rp, opts)
     shapes: list[tuple[float, float, float]] = []
     counts: list[float] = []
     for i, item in enumerate(rp.items):
@@ -419,6 +411,9 @@ _COARSE_CELLS = 200_000
 
 
 def _estimated_pitches(rp: ReadPair, opts: LoadOptions) -> dict[int, float]:
+    """The pitch of each mesh of ``rp`` (by index) ``opts`` asks for, mm: ``pitch_mm`` (or
+    ``part_mm``), or for ``voxels N`` ``(volume / N)^(1/3)`` of the larger mesh (one pitch for
+    the pair) or of each (``voxels_each``)."""
     meshes = {i: m for i, m in enumerate(rp.items) if isinstance(m, MeshData)}
     if opts.voxels is None:
         return dict.fromkeys(meshes, opts.pitch_mm if opts.pitch_mm is not None else opts.part_mm)
@@ -502,6 +497,18 @@ def load_scene(source: str, dest: str, opts: LoadOptions, sopts: SceneOptions,
     return loaded, make_scene(loaded.source, loaded.destination, sopts)
 
 
+def load_fitted(source: str, dest: str, opts: LoadOptions, sopts: SceneOptions,
+                capacity_cells: tuple[int, int, int], fits: Callable[[Scene], str | None], machine: str,
+                progress: Progress = _quiet) -> tuple[Loaded, Scene]:
+    """``--fit``: refuse a given pitch (``opts.pitch_mm``, ``opts.voxels``: the fit chooses it),
+    read both structures once (:func:`read_pair`) and find the finest pitch at which the job
+    fits ``machine`` (:func:`fit_scene`)."""
+    if opts.pitch_mm is not None or opts.voxels is not None:
+        raise InputError(f"--fit {machine} chooses the pitch: leave out --pitch and --voxels")
+    rp = read_pair(source, dest, opts, progress)
+    return fit_scene(rp, opts, sopts, capacity_cells, fits, machine, progress)
+
+
 def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cells: tuple[int, int, int],
               fits: Callable[[Scene], str | None], machine: str,
               progress: Progress = _quiet) -> tuple[Loaded, Scene]:
@@ -509,13 +516,12 @@ def fit_scene(rp: ReadPair, opts: LoadOptions, sopts: SceneOptions, capacity_cel
 
     ``capacity_cells`` is the machine's room in parts ``(x, y, z)``; ``fits(scene)`` returns
     None when the scene fits and else the reason.  One pitch for the pair, from
-    ``max(extent / capacity)`` over axes and meshes, raised by 5 % until ``fits`` agrees.
+    ``max(extent / capacity)`` over axes and meshes, raised by 5 % until ``fits`` agrees;
+    ``opts.pitch_mm`` and ``opts.voxels`` are not used (:func:`load_fitted` refuses them).
     """
     meshes = [m for m in rp.items if isinstance(m, MeshData)]
     if not meshes:
         raise InputError(f"--fit {machine} scales meshes; voxel files have their own cells")
-    if opts.pitch_mm is not None or opts.voxels is not None:
-        raise InputError(f"--fit {machine} chooses the pitch: leave out --pitch and --voxels")
     cap = np.maximum(np.asarray(capacity_cells, dtype=np.float64), 1.0)
     if (np.asarray(capacity_cells) < 1).any():
         raise InputError(f"--fit {machine}: the machine has no room for one part ({list(capacity_cells)} parts)")

@@ -20,7 +20,7 @@ import trimesh
 
 CHILD = r"""
 import json, resource, sys, time, io, contextlib
-import pnpcam.cli, pnpcam.cli_commands, trimesh, scipy.fft, scipy.optimize  # baseline imports
+import pnpcam.cli, pnpcam.cli.build, trimesh, scipy.fft, scipy.optimize  # baseline imports
 import pnpcam.pipeline
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 err = io.StringIO()

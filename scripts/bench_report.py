@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the DevTools client of the tests
 
-from pnpcam.cli_report import report_text  # noqa: E402
+from pnpcam.app.reporting import report_text  # noqa: E402
 from pnpcam.job import build_job  # noqa: E402
 from pnpcam.machine.profile import load_profile  # noqa: E402
 from pnpcam.plan.planner import plan  # noqa: E402

@@ -43,7 +43,7 @@ import serial
 from fake_controllers import FakeController
 from jobs import sample_job
 
-from pnpcam.cli_stream import cells_by_move
+from pnpcam.app.streaming import cells_by_move
 from pnpcam.machine.profile import MachineProfile, load_profile
 from pnpcam.stream.facts import facts
 from pnpcam.stream.guards import by_file_line, guard_for

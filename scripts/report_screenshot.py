@@ -15,7 +15,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the DevTools client of the tests
 
 from browser import CHROMIUM, Browser  # noqa: E402
 
-from pnpcam.cli_report import report_text  # noqa: E402
+from pnpcam.app.reporting import report_text  # noqa: E402
 from pnpcam.job import build_job  # noqa: E402
 from pnpcam.machine.profile import load_profile  # noqa: E402
 from pnpcam.plan.planner import plan  # noqa: E402

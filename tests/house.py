@@ -13,11 +13,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "pnpcam"
 
-#: the streamer and CLI files another change is rewriting (issue 25: fixed after it lands)
+#: the streamer files another change is rewriting (issue 25: fixed after it lands)
 ELSEWHERE = frozenset(
     {f"pnpcam.stream.{m}" for m in ("streamer", "session", "grbl", "marlin", "klipper", "reader", "window", "tracker",
-                                    "stop", "resume", "journal")}
-    | {"pnpcam.cli", "pnpcam.cli_commands", "pnpcam.cli_report", "pnpcam.cli_stream"})
+                                    "stop", "resume", "journal")})
 
 
 @cache

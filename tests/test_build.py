@@ -159,7 +159,7 @@ def test_build_leaves_nothing_when_verification_fails(tmp_path: Path, monkeypatc
 
 
 def test_plan_path_beside_program():
-    from pnpcam.cli_commands import plan_path_for
+    from pnpcam.app.files import plan_path_for
 
     assert plan_path_for(Path("out/job.gcode")) == Path("out/job.plan.json")
     assert plan_path_for(Path("my.job.nc")) == Path("my.job.plan.json")

@@ -1,6 +1,6 @@
 """The house rules, checked from the tree (issue 25): modules with one job (under 600 lines), no
 import cycle between pnpcam's modules counting imports inside functions, and every dotted
-``pnpcam.…`` name the code's text, the README and docs/ cite resolves.  The streamer and CLI
+``pnpcam.…`` name the code's text, the README and docs/ cite resolves.  The streamer
 files another change is rewriting (:data:`house.ELSEWHERE`) are held apart, as strict xfails
 (those the stream split mends only until it is in the tree, :data:`SPLIT`): once a change meets
 the rule, its xfail passes and fails the suite, so its mark is taken off."""
@@ -27,7 +27,7 @@ def test_the_tree_is_read():
     mods = house.modules()
     assert "pnpcam.toolpath.taut" in mods and "pnpcam.stream.preflight" in mods
     assert "pnpcam.toolpath.taut" in house.import_graph()["pnpcam.toolpath.routes"]
-    assert "pnpcam.toolpath.generate" in house.import_graph()["pnpcam.cli_report"]  # an import inside a function
+    assert "pnpcam.toolpath.generate" in house.import_graph()["pnpcam.app.reporting"]  # an import inside a function
     assert house.cycles({"a": frozenset({"b"}), "b": frozenset({"a", "c"}), "c": frozenset()}) == [[("a", "b"), ("b", "a")]]
     assert house.resolves("pnpcam.toolpath.taut.TautJob") and not house.resolves("pnpcam.toolpath.taut.NoSuch")
 
@@ -37,8 +37,8 @@ def test_modules_stay_under_600_lines():
     assert not over, f"modules over {MAX_LINES} lines (split them by job): {over}"
 
 
-@pytest.mark.xfail(strict=True, reason="pnpcam/cli_commands.py has 769 lines (issue 25, section 2: the cli package); "
-                   "before the stream split (issue 20) pnpcam/stream/streamer.py has 1,113")
+@pytest.mark.xfail(strict=True, reason="pnpcam/stream/session.py has 606 lines (the stream issue's; the CLI "
+                   "files met the rule with the cli package, issue 25 section 2)")
 def test_the_streamer_files_stay_under_600_lines():
     over = {m: _lines(m) for m in house.modules() if m in house.ELSEWHERE and _lines(m) > MAX_LINES}
     assert not over, over
@@ -53,11 +53,7 @@ def test_no_import_cycle():
     assert not _cycles(False)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the CLI's modules import each other: pnpcam.cli -> cli_commands, cli_report, cli_stream (the "
-    "register-the-subcommands import); pnpcam.cli_commands -> cli, cli_report; pnpcam.cli_report -> cli, "
-    "cli_commands; pnpcam.cli_stream -> cli, cli_commands (issue 25, section 2: the cli package)"))
-def test_no_import_cycle_in_the_cli_and_streamer():
+def test_no_import_cycle_in_the_streamer():
     assert not _cycles(True)
 
 

@@ -23,7 +23,8 @@ import pytest
 import trimesh
 from click.testing import CliRunner
 
-from pnpcam.cli import MAX_CELLS_OPTION, MAX_INDEX_OPTION, exit_code, main
+from pnpcam.cli import main
+from pnpcam.cli.common import MAX_CELLS_OPTION, MAX_INDEX_OPTION, exit_code
 from pnpcam.errors import PnpcamError
 from pnpcam.resources import data_dir
 

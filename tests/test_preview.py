@@ -191,7 +191,7 @@ def test_gif_has_the_frames_and_size_of_the_animation(tmp_path: Path):
     r = CliRunner().invoke(main, ["preview", str(pf), "--gif", str(g), "--frames", "24"])
     assert r.exit_code == 0, r.output
     assert "24 frames, 3.8 s" in r.output
-    from pnpcam.cli_commands import picture_title
+    from pnpcam.cli.preview import picture_title
 
     expect = frames(pl, Animation(n_frames=24), picture_title("p", pl, (), None))
     with Image.open(g) as im:

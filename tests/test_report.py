@@ -15,8 +15,8 @@ from browser import CHROMIUM, Browser
 from click.testing import CliRunner
 from jobs import profile, sample_job, tiny_job, verify
 
+from pnpcam.app.reporting import report_text
 from pnpcam.cli import main
-from pnpcam.cli_report import report_text
 from pnpcam.plan.planner import plan_to_dict
 from pnpcam.report.model import PATH_SCALE, machine_time_s, move_paths, viewer_data
 

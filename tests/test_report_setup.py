@@ -19,8 +19,8 @@ from jobs import profile, sample_job, tiny_job, verify
 from test_report import payload
 
 import pnpcam.stream.preflight as pf
+from pnpcam.app.reporting import report_text
 from pnpcam.cli import main
-from pnpcam.cli_report import report_text
 from pnpcam.machine.requirements import controller_requirements
 from pnpcam.plan.planner import plan_to_dict
 from pnpcam.report.model import PATH_SCALE, program_paths
@@ -293,7 +293,8 @@ def test_preview_pictures_have_a_title_strip_and_the_stage_in_each_frame(tmp_pat
         {"role": "source", "file": "a.stl"}, {"role": "destination", "file": "b.stl"}]}))
     r = CliRunner().invoke(main, ["preview", str(g), "-o", str(tmp_path / "s.png"), "--gif", str(tmp_path / "s.gif")])
     assert r.exit_code == 0, r.output
-    from pnpcam.cli_commands import picture_title, plan_inputs
+    from pnpcam.app.files import plan_inputs
+    from pnpcam.cli.preview import picture_title
 
     title = picture_title("job.gcode", p, plan_inputs(tmp_path / "job.plan.json"), MACHINE)
     assert title == f"job.gcode: a.stl -> b.stl · LOS · {p.n_moves} moves in {p.n_stages} stages · machine {MACHINE}"

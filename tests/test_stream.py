@@ -16,9 +16,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from jobs import guarded, sample_job, tiny_job
 
+from pnpcam.app.files import read_plan
+from pnpcam.app.streaming import cells_by_move, lift_line
 from pnpcam.cli import main
-from pnpcam.cli_commands import read_plan
-from pnpcam.cli_stream import cells_by_move, lift_line
 from pnpcam.errors import StreamError, StreamStopped
 from pnpcam.machine.profile import load_profile
 from pnpcam.stream.facts import facts

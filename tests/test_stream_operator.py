@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from operator_scenarios import FIRMWARES, KINDS, run_scenario
 
-from pnpcam.cli_stream_report import Command, SafeText, ways_text
+from pnpcam.cli.stream_report import Command, SafeText, ways_text
 from pnpcam.stream.journal import Ended, HeldPart, Journal
 from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict, ways_on
 
@@ -164,9 +164,9 @@ def test_the_stop_names_the_signal_that_stopped_it(tmp_path: Path, kind: str, na
 def test_the_handler_records_the_first_stop_request(sigs: tuple[str, ...], count: int) -> None:
     import signal
 
-    from pnpcam.cli_stream import _Interrupts
+    from pnpcam.cli.stream import Interrupts
 
-    it = _Interrupts(io.StringIO())
+    it = Interrupts(io.StringIO())
     assert it.source() == "Ctrl-C" and it() == 0  # nothing asked yet
     for name in sigs:
         it.handler(getattr(signal, name), None)

@@ -138,6 +138,21 @@ class Worlds(Protocol):
     def world_final(self) -> np.ndarray: ...
 
 
+@dataclass(frozen=True)
+class WorldPair:
+    """:class:`Worlds` given as two occupancy grids (``bool (NX, NY, NZ)``, the scene's cells),
+    e.g. the world after the moves done and the plan's final one (``pnpcam stream --resume``)."""
+
+    initial: np.ndarray
+    final: np.ndarray
+
+    def world_initial(self) -> np.ndarray:
+        return self.initial
+
+    def world_final(self) -> np.ndarray:
+        return self.final
+
+
 class _Run:
     """The state of one dry run: the world, what is held, and the violations so far."""
 

@@ -23,7 +23,8 @@ from typing import Any
 
 import click
 
-from pnpcam.errors import StreamStopped
+from pnpcam.app.streaming import JobUnfinished, JournalUnreadable, ResumeNotPossible
+from pnpcam.errors import StreamError, StreamStopped
 from pnpcam.stream.journal import Journal
 from pnpcam.stream.resume import Way, complete, ways_on
 
@@ -175,3 +176,24 @@ class SafeText:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
+
+
+def with_ways(exc: StreamError, cmd: Command) -> StreamError:
+    """The error the operator reads for a refused start or resume of :mod:`pnpcam.app.streaming`,
+    ending with the commands that carry the job on (``exc`` itself for any other)."""
+    if isinstance(exc, ResumeNotPossible):
+        return StreamError(f"{exc}. Next: {ways_text(exc.journal, exc.homes, cmd)}")
+    if isinstance(exc, JournalUnreadable):
+        return StreamError(f"{exc}. Where the job stands is unknown: check the structure by hand; if "
+                           f"it is at its start, run `{cmd.line(['--restart'])}`, else "
+                           f"`{cmd.line(['--restart', '--from-move', 'N'])}` with N the first move "
+                           "not done")
+    if isinstance(exc, JobUnfinished):
+        j, from_move = exc.journal, exc.from_move
+        again = ["--restart"] + (["--from-move", str(from_move)] if from_move is not None else [])
+        return StreamError(
+            f"{exc.journal_path}: the job is not finished ({standing(j)}): {exc.conflict}. To carry it on: "
+            f"{ways_text(j, exc.homes, cmd, 'as it stands')}. Or, if the structure is back "
+            + ("at its start (every part at its pick cell)" if from_move is None else f"as after move {from_move - 1}")
+            + f", start again: `{cmd.line(again)}`")
+    return exc

@@ -1,15 +1,17 @@
-"""The ``pnpcam`` command line.  The only module that maps errors to exit codes.
+"""What every command module of the CLI shares: the exit codes and the one place errors become
+them (:func:`errors_to_exit`), progress lines, the shared options, and how times are printed.
+The command modules import this one, never the group (:mod:`pnpcam.cli.group`).
 
 Exit codes: 0 success · 1 unexpected pnpcam error · 2 usage error (click) · 3 unreadable or
 bad input · 4 infeasible transformation · 5 planning / plan file · 6 machine profile or dialect
 · 7 toolpath or timing · 8 verification failed · 9 streaming · 10 picture · 11 an output
-file cannot be written (or is an input of the command; see :mod:`pnpcam.outputs`).
+file cannot be written (or is an input of the command; see :mod:`pnpcam.outputs`) · 141 (only
+the console command) standard output closed early, e.g. by ``| head`` (:func:`pnpcam.cli.group.run`).
 """
 
 from __future__ import annotations
 
 import functools
-import gc
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -20,7 +22,7 @@ from typing import Any, TypeVar, cast
 
 import click
 
-from pnpcam import __version__
+from pnpcam.app.structures import StructureOptions
 from pnpcam.errors import (
     DialectError,
     FeasibilityError,
@@ -30,6 +32,7 @@ from pnpcam.errors import (
     PnpcamError,
     ProfileError,
     RenderError,
+    StdoutClosed,
     StreamError,
     TimingError,
     ToolpathError,
@@ -64,9 +67,12 @@ MAX_CELLS_OPTION = 2**40
 MAX_INDEX_OPTION = 2**31 - 1
 #: the largest seed (numpy's generators take any non-negative int; the plan JSON keeps it as int64)
 MAX_SEED_OPTION = 2**63 - 1
+#: violations a command prints (``verify`` unless --all-violations)
+MAX_SHOWN = 50
 
 
 def exit_code(exc: PnpcamError) -> int:
+    """The exit code of ``exc``: that of its nearest class in :data:`EXIT_CODES`, else 1."""
     for cls in type(exc).__mro__:
         if cls in EXIT_CODES:
             return EXIT_CODES[cls]
@@ -75,11 +81,22 @@ def exit_code(exc: PnpcamError) -> int:
 
 @contextmanager
 def errors_to_exit() -> Iterator[None]:
+    """A PnpcamError in the block: ``pnpcam: error: …`` on stderr and its exit code (a closed
+    standard output goes on to the group, which stops quietly: :mod:`pnpcam.cli.group`)."""
     try:
         yield
+    except StdoutClosed:
+        raise
     except PnpcamError as exc:
         click.echo(f"pnpcam: error: {exc}", err=True)
         sys.exit(exit_code(exc))
+
+
+def hms(s: float) -> str:
+    """``s`` seconds as ``H:MM:SS (s.s s)``."""
+    h, r = divmod(round(s), 3600)
+    m, sec = divmod(r, 60)
+    return f"{h}:{m:02d}:{sec:02d} ({s:.1f} s)"
 
 
 class Reporter:
@@ -96,22 +113,10 @@ class Reporter:
 
 @dataclass(frozen=True)
 class StructureArgs:
-    """The structure options of one command line, as given (see :func:`structure_options`)."""
+    """The structure options of one command line, as given (see :func:`structure_options`):
+    the job's (:class:`pnpcam.app.structures.StructureOptions`) and ``--quiet``."""
 
-    pitch_mm: float | None
-    voxels: int | None
-    voxels_each: bool
-    scale: float | None
-    units: str | None
-    fit: str | None
-    fill_overhangs: bool
-    no_align: bool
-    z_max: int | None
-    stock_side: str | None
-    stock_gap: int | None
-    stock_row: int | None
-    stock_layers: int | None
-    max_cells: int | None
+    options: StructureOptions
     quiet: bool
 
 
@@ -146,11 +151,11 @@ def structure_options(f: F) -> F:
                           "the planner may use 25 bytes a cell (1 GB by default)."),
         click.option("--quiet", "-q", is_flag=True, help="No progress lines."),
     ]
-    names = [fl.name for fl in fields(StructureArgs)]
+    names = [fl.name for fl in fields(StructureOptions)]
 
     @functools.wraps(f)
     def inner(*args: Any, **kw: Any) -> Any:
-        sa = StructureArgs(**{k: kw.pop(k) for k in names})
+        sa = StructureArgs(StructureOptions(**{k: kw.pop(k) for k in names}), kw.pop("quiet"))
         return f(*args, structure=sa, **kw)
 
     for o in reversed(opts):
@@ -170,87 +175,12 @@ machines_dir_option = click.option(
 dialects_dir_option = click.option(
     "--dialects-dir", "dialects_dirs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
     help="Extra folder of post-processor dialects (before $PNPCAM_DIALECTS_DIR and the bundled ones).")
+max_seconds_option = click.option(
+    "--max-seconds", type=click.FloatRange(min=0, min_open=True), default=None,
+    help="Stop planning with an error after this many seconds (default: no limit).")
 
 
-#: young objects (generation 0) a collection waits for in a command run (Python's default: 700)
-GC_GEN0_THRESHOLD = 100_000
-
-
-def _batch_gc() -> None:
-    """Collect cycles rarely in a command run: one short batch job whose data (numpy arrays,
-    tuples and lists of points) holds almost no reference cycles, while Python's default
-    collects the young objects every 700 allocations and rescans all that was imported every
-    few hundred collections; on wall -> pyramid that was ~0.25 s of the build
-    (docs/benchmarks.md).  Young objects are collected every :data:`GC_GEN0_THRESHOLD`
-    allocations (like mypy's ``gc.set_threshold``) and what the subcommands import is frozen
-    (``gc.freeze``: kept out of every collection).  Only for the console command (:func:`run`):
-    a program that imports pnpcam, or calls :data:`main` (the tests' CliRunner), keeps its own
-    settings."""
-    _, g1, g2 = gc.get_threshold()
-    gc.set_threshold(GC_GEN0_THRESHOLD, g1, g2)
-    _SubcommandsOnDemand.batch = True
-
-
-class _SubcommandsOnDemand(click.Group):
-    """The group whose subcommands are registered by :mod:`pnpcam.cli_commands`,
-    :mod:`pnpcam.cli_report` and :mod:`pnpcam.cli_stream` (they import the whole pipeline),
-    imported when a subcommand is looked up or listed: ``pnpcam --version`` does not pay for them."""
-
-    #: set by :func:`run` (the console command): freeze what the subcommands import (:func:`_batch_gc`)
-    batch = False
-
-    def _register(self) -> None:
-        from pnpcam import cli_commands, cli_report, cli_stream  # noqa: F401  (register the subcommands)
-
-        if _SubcommandsOnDemand.batch:
-            _SubcommandsOnDemand.batch = False
-            gc.freeze()  # the modules, classes and functions imported so far live until the end
-
-    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
-        self._register()
-        return super().get_command(ctx, cmd_name)
-
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        self._register()
-        return super().list_commands(ctx)
-
-
-@click.group(cls=_SubcommandsOnDemand, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, "--version", "-V", prog_name="pnpcam")
-def main() -> None:
-    """Pick-and-place CAM: turn one voxel structure into another on a gantry with a vacuum gripper."""
-
-
-#: numpy submodules a command never uses that scipy's array-API layer imports anyway (its
-#: ``from numpy import *`` reaches numpy's lazy attributes): ~55 ms of every command
-DEFERRED_MODULES = ("numpy.testing", "numpy.f2py")
-
-
-def _defer_unused_modules() -> None:
-    """Make each of :data:`DEFERRED_MODULES` a lazy module (``importlib.util.LazyLoader``, the
-    standard library's): bound where it is imported, executed on the first attribute anyone
-    reads.  Only for the console command (:func:`run`)."""
-    import importlib.util
-
-    for name in DEFERRED_MODULES:
-        parent, _, child = name.rpartition(".")
-        if name in sys.modules or parent not in sys.modules:
-            continue
-        spec = importlib.util.find_spec(name)
-        if spec is None or spec.loader is None:
-            continue
-        spec.loader = importlib.util.LazyLoader(spec.loader)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-        setattr(sys.modules[parent], child, module)  # as `import numpy.testing` leaves it
-
-
-def run() -> None:
-    """The ``pnpcam`` console command and ``python -m pnpcam`` (called by
-    :func:`pnpcam.console.run`, which sets BLAS to one thread first): :data:`main` with the cycle
-    collector set for one short batch job (:func:`_batch_gc`) and the numpy submodules no
-    command uses left unexecuted until used (:func:`_defer_unused_modules`)."""
-    _batch_gc()
-    _defer_unused_modules()
-    main()
+def say_violations(violations: tuple[object, ...], prefix: str = "", err: bool = False) -> None:
+    """The first :data:`MAX_SHOWN` of ``violations``, one a line after ``prefix``."""
+    for v in violations[:MAX_SHOWN]:
+        click.echo(f"{prefix}{v}", err=err)
