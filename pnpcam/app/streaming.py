@@ -28,9 +28,9 @@ from pnpcam.stream.journal import (
     read_journal,
 )
 from pnpcam.stream.prepare import Outgoing
-from pnpcam.stream.session import Recover
 
 if TYPE_CHECKING:
+    from pnpcam.stream.session import Recover
     from pnpcam.stream.streamer import Job, StreamConfig
     from pnpcam.verify.simulate import Report
 
