@@ -1,8 +1,8 @@
 """``stream``: what a run of a program on a controller needs, assembled (:func:`stream_session`):
 the machine's lines from where the run starts, the guard lines the dry run asks for, the
 streamer's configuration and job (journal, recovery of a held part, pre-flight, vacuum sensing).
-:func:`open_port` opens the serial port.  Prints nothing and writes no file itself: the
-streamer writes the journal through the job's ``write_journal``."""
+Prints nothing, opens no port (the CLI does, :func:`pnpcam.cli.stream.open_port`) and writes no
+file itself: the streamer writes the journal through the job's ``write_journal``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -237,32 +237,6 @@ def move_estimates_s(plan: Plan | None, prof: MachineProfile, n_moves: int, text
     m = re.search(r"estimated machine time ([\d.]+) s", text[:2000])
     total = float(m.group(1)) if m else float(n_moves)
     return np.linspace(total / max(n_moves, 1), total, max(n_moves, 1))
-
-
-def open_port(port: str, baud: int, prof: MachineProfile) -> Any:
-    """Open ``port`` (a ``serial.Serial``) and clear HUPCL, so that closing it leaves DTR
-    asserted: the next open does not pulse DTR, and an Arduino-class board is not reset by a
-    resume (as ``stty -hupcl``)."""
-    import serial
-
-    s = prof.serial
-    try:
-        ser = serial.Serial(port, baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
-                            xonxoff=s.flow_control == "xonxoff")
-    except (serial.SerialException, OSError, ValueError) as exc:
-        raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
-    try:
-        import termios
-    except ImportError:  # not POSIX: the driver decides
-        return ser
-    try:
-        fd = ser.fileno()
-        attrs = termios.tcgetattr(fd)
-        attrs[2] &= ~termios.HUPCL
-        termios.tcsetattr(fd, termios.TCSANOW, attrs)
-    except (OSError, ValueError, AttributeError, termios.error):
-        pass  # not a tty (e.g. a socket:// URL): nothing to keep
-    return ser
 
 
 def stream_session(req: StreamRequest, program: Path, text: str, prof: MachineProfile) -> StreamSession:

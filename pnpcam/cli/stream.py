@@ -23,7 +23,6 @@ from pnpcam.app.streaming import (
     HELD_CHOICES,
     StreamRequest,
     move_estimates_s,
-    open_port,
     stream_session,
 )
 from pnpcam.cli.common import (
@@ -38,6 +37,33 @@ from pnpcam.cli.common import (
 from pnpcam.cli.stream_report import Command, SafeText, num, report_stop, with_ways
 from pnpcam.cli.verify import program_machine
 from pnpcam.errors import StreamError, StreamStopped, UnsafeProgram, UnsafeResume
+from pnpcam.machine.profile import MachineProfile
+
+
+def open_port(port: str, baud: int, prof: MachineProfile) -> Any:
+    """Open ``port`` (a ``serial.Serial``) and clear HUPCL, so that closing it leaves DTR
+    asserted: the next open does not pulse DTR, and an Arduino-class board is not reset by a
+    resume (as ``stty -hupcl``)."""
+    import serial
+
+    s = prof.serial
+    try:
+        ser = serial.Serial(port, baud, timeout=0.2, rtscts=s.flow_control == "rtscts",
+                            xonxoff=s.flow_control == "xonxoff")
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise StreamError(f"{port}: cannot open the serial port ({exc})") from exc
+    try:
+        import termios
+    except ImportError:  # not POSIX: the driver decides
+        return ser
+    try:
+        fd = ser.fileno()
+        attrs = termios.tcgetattr(fd)
+        attrs[2] &= ~termios.HUPCL
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    except (OSError, ValueError, AttributeError, termios.error):
+        pass  # not a tty (e.g. a socket:// URL): nothing to keep
+    return ser
 
 
 def confirm_home(home_ok: bool) -> Callable[[str], bool]:
