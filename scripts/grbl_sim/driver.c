@@ -118,12 +118,13 @@ static void host_answer(void) {
     if (inflight_head == inflight_tail) { return; }   /* e.g. error:7 (settings reset) at power-up */
     inflight_sum -= inflight[inflight_head++];
     int k = n_answered++;
+    if (getenv("GRBLSIM_ECHO")) { fprintf(stderr, "%s <- %s", answer, lines[k].text); }
     if (is_err) { n_errors++; fprintf(stderr, "line %d: %s (%s)\n", k + 1, answer, lines[k].text); }
     if (k >= n_prelude) {
       answer_s[k - n_prelude] = (now - t0) / CPU_HZ;
     }
     host_send();
-  } else if (n_answered >= n_prelude && answer[0] != '[') {
+  } else if (getenv("GRBLSIM_ECHO") || (n_answered >= n_prelude && answer[0] != '[')) {
     fprintf(stderr, "grbl: %s\n", answer);
   }
 }
@@ -188,10 +189,12 @@ static void finish(void) {
 }
 
 static long stalls;
+static int booting = 1;
 
 /* the one call added to GRBL's protocol_execute_realtime(): the main program waits here */
 void sim_poll(void) {
   static int connected;
+  if (booting) { return; }        /* settings_restore() below syncs too */
   if (!connected) { connected = 1; host_send(); }
   if (fire_one(UINT64_MAX)) { stalls = 0; return; }
   if (n_answered == n_lines && plan_get_current_block() == NULL && !step_on && sys.state == STATE_IDLE) {
@@ -253,6 +256,7 @@ int main(int argc, char **argv) {
   inflight = calloc(n_lines + 1, sizeof(int));
   answer_s = calloc(ng + 1, sizeof(double));
   settings_restore(SETTINGS_RESTORE_ALL);  /* a valid EEPROM, so start-up prints no settings dump */
+  booting = 0;
   avr_main();                     /* GRBL's main(): never returns, sim_poll() ends the run */
   return 1;
 }
