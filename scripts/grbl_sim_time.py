@@ -122,23 +122,23 @@ def main() -> None:
             rows.append((a, b, built.moves, len(code), built.total_s, dwell, total, motion, g4, lock, idle))
             if args.chains:
                 t_ok = np.loadtxt(d / "times.txt")
-                starts, ends, est = chains_of(code, prof)
+                starts, ends, per_chain = chains_of(code, prof)
                 # a chain runs from the answer to the sync line before it (its dwell done) to the
                 # answer to the sync line after it (GRBL answers M8/M9/G4 once motion has stopped)
                 start = [float(t_ok[s]) if s >= 0 else 0.0 for s in starts]
                 sim = [(float(t_ok[e]) if e < len(code) else total) - s for e, s in zip(ends, start, strict=True)]
-                diff = np.asarray(sim) - np.asarray(est)
+                diff = np.asarray(sim) - np.asarray(per_chain)
                 print(f"{a} -> {b}: {len(ends)} chains; GRBL - pnpcam per chain: median {np.median(diff) * 1e3:.1f} ms, "
                       f"sum {diff.sum():.1f} s")
                 for k in np.argsort(-np.abs(diff))[:args.chains]:
                     e = ends[k]
-                    print(f"  chain ending at line {e + 1}: GRBL {sim[k]:.3f} s, pnpcam {est[k]:.3f} s, {diff[k] * 1e3:+.1f} ms")
+                    print(f"  chain ending at line {e + 1}: GRBL {sim[k]:.3f} s, pnpcam {per_chain[k]:.3f} s, {diff[k] * 1e3:+.1f} ms")
     print("| job | moves | program lines | pnpcam estimate | of it G4 dwells | pnpcam motion | GRBL (grbl-sim) | "
           "GRBL motion | GRBL G4 | GRBL stop lock ($1) | GRBL other | difference |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for a, b, moves, n, est, dw, total, motion, g4, lock, idle in rows:
-        print(f"| {a} -> {b} | {moves} | {n} | {est:.1f} s | {dw:.1f} s | {est - dw:.1f} s | {total:.1f} s | "
-              f"{motion:.1f} s | {g4:.1f} s | {lock:.1f} s | {idle:.1f} s | {(est / total - 1) * 100:+.2f} % |")
+    for a, b, moves, n, est_s, dw, total, motion, g4, lock, idle in rows:
+        print(f"| {a} -> {b} | {moves} | {n} | {est_s:.1f} s | {dw:.1f} s | {est_s - dw:.1f} s | {total:.1f} s | "
+              f"{motion:.1f} s | {g4:.1f} s | {lock:.1f} s | {idle:.1f} s | {(est_s / total - 1) * 100:+.2f} % |")
 
 
 if __name__ == "__main__":
