@@ -11,7 +11,7 @@ chain, then runs the planned blocks as constant-acceleration trapezoids from the
 speeds (what ``stepper.c`` executes, without its 100 Hz acceleration steps) and prints the total
 motion time.
 This script writes the motion of the default ``grbl-gantry`` program (the toolpath the G-code
-is made of), runs GRBLPLAN on it and prints both motion times (dwells excluded from both).
+is made of), runs GRBLPLAN on it and prints both motion times (dwells and pnpcam's stop delays, ``[timing] stop_delay_s``, excluded).
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ def main() -> None:
                               str(lim.max_accel_mm_s2[2]), str(prof.timing.junction_deviation_mm)],
                              input="\n".join(out) + "\n", capture_output=True, text=True, check=True)
         t_grbl = float(res.stdout.split()[0])
-        ours = float(job.timing.dur_s[(tp.kind == RAPID) | (tp.kind == FEED)].sum())
+        # motion only: the stop delay each chain ends with ([timing] stop_delay_s) is not planner.c's
+        ours = float(job.timing.dur_s[(tp.kind == RAPID) | (tp.kind == FEED)].sum()) - job.timing.chains * prof.timing.stop_delay_s
         # the harness's first chain (origin -> start position) is not in pnpcam's toolpath
         res0 = subprocess.run([exe, str(lim.max_velocity_mm_s[0]), str(lim.max_velocity_mm_s[2]), str(lim.max_accel_mm_s2[0]),
                                str(lim.max_accel_mm_s2[2]), str(prof.timing.junction_deviation_mm)],

@@ -224,3 +224,31 @@ def test_look_ahead_in_lockstep_is_the_vertex_by_vertex_pass(rows, ends_at_rest)
         vj2[0] = 0.0
     got, want = _look_ahead(vj2, reach), _look_ahead_loop(vj2, reach)
     assert got.tobytes() == want.tobytes()
+
+
+@settings(max_examples=5, deadline=None)
+@given(st.floats(0.001, 0.5))
+def test_stop_delay_ends_every_chain_in_the_build_and_the_verifier(delay_s):
+    """``[timing] stop_delay_s`` (GRBL's ``$1`` stepper idle lock): each chain's last segment
+    holds it once, the total grows by chains × delay, and the verifier's estimate of the same
+    program text grows by as much."""
+    from pnpcam.toolpath.ops import FEED, RAPID
+    from pnpcam.verify.simulate import verify_program
+
+    base = profile("grbl-gantry")
+    plain = dataclasses.replace(base, timing=dataclasses.replace(base.timing, stop_delay_s=0.0))
+    late = dataclasses.replace(base, timing=dataclasses.replace(base.timing, stop_delay_s=delay_s))
+    p = tiny_job("grbl-gantry").plan
+    a, b = build_job(p, plain), build_job(p, late)
+    assert b.program.text.splitlines()[6:] == a.program.text.splitlines()[6:]  # the same motion
+    assert a.timing.chains == b.timing.chains > 0
+    assert b.timing.total_s == pytest.approx(a.timing.total_s + b.timing.chains * delay_s, abs=1e-9)
+    extra = b.timing.dur_s - a.timing.dur_s
+    motion = (b.toolpath.kind == RAPID) | (b.toolpath.kind == FEED)
+    assert np.all(np.isclose(extra[~motion], 0.0))
+    assert np.isclose(extra, delay_s).sum() == b.timing.chains  # once per chain ...
+    last = np.nonzero(motion)[0][-1]
+    assert extra[last] == pytest.approx(delay_s)  # ... the program's last segment ends one
+    est_a = verify_program(a.program.text, plain, p).est_time_s
+    est_b = verify_program(b.program.text, late, p).est_time_s
+    assert est_b - est_a == pytest.approx(b.timing.chains * delay_s, rel=1e-6)

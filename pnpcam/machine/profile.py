@@ -42,7 +42,7 @@ PROFILE_KEYS: dict[str, tuple[str, ...]] = {
     "work_offset": ("mode", "machine_mm"),
     "serial": ("baud", "flow_control", "rx_buffer_bytes", "max_in_flight", "protocol", "checksums"),
     "timing": ("planner", "junction_deviation_mm", "square_corner_velocity_mm_s", "source", "stop_segments",
-               "max_path_velocity_mm_s", "rapids_at_feed", "junction_acceleration"),
+               "max_path_velocity_mm_s", "rapids_at_feed", "junction_acceleration", "stop_delay_s"),
 }
 
 
@@ -76,6 +76,10 @@ class TimingModel:
         junction_acceleration: the junction-deviation model's corner acceleration: ``"axes"``
             (the largest the axes allow along the corner, GRBL) or ``"block"`` (also at most the
             next block's own acceleration, Marlin).
+        stop_delay_s: time the firmware spends each time motion comes to rest (the end of every
+            chain) before it carries on: GRBL 1.1's stepper idle lock (``stepper.c``
+            ``st_go_idle()`` waits ``$1`` ms inside the step interrupt when the step segments
+            run out, before the cycle stop); 0: none.
     """
 
     planner: str
@@ -86,6 +90,7 @@ class TimingModel:
     max_path_velocity_mm_s: float = 0.0
     rapid_path_mm_min: float = 0.0
     junction_acceleration: str = "axes"
+    stop_delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -305,6 +310,7 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
             max_path_velocity_mm_s=tim.float_("max_path_velocity_mm_s", 0.0, lo=0.0, hi=5_000),
             rapid_path_mm_min=rapid_feed if tim.bool_("rapids_at_feed", False) else 0.0,
             junction_acceleration=tim.str_("junction_acceleration", "axes", choices=("axes", "block")),
+            stop_delay_s=tim.float_("stop_delay_s", 0.0, lo=0.0, hi=10),
         ),
         work_offset=wo_mode,
         work_offset_mm=_vec3(wo.vec("machine_mm", 3, [0.0, 0.0, 0.0], lo=-10_000, hi=10_000)),

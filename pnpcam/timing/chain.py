@@ -51,9 +51,10 @@ class ChainTimer:
 
     @property
     def total_s(self) -> float:
-        """Motion time of every segment so far plus the dwells."""
+        """Motion time of every segment so far, the firmware's stop delay at the end of each chain
+        (``[timing] stop_delay_s``) and the dwells."""
         if not self._a:
             return self._dwell_s
         d = segments_durations_s(np.asarray(self._a), np.asarray(self._b), np.asarray(self._feeds),
                                  np.asarray(self._rest), self.prof.timing, self.prof.limits)
-        return float(d.sum()) + self._dwell_s
+        return float(d.sum()) + sum(self._rest) * self.prof.timing.stop_delay_s + self._dwell_s

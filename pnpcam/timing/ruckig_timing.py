@@ -4,7 +4,8 @@ Motion ops between two stops (a dwell, a vacuum switch, the program start and en
 chain, timed by :func:`pnpcam.timing.planner.chain_durations_s` with the profile's
 ``[timing]`` model: ruckig's jerk-limited rest-to-rest profiles where the firmware stops at
 every vertex (``stop``), constant-acceleration look-ahead with the firmware's junction rule
-otherwise.  The verifier times a program text with the same function.
+otherwise.  The last segment of each chain also holds the firmware's stop delay (``[timing]
+stop_delay_s``: GRBL's ``$1`` stepper idle lock).  The verifier times a program text with the same function.
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ def time_toolpath(tp: Toolpath, prof: MachineProfile, start_mm: tuple[float, flo
         rest[1:] = cid[1:] != cid[:-1]
         dur[idx] = segments_durations_s(prev[idx], pos[idx], tp.feed_mm_min[idx], rest, prof.timing, prof.limits)
         n_chains = int(rest.sum())
+        # the firmware's stop delay ([timing] stop_delay_s) ends each chain: on its last segment
+        last = np.ones(len(idx), dtype=bool)
+        last[:-1] = rest[1:]
+        dur[idx[last]] += prof.timing.stop_delay_s
     in_move = tp.move >= 0
     move_dur = np.bincount(tp.move[in_move], weights=dur[in_move], minlength=tp.n_moves).astype(np.float64)
     return Timing(dur, move_dur, float(dur.sum()), n_chains)
