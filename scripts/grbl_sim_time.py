@@ -29,6 +29,7 @@ import re
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +42,27 @@ from pnpcam.machine.profile import MachineProfile, load_profile
 from pnpcam.program_text import strip_comment
 from pnpcam.timing.planner import segments_durations_s
 
+F_CPU_HZ = 16e6  # the ATmega328p's clock, the unit of GRBL's step timer
 SYNC = re.compile(r"^(M[3-9]|G4)\b")
 WORD = re.compile(r"([XYZFP])(-?[\d.]+)")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One job: pnpcam's estimate and its parts, GRBL's time and its parts (s)."""
+
+    job: str
+    moves: int
+    lines: int
+    est_s: float
+    dwell_s: float
+    stops_s: float
+    total_s: float
+    motion_s: float
+    g4_s: float
+    lock_s: float
+    idle_s: float
+    n_isr: int
 
 
 def prelude(prof: MachineProfile) -> list[str]:
@@ -60,7 +80,7 @@ def prelude(prof: MachineProfile) -> list[str]:
 def chains_of(code: list[str], prof: MachineProfile) -> tuple[list[int], list[int], list[float]]:
     """pnpcam's timing of each chain of the stripped program ``code`` (G90, mm): the index of the
     last sync line before each chain (-1 at the program start), of the sync line that ends it
-    (len(code) at the program end) and its motion time (s)."""
+    (len(code) at the program end) and its time (s): motion and the stop delay it ends with."""
     pos = start_position(prof)
     a: list[tuple[float, float, float]] = []
     b: list[tuple[float, float, float]] = []
@@ -93,7 +113,7 @@ def chains_of(code: list[str], prof: MachineProfile) -> tuple[list[int], list[in
     if not at_rest:
         chain_end.append(len(code))
     d = segments_durations_s(np.asarray(a), np.asarray(b), np.asarray(feeds), np.asarray(rest), prof.timing, prof.limits)
-    per = np.bincount(np.asarray(seg_chain), weights=d, minlength=len(chain_end))
+    per = np.bincount(np.asarray(seg_chain), weights=d, minlength=len(chain_end)) + prof.timing.stop_delay_s
     return chain_start, chain_end, per.tolist()
 
 
@@ -105,7 +125,7 @@ def main() -> None:
     ap.add_argument("--chains", type=int, default=0)
     args = ap.parse_intermixed_args()
     prof = load_profile(args.machine)
-    rows = []
+    rows: list[Row] = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         (d / "prelude.nc").write_text("\n".join(prelude(prof)) + "\n")
@@ -118,11 +138,14 @@ def main() -> None:
                                  capture_output=True, text=True, check=False)
             if res.returncode:
                 raise SystemExit(f"{args.grblsim} failed ({res.returncode}): {res.stderr[-2000:]}")
-            total, motion, g4, lock, idle = (float(x) for x in res.stdout.split()[:5])
-            rows.append((a, b, built.moves, len(code), built.total_s, dwell, total, motion, g4, lock, idle))
+            out = res.stdout.split()
+            total, motion, g4, lock, idle = (float(x) for x in out[:5])
+            n_isr = int(out[7])
+            starts, ends, per_chain = chains_of(code, prof)
+            rows.append(Row(f"{a} -> {b}", built.moves, len(code), built.total_s, dwell, len(ends) * prof.timing.stop_delay_s,
+                            total, motion, g4, lock, idle, n_isr))
             if args.chains:
                 t_ok = np.loadtxt(d / "times.txt")
-                starts, ends, per_chain = chains_of(code, prof)
                 # a chain runs from the answer to the sync line before it (its dwell done) to the
                 # answer to the sync line after it (GRBL answers M8/M9/G4 once motion has stopped)
                 start = [float(t_ok[s]) if s >= 0 else 0.0 for s in starts]
@@ -131,14 +154,24 @@ def main() -> None:
                 print(f"{a} -> {b}: {len(ends)} chains; GRBL - pnpcam per chain: median {np.median(diff) * 1e3:.1f} ms, "
                       f"sum {diff.sum():.1f} s")
                 for k in np.argsort(-np.abs(diff))[:args.chains]:
-                    e = ends[k]
-                    print(f"  chain ending at line {e + 1}: GRBL {sim[k]:.3f} s, pnpcam {per_chain[k]:.3f} s, {diff[k] * 1e3:+.1f} ms")
-    print("| job | moves | program lines | pnpcam estimate | of it G4 dwells | pnpcam motion | GRBL (grbl-sim) | "
-          "GRBL motion | GRBL G4 | GRBL stop lock ($1) | GRBL other | difference |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for a, b, moves, n, est_s, dw, total, motion, g4, lock, idle in rows:
-        print(f"| {a} -> {b} | {moves} | {n} | {est_s:.1f} s | {dw:.1f} s | {est_s - dw:.1f} s | {total:.1f} s | "
-              f"{motion:.1f} s | {g4:.1f} s | {lock:.1f} s | {idle:.1f} s | {(est_s / total - 1) * 100:+.2f} % |")
+                    print(f"  chain ending at line {ends[k] + 1}: GRBL {sim[k]:.3f} s, pnpcam {per_chain[k]:.3f} s, "
+                          f"{diff[k] * 1e3:+.1f} ms")
+    print("| job | moves | program lines | pnpcam estimate | of it G4 dwells | of it stop delays | pnpcam motion | "
+          "GRBL 1.1h (grbl-sim) | GRBL motion | GRBL G4 | GRBL stop lock ($1) | GRBL other | difference |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r.job} | {r.moves} | {r.lines} | {r.est_s:.1f} s | {r.dwell_s:.1f} s | {r.stops_s:.1f} s | "
+              f"{r.est_s - r.dwell_s - r.stops_s:.1f} s | {r.total_s:.1f} s | {r.motion_s:.1f} s | {r.g4_s:.1f} s | "
+              f"{r.lock_s:.1f} s | {r.idle_s:.1f} s | {(r.est_s / r.total_s - 1) * 100:+.2f} % |")
+    print()
+    print("| job | GRBL - pnpcam | step timer: OCR1A + 1 cycles a step interrupt | rest of the motion | "
+          "stop lock - stop delays | other (waits for lines) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        motion_est = r.est_s - r.dwell_s - r.stops_s
+        top1 = r.n_isr / F_CPU_HZ
+        print(f"| {r.job} | {r.total_s - r.est_s:+.1f} s | {top1:+.1f} s ({r.n_isr:,} interrupts) | "
+              f"{r.motion_s - motion_est - top1:+.1f} s | {r.lock_s - r.stops_s:+.1f} s | {r.idle_s + r.g4_s - r.dwell_s:+.1f} s |")
 
 
 if __name__ == "__main__":

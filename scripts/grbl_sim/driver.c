@@ -23,7 +23,7 @@
    usage: grblsim [-w RX_WINDOW] [-l LINE_TIMES_FILE] PRELUDE PROGRAM
    PRELUDE: lines sent first, untimed (settings, G10 L20); PROGRAM: the timed lines (comments and
    blank lines already removed).  Prints one line:
-     total_s motion_s dwell_s lock_s idle_s errors lines
+     total_s motion_s dwell_s lock_s idle_s errors lines step_interrupts
    motion = step timer on; dwell = in G4's delay; lock = GRBL's stepper idle lock delay at each
    full stop (stepper.c st_go_idle, $1 ms); idle = the rest (waiting for lines, M8/M9 ...).
    LINE_TIMES_FILE: for each program line the simulated time (s from the first program byte)
@@ -50,6 +50,7 @@ static int step_on;               /* Timer1 compare interrupt armed */
 static uint64_t next_step;
 static int in_isr, in_dwell;
 static uint64_t t_motion, t_dwell, t_lock, t_idle;
+static uint64_t n_step_isr;       /* step timer interrupts (each one CPU cycle longer than OCR1A) */
 
 /* host */
 typedef struct { char *text; int len; } line_t;
@@ -158,6 +159,7 @@ static int fire_one(uint64_t t_end) {
   account(t);
   if (which == 1) {
     in_isr++;
+    n_step_isr += started;
     interrupt_TIMER1_COMPA_vect();
     in_isr--;
     step_on = (TIMSK1 & (1 << OCIE1A)) != 0;
@@ -178,8 +180,8 @@ static int fire_one(uint64_t t_end) {
 
 static void finish(void) {
   double total = (now - t0) / CPU_HZ;
-  printf("%.6f %.6f %.6f %.6f %.6f %d %d\n", total, t_motion / CPU_HZ, t_dwell / CPU_HZ,
-         t_lock / CPU_HZ, t_idle / CPU_HZ, n_errors, n_lines - n_prelude);
+  printf("%.6f %.6f %.6f %.6f %.6f %d %d %llu\n", total, t_motion / CPU_HZ, t_dwell / CPU_HZ,
+         t_lock / CPU_HZ, t_idle / CPU_HZ, n_errors, n_lines - n_prelude, (unsigned long long)n_step_isr);
   if (line_times) {
     for (int k = 0; k < n_lines - n_prelude; k++) { fprintf(line_times, "%.6f\n", answer_s[k]); }
     fclose(line_times);
