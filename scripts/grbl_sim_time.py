@@ -13,7 +13,7 @@ streams the program (each line sent as soon as the unanswered lines and it fit i
 
 Each program is built as a user builds it (``python -m pnpcam build A B --machine MACHINE``, the
 bundled samples); GRBL's settings come from the profile (``$110``-``$122`` from ``[limits]``,
-``$11`` from ``[timing]``, 800 steps/mm, the rest GRBL's defaults: ``$1 = 25`` ms), and ``G10
+``$11`` from ``[timing]``, 800 steps/mm unless ``--steps-per-mm``, the rest GRBL's defaults: ``$1 = 25`` ms), and ``G10
 L20 P1`` puts the work origin so that the head starts where pnpcam's timing assumes (the grid
 origin corner at clearance height).  Printed per job: the program header's estimate, split into
 motion (with the stop delays pnpcam models) and the G4 dwells of the program, and GRBL's time,
@@ -65,11 +65,11 @@ class Row:
     n_isr: int
 
 
-def prelude(prof: MachineProfile) -> list[str]:
+def prelude(prof: MachineProfile, steps_per_mm: float) -> list[str]:
     """GRBL settings for ``prof`` and the work offset that puts the head at pnpcam's start."""
     lim = prof.limits
     v, a = lim.max_velocity_mm_s, lim.max_accel_mm_s2
-    lines = [f"${100 + i}=800" for i in range(3)]
+    lines = [f"${100 + i}={steps_per_mm:g}" for i in range(3)]
     lines += [f"${110 + i}={v[i] * 60:g}" for i in range(3)] + [f"${120 + i}={a[i]:g}" for i in range(3)]
     lines.append(f"$11={prof.timing.junction_deviation_mm:g}")
     x, y, z = start_position(prof)
@@ -123,12 +123,13 @@ def main() -> None:
     ap.add_argument("pairs", nargs="*", default=["cube", "stairs", "castle", "igloo", "wall", "pyramid", "castle", "starfish"])
     ap.add_argument("--machine", default="grbl-gantry")
     ap.add_argument("--chains", type=int, default=0)
+    ap.add_argument("--steps-per-mm", type=float, default=800.0, help="$100-$102 (default 800, as grbl_time.py)")
     args = ap.parse_intermixed_args()
     prof = load_profile(args.machine)
     rows: list[Row] = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        (d / "prelude.nc").write_text("\n".join(prelude(prof)) + "\n")
+        (d / "prelude.nc").write_text("\n".join(prelude(prof, args.steps_per_mm)) + "\n")
         for a, b in zip(args.pairs[::2], args.pairs[1::2], strict=True):
             built = build_program([a, b], args.machine, d / "job.gcode")
             code = [c for c in (strip_comment(x).strip() for x in built.text.splitlines()) if c]
