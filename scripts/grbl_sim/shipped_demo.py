@@ -12,7 +12,8 @@ through stdio, so bytes that arrive together are lost to its buffer), once per `
 reported at 1 ms) says each part took.  GRBL's documented behaviour: each move is a 0.300 s
 trapezoid (10 mm at 50 mm/s, 500 mm/s²), ``G4 P1`` waits 1 s after the motion has stopped, and
 the whole takes 1.625 s from the first step to the last (with the 25 ms stepper idle lock of the
-first stop); ``scripts/grbl_sim/`` (simulated time) gives exactly that.
+first stop); ``scripts/grbl_sim/`` (simulated time) gives 0.6015 s of motion, 1.000 s of G4 and
+two 25 ms locks on the same program.
 """
 
 from __future__ import annotations
