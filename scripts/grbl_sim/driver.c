@@ -27,7 +27,7 @@
    motion = step timer on; dwell = in G4's delay; lock = GRBL's stepper idle lock delay at each
    full stop (stepper.c st_go_idle, $1 ms); idle = the rest (waiting for lines, M8/M9 ...).
    LINE_TIMES_FILE: for each program line the simulated time (s from the first program byte)
-   its answer arrived.
+   its answer arrived.  GRBLSIM_ECHO=1 in the environment prints every answer to stderr.
 */
 #include <stdio.h>
 #include <stdlib.h>
