@@ -194,6 +194,7 @@ class JobChoice:
                 "why": self.why, "placements_scored": self.scored,
                 "placements_timed": [p.to_dict() for p in self.timed],
                 "strategies": list(self.strategies), "strategy": self.plan.strategy,
+                "sequence": None if self.choice is None else self.choice.kept.split(": ")[-1],
                 "estimates_s": [{"placement": i, "strategy": s, "s": round(t, 1)} for i, s, t in self.times_s],
                 "rotate": self.rotate, "by_time": self.by_time,
                 "turn_hint": None if self.turn_hint is None else

@@ -2,7 +2,9 @@
 
 Candidates: the strategy's own sequence (``--objective cost``), the stage-wise re-pairing of
 :mod:`pnpcam.order.timepair` and, for LOS, LOS with its stages chosen by time
-(:mod:`pnpcam.order.timestages`).  Each is turned into its toolpath and timed with the profile's
+(:mod:`pnpcam.order.timestages`) and that sequence with its moves relocated within their stages
+by estimated empty travel (:mod:`pnpcam.order.relocate`, a local improvement of its greedy
+order; named ``stages by time, relocated``).  Each is turned into its toolpath and timed with the profile's
 planner model — the same estimate ``build`` prints — and the fastest is kept, so the time
 objective is never slower than the strategy's order by that estimate.  With overlapped motion
 the candidates are compared with straight travels only (no detours, a fifth of the work, named
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 
 from pnpcam.job import TwoCoreWalk, start_position
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.order.relocate import relocated
 from pnpcam.order.timepair import time_pairing
 from pnpcam.order.timestages import MAX_MOVES, time_stages
 from pnpcam.parallel import both
@@ -73,14 +76,19 @@ def _candidates(plan: Plan, prof: MachineProfile, budget: Budget, quick_always: 
         return travels, time_toolpath(travels_toolpath(p, prof, travels), prof, start).total_s
 
     def staged() -> list[Candidate]:
-        """The stages-by-time candidate (if tried and executable), timed with straight travels
-        if the motion overlaps."""
+        """The stages-by-time candidate (if tried and executable) and the same with its moves
+        relocated within their stages (:mod:`pnpcam.order.relocate`, when that changes it),
+        timed with straight travels if the motion overlaps."""
         if not staging:
             return []
         s = time_stages(plan, prof)
         if s.replay_violation() is not None:
             return []
-        return [("stages by time", s, quick(s) if overlap else None)]
+        out: list[Candidate] = [("stages by time", s, quick(s) if overlap else None)]
+        r = relocated(s, prof)
+        if r is not s and r.replay_violation() is None:
+            out.append(("stages by time, relocated", r, quick(r) if overlap else None))
+        return out
 
     def the_rest() -> list[Candidate]:
         """The strategy order and the re-pairing, timed with straight travels if the motion
