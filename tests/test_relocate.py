@@ -77,3 +77,19 @@ def test_relocated_keeps_the_planners_invariants(src, dst, which):
     assert np.array_equal(q.world_final(), p.world_final())
     job = build_job(q, prof)
     assert verify_program(job.program.text, prof, q).ok
+
+
+def test_stages_past_the_caps_keep_their_order(monkeypatch):
+    """Stages above MAX_STAGE moves, and stages past the work cap, are left as they are."""
+    from jobs import sample_job
+
+    import pnpcam.order.relocate as relocate
+
+    prof = profile("grbl-gantry")
+    base = time_stages(sample_job("grbl-gantry", "eiger", "stairs").plan, prof)
+    assert relocated(base, prof) is not base  # the sample job has stages worth relocating
+    monkeypatch.setattr(relocate, "MAX_STAGE", 2)
+    assert relocated(base, prof) is base
+    monkeypatch.setattr(relocate, "MAX_STAGE", 400)
+    monkeypatch.setattr(relocate, "MAX_WORK", 0)
+    assert relocated(base, prof) is base

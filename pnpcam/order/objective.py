@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from pnpcam.job import TwoCoreWalk, start_position
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.order.relocate import MAX_MOVES as RELOCATE_MAX_MOVES
 from pnpcam.order.relocate import relocated
 from pnpcam.order.timepair import time_pairing
 from pnpcam.order.timestages import MAX_MOVES, time_stages
@@ -85,7 +86,7 @@ def _candidates(plan: Plan, prof: MachineProfile, budget: Budget, quick_always: 
         if s.replay_violation() is not None:
             return []
         out: list[Candidate] = [("stages by time", s, quick(s) if overlap else None)]
-        r = relocated(s, prof)
+        r = relocated(s, prof) if plan.n_moves <= RELOCATE_MAX_MOVES else s
         if r is not s and r.replay_violation() is None:
             out.append(("stages by time, relocated", r, quick(r) if overlap else None))
         return out

@@ -16,7 +16,9 @@ from the seat before it and out of it to the next stage's first pick counted wit
 of the stage each lands in.  The pairs stay the same; the stages stay the same sets, so every
 move is placed once and each stage, its moves independent, is executable in any order (the
 sequence is replayed again before it is kept: :mod:`pnpcam.order.objective`).  Stages of
-dependent moves and stages of more than :data:`MAX_STAGE` moves keep their order.
+dependent moves, stages of more than :data:`MAX_STAGE` moves and the stages past
+:data:`MAX_WORK` keep their order (``fastest`` does not try it on plans of more than
+:data:`MAX_MOVES` moves: its candidate costs a second straight-travel timing).
 """
 
 from __future__ import annotations
@@ -37,8 +39,14 @@ MAX_RUN = 3
 MIN_GAIN_S = 1e-6
 #: at most this many relocations per move of a stage
 ROUNDS_PER_MOVE = 2
-#: larger stages keep their order (the search holds a few stage × stage matrices)
-MAX_STAGE = 1500
+#: larger stages keep their order: one stage's search takes ~m³ steps (measured: 0.03 s at 186
+#: moves, 0.27 s at 400, 6.4 s at 887)
+MAX_STAGE = 400
+#: plans with more moves are not relocated (``fastest`` does not make the candidate)
+MAX_MOVES = 5_000
+#: the stages relocated in one plan hold at most this much work (the sum of m³ over them, ~1 s);
+#: later stages keep their order
+MAX_WORK = 2 * 10**8
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -125,11 +133,13 @@ def relocated(plan: Plan, prof: MachineProfile) -> Plan:
         np.add.at(h, (seq.places[st, 0], seq.places[st, 1]), 1)
     order = np.arange(n)
     changed = False
+    work = 0
     for s, st in enumerate(stages):
         p, q = seq.picks[order[st]], seq.places[order[st]]
         m = len(st)
-        if m < 3 or m > MAX_STAGE or not independent(p, q):
+        if m < 3 or m > MAX_STAGE or work + m**3 > MAX_WORK or not independent(p, q):
             continue
+        work += m**3
         cost = empty_times_s(most[s], prof, q, p)
         if s > 0:
             last = seq.places[order[stages[s - 1][-1]]]
