@@ -13,7 +13,7 @@ streams the program (each line sent as soon as the unanswered lines and it fit i
 
 Each program is built as a user builds it (``python -m pnpcam build A B --machine MACHINE``, the
 bundled samples); GRBL's settings come from the profile (``$110``-``$122`` from ``[limits]``,
-``$11`` from ``[timing]``, 800 steps/mm unless ``--steps-per-mm``, the rest GRBL's defaults: ``$1 = 25`` ms), and ``G10
+``$11`` and ``$1`` from ``[timing]`` (``$1=255`` where ``stop_delay_s`` is 0), 800 steps/mm unless ``--steps-per-mm``, the rest GRBL's defaults), and ``G10
 L20 P1`` puts the work origin so that the head starts where pnpcam's timing assumes (the grid
 origin corner at clearance height).  Printed per job: the program header's estimate, split into
 motion (with the stop delays pnpcam models) and the G4 dwells of the program, and GRBL's time,
@@ -72,6 +72,8 @@ def prelude(prof: MachineProfile, steps_per_mm: float) -> list[str]:
     lines = [f"${100 + i}={steps_per_mm:g}" for i in range(3)]
     lines += [f"${110 + i}={v[i] * 60:g}" for i in range(3)] + [f"${120 + i}={a[i]:g}" for i in range(3)]
     lines.append(f"$11={prof.timing.junction_deviation_mm:g}")
+    # $1 as the profile's stop delay assumes (255: steppers kept enabled, no delay at a stop)
+    lines.append(f"$1={round(prof.timing.stop_delay_s * 1000) if prof.timing.stop_delay_s else 255}")
     x, y, z = start_position(prof)
     lines.append(f"G10 L20 P1 X{x:g} Y{y:g} Z{z:g}")
     return lines

@@ -22,7 +22,7 @@ from pnpcam.stream import preflight as pf
 
 GRBL_SETTINGS = (
     "[MSG:'$H'|'$X' to unlock]\r\n"
-    "$0=10\r\n$1=25\r\n$2=0\r\n$3=0\r\n$4=0\r\n$5=0\r\n$6=0\r\n$10=1\r\n$11=0.010\r\n$12=0.002\r\n"
+    "$0=10\r\n$1=255\r\n$2=0\r\n$3=0\r\n$4=0\r\n$5=0\r\n$6=0\r\n$10=1\r\n$11=0.010\r\n$12=0.002\r\n"
     "$13=0\r\n$20=1\r\n$21=0\r\n$22=1\r\n$23=0\r\n$24=25.000\r\n$25=500.000\r\n$26=250\r\n"
     "$27=1.000\r\n$30=1000\r\n$31=0\r\n$32=0\r\n"
     "$100=250.000\r\n$101=250.000\r\n$102=250.000\r\n"
@@ -191,6 +191,30 @@ def test_status_report_mask(mask: int, mpos: bool, buf: bool) -> None:
 def test_grbl_gantry_with_its_documented_settings_passes() -> None:
     assert pf.check(grbl(), profile("grbl-gantry"), extent("grbl-gantry")) == ()
     assert pf.queries(profile("grbl-gantry")) == ("$$", "$#", "$G")
+
+
+@pytest.mark.parametrize(("lock_ms", "delay_s", "warned"), [
+    (255, 0.0, False),     # the profile's $1=255: steppers held, no delay at a stop
+    (25, 0.0, True),       # GRBL's default: disabled at every stop, 25 ms a stop the estimate lacks
+    (25, 0.025, False),    # a profile that models GRBL's default
+    (255, 0.025, True),    # the estimate counts a delay GRBL does not wait
+    (50, 0.025, True),
+])
+def test_stepper_idle_lock_against_the_stop_delay(lock_ms: int, delay_s: float, warned: bool) -> None:
+    prof = profile("grbl-gantry")
+    prof = dataclasses.replace(prof, timing=dataclasses.replace(prof.timing, stop_delay_s=delay_s))
+    f = pf.check(grbl({1: lock_ms}), prof, extent("grbl-gantry"))
+    assert [x.setting for x in f] == (["$1"] if warned else [])
+    if warned:
+        assert not f[0].fatal and f[0].value == str(lock_ms)
+        assert f"stop_delay_s = {0.0 if lock_ms == 255 else lock_ms / 1000:g}" in f[0].message
+        assert ("disables the steppers" in f[0].message) == (lock_ms != 255)
+
+
+def test_junction_deviation_against_the_profile() -> None:
+    f = pf.check(grbl({11: 0.02}), profile("grbl-gantry"), extent("grbl-gantry"))
+    assert [(x.setting, x.value, x.needed, x.fatal) for x in f] == [("$11", "0.02", "0.01", False)]
+    assert "send $11=0.01" in f[0].message and "junction_deviation_mm = 0.02" in f[0].message
 
 
 def test_g54_z_window_from_the_formula() -> None:

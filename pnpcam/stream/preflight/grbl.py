@@ -270,7 +270,41 @@ def check_grbl(st: GrblSettings, prof: MachineProfile, ext: ProgramExtent) -> li
             out.append(Finding("$110/$111", num(top), f"at least {num(prof.rapid_feed_mm_min)} mm/min", True,
                                "the profile's motion.rapid_feed_mm_min is faster than both X and Y allow; "
                                f"lower it to {num(top)}"))
+    out += _grbl_timing(s, prof)
     out += _grbl_travel(st, prof, ext, INCH_MM if inch else 1.0)
+    return out
+
+
+#: ``$1`` that keeps the steppers enabled (grbl stepper.c ``st_go_idle()``: no ``delay_ms($1)``
+#: and no disable when ``settings.stepper_idle_lock_time == 0xff``)
+KEEP_ENABLED = 255
+
+
+def _grbl_timing(s: dict[int, float], prof: MachineProfile) -> list[Finding]:
+    """Warnings where GRBL's ``$1`` (stepper idle lock, ms) or ``$11`` (junction deviation, mm)
+    differ from what the profile's timing model assumes (``timing.stop_delay_s``,
+    ``timing.junction_deviation_mm``): the program runs, but not in the estimated time."""
+    out: list[Finding] = []
+    tim = prof.timing
+    delay_s = tim.stop_delay_s
+    lock = s.get(1)
+    if lock is not None:
+        want = KEEP_ENABLED if delay_s == 0 else round(delay_s * 1000.0)
+        if round(lock) != want:
+            got_s = 0.0 if round(lock) == KEEP_ENABLED else lock / 1000.0
+            hold = ("" if round(lock) == KEEP_ENABLED else
+                    "GRBL disables the steppers after every full stop (each vacuum switch and dwell), "
+                    "where an axis can drift or lose microsteps when they are enabled again; ")
+            out.append(Finding("$1", num(lock), str(want), False,
+                               f"{hold}the estimate assumes {num(delay_s * 1000.0)} ms at each full stop, GRBL "
+                               f"waits {num(got_s * 1000.0)} ms; send $1={want}, or set timing.stop_delay_s = "
+                               f"{num(got_s)} in {prof.source}"))
+    jd = s.get(11)
+    if tim.planner == "junction_deviation" and jd is not None and abs(jd - tim.junction_deviation_mm) > EPS_MM:
+        out.append(Finding("$11", num(jd), num(tim.junction_deviation_mm), False,
+                           "GRBL's junction deviation differs from the profile's, so the corner speeds and "
+                           f"the estimated time do not hold; send $11={num(tim.junction_deviation_mm)}, or set "
+                           f"timing.junction_deviation_mm = {num(jd)} in {prof.source}"))
     return out
 
 
