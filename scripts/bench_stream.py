@@ -6,18 +6,27 @@ machine s: an "instant" controller, so every microsecond of the sender shows; ru
 of its own, as a controller is another device), several ways:
 
 * ``bare``: a minimal character-counting sender (the GRBL wiki's stream.py loop: send while the
-  unanswered bytes fit in 127, pop one line per ``ok``) on the program's lines — no tracking, no
-  journal, no guards: the baseline;
+  unanswered bytes fit in 127, pop one line per ``ok``, pyserial ``readline``) on the program's
+  lines — no tracking, no journal, no guards: the baseline;
+* ``own``: pnpcam's streamer on the same lines, taken as proven with no hazard (no guards, no
+  barriers: the same bytes as ``bare``), the journal in memory — the sender's own work;
+* ``bare+guards`` / ``own+guards``: the same two on the program with its guard lines;
 * ``shipped``: pnpcam's streamer as ``pnpcam stream`` runs it — the program proven by the
   verifier, its rejection hazards guarded (:mod:`pnpcam.stream.guards`), execution tracking,
   the journal file on disk (:class:`~pnpcam.stream.journal.JournalFile`);
-* ``shipped, journal in memory``: the same without the file (what the writes cost);
 * ``unproven (--no-verify)``: no world to prove guards on, so the blunt barriers.
 
-Each way runs ``--repeat`` times (default 3), interleaved; the table shows medians.  The
-streaming phase is timed from the first program line sent to the last answer (the handshake,
-the same for every sender, is left out).  Fill is the bytes of sent, unanswered lines, averaged
-over that time ("time") and over the sender's turns, one per answer ("turns").
+Each way runs ``--repeat`` times (default 5), interleaved; the table shows medians and, for the
+sender's CPU, the spread of the ratios paired within a round.  The streaming phase is timed from
+the first program line sent to the last answer (the handshake, the same for every sender, is
+left out); the CPU is the sending process's (``time.process_time``: user + system, the fake runs
+in a process of its own) over that phase.  Fill is the bytes of sent, unanswered lines, averaged
+over that time ("time") and over the sender's turns, one per answer ("turns").  "Off the pty":
+the same loops against a port object that answers ``ok`` at once (no system calls), µs a line.
+
+``--against TREE`` runs, in each round, the streamer of another checkout (``TREE``, e.g. an
+unpacked ``git archive`` of the base commit) and this one's in turn, each in a process of its
+own, and prints both tables: before/after figures from one run.
 
 Run: ``python scripts/bench_stream.py`` (about a minute). Prints a Markdown table.
 """
@@ -26,9 +35,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import multiprocessing
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -119,14 +131,25 @@ def _bare(port: serial.Serial, lines: tuple[str, ...]) -> tuple[float, float, fl
         port.close()
 
 
+class _TimedStreamer(Streamer):
+    """The shipped streamer, with the CPU time of its send loop (first program line sent to the
+    last answer: what :func:`_bare` times) taken in this, the sending, process."""
+
+    loop_cpu_s = 0.0
+
+    def _loop(self, n: int) -> None:
+        c0 = time.process_time()
+        try:
+            super()._loop(n)
+        finally:
+            self.loop_cpu_s = time.process_time() - c0
+
+
 def shipped(prof: MachineProfile, out: Outgoing, unguarded: frozenset[int] | None, text: str,
             journal_file: Path | None, time_scale: float = 1e-5) -> tuple[float, float, float, float, float, int]:
-    """(streaming s, CPU s of the whole run, time-weighted fill, per-turn fill, s in the journal
-    writes, journal writes)."""
-    s = prof.serial
-    cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, timeout_s=10, startup_wait_s=0.0,
-                       messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
-                       link=prof.dialect.link, status_s=0.25)
+    """(streaming s, CPU s of the send loop, time-weighted fill, per-turn fill, s in the journal
+    writes, journal writes); with ``journal_file`` None the journal stays in memory."""
+    cfg = _config(prof)
     writes = [0]
     spent = [0.0]
     jf = JournalFile(journal_file) if journal_file is not None else None
@@ -143,15 +166,15 @@ def shipped(prof: MachineProfile, out: Outgoing, unguarded: frozenset[int] | Non
     with external_fake(time_scale) as path:
         port = serial.Serial(path, 115200, timeout=0.05)
         try:
-            c0 = time.process_time()
-            res = Streamer(port, cfg).stream(job)
-            cpu = time.process_time() - c0
+            streamer = _TimedStreamer(port, cfg)
+            res = streamer.stream(job)
         finally:
             port.close()
             if jf is not None:
                 jf.close()
     assert res.lines_acked == len(out.text), res
-    return res.streaming_s, cpu, res.time_fill_bytes, res.mean_fill_bytes, spent[0], writes[0]
+    return (res.streaming_s, streamer.loop_cpu_s, res.time_fill_bytes, res.mean_fill_bytes, spent[0],
+            writes[0])
 
 
 class _InstantPort:
@@ -174,9 +197,12 @@ class _InstantPort:
         self.answers.clear()
 
 
-def in_process_cpu(lines: tuple[str, ...], prof: MachineProfile, g: Any, text: str) -> tuple[float, float]:
+def in_process_cpu(out: Outgoing, unguarded: frozenset[int] | None, prof: MachineProfile,
+                   text: str) -> tuple[float, float]:
     """µs a line of (the bare loop, pnpcam's streamer with tracking and a journal sink that
-    serialises each record) against :class:`_InstantPort`, best of 5."""
+    serialises each record) on ``out`` against :class:`_InstantPort`, best of 5."""
+    lines = out.text
+
     def bare_loop() -> float:
         port = _InstantPort()
         data = [(ln + "\n").encode("ascii") for ln in lines]
@@ -194,31 +220,40 @@ def in_process_cpu(lines: tuple[str, ...], prof: MachineProfile, g: Any, text: s
                 acked += 1
         return time.perf_counter() - t0
 
-    s = prof.serial
-    cfg = StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, timeout_s=10, startup_wait_s=0.0,
-                       messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
-                       link=prof.dialect.link, status_s=0.25)
+    cfg = _config(prof)
 
     def save_journal(j: Journal) -> None:
         json.dumps(to_dict(j)).encode()  # the work of a journal write, without the file
 
     def pnpcam_loop() -> float:
-        job = Job(g.out, facts(g.out, prof, unguarded=g.unguarded), cells_by_move(text),
-                  Journal("job.gcode", program_hash(text), prof.name, g.out.n_moves),
-                  save_journal)
+        job = Job(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
+                  Journal("job.gcode", program_hash(text), prof.name, out.n_moves), save_journal)
         return Streamer(_InstantPort(), cfg).stream(job).streaming_s
 
     n = len(lines)
     return (min(bare_loop() for _ in range(5)) / n * 1e6, min(pnpcam_loop() for _ in range(5)) / n * 1e6)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--timed", type=float, default=0.0, metavar="SCALE",
-                    help="also stream once to a fake running at SCALE real s per machine s (e.g. 0.002): "
-                         "if the sender never starves the planner, both senders take the same time")
-    args = ap.parse_args()
+def _config(prof: MachineProfile) -> StreamConfig:
+    s = prof.serial
+    return StreamConfig(protocol=s.protocol, rx_buffer_bytes=s.rx_buffer_bytes, timeout_s=10, startup_wait_s=0.0,
+                        messages=prof.dialect.messages, stream_alone=prof.dialect.stream_alone,
+                        link=prof.dialect.link, status_s=0.25)
+
+
+#: the rows of the table: key, name, and the bare row of the same lines (CPU compared with it)
+ROWS = (
+    ("bare", "bare character counting, program lines (baseline)", "bare"),
+    ("own", "pnpcam, program lines: tracking, no guards, journal in memory", "bare"),
+    ("bare+guards", "bare character counting, program + guard lines", "bare+guards"),
+    ("own+guards", "pnpcam, program + guard lines: guards + tracking, journal in memory", "bare+guards"),
+    ("shipped", "pnpcam as shipped: guards + tracking + journal file", "bare+guards"),
+    ("unproven", "pnpcam unproven (--no-verify): blunt barriers, no guards, journal file", "bare"),
+)
+
+
+def measure(repeat: int, timed: float) -> dict[str, Any]:
+    """Every figure of the table, ``repeat`` interleaved rounds in this process."""
     prof = load_profile("grbl-gantry")
     job = sample_job("grbl-gantry", "castle", "starfish")
     text = job.program.text
@@ -230,70 +265,136 @@ def main() -> None:
     g = guard_for(prof, out, by_file_line(out, {h.line: h.guard for h in rep.hazards}))
     facts(g.out, prof, unguarded=g.unguarded)
     t_guard = time.perf_counter() - t0
-    n_guard = sum(g.is_guard)
-    bytes_plain = sum(len(x) + 1 for x in out.text)
-    bytes_guarded = sum(len(x) + 1 for x in g.out.text)
-    rows: dict[str, list[tuple[float, ...]]] = {k: [] for k in ("bare", "bare+guards", "shipped", "unproven")}
+    proven: frozenset[int] = frozenset()  # the plain lines taken as proven with no hazard: no barriers
+    rows: dict[str, list[tuple[float, ...]]] = {k: [] for k, _, _ in ROWS}
     with tempfile.TemporaryDirectory() as d:
-        for _ in range(args.repeat):  # interleaved, so that the load of the machine hits all alike
+        for _ in range(repeat):  # interleaved, so that the load of the machine hits all alike
             sp, cpu, tf, pf = bare(out.text)
             rows["bare"].append((sp, cpu, tf, pf, 0.0, 0))
+            rows["own"].append(shipped(prof, out, proven, text, None))
             sp, cpu, tf, pf = bare(g.out.text)
             rows["bare+guards"].append((sp, cpu, tf, pf, 0.0, 0))
+            rows["own+guards"].append(shipped(prof, g.out, g.unguarded, text, None))
             rows["shipped"].append(shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json"))
             rows["unproven"].append(shipped(prof, out, None, text, Path(d) / "unproven.stream.json"))
-    med = {k: tuple(statistics.median(r[i] for r in v) for i in range(6)) for k, v in rows.items()}
-    print(f"# Streaming {len(out.text):,} program lines to the instant fake GRBL (median of {args.repeat})\n")
-    print(f"guards: {n_guard:,} lines ({100 * n_guard / len(out.text):.0f} % more lines, "
-          f"{100 * (bytes_guarded - bytes_plain) / bytes_plain:.0f} % more bytes); before streaming (not timed "
-          f"below): the verifier with hazards {t_verify:.2f} s (run in any case), guards + line facts "
-          f"{t_guard:.2f} s\n")
-    print("| sender | lines sent | streaming s | sender CPU s | fill, time (of 127) | fill, turns (of 127) "
-          "| journal writes (s in them) |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    names = {"bare": "bare character counting, program lines (baseline)",
-             "bare+guards": "bare character counting, program + guard lines",
-             "shipped": "pnpcam: guards + tracking + journal file",
-             "unproven": "pnpcam unproven (--no-verify): blunt barriers, no guards"}
-    for k, name in names.items():
-        sp, cpu, tf, pf, js, w = med[k]
-        n = len(out.text) if k in ("bare", "unproven") else len(g.out.text)
-        print(f"| {name} | {n:,} | {sp:.2f} | {cpu:.2f} | {tf:.0f} ({100 * tf / RX:.0f} %) "
-              f"| {pf:.0f} ({100 * pf / RX:.0f} %) | {int(w):,} ({js:.3f} s) |")
-    b, bg, sh = med["bare"][0], med["bare+guards"][0], med["shipped"][0]
-    paired = statistics.median(p[0] / q[0] - 1 for p, q in zip(rows["shipped"], rows["bare+guards"], strict=True))
-    cpu_bare, cpu_ship = in_process_cpu(g.out.text, prof, g, text)
-    extra = (cpu_ship - cpu_bare) * len(g.out.text) / 1e6
-    print(f"\n- tracking + journal: pnpcam {sh:.2f} s against {bg:.2f} s for a bare sender of the same lines "
-          f"(median of the paired runs' ratios {100 * paired:+.1f} %; the run-to-run spread on this shared machine "
-          f"is ±10 %); of that the journal writes {med['shipped'][4]:.3f} s "
-          f"({100 * med['shipped'][4] / sh:.1f} % of pnpcam's streaming time)")
-    print(f"- the sender's own work, without a pty (a port object that answers ok at once): {cpu_ship:.1f} µs a line "
-          f"for pnpcam's streamer against {cpu_bare:.1f} µs for the bare loop: {extra:.2f} s on "
-          f"{len(g.out.text):,} lines, {100 * extra / sh:.1f} % of pnpcam's streaming time here")
-    print(f"- guard lines: a bare sender takes {bg:.2f} s with them against {b:.2f} s without "
-          f"({100 * (bg - b) / b:+.0f} %): more lines for the link, no motion for the machine")
-    cfg = StreamConfig(protocol="char-count", rx_buffer_bytes=prof.serial.rx_buffer_bytes, timeout_s=10,
-                       startup_wait_s=0.0, messages=prof.dialect.messages, link=prof.dialect.link)
     with external_fake(1e-5) as path:
         port = serial.Serial(path, 115200, timeout=0.05)
         try:
             t0 = time.perf_counter()
-            Streamer(port, cfg).check(g.out)
+            Streamer(port, dataclasses.replace(_config(prof), stream_alone=())).check(g.out)
             t_check = time.perf_counter() - t0
         finally:
             port.close()
-    baud_s = bytes_guarded * 10 / prof.serial.baud  # 8N1: 10 bits a byte
-    print(f"- GRBL check-mode pass (pre-flight, default before a new job): {t_check:.2f} s here for "
-          f"{len(g.out.text):,} lines; on a real link at least {baud_s:.0f} s ({bytes_guarded:,} bytes at "
-          f"{prof.serial.baud:,} baud), {100 * baud_s / rep.est_time_s:.2f} % of the job's "
-          f"{rep.est_time_s / 3600:.2f} h")
-    if args.timed > 0:
-        b_t = bare(out.text, args.timed)[0]
+    res: dict[str, Any] = {
+        "rows": rows, "n_plain": len(out.text), "n_guarded": len(g.out.text),
+        "n_guard": sum(g.is_guard), "bytes_plain": sum(len(x) + 1 for x in out.text),
+        "bytes_guarded": sum(len(x) + 1 for x in g.out.text), "t_verify": t_verify, "t_guard": t_guard,
+        "per_line_us": {"plain": in_process_cpu(out, proven, prof, text),
+                        "guarded": in_process_cpu(g.out, g.unguarded, prof, text)},
+        "t_check": t_check, "est_time_s": rep.est_time_s, "baud": prof.serial.baud, "timed": None}
+    if timed > 0:
+        b_t = bare(out.text, timed)[0]
         with tempfile.TemporaryDirectory() as d:
-            p_t = shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json", args.timed)[0]
-        print(f"- timed fake ({args.timed:g} real s per machine s): bare sender {b_t:.2f} s, pnpcam {p_t:.2f} s "
+            p_t = shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json", timed)[0]
+        res["timed"] = (timed, b_t, p_t)
+    return res
+
+
+def _spread(xs: list[float]) -> str:
+    return f"{min(xs):+.0f}…{max(xs):+.0f}" if len(xs) > 1 else ""
+
+
+def report(m: dict[str, Any], title: str) -> None:
+    """Print ``m`` (from :func:`measure`, or several merged) as a Markdown table and notes."""
+    rows = m["rows"]
+    repeat = len(rows["bare"])
+    med = {k: tuple(statistics.median(r[i] for r in v) for i in range(6)) for k, v in rows.items()}
+    print(f"# {title}: streaming {m['n_plain']:,} program lines to the instant fake GRBL (median of {repeat})\n")
+    print(f"guards: {m['n_guard']:,} lines ({100 * m['n_guard'] / m['n_plain']:.0f} % more lines, "
+          f"{100 * (m['bytes_guarded'] - m['bytes_plain']) / m['bytes_plain']:.0f} % more bytes); before streaming "
+          f"(not timed below): the verifier with hazards {m['t_verify']:.2f} s (run in any case), guards + line facts "
+          f"{m['t_guard']:.2f} s\n")
+    print("| sender | lines sent | streaming s | send-loop CPU s | CPU against the bare sender of the same lines "
+          "(median, spread %) | fill, time (of 127) | fill, turns (of 127) | journal writes (s in them) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for k, name, base in ROWS:
+        sp, cpu, tf, pf, js, w = med[k]
+        n = m["n_plain"] if k in ("bare", "own", "unproven") else m["n_guarded"]
+        ratios = [100 * (p[1] / q[1] - 1) for p, q in zip(rows[k], rows[base], strict=True)]
+        vs = "—" if k == base else f"{statistics.median(ratios):+.1f} % ({_spread(ratios)})"
+        print(f"| {name} | {n:,} | {sp:.2f} | {cpu:.3f} | {vs} | {tf:.0f} ({100 * tf / RX:.0f} %) "
+              f"| {pf:.0f} ({100 * pf / RX:.0f} %) | {int(w):,} ({js:.3f} s) |")
+    print()
+    for k, base in (("own", "bare"), ("own+guards", "bare+guards"), ("shipped", "bare+guards")):
+        walls = [100 * (p[0] / q[0] - 1) for p, q in zip(rows[k], rows[base], strict=True)]
+        print(f"- wall time, {k} against {base}: median of the paired ratios {statistics.median(walls):+.1f} % "
+              f"(spread {_spread(walls)} %)")
+    for which, (b_us, p_us) in m["per_line_us"].items():
+        print(f"- off the pty (a port object that answers ok at once), {which} lines: {p_us:.2f} µs a line for "
+              f"pnpcam's streamer against {b_us:.2f} µs for the bare loop")
+    baud_s = m["bytes_guarded"] * 10 / m["baud"]  # 8N1: 10 bits a byte
+    print(f"- GRBL check-mode pass (pre-flight, default before a new job): {m['t_check']:.2f} s here for "
+          f"{m['n_guarded']:,} lines; on a real link at least {baud_s:.0f} s ({m['bytes_guarded']:,} bytes at "
+          f"{m['baud']:,} baud), {100 * baud_s / m['est_time_s']:.2f} % of the job's {m['est_time_s'] / 3600:.2f} h")
+    if m["timed"] is not None:
+        scale, b_t, p_t = m["timed"]
+        print(f"- timed fake ({scale:g} real s per machine s): bare sender {b_t:.2f} s, pnpcam {p_t:.2f} s "
               f"({100 * (p_t - b_t) / b_t:+.1f} %): the planner is kept fed")
+
+
+def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One result from rounds run in separate processes (medians of the scalar timings)."""
+    m = dict(parts[0])
+    m["rows"] = {k: [r for p in parts for r in p["rows"][k]] for k in parts[0]["rows"]}
+    for key in ("t_verify", "t_guard", "t_check"):
+        m[key] = statistics.median(p[key] for p in parts)
+    m["per_line_us"] = {w: tuple(statistics.median(p["per_line_us"][w][i] for p in parts) for i in range(2))
+                        for w in parts[0]["per_line_us"]}
+    m["timed"] = next((p["timed"] for p in parts if p["timed"] is not None), None)
+    return m
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--timed", type=float, default=0.0, metavar="SCALE",
+                    help="also stream once to a fake running at SCALE real s per machine s (e.g. 0.002): "
+                         "if the sender never starves the planner, both senders take the same time")
+    ap.add_argument("--against", type=Path, metavar="TREE",
+                    help="a checkout of another pnpcam (e.g. `git worktree add /tmp/before main`): each round "
+                         "runs that tree's streamer and this one's in turn, each in a process of its own, and "
+                         "both tables are printed (before = TREE, after = this tree)")
+    ap.add_argument("--json", action="store_true", help="print the raw figures as JSON (for --against)")
+    args = ap.parse_args()
+    if args.against is None:
+        m = measure(args.repeat, args.timed)
+        if args.json:
+            print(json.dumps(m))
+        else:
+            report(m, "pnpcam")
+        return
+    here = Path(__file__).resolve().parents[1]
+    parts: dict[str, list[dict[str, Any]]] = {"before": [], "after": []}
+    for i in range(args.repeat):
+        for name, tree in (("before", args.against.resolve()), ("after", here)):
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--repeat", "1", "--json"]
+            if i == 0 and args.timed > 0:
+                cmd += ["--timed", str(args.timed)]
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            done = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+            parts[name].append(json.loads(done.stdout))
+    for name, tree in (("before", args.against.resolve()), ("after", here)):
+        report(_merge(parts[name]), f"{name} ({tree})")
+        print()
+    cpu = {name: [r["rows"]["own"][0][1] / r["rows"]["bare"][0][1] - 1 for r in parts[name]] for name in parts}
+    cpu_g = {name: [r["rows"]["own+guards"][0][1] / r["rows"]["bare+guards"][0][1] - 1 for r in parts[name]]
+             for name in parts}
+    for name in parts:
+        print(f"- {name}: send-loop CPU against the bare sender, program lines "
+              f"{100 * statistics.median(cpu[name]):+.1f} % (rounds: "
+              f"{', '.join(f'{100 * x:+.0f}' for x in cpu[name])}); with the guard lines "
+              f"{100 * statistics.median(cpu_g[name]):+.1f} % (rounds: "
+              f"{', '.join(f'{100 * x:+.0f}' for x in cpu_g[name])})")
 
 
 if __name__ == "__main__":
