@@ -15,6 +15,7 @@ and pyserial's ``SerialException``, by class name) raise :class:`PortLost`.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from typing import Protocol
 
@@ -82,11 +83,54 @@ class Reader:
         self.garbled = 0  # garbled answers since the last readable answer to a line
         self.seen_interrupts = 0  # Ctrl-C presses the caller has looked at
         self._ok = {t: Answer(Kind.OK, t) for t in link.ok}  # one answer object each, reused
+        # pyserial's readline reads a byte at a time (a select and a read each); a port that can
+        # say what it holds (``in_waiting``) is read whole and split here instead
+        self._read: Callable[[int], bytes] | None = (
+            getattr(port, "read", None) if hasattr(type(port), "in_waiting") else None)
+        self.lines: deque[bytes] = deque()  # complete lines read and not yet returned
+        self._rest = b""  # a line's start, its end not yet received
+
+    def _raw(self) -> bytes:
+        """One raw line from the port (no line end; b"" after the port's own timeout with
+        nothing received, or for an empty line; a line's start, as pyserial's ``readline``
+        returns it, when the port's timeout ends it)."""
+        lines = self.lines
+        if lines:
+            return lines.popleft()
+        read = self._read
+        if read is None:
+            return self.port.readline()
+        port = self.port
+        while True:
+            chunk = read(port.in_waiting or 1)  # type: ignore[attr-defined]
+            if not chunk:  # the port's timeout
+                rest, self._rest = self._rest, b""
+                return rest
+            if b"\n" not in chunk:
+                self._rest += chunk
+                continue
+            got = (self._rest + chunk).split(b"\n")
+            self._rest = got.pop()
+            if len(got) > 1:
+                lines.extend(got[1:])
+            return got[0]
+
+    def waiting(self) -> int | None:
+        """Bytes received and not yet returned (pyserial ``in_waiting`` plus what this reader
+        holds), None where the port cannot say (then a read tells, within its own timeout)."""
+        held = sum(len(x) + 1 for x in self.lines) + len(self._rest)
+        try:
+            n = getattr(self.port, "in_waiting", None)
+        except Exception as exc:  # a failed port: the read that follows raises PortLost
+            if port_error(exc):
+                return held or None
+            raise
+        return held + n if isinstance(n, int) else (held or None)
 
     def line(self) -> str:
         """One raw line (stripped; "" after the port's own timeout). PortLost on a port failure."""
         try:
-            raw = self.port.readline()
+            raw = self._raw()
         except Exception as exc:
             if port_error(exc):
                 raise PortLost(exc) from exc
@@ -98,7 +142,7 @@ class Reader:
         since :attr:`seen_interrupts`.  LineNoise after a burst of garbled answers."""
         while True:
             try:
-                text = self.port.readline().decode("latin-1").strip()
+                text = self._raw().decode("latin-1").strip()
             except Exception as exc:
                 if port_error(exc):
                     raise PortLost(exc) from exc
@@ -127,6 +171,8 @@ class Reader:
 
     def drop_input(self) -> None:
         """Discard what the port has received and not yet read."""
+        self.lines.clear()
+        self._rest = b""
         try:
             self.port.reset_input_buffer()
         except Exception as exc:

@@ -101,18 +101,6 @@ def _noprogress(_a: int, _b: int, _c: int, _d: int) -> None:
     return None
 
 
-def _in_waiting(port: Port) -> int | None:
-    """Bytes the port holds (pyserial ``in_waiting``), None where it cannot say (then a
-    read tells, within the port's own timeout)."""
-    try:
-        n = getattr(port, "in_waiting", None)
-    except Exception as exc:  # a failed port: the read that follows raises PortLost
-        if port_error(exc):
-            return None
-        raise
-    return n if isinstance(n, int) else None
-
-
 def window_for(cfg: StreamConfig) -> Window:
     """The send window of ``cfg``'s protocol (:mod:`pnpcam.stream.window`)."""
     if cfg.protocol == "char-count":
@@ -332,7 +320,7 @@ class Session:
 
     def _read_waiting(self) -> None:
         """Read the complete lines the port holds now (no wait), noting a banner."""
-        waiting = _in_waiting(self.port)
+        waiting = self.reader.waiting()
         for _ in range(256):
             if waiting is not None and not waiting:
                 return
@@ -346,7 +334,7 @@ class Session:
                 return
             self._note_start(a)
             self.log(a.text)
-            waiting = _in_waiting(self.port)
+            waiting = self.reader.waiting()
 
     def _note_start(self, a: Answer) -> None:
         """A banner or lock message seen where pnpcam did not cause it."""
