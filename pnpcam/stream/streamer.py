@@ -283,6 +283,7 @@ class Streamer(Session):
         timeout = self.cfg.timeout_s
         reader, win = self.reader, self.win
         read = reader.next
+        buffered = reader.lines  # complete answer lines read from the port, not yet taken
         interrupts = self.interrupts
         f = self.job.facts
         proves, kinds = f.proves, f.kind
@@ -295,7 +296,8 @@ class Streamer(Session):
             if interrupts() > reader.seen_interrupts and self._pressed():
                 raise Stop(StopReason.INTERRUPT, self._concern(), f"interrupted ({self.interrupted_by()})")
             now = clock()
-            self._fill(n, now)  # plain lines the short way, the rest with every rule
+            if not buffered:  # answers already read go first: the room they free goes in one write
+                self._fill(n, now)  # plain lines the short way, the rest with every rule
             if poll and now >= status_due:
                 self._rt(self.link.status)
                 status_due = now + self.cfg.status_s
@@ -334,8 +336,8 @@ class Streamer(Session):
         full = False
         if isinstance(win, CharCount) and wire:
             # the short way: plain lines into the byte window (GRBL)
-            cap, used, write = win.cap, win.used, self.port.write
-            sent = self.sent
+            cap, used = win.cap, win.used
+            sent = first = self.sent
             while sent < n:
                 data = wire[sent]
                 if special[sent] or (pending and special[pending[-1][0]]):
@@ -346,12 +348,18 @@ class Streamer(Session):
                     break
                 if not pending:
                     self._last_heard = now  # silence counts from here
-                write(data)
                 pending.append((sent, size))
                 used += size
                 sent += 1
-            win.used = used
-            self.sent = sent
+            if sent > first:  # the lines that fit, in one write
+                try:
+                    self.port.write(wire[first] if sent == first + 1 else b"".join(wire[first:sent]))
+                except Exception:
+                    for _ in range(sent - first):  # none of them counts as sent (as a failed write of the first)
+                        pending.pop()
+                    raise
+                win.used = used
+                self.sent = sent
         if not full:
             self._fill_slow(n)
         if count:
