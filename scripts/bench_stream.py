@@ -90,10 +90,59 @@ def _serve(conn: Any, time_scale: float) -> None:
     fake.close()
 
 
-def bare(lines: tuple[str, ...], time_scale: float = 1e-5) -> tuple[float, float, float, float]:
-    """The baseline sender: (streaming s, its CPU s, time-weighted fill, per-turn fill)."""
+def bare(lines: tuple[str, ...], time_scale: float = 1e-5, whole: bool = False) -> tuple[float, float, float, float]:
+    """The baseline sender: (streaming s, its CPU s, time-weighted fill, per-turn fill); with
+    ``whole``, the bare sender with pnpcam's I/O (:func:`_bare_whole`)."""
     with external_fake(time_scale) as path:
-        return _bare(serial.Serial(path, 115200, timeout=0.05), lines)
+        port = serial.Serial(path, 115200, timeout=0.05)
+        return _bare_whole(port, lines) if whole else _bare(port, lines)
+
+
+def _bare_whole(port: serial.Serial, lines: tuple[str, ...]) -> tuple[float, float, float, float]:
+    """The bare sender with the I/O of pnpcam's streamer: what the port holds read in one read
+    and split, and the lines that fit written in one write."""
+    try:
+        time.sleep(0.1)
+        port.reset_input_buffer()
+        data = [(ln + "\n").encode("ascii") for ln in lines]
+        pending: deque[int] = deque()
+        used = sent = acked = 0
+        n = len(data)
+        area = turns_sum = 0.0
+        turns = 0
+        rest = b""
+        c0 = time.process_time()
+        t0 = last = time.perf_counter()
+        while acked < n:
+            first = sent
+            while sent < n and used + len(data[sent]) <= RX:
+                pending.append(len(data[sent]))
+                used += len(data[sent])
+                sent += 1
+            if sent > first:
+                port.write(b"".join(data[first:sent]))
+            now = time.perf_counter()
+            area += used * (now - last)
+            last = now
+            turns_sum += used
+            turns += 1
+            chunk = port.read(port.in_waiting or 1)
+            if b"\n" not in chunk:
+                rest += chunk
+                continue
+            got = (rest + chunk).split(b"\n")
+            rest = got.pop()
+            for raw in got:
+                answer = raw.strip()
+                if answer == b"ok":
+                    used -= pending.popleft()
+                    acked += 1
+                elif answer.startswith(b"error") or answer.startswith(b"ALARM"):
+                    raise SystemExit(f"bare sender: {answer!r} at line {acked + 1}")
+        span = time.perf_counter() - t0
+        return span, time.process_time() - c0, area / span, turns_sum / turns
+    finally:
+        port.close()
 
 
 def _bare(port: serial.Serial, lines: tuple[str, ...]) -> tuple[float, float, float, float]:
@@ -244,7 +293,9 @@ def _config(prof: MachineProfile) -> StreamConfig:
 #: the rows of the table: key, name, and the bare row of the same lines (CPU compared with it)
 ROWS = (
     ("bare", "bare character counting, program lines (baseline)", "bare"),
+    ("bare-whole", "bare character counting, program lines, pnpcam's I/O (one read, one write)", "bare-whole"),
     ("own", "pnpcam, program lines: tracking, no guards, journal in memory", "bare"),
+    ("own ", "the same, against the bare sender with pnpcam's I/O", "bare-whole"),
     ("bare+guards", "bare character counting, program + guard lines", "bare+guards"),
     ("own+guards", "pnpcam, program + guard lines: guards + tracking, journal in memory", "bare+guards"),
     ("shipped", "pnpcam as shipped: guards + tracking + journal file", "bare+guards"),
@@ -266,11 +317,12 @@ def measure(repeat: int, timed: float) -> dict[str, Any]:
     facts(g.out, prof, unguarded=g.unguarded)
     t_guard = time.perf_counter() - t0
     proven: frozenset[int] = frozenset()  # the plain lines taken as proven with no hazard: no barriers
-    rows: dict[str, list[tuple[float, ...]]] = {k: [] for k, _, _ in ROWS}
+    rows: dict[str, list[tuple[float, ...]]] = {k: [] for k, _, _ in ROWS if k == k.strip()}
     with tempfile.TemporaryDirectory() as d:
         for _ in range(repeat):  # interleaved, so that the load of the machine hits all alike
             sp, cpu, tf, pf = bare(out.text)
             rows["bare"].append((sp, cpu, tf, pf, 0.0, 0))
+            rows["bare-whole"].append((*bare(out.text, whole=True), 0.0, 0))
             rows["own"].append(shipped(prof, out, proven, text, None))
             sp, cpu, tf, pf = bare(g.out.text)
             rows["bare+guards"].append((sp, cpu, tf, pf, 0.0, 0))
@@ -317,9 +369,10 @@ def report(m: dict[str, Any], title: str) -> None:
     print("| sender | lines sent | streaming s | send-loop CPU s | CPU against the bare sender of the same lines "
           "(median, spread %) | fill, time (of 127) | fill, turns (of 127) | journal writes (s in them) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for k, name, base in ROWS:
+    for key, name, base in ROWS:
+        k = key.strip()  # "own " is the row "own" against another base
         sp, cpu, tf, pf, js, w = med[k]
-        n = m["n_plain"] if k in ("bare", "own", "unproven") else m["n_guarded"]
+        n = m["n_plain"] if k in ("bare", "bare-whole", "own", "unproven") else m["n_guarded"]
         ratios = [100 * (p[1] / q[1] - 1) for p, q in zip(rows[k], rows[base], strict=True)]
         vs = "—" if k == base else f"{statistics.median(ratios):+.1f} % ({_spread(ratios)})"
         print(f"| {name} | {n:,} | {sp:.2f} | {cpu:.3f} | {vs} | {tf:.0f} ({100 * tf / RX:.0f} %) "

@@ -83,6 +83,7 @@ class Reader:
         self.garbled = 0  # garbled answers since the last readable answer to a line
         self.seen_interrupts = 0  # Ctrl-C presses the caller has looked at
         self._ok = {t: Answer(Kind.OK, t) for t in link.ok}  # one answer object each, reused
+        self._ok_raw = {t.encode("latin-1") + end: a for t, a in self._ok.items() for end in (b"", b"\r")}
         # pyserial's readline reads a byte at a time (a select and a read each); a port that can
         # say what it holds (``in_waiting``) is read whole and split here instead
         self._read: Callable[[int], bytes] | None = (
@@ -140,6 +141,13 @@ class Reader:
     def next(self, deadline: float) -> Answer | None:
         """The next answer; None when ``deadline`` passed first, or the operator pressed Ctrl-C
         since :attr:`seen_interrupts`.  LineNoise after a burst of garbled answers."""
+        lines = self.lines
+        if lines:  # nearly every answer: a line already read, as the firmware spells its ok
+            ok = self._ok_raw.get(lines[0])
+            if ok is not None:
+                lines.popleft()
+                self.garbled = 0
+                return ok
         while True:
             try:
                 text = self._raw().decode("latin-1").strip()

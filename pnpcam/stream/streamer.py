@@ -121,6 +121,9 @@ class Streamer(Session):
         # per line, whether _fill must look closer (barrier, alone, fence), and its bytes on the wire
         self._special = [b or fe or i in self._alone_at or i in sense_at
                          for i, (b, fe) in enumerate(zip(f.barrier, f.fence, strict=True))]
+        # per line, whether the line after it must wait for its answer whatever it is (it was
+        # sent alone: _held_back's one rule about the line before)
+        self._alone_before = [i in self._alone_at for i in range(n)]
         self._wire = [] if self.cfg.checksums else [(t + "\n").encode("ascii") for t in out.text]
         self._fill_sum = 0.0
         self._fill_n = 0
@@ -331,7 +334,7 @@ class Streamer(Session):
 
     def _fill(self, n: int, now: float) -> None:
         win = self.win
-        pending, special, wire = win.pending, self._special, self._wire
+        pending, special, alone, wire = win.pending, self._special, self._alone_before, self._wire
         count = isinstance(win, CharCount)
         full = False
         if isinstance(win, CharCount) and wire:
@@ -340,7 +343,7 @@ class Streamer(Session):
             sent = first = self.sent
             while sent < n:
                 data = wire[sent]
-                if special[sent] or (pending and special[pending[-1][0]]):
+                if special[sent] or (pending and alone[pending[-1][0]]):
                     break
                 size = len(data)
                 if used + size > cap:
