@@ -246,18 +246,75 @@ class _InstantPort:
         self.answers.clear()
 
 
+class _InstantWhole(_InstantPort):
+    """:class:`_InstantPort` that says what it holds (``in_waiting``, ``read``): pnpcam's
+    reader takes it whole, as it does a pyserial port."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.held = bytearray()
+
+    def write(self, data: bytes) -> int:
+        self.held += b"ok\r\n" * data.count(b"\n")
+        if b"?" in data:
+            self.held += b"<Idle|MPos:0.000,0.000,0.000|Bf:15,127|FS:0,0>\r\n"
+        return len(data)
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self.held)
+
+    def read(self, size: int = 1) -> bytes:
+        got = bytes(self.held[:size])
+        del self.held[:size]
+        return got
+
+    def reset_input_buffer(self) -> None:
+        self.held.clear()
+
+
 def in_process_cpu(out: Outgoing, unguarded: frozenset[int] | None, prof: MachineProfile,
-                   text: str) -> tuple[float, float]:
+                   text: str) -> tuple[float, float, float, float]:
     """µs a line of (the bare loop, pnpcam's streamer with tracking and a journal sink that
-    serialises each record) on ``out`` against :class:`_InstantPort`, best of 5."""
+    serialises each record) on ``out`` against :class:`_InstantPort`, then the same two with
+    one read of what the port holds and one write of the lines that fit (:class:`_InstantWhole`),
+    CPU (``time.process_time``), best of 7."""
     lines = out.text
+
+    def bare_whole() -> float:
+        port = _InstantWhole()
+        data = [(ln + "\n").encode("ascii") for ln in lines]
+        pending: deque[int] = deque()
+        used = sent = acked = 0
+        n = len(data)
+        rest = b""
+        t0 = time.process_time()
+        while acked < n:
+            first = sent
+            while sent < n and used + len(data[sent]) <= RX:
+                pending.append(len(data[sent]))
+                used += len(data[sent])
+                sent += 1
+            if sent > first:
+                port.write(b"".join(data[first:sent]))
+            chunk = port.read(port.in_waiting or 1)
+            if b"\n" not in chunk:
+                rest += chunk
+                continue
+            got = (rest + chunk).split(b"\n")
+            rest = got.pop()
+            for raw in got:
+                if raw.strip() == b"ok":
+                    used -= pending.popleft()
+                    acked += 1
+        return time.process_time() - t0
 
     def bare_loop() -> float:
         port = _InstantPort()
         data = [(ln + "\n").encode("ascii") for ln in lines]
         pending: deque[int] = deque()
         used = sent = acked = 0
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         while acked < len(data):
             while sent < len(data) and used + len(data[sent]) <= RX:
                 port.write(data[sent])
@@ -267,20 +324,23 @@ def in_process_cpu(out: Outgoing, unguarded: frozenset[int] | None, prof: Machin
             if port.readline().strip() == b"ok":
                 used -= pending.popleft()
                 acked += 1
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
     cfg = _config(prof)
 
     def save_journal(j: Journal) -> None:
         json.dumps(to_dict(j)).encode()  # the work of a journal write, without the file
 
-    def pnpcam_loop() -> float:
+    def pnpcam_loop(port: type[_InstantPort]) -> float:
         job = Job(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
                   Journal("job.gcode", program_hash(text), prof.name, out.n_moves), save_journal)
-        return Streamer(_InstantPort(), cfg).stream(job).streaming_s
+        streamer = _TimedStreamer(port(), cfg)
+        streamer.stream(job)
+        return streamer.loop_cpu_s
 
     n = len(lines)
-    return (min(bare_loop() for _ in range(5)) / n * 1e6, min(pnpcam_loop() for _ in range(5)) / n * 1e6)
+    return (min(bare_loop() for _ in range(7)) / n * 1e6, min(pnpcam_loop(_InstantPort) for _ in range(7)) / n * 1e6,
+            min(bare_whole() for _ in range(7)) / n * 1e6, min(pnpcam_loop(_InstantWhole) for _ in range(7)) / n * 1e6)
 
 
 def _config(prof: MachineProfile) -> StreamConfig:
@@ -382,9 +442,10 @@ def report(m: dict[str, Any], title: str) -> None:
         walls = [100 * (p[0] / q[0] - 1) for p, q in zip(rows[k], rows[base], strict=True)]
         print(f"- wall time, {k} against {base}: median of the paired ratios {statistics.median(walls):+.1f} % "
               f"(spread {_spread(walls)} %)")
-    for which, (b_us, p_us) in m["per_line_us"].items():
+    for which, (b_us, p_us, bw_us, pw_us) in m["per_line_us"].items():
         print(f"- off the pty (a port object that answers ok at once), {which} lines: {p_us:.2f} µs a line for "
-              f"pnpcam's streamer against {b_us:.2f} µs for the bare loop")
+              f"pnpcam's streamer against {b_us:.2f} µs for the bare loop (readline); with one read of what the "
+              f"port holds and one write of the lines that fit, {pw_us:.2f} µs against {bw_us:.2f} µs")
     baud_s = m["bytes_guarded"] * 10 / m["baud"]  # 8N1: 10 bits a byte
     print(f"- GRBL check-mode pass (pre-flight, default before a new job): {m['t_check']:.2f} s here for "
           f"{m['n_guarded']:,} lines; on a real link at least {baud_s:.0f} s ({m['bytes_guarded']:,} bytes at "
@@ -401,7 +462,7 @@ def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
     m["rows"] = {k: [r for p in parts for r in p["rows"][k]] for k in parts[0]["rows"]}
     for key in ("t_verify", "t_guard", "t_check"):
         m[key] = statistics.median(p[key] for p in parts)
-    m["per_line_us"] = {w: tuple(statistics.median(p["per_line_us"][w][i] for p in parts) for i in range(2))
+    m["per_line_us"] = {w: tuple(statistics.median(p["per_line_us"][w][i] for p in parts) for i in range(4))
                         for w in parts[0]["per_line_us"]}
     m["timed"] = next((p["timed"] for p in parts if p["timed"] is not None), None)
     return m

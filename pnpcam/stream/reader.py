@@ -172,6 +172,16 @@ class Reader:
             if self.interrupts() > self.seen_interrupts or self.clock.monotonic() >= deadline:
                 return None
 
+    def take_ok(self) -> bool:
+        """Whether the next line already read is a plain ok (then taken, as :meth:`next`
+        would return it); False, and nothing taken, otherwise."""
+        lines = self.lines
+        if lines and lines[0] in self._ok_raw:
+            lines.popleft()
+            self.garbled = 0
+            return True
+        return False
+
     def interrupted(self) -> int:
         """Ctrl-C presses so far, marking them seen."""
         self.seen_interrupts = self.interrupts()

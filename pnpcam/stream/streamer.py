@@ -289,7 +289,9 @@ class Streamer(Session):
         buffered = reader.lines  # complete answer lines read from the port, not yet taken
         interrupts = self.interrupts
         f = self.job.facts
-        proves, kinds = f.proves, f.kind
+        proves = f.proves
+        look = [p or k != MOTION for p, k in zip(proves, f.kind, strict=True)]  # an ok that may prove execution
+        take_ok = reader.take_ok
         trk = self.trk
         n_moves = self.job.journal.n_moves
         pending = win.pending
@@ -317,55 +319,40 @@ class Streamer(Session):
                 continue
             if a.kind is ok and pending and not self._skip_oks and self._expect_resend is None:
                 self._last_heard = now
-                idx, size = pending.popleft()  # the short way: Window.answered() and _ack()
-                win.used -= size
-                if idx >= self.acked:
-                    self.acked = idx + 1
-                if proves[idx] or (kinds[idx] != MOTION and trk.exec_idx == idx - 1):
-                    self._mark_executed(idx)
+                while True:  # the short way: Window.answered() and _ack(), for each ok already read
+                    idx, size = pending.popleft()
+                    win.used -= size
+                    if idx >= self.acked:
+                        self.acked = idx + 1
+                    if look[idx] and (proves[idx] or trk.exec_idx == idx - 1):
+                        self._mark_executed(idx)
+                    if trk.exec_idx != done:  # moves change only with the executed line
+                        done = trk.exec_idx
+                        self.progress(self._moves_done(), n_moves, self.acked, n)
+                    if not (pending and take_ok()):
+                        break
             else:
                 if self._progress(a):
                     self._last_heard = clock()
                 self._handle(a)
-            if trk.exec_idx != done:  # moves change only with the executed line
-                done = trk.exec_idx
-                self.progress(self._moves_done(), n_moves, self.acked, n)
+                if trk.exec_idx != done:  # moves change only with the executed line
+                    done = trk.exec_idx
+                    self.progress(self._moves_done(), n_moves, self.acked, n)
         self.progress(self._moves_done(), n_moves, self.acked, n)
 
     def _fill(self, n: int, now: float) -> None:
+        """Send what the window takes: runs of plain lines the short way (GRBL's byte window,
+        one write a run), each line that needs a closer look (:attr:`_special`) with every rule."""
         win = self.win
-        pending, special, alone, wire = win.pending, self._special, self._alone_before, self._wire
-        count = isinstance(win, CharCount)
-        full = False
-        if isinstance(win, CharCount) and wire:
-            # the short way: plain lines into the byte window (GRBL)
-            cap, used = win.cap, win.used
-            sent = first = self.sent
-            while sent < n:
-                data = wire[sent]
-                if special[sent] or (pending and alone[pending[-1][0]]):
-                    break
-                size = len(data)
-                if used + size > cap:
-                    full = True  # nothing for the slow way either
-                    break
-                if not pending:
-                    self._last_heard = now  # silence counts from here
-                pending.append((sent, size))
-                used += size
-                sent += 1
-            if sent > first:  # the lines that fit, in one write
-                try:
-                    self.port.write(wire[first] if sent == first + 1 else b"".join(wire[first:sent]))
-                except Exception:
-                    for _ in range(sent - first):  # none of them counts as sent (as a failed write of the first)
-                        pending.pop()
-                    raise
-                win.used = used
-                self.sent = sent
-        if not full:
+        if isinstance(win, CharCount) and self._wire:
+            while not self._fill_short(n, now) and self.sent < n:
+                sent = self.sent
+                self._fill_slow(n, short=True)
+                if self.sent == sent:
+                    break  # held back: a barrier, a fence, a line sent alone, a switch to read
+        else:
             self._fill_slow(n)
-        if count:
+        if isinstance(win, CharCount):
             used = win.used
             if self._area_t0 is None:
                 self._area_t0 = now
@@ -376,15 +363,50 @@ class Streamer(Session):
                 self._fill_sum += used
                 self._fill_n += 1
 
-    def _fill_slow(self, n: int) -> None:
+    def _fill_short(self, n: int, now: float) -> bool:
+        """The short way (GRBL): the plain lines from :attr:`sent` on that fit the byte window,
+        in one write; whether the window is full (the next line does not fit)."""
+        win = self.win
+        assert isinstance(win, CharCount)
+        pending, special, alone, wire = win.pending, self._special, self._alone_before, self._wire
+        cap, used = win.cap, win.used
+        sent = first = self.sent
+        full = False
+        while sent < n:
+            if special[sent] or (pending and alone[pending[-1][0]]):
+                break
+            size = len(wire[sent])
+            if used + size > cap:
+                full = True  # nothing for the slow way either
+                break
+            if not pending:
+                self._last_heard = now  # silence counts from here
+            pending.append((sent, size))
+            used += size
+            sent += 1
+        if sent > first:  # the lines that fit, in one write
+            try:
+                self.port.write(wire[first] if sent == first + 1 else b"".join(wire[first:sent]))
+            except Exception:
+                for _ in range(sent - first):  # none of them counts as sent (as a failed write of the first)
+                    pending.pop()
+                raise
+            win.used = used
+            self.sent = sent
+        return full
+
+    def _fill_slow(self, n: int, short: bool = False) -> None:
         """Send what the window takes, line by line with every rule (barriers, lines sent
-        alone, fences and their write-ahead journal, Marlin's line numbers)."""
+        alone, fences and their write-ahead journal, Marlin's line numbers); with ``short``,
+        only up to the next line the short way takes (:meth:`_fill_short`)."""
         f = self.job.facts
         win = self.win
-        pending, special, wire = win.pending, self._special, self._wire
+        pending, special, alone, wire = win.pending, self._special, self._alone_before, self._wire
         sense = self.job.sense
         while self.sent < n:
             i = self.sent
+            if short and not special[i] and not (pending and alone[pending[-1][0]]):
+                break  # a plain line: the short way's
             if sense is not None and self._sensed < i and (i in sense.grip or i in sense.carry):
                 if pending:
                     break  # read the switch with nothing in flight
