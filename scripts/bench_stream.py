@@ -10,7 +10,10 @@ of its own, as a controller is another device), several ways:
   lines — no tracking, no journal, no guards: the baseline;
 * ``own``: pnpcam's streamer on the same lines, taken as proven with no hazard (no guards, no
   barriers: the same bytes as ``bare``), the journal in memory — the sender's own work;
-* ``bare+guards`` / ``own+guards``: the same two on the program with its guard lines;
+* ``bare-whole``: the bare sender with pnpcam's I/O (one read of what the port holds, split into
+  lines; one write of the lines that fit): what is left of the difference is the sender's work;
+* ``bare+guards`` / ``bare-whole+guards`` / ``own+guards``: the same on the program with its
+  guard lines;
 * ``shipped``: pnpcam's streamer as ``pnpcam stream`` runs it — the program proven by the
   verifier, its rejection hazards guarded (:mod:`pnpcam.stream.guards`), execution tracking,
   the journal file on disk (:class:`~pnpcam.stream.journal.JournalFile`);
@@ -269,6 +272,9 @@ class _InstantWhole(_InstantPort):
         del self.held[:size]
         return got
 
+    def readline(self) -> bytes:  # for a reader that does not look at in_waiting
+        return self.read(self.held.find(b"\n") + 1 or len(self.held))
+
     def reset_input_buffer(self) -> None:
         self.held.clear()
 
@@ -357,7 +363,9 @@ ROWS = (
     ("own", "pnpcam, program lines: tracking, no guards, journal in memory", "bare"),
     ("own ", "the same, against the bare sender with pnpcam's I/O", "bare-whole"),
     ("bare+guards", "bare character counting, program + guard lines", "bare+guards"),
+    ("bare-whole+guards", "bare character counting, program + guard lines, pnpcam's I/O", "bare-whole+guards"),
     ("own+guards", "pnpcam, program + guard lines: guards + tracking, journal in memory", "bare+guards"),
+    ("own+guards ", "the same, against the bare sender with pnpcam's I/O", "bare-whole+guards"),
     ("shipped", "pnpcam as shipped: guards + tracking + journal file", "bare+guards"),
     ("unproven", "pnpcam unproven (--no-verify): blunt barriers, no guards, journal file", "bare"),
 )
@@ -386,6 +394,7 @@ def measure(repeat: int, timed: float) -> dict[str, Any]:
             rows["own"].append(shipped(prof, out, proven, text, None))
             sp, cpu, tf, pf = bare(g.out.text)
             rows["bare+guards"].append((sp, cpu, tf, pf, 0.0, 0))
+            rows["bare-whole+guards"].append((*bare(g.out.text, whole=True), 0.0, 0))
             rows["own+guards"].append(shipped(prof, g.out, g.unguarded, text, None))
             rows["shipped"].append(shipped(prof, g.out, g.unguarded, text, Path(d) / "job.stream.json"))
             rows["unproven"].append(shipped(prof, out, None, text, Path(d) / "unproven.stream.json"))
@@ -500,15 +509,12 @@ def main() -> None:
     for name, tree in (("before", args.against.resolve()), ("after", here)):
         report(_merge(parts[name]), f"{name} ({tree})")
         print()
-    cpu = {name: [r["rows"]["own"][0][1] / r["rows"]["bare"][0][1] - 1 for r in parts[name]] for name in parts}
-    cpu_g = {name: [r["rows"]["own+guards"][0][1] / r["rows"]["bare+guards"][0][1] - 1 for r in parts[name]]
-             for name in parts}
     for name in parts:
-        print(f"- {name}: send-loop CPU against the bare sender, program lines "
-              f"{100 * statistics.median(cpu[name]):+.1f} % (rounds: "
-              f"{', '.join(f'{100 * x:+.0f}' for x in cpu[name])}); with the guard lines "
-              f"{100 * statistics.median(cpu_g[name]):+.1f} % (rounds: "
-              f"{', '.join(f'{100 * x:+.0f}' for x in cpu_g[name])})")
+        for own, base in (("own", "bare"), ("own", "bare-whole"), ("own+guards", "bare+guards"),
+                          ("own+guards", "bare-whole+guards"), ("shipped", "bare+guards")):
+            r = [p["rows"][own][0][1] / p["rows"][base][0][1] - 1 for p in parts[name]]
+            print(f"- {name}: send-loop CPU of {own} against {base} {100 * statistics.median(r):+.1f} % (rounds: "
+                  f"{', '.join(f'{100 * x:+.0f}' for x in r)})")
 
 
 if __name__ == "__main__":
