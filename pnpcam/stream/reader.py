@@ -7,6 +7,11 @@ or the operator has pressed Ctrl-C since the caller last looked — with none.  
 by the caller when its wait begins; answers that carry no progress (status reports, ``echo:``
 chatter, garbage) never move it, so line noise cannot keep a wait alive for ever (issue 20).
 
+A port that says what it holds (pyserial ``in_waiting``) is read whole, one ``read`` of what
+it holds, and split into lines kept in :attr:`Reader.lines` (pyserial's ``readline`` costs a
+``select`` and a ``read`` per byte); other ports are read with ``readline``.  Either way the
+same lines come out, in order, a line's start included when the port's own timeout ends it.
+
 A burst of unreadable answers is itself a fault: after ``noise_burst`` garbled lines with no
 readable answer to a line in between (status reports do not count: GRBL's are short and get
 through noise that garbles the rest) :class:`LineNoise` is raised.  Port failures (``OSError``
@@ -150,11 +155,16 @@ class Reader:
                 return ok
         while True:
             try:
-                text = self._raw().decode("latin-1").strip()
+                raw = self._raw()
             except Exception as exc:
                 if port_error(exc):
                     raise PortLost(exc) from exc
                 raise
+            ok = self._ok_raw.get(raw)
+            if ok is not None:
+                self.garbled = 0
+                return ok
+            text = raw.decode("latin-1").strip()
             if text:
                 ok = self._ok.get(text)
                 if ok is not None:  # nearly every answer: no classification needed

@@ -36,7 +36,10 @@ one module per firmware (:mod:`~pnpcam.stream.grbl`, :mod:`~pnpcam.stream.marlin
 :mod:`~pnpcam.stream.klipper`), :mod:`pnpcam.stream.stop`.
 
 The port is any object with ``write(bytes)``, ``readline() -> bytes`` (with a timeout) and
-``reset_input_buffer()``: a ``serial.Serial`` in the CLI, a pseudo-terminal in the tests.  The
+``reset_input_buffer()``: a ``serial.Serial`` in the CLI, a pseudo-terminal in the tests.  A
+port that says what it holds (pyserial's ``in_waiting`` and ``read``) is read whole and split
+(:class:`~pnpcam.stream.reader.Reader`); the plain lines that fit GRBL's byte window go in one
+``write``, once the answers already read are taken.  The
 clock is injected.  Port failures (``OSError`` and pyserial's ``SerialException``, an
 ``OSError`` subclass… or not: anything the port raises that is an ``OSError`` or has "Serial"
 in its class name) are the ``port-lost`` stop.
@@ -344,7 +347,10 @@ class Streamer(Session):
         """Send what the window takes: runs of plain lines the short way (GRBL's byte window,
         one write a run), each line that needs a closer look (:attr:`_special`) with every rule."""
         win = self.win
-        if isinstance(win, CharCount) and self._wire:
+        if not isinstance(win, CharCount):
+            self._fill_slow(n)
+            return
+        if self._wire:
             while not self._fill_short(n, now) and self.sent < n:
                 sent = self.sent
                 self._fill_slow(n, short=True)
@@ -352,16 +358,15 @@ class Streamer(Session):
                     break  # held back: a barrier, a fence, a line sent alone, a switch to read
         else:
             self._fill_slow(n)
-        if isinstance(win, CharCount):
-            used = win.used
-            if self._area_t0 is None:
-                self._area_t0 = now
-            else:
-                self._area += self._area_bytes * (now - self._area_t)
-            self._area_t, self._area_bytes = now, used
-            if used:
-                self._fill_sum += used
-                self._fill_n += 1
+        used = win.used  # the fill statistics (char-count)
+        if self._area_t0 is None:
+            self._area_t0 = now
+        else:
+            self._area += self._area_bytes * (now - self._area_t)
+        self._area_t, self._area_bytes = now, used
+        if used:
+            self._fill_sum += used
+            self._fill_n += 1
 
     def _fill_short(self, n: int, now: float) -> bool:
         """The short way (GRBL): the plain lines from :attr:`sent` on that fit the byte window,
