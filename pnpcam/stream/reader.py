@@ -88,7 +88,7 @@ class Reader:
         self.garbled = 0  # garbled answers since the last readable answer to a line
         self.seen_interrupts = 0  # Ctrl-C presses the caller has looked at
         self._ok = {t: Answer(Kind.OK, t) for t in link.ok}  # one answer object each, reused
-        self._ok_raw = {t.encode("latin-1") + end: a for t, a in self._ok.items() for end in (b"", b"\r")}
+        self._ok_raw = {t.encode("latin-1") + end: a for t, a in self._ok.items() for end in (b"", b"\r", b"\n", b"\r\n")}
         # pyserial's readline reads a byte at a time (a select and a read each); a port that can
         # say what it holds (``in_waiting``) is read whole and split here instead
         self._read: Callable[[int], bytes] | None = (
