@@ -13,12 +13,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "pnpcam"
 
-#: the streamer files another change is rewriting (issue 25: fixed after it lands)
-ELSEWHERE = frozenset(
-    {f"pnpcam.stream.{m}" for m in ("streamer", "session", "grbl", "marlin", "klipper", "reader", "window", "tracker",
-                                    "stop", "resume", "journal")})
-
-
 @cache
 def modules() -> dict[str, Path]:
     """Every module of pnpcam by dotted name (a package by its own name) -> its file."""

@@ -65,6 +65,11 @@ def controller_requirements(prof: MachineProfile) -> tuple[Requirement, ...]:
             out.append(Requirement("$22", "= 1", "the program homes at the start ($H)"))
         if any(w in ("M3", "M4") for w in prof.vacuum_lines(True)[-1].upper().split()):
             out.append(Requirement("$32", "= 0", "laser mode off: M3/M5 wait for motion to stop"))
+        if t.stop_delay_s == 0:
+            out.append(Requirement("$1", "= 255", "steppers held through every stop (no idle lock delay)"))
+        else:
+            out.append(Requirement("$1", f"= {_f(t.stop_delay_s * 1000.0)} ms", "stepper idle lock the machine "
+                                   "time was estimated with (timing.stop_delay_s)"))
         if t.planner == "junction_deviation":
             out.append(Requirement("$11", f"= {_f(t.junction_deviation_mm)} mm", "junction deviation the "
                                    "machine time was estimated with"))
