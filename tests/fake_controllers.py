@@ -109,6 +109,10 @@ class Faults:
     #   unreadable line every noise_every_s; status reports stay readable (with Bf: only when $10 has bit 2,
     #   GRBL report.c: $10=1 reports MPos without the buffer field); set noise_at None to end it
     noise_every_s: float = 0.01
+    stray: str | None = None  # while silent (silent_after): this one line still gets out (a stray "echo:…",
+    #   "//…" or garbage), first stray_after_s after the silence began, then every stray_every_s (None: once)
+    stray_after_s: float = 0.0
+    stray_every_s: float | None = None
     check_bare_ok: bool = False  # GRBL: $C answered with a bare "ok" (no [MSG:Enabled] / [MSG:Disabled], as
     #   builds with messages off and clones); the mode is entered and left all the same
     # legacy spellings (answer-time faults of the first fake), mapped onto the above
@@ -311,6 +315,8 @@ class FakeController(threading.Thread):
         self._wco_counter = 0
         self._ovr_counter = 0
         self._silent = False
+        self._silent_t: float | None = None  # when the silence began (faults.stray)
+        self._stray_n = 0
         self._boot_until = 0.0
         self._rx_off_until = 0.0
         self._dtr = False
@@ -457,6 +463,21 @@ class FakeController(threading.Thread):
             self._noise_t = now
             self._out(b"\xfe\x07r\xff\xe0k\r\n")
 
+    def _stray_tick(self, now: float) -> None:
+        """A stray line while silent (``faults.stray``), written past the mute."""
+        f = self.faults
+        if not self._silent or f.stray is None:
+            self._silent_t = None
+            return
+        if self._silent_t is None:
+            self._silent_t, self._stray_n = now, 0
+        due = self._silent_t + f.stray_after_s + (f.stray_every_s or 0.0) * self._stray_n
+        if now >= due and (self._stray_n == 0 or f.stray_every_s is not None):
+            self._stray_n += 1
+            self.sent.append(f.stray)
+            with contextlib.suppress(OSError):
+                os.write(self.master, f.stray.encode("latin-1") + b"\r\n")
+
     def _greet(self) -> None:
         if self.kind == "grbl":
             self.send("")
@@ -516,6 +537,7 @@ class FakeController(threading.Thread):
                 now = time.monotonic()
                 self._greet_when_booted()
                 self._noise_tick(now)
+                self._stray_tick(now)
                 self._step_motion(now)
                 self._step_main()
             if not busy and self.port_lost:

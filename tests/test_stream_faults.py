@@ -287,3 +287,68 @@ def test_a_soft_limit_alarm_keeps_the_position_as_data(job_files):
         assert not read_journal(journal_path(prog)).position_lost
     finally:
         fake.close()
+
+
+def _files(tmp_path: Path, machine: str):
+    job = tiny_job(machine)
+    prog = tmp_path / "job.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / "job.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    return prog, job
+
+
+def test_klipper_write_ahead_counts_every_move_before_it_done(tmp_path: Path):
+    """Klipper answers SET_PIN when it queues it (klippy/gcode.py acks a command when its handler
+    returns): before a move's first vacuum line the streamer proves the earlier ones ran (M400),
+    so each write-ahead record names that move's part with every move before it done — the
+    machine has placed them, and a resume after pnpcam dies neither repeats nor skips one."""
+    from test_stream import KLIPPER, stream_to
+
+    job = tiny_job("klipper-gantry")
+    fake = FakeController("klipper", None, time_scale=0.0005)
+    fake.start()
+    seen: list[tuple[object, int]] = []
+
+    class Sink(list):
+        def append(self, j) -> None:  # the journal as written, and what the machine had placed by then
+            seen.append((j, fake.parts_placed))
+
+    try:
+        stream_to(fake, KLIPPER, job.program.text, journals=Sink())
+    finally:
+        fake.close()
+    ahead = [(j, placed) for j, placed in seen if j.held_part is not None and j.state == "streaming"]
+    assert sorted({j.held_part.move for j, _ in ahead}) == list(range(1, job.plan.n_moves + 1))
+    for j, placed in ahead:
+        assert j.moves_done == j.held_part.move - 1 == placed, (j, placed)
+
+
+STRAY = {"grbl": "[MSG:stray]", "marlin": "echo:stray", "klipper": "// stray"}
+MACHINE = {"grbl": GRBL, "marlin": "marlin-xyz", "klipper": "klipper-gantry"}
+
+
+@pytest.mark.parametrize("every", [None, 0.05], ids=["one-stray-line", "a-stream-of-lines"])
+@pytest.mark.parametrize("fw", ["grbl", "marlin", "klipper"])
+def test_the_stop_after_a_silence_has_one_deadline(tmp_path: Path, fw: str, every: float | None):
+    """The controller goes silent mid-carry but lets a stray line out during the stop's probe
+    (once, or one every 50 ms from the start of the silence): no such line is a sign of life or
+    extends a wait, so the stop comes within the timeout plus 2 s of the silence and reports the
+    link gone (before: the stray line passed for an answer and the drain waited another timeout)."""
+    prog, job = _files(tmp_path, MACHINE[fw])
+    timeout_s = 3.0
+    k = carry_line(job, load_profile(MACHINE[fw]))
+    after = timeout_s + 0.1 if every is None else 0.0
+    fake = FakeController(fw, Faults(silent_after=k, stray=STRAY[fw], stray_after_s=after, stray_every_s=every),
+                          time_scale=0.0005)
+    fake.start()
+    try:
+        r = run_stream(prog, fake)
+        t_end = time.monotonic()
+        assert fake._silent_t is not None
+        took = t_end - fake._silent_t
+        assert r.exit_code == 9 and "stopped: timeout" in r.output, r.output
+        assert took < timeout_s + 2.0, (took, r.output)
+        assert "the link is gone" in r.output and "Traceback" not in r.output, r.output
+        assert STRAY[fw] in fake.sent
+    finally:
+        fake.close()

@@ -169,6 +169,7 @@ class Session:
 
     job: Job  # the run (set by Streamer.stream)
     trk: Tracker  # what the machine has done (set by Streamer.stream)
+    ctrl: Controller  # the firmware's module (set by Streamer)
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
                  clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
@@ -189,6 +190,8 @@ class Session:
         self.locked = False  # GRBL reported its alarm lock ([MSG:'$H'|'$X' to unlock])
         self.homing_enabled: bool | None = None  # GRBL $22, once read
         self.status: Status | None = None
+        self.cap: float | None = None  # no wait goes past this (the stop after a silence: pnpcam.stream.stop)
+        self._back: Answer | None = None  # an answer read and put back (_unread)
         self._in_flight = 0  # check mode: lines unanswered when it stopped
         self._last_q = 0.0  # when the last status query went out
         self._moved_at: tuple[object, ...] | None = None  # last status position (progress = it changed)
@@ -256,7 +259,23 @@ class Session:
 
     def _answer(self, deadline: float, poll: bool = False) -> Answer | None:
         """The next answer before ``deadline`` (with ``poll``, GRBL ``?`` every ``status_s``);
-        None at the deadline or at a Ctrl-C the caller has not looked at (:meth:`_pressed`)."""
+        None at the deadline or at a Ctrl-C the caller has not looked at (:meth:`_pressed`).
+        Once ``deadline`` has passed it is None at once, whatever the port holds, so that lines
+        that keep coming (chatter, standing status reports) never keep a wait alive: they stay
+        for the next wait to read.  Past :attr:`cap` (the stop after a silence) Stop
+        ``timeout``: no wait outlives it."""
+        back = self._back
+        if back is not None:
+            self._back = None
+            return back
+        now = self.clock.monotonic()
+        if self.cap is not None:
+            if now >= self.cap:
+                raise Stop(StopReason.TIMEOUT, self._concern(), "the stop after the silence ran out of time: "
+                           "the controller answered again but did not finish")
+            deadline = min(deadline, self.cap)
+        if now >= deadline:
+            return None
         while True:
             until = deadline
             if poll and self.link.status:
@@ -265,18 +284,35 @@ class Session:
                     self._rt(self.link.status)
                     self._last_q = now
                 until = min(deadline, self._last_q + self.cfg.status_s)
-            try:
-                a = self.reader.next(until)
-            except PortLost as exc:
-                raise Stop(StopReason.PORT_LOST, self._concern(), f"the serial port failed ({exc.cause})") from exc
-            except LineNoise as exc:
-                raise Stop(StopReason.LINE_NOISE, self._concern(),
-                            f"line noise: {exc} (a loose or unshielded cable, a ground loop near a motor or pump, "
-                            "or the wrong baud rate)") from exc
+            a = self._next(until)
             if a is not None:
                 return a
             if self.interrupts() > self.reader.seen_interrupts or self.clock.monotonic() >= deadline:
                 return None
+
+    def _next(self, until: float) -> Answer | None:
+        """One read of the reader (:meth:`Reader.next`), its faults as stops."""
+        try:
+            return self.reader.next(until)
+        except PortLost as exc:
+            raise Stop(StopReason.PORT_LOST, self._concern(), f"the serial port failed ({exc.cause})") from exc
+        except LineNoise as exc:
+            raise Stop(StopReason.LINE_NOISE, self._concern(),
+                       f"line noise: {exc} (a loose or unshielded cable, a ground loop near a motor or pump, "
+                       "or the wrong baud rate)") from exc
+
+    def _still_silent(self) -> None:
+        """After an answer that shows no progress in the stream (chatter, a standing status
+        report): past the timeout with lines outstanding, the silence stop — such answers do
+        not extend the wait for one that does (issue 20), however often they come."""
+        if (self.pending and self._expect_resend is None
+                and self.clock.monotonic() >= self._last_heard + self.cfg.timeout_s):
+            raise Stop(StopReason.TIMEOUT, self._concern(),
+                       f"no answer from the controller for {self.cfg.timeout_s:g} s (only lines that answer none)")
+
+    def _unread(self, a: Answer) -> None:
+        """Put ``a`` back: the next :meth:`_answer` returns it."""
+        self._back = a
 
     def _answer_through_noise(self, deadline: float, poll: bool = False) -> Answer | None:
         """:meth:`_answer`, with a burst of line noise read as no answer (for the waits that
@@ -337,7 +373,7 @@ class Session:
             if waiting is not None and not waiting:
                 return
             try:
-                a = self._answer(self.clock.monotonic())
+                a = self._next(self.clock.monotonic())
             except Stop as s:
                 if s.reason is not StopReason.LINE_NOISE:
                     raise
@@ -397,7 +433,14 @@ class Session:
     def _journal_before_vacuum(self, idx: int) -> None:
         """Write-ahead, once per move (its first vacuum line, ``facts.fence``): from here until
         the next one the journal says this move's part may be held, and counts the moves
-        known done (the fence holds this line until the last move's vacuum lines ran)."""
+        known done.  Every earlier vacuum line must have run first: where its answer did not
+        prove it (Klipper acknowledges a command when its handler returns, klippy/gcode.py
+        ``_process_commands`` -> ``gcmd.ack()``, and ``SET_PIN`` only queues the change on the
+        toolhead's lookahead, extras/output_pin.py ``register_lookahead_callback``), the
+        firmware's drain proves it (``M400``: toolhead.py ``wait_moves``), so that at most this
+        move's part is ever in doubt and the moves before it are counted done."""
+        if self.trk.in_flight_vacuum(self.sent) is not None:
+            self.ctrl.drain(self)
         move = self.job.out.move[idx]
         part = self.trk.part_of(move, certain=False)
         self._journal(held_part=part, vacuum="unknown", executed_line=self.job.out.file_line[max(self.exec_idx, 0)]

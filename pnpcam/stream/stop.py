@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pnpcam.errors import HeldStatus, StopReason, StreamError, StreamStopped
-from pnpcam.stream.answers import Kind
+from pnpcam.stream.answers import Kind, parse_status
 from pnpcam.stream.facts import VAC_OFF, VAC_ON
 from pnpcam.stream.journal import Ended, HeldPart
 from pnpcam.stream.session import Controller, Session, Stop
@@ -123,6 +123,8 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
     # printed while the port was gone is lost with it (pyserial flushes the input at open):
     # a replugged USB-powered board has rebooted unseen, so a port loss loses the position
     lost = e.position_lost or (reason is StopReason.PORT_LOST and not s.link.status)
+    if reason is StopReason.TIMEOUT:
+        s.cap = s.clock.monotonic() + AFTER_SILENCE_S  # one deadline for the whole stop (issue 20)
     machine_reset = reason in (StopReason.ALARM, StopReason.RESET, StopReason.HALT)
     notes: list[str] = []
     held_status = HeldStatus.NONE
@@ -164,11 +166,15 @@ def stop(s: Session, ctrl: Controller, e: Stop) -> StopReport:
             else:
                 machine_now = "stopped, nothing left to run, vacuum off"
         else:
-            held = s._held_part() or s._uncertain_part()
+            # the controller may run on through every line it took (Klipper answers a line when
+            # it is queued; GRBL and Marlin run their buffers): a vacuum line among them that is
+            # not proven run leaves its part in doubt, whatever the executed line says
+            held = s._uncertain_part() or s._held_part()
             held_status = (HeldStatus.UNCERTAIN if held is not None and not held.certain
                            else HeldStatus.HELD if held is not None else HeldStatus.NONE)
-            machine_now = ("unknown: the link is gone — the controller may still run the lines it had "
-                           "(each safe to run: pnpcam never leaves an unsafe line in flight)")
+            last = out.file_line[min(s.sent, len(out.text)) - 1] if s.sent else 0
+            machine_now = ("unknown: the link is gone — the controller may still run the lines it had, up to "
+                           f"file line {last} (each safe to run: pnpcam never leaves an unsafe line in flight)")
     except Stop as s2:
         notes.append(f"then: {s2.detail}")
         lost = lost or s2.position_lost
@@ -275,10 +281,21 @@ def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, Hel
 #: timeout plus 2 s); a status report (GRBL ``?``) comes back within milliseconds
 PROBE_S = 0.5
 
+#: everything the stop after a silence does — the probe, a drain, a set-down — ends this long after
+#: it began (:attr:`Session.cap`), whatever the controller sends meanwhile: a controller that
+#: answers again but does not finish in time is reported as it stands
+AFTER_SILENCE_S = 1.5
+
+#: answers that show the controller working: an answer to a line (or Marlin's busy keepalive), a
+#: status report (GRBL, to the probe's ``?``); anything else — a stray line, ``echo:``/``//``
+#: chatter, garbage — shows nothing and does not end or extend the probe
+_LIFE = (Kind.OK, Kind.ERROR, Kind.RESEND, Kind.BUSY, Kind.STATUS)
+
 
 def alive(s: Session) -> bool:
-    """Whether the controller still answers (a status query, or any line) within a short
-    probe (:data:`PROBE_S`, at most the timeout)."""
+    """Whether the controller still works: a status report (after a status query) or an answer
+    to a line within one probe of :data:`PROBE_S` (at most the timeout) that no other answer
+    extends.  A reset, halt or alarm announced meanwhile is that stop."""
     if s.link.status:
         s._rt(s.link.status)
     deadline = s.clock.monotonic() + min(PROBE_S, s.cfg.timeout_s)
@@ -292,5 +309,16 @@ def alive(s: Session) -> bool:
                 return False
             continue
         if a.kind is Kind.STATUS:
+            if parse_status(a.text) is None:
+                continue
             s._on_status(a.text)
-        return a.kind is not Kind.GARBLED
+        if a.kind in _LIFE:
+            s._unread(a)  # the drain that follows takes it as the answer it is
+            return True
+        if a.kind in (Kind.ALARM, Kind.RESET, Kind.HALT):
+            reason = {Kind.ALARM: StopReason.ALARM, Kind.RESET: StopReason.RESET}.get(a.kind, StopReason.HALT)
+            raise Stop(reason, s._concern(), f"controller reported {s._why(a.text)} after its silence",
+                       position_lost=a.kind is not Kind.ALARM or a.text.strip() not in s.link.position_kept)
+        s.log(f"{a.text!r} after the silence: no sign that the controller works")
+        if s.clock.monotonic() >= deadline:
+            return False

@@ -449,8 +449,10 @@ class Streamer(Session):
                         "noise on the line, or the wrong baud rate")
         elif k is Kind.STATUS:
             self._on_status(a.text)
+            self._still_silent()
         else:
             self.log(a.text)
+            self._still_silent()
 
     def _no_resend(self) -> Stop:
         """Marlin named a line it refused and asked for nothing: that line never runs."""
