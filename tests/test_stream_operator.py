@@ -28,8 +28,6 @@ NEEDS_CORE: dict[tuple[str, str], str] = {
 
 # kinds that pass at their row's point but not anywhere: kept out of the property, with why
 NOT_ANYWHERE: dict[tuple[str, str], str] = {
-    ("klipper", "silence"): "a silence near the job's end (where ~0.9): Klipper acknowledges a line when it is "
-                            "queued and runs on to the end while silent, and the ways name only the part in doubt",
 }
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]
@@ -56,6 +54,9 @@ def _rows() -> list[object]:
         marks = [pytest.mark.xfail(strict="timing" not in why and "second timeout" not in why,
                                    reason=f"needs stream-core: {why}")] if why else []
         rows.append(pytest.param(fw, kind, where.get(kind, 0.4), marks=marks, id=f"{fw}-{kind}"))
+    # Klipper silent late in the job: it acknowledges a line when it queues it and runs on while
+    # silent (the report once offered only ways for a part the machine had gone past)
+    rows.append(pytest.param("klipper", "silence", 0.9, id="klipper-silence-late"))
     return rows
 
 
