@@ -370,7 +370,8 @@ def _stream(cmd: Command, machine: str | None, baud: int | None, resume: bool, h
     from pnpcam.stream.prepare import prepare
     from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict
     from pnpcam.stream.sense import sense_for
-    from pnpcam.stream.streamer import Job, StreamConfig, Streamer
+    from pnpcam.stream.streamer import StreamConfig, Streamer
+    from pnpcam.stream.streamer import StreamJob as Job
     from pnpcam.verify.simulate import verify_program
 
     program, port = cmd.program, cmd.port

@@ -49,7 +49,7 @@ from pnpcam.stream.facts import facts
 from pnpcam.stream.guards import by_file_line, guard_for
 from pnpcam.stream.journal import Journal, JournalFile, program_hash, to_dict
 from pnpcam.stream.prepare import Outgoing, prepare
-from pnpcam.stream.streamer import Job, StreamConfig, Streamer
+from pnpcam.stream.streamer import StreamConfig, Streamer, StreamJob
 from pnpcam.verify.simulate import verify_program
 
 RX = 127
@@ -138,7 +138,7 @@ def shipped(prof: MachineProfile, out: Outgoing, unguarded: frozenset[int] | Non
             jf.write(j)
             spent[0] += time.perf_counter() - t
 
-    job = Job(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
+    job = StreamJob(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
               Journal("job.gcode", program_hash(text), prof.name, out.n_moves), sink)
     with external_fake(time_scale) as path:
         port = serial.Serial(path, 115200, timeout=0.05)
@@ -203,7 +203,7 @@ def in_process_cpu(lines: tuple[str, ...], prof: MachineProfile, g: Any, text: s
         json.dumps(to_dict(j)).encode()  # the work of a journal write, without the file
 
     def pnpcam_loop() -> float:
-        job = Job(g.out, facts(g.out, prof, unguarded=g.unguarded), cells_by_move(text),
+        job = StreamJob(g.out, facts(g.out, prof, unguarded=g.unguarded), cells_by_move(text),
                   Journal("job.gcode", program_hash(text), prof.name, g.out.n_moves),
                   save_journal)
         return Streamer(_InstantPort(), cfg).stream(job).streaming_s

@@ -24,7 +24,7 @@ from pnpcam.machine.profile import load_profile
 from pnpcam.stream.facts import facts
 from pnpcam.stream.journal import Journal, program_hash
 from pnpcam.stream.prepare import checksum, numbered, prepare, strip_comment
-from pnpcam.stream.streamer import Job, StreamConfig, Streamer
+from pnpcam.stream.streamer import StreamConfig, Streamer, StreamJob
 
 
 def cfg_for(machine: str, **kw) -> StreamConfig:
@@ -56,12 +56,12 @@ def controller(request):
     fake.close()
 
 
-def make_job(program: str, machine: str, from_move: int = 1, journals: list | None = None) -> Job:
+def make_job(program: str, machine: str, from_move: int = 1, journals: list | None = None) -> StreamJob:
     prof = load_profile(machine)
     out = prepare(program, from_move, (lift_line(prof),) if from_move > 1 else ())
     sink = journals if journals is not None else []
     j = Journal("job.gcode", program_hash(program), machine, out.n_moves, moves_done=from_move - 1)
-    return Job(out, facts(out, prof), cells_by_move(program), j, sink.append, moves_before=from_move - 1)
+    return StreamJob(out, facts(out, prof), cells_by_move(program), j, sink.append, moves_before=from_move - 1)
 
 
 def stream_to(fake: FakeController, cfg: StreamConfig, program: str, from_move: int = 1,

@@ -56,25 +56,21 @@ from pnpcam.stream.answers import Answer, Kind
 from pnpcam.stream.facts import HOME, MOTION, VAC_OFF, VAC_ON
 from pnpcam.stream.prepare import Outgoing
 from pnpcam.stream.reader import Clock, LineNoise, Port, PortLost, port_error
-from pnpcam.stream.session import (
-    Controller,
-    Job,
+from pnpcam.stream.run import (
     Log,
     ProgressFn,
-    Session,
-    Stop,
     StreamConfig,
+    StreamJob,
     StreamResult,
-    SystemClock,
     _nolog,
     _noprogress,
-    window_for,
 )
+from pnpcam.stream.session import Controller, Session, Stop, SystemClock, window_for
 from pnpcam.stream.state import State
 from pnpcam.stream.tracker import Tracker
 from pnpcam.stream.window import CharCount
 
-__all__ = ["Clock", "Job", "Port", "StreamConfig", "StreamResult", "Streamer", "SystemClock"]
+__all__ = ["Clock", "Port", "StreamConfig", "StreamJob", "StreamResult", "Streamer", "SystemClock"]
 
 _LAST_LINE = re.compile(r"Last Line:\s*(\d+)")
 
@@ -88,7 +84,7 @@ def controller_for(cfg: StreamConfig) -> Controller:
 
 
 class Streamer(Session):
-    """Streams a :class:`Job` to a :class:`Port` (see module doc)."""
+    """Streams a :class:`StreamJob` to a :class:`Port` (see module doc)."""
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
                  clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
@@ -96,7 +92,7 @@ class Streamer(Session):
         super().__init__(port, cfg, log, progress, clock, interrupts, interrupted_by)
         self.ctrl = controller_for(cfg)
 
-    def stream(self, job: Job) -> StreamResult:
+    def stream(self, job: StreamJob) -> StreamResult:
         """Stream ``job``; StreamStopped (after the safe-stop procedure) if it cannot finish."""
         self.job = job
         out, f = job.out, job.facts
