@@ -22,13 +22,16 @@ failed (refused, or ending in a traceback) and tracebacks.  The overlapped-motio
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import re
 import shlex
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import threading
 import time
 from dataclasses import dataclass, field
@@ -147,6 +150,23 @@ def replay(events: list[Event], firmware: str, m0: int, m1: int) -> tuple[list[s
     rep = verify_program(executed_gcode(_after_home(events), prof, skip_preamble_off=True), prof, _World(w0, w1), joined_from=joined)
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     return hits, [str(v) for v in rep.violations if str(v) not in hits]
+
+
+def unread_bytes(fake: FakeController) -> int:
+    """Bytes a client wrote to the port that the controller has not read yet (``FIONREAD`` on
+    the pty's master side: what a process wrote before it died stays readable)."""
+    try:
+        return int(struct.unpack("i", fcntl.ioctl(fake.master, termios.FIONREAD, b"\0\0\0\0"))[0])
+    except OSError:
+        return 0
+
+
+def settled(fake: FakeController) -> bool:
+    """The machine has stopped by itself: nothing left to read, parse, queue or run (a pnpcam
+    killed after it wrote a line leaves that line on its way: a real controller still runs it,
+    so the operator looks once it has — under load the fake's thread may not have read it yet)."""
+    return (not fake.planner and not fake._rx and not fake._queue and fake.state != "Run"
+            and not unread_bytes(fake))
 
 
 def hand_home(fake: FakeController) -> None:
@@ -456,7 +476,7 @@ class Scenario:
             jp = journal_path(self.prog)
             jr = read_journal(jp) if jp.exists() else None
             if run == 1:  # the fault is over: the operator waits for the machine to stop and fixes the cause
-                self.fake.wait(lambda f: not f.planner and not f._rx and f.state != "Run", timeout_s=10)
+                self.fake.wait(settled, timeout_s=10)
                 self.fake.faults = Faults(on_execute=self._recorder(None))
                 if kind == "port-loss" and self.fake.port_lost:
                     self.fake.replug()
