@@ -323,22 +323,25 @@ def test_klipper_write_ahead_counts_every_move_before_it_done(tmp_path: Path):
         assert j.moves_done == j.held_part.move - 1 == placed, (j, placed)
 
 
-STRAY = {"grbl": "[MSG:stray]", "marlin": "echo:stray", "klipper": "// stray"}
 MACHINE = {"grbl": GRBL, "marlin": "marlin-xyz", "klipper": "klipper-gantry"}
+STRAYS = [("grbl", "[MSG:stray]"), ("grbl", "<Run|MPos:1.000,2.000,3.000|FS:100,0>"), ("marlin", "echo:stray"),
+          ("klipper", "// stray")]
 
 
-@pytest.mark.parametrize("every", [None, 0.05], ids=["one-stray-line", "a-stream-of-lines"])
-@pytest.mark.parametrize("fw", ["grbl", "marlin", "klipper"])
-def test_the_stop_after_a_silence_has_one_deadline(tmp_path: Path, fw: str, every: float | None):
+@pytest.mark.parametrize("every", [None, 0.05], ids=["once", "every-50ms"])
+@pytest.mark.parametrize(("fw", "stray"), STRAYS, ids=["grbl-msg", "grbl-status", "marlin", "klipper"])
+def test_the_stop_after_a_silence_has_one_deadline(tmp_path: Path, fw: str, stray: str, every: float | None):
     """The controller goes silent mid-carry but lets a stray line out during the stop's probe
-    (once, or one every 50 ms from the start of the silence): no such line is a sign of life or
-    extends a wait, so the stop comes within the timeout plus 2 s of the silence and reports the
-    link gone (before: the stray line passed for an answer and the drain waited another timeout)."""
+    (once, or one every 50 ms from the start of the silence; on GRBL a message or a standing
+    status report): no such line extends a wait, so the stop comes within the timeout plus 2 s
+    of the silence, and reports the link gone — or, where the status reports passed for life,
+    the GRBL hold and its emptying (before: the stray line passed for an answer and the drain
+    waited another timeout; a line every 50 ms kept the send loop waiting for ever)."""
     prog, job = _files(tmp_path, MACHINE[fw])
     timeout_s = 3.0
     k = carry_line(job, load_profile(MACHINE[fw]))
     after = timeout_s + 0.1 if every is None else 0.0
-    fake = FakeController(fw, Faults(silent_after=k, stray=STRAY[fw], stray_after_s=after, stray_every_s=every),
+    fake = FakeController(fw, Faults(silent_after=k, stray=stray, stray_after_s=after, stray_every_s=every),
                           time_scale=0.0005)
     fake.start()
     try:
@@ -348,7 +351,10 @@ def test_the_stop_after_a_silence_has_one_deadline(tmp_path: Path, fw: str, ever
         took = t_end - fake._silent_t
         assert r.exit_code == 9 and "stopped: timeout" in r.output, r.output
         assert took < timeout_s + 2.0, (took, r.output)
-        assert "the link is gone" in r.output and "Traceback" not in r.output, r.output
-        assert STRAY[fw] in fake.sent
+        assert "Traceback" not in r.output and stray in fake.sent
+        if stray.startswith("<"):
+            assert "the link is gone" in r.output or "emptied by a soft reset" in r.output, r.output
+        else:
+            assert "the link is gone" in r.output, r.output
     finally:
         fake.close()

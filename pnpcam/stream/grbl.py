@@ -109,7 +109,7 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
     the position counted lost: nothing it holds may run on a later cycle start."""
     if not (s.link.feed_hold and s.link.soft_reset and s.link.status):
         return False, True
-    end = s.clock.monotonic() + min(10.0, s.cfg.timeout_s)
+    end = s._until(min(10.0, s.cfg.timeout_s))  # within the stop's cap
     at_rest = False
     while not at_rest:
         a = s._answer_through_noise(end, poll=True)
@@ -140,7 +140,7 @@ def hold_and_empty(s: Session) -> tuple[bool, bool]:
         s.log("no report that the hold came to rest: soft reset to empty the controller (position lost)")
     s._rt(s.link.soft_reset)
     kept = at_rest
-    end = s.clock.monotonic() + min(10.0, s.cfg.timeout_s)
+    end = s._until(min(10.0, s.cfg.timeout_s))  # within the stop's cap
     while True:
         a = s._answer_through_noise(end)
         if a is None:

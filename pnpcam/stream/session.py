@@ -170,13 +170,13 @@ class Session:
             self._back = None
             return back
         now = self.clock.monotonic()
+        if now >= deadline:
+            return None
         if self.cap is not None:
             if now >= self.cap:
                 raise Stop(StopReason.TIMEOUT, self._concern(), "the stop after the silence ran out of time: "
                            "the controller answered again but did not finish")
             deadline = min(deadline, self.cap)
-        if now >= deadline:
-            return None
         while True:
             until = deadline
             if poll and self.link.status:
@@ -190,6 +190,12 @@ class Session:
                 return a
             if self.interrupts() > self.reader.seen_interrupts or self.clock.monotonic() >= deadline:
                 return None
+
+    def _until(self, wait_s: float) -> float:
+        """The deadline of a wait of ``wait_s`` that must end by itself (not with a stop) within
+        :attr:`cap`."""
+        end = self.clock.monotonic() + wait_s
+        return end if self.cap is None else min(end, self.cap)
 
     def _next(self, until: float) -> Answer | None:
         """One read of the reader (:meth:`Reader.next`), its faults as stops."""
@@ -463,7 +469,7 @@ class Session:
     def _query_status(self) -> Status | None:
         """One status report (GRBL ``?``), or None if none comes within 2 s."""
         self._rt(self.link.status)
-        deadline = self.clock.monotonic() + 2.0
+        deadline = self._until(2.0)
         while True:
             a = self._answer(deadline)
             if a is None:

@@ -263,7 +263,8 @@ def held_and_emptied(s: Session, ctrl: Controller) -> tuple[HeldPart | None, Hel
         if held is not None and not held.certain:
             status = HeldStatus.UNCERTAIN
         ran = s.job.out.file_line[s.exec_idx] if s.exec_idx >= 0 else 0
-        now = (f"held at rest, then emptied by a soft reset (position {'kept' if kept else 'lost'}): the lines "
+        now = (f"{'held at rest' if kept else 'held'}, then emptied by a soft reset (position "
+               f"{'kept' if kept else 'lost'}): the lines "
                f"up to file line {ran} ran, perhaps a few motions after it, and nothing more will (a cycle "
                "start runs nothing); vacuum off")
         return held, status, now, kept
