@@ -10,13 +10,15 @@ traceback.  Then the pieces: the ways on and the re-run guard (pure), the carrie
 from __future__ import annotations
 
 import io
+import os
 import shlex
 from pathlib import Path
 
 import pytest
+from fake_controllers import FakeController
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from operator_scenarios import FIRMWARES, KINDS, run_scenario
+from operator_scenarios import FIRMWARES, KINDS, run_scenario, settled
 
 from pnpcam.cli_stream_report import Command, SafeText, ways_text
 from pnpcam.stream.journal import Ended, HeldPart, Journal
@@ -174,3 +176,18 @@ def test_the_handler_records_the_first_stop_request(sigs: tuple[str, ...], count
     first = "Ctrl-C" if sigs[0] == "SIGINT" else sigs[0]
     assert it.source() == first
     assert it() == count  # a signal stops as the first Ctrl-C does; only a Ctrl-C counts on
+
+
+def test_the_operator_looks_once_the_controller_has_read_what_a_killed_pnpcam_wrote() -> None:
+    """A pnpcam killed right after writing a line leaves it on its way (a real controller still
+    runs it): the operator's look waits for it, not only for an empty planner (under load the
+    fake's thread had not read the line yet, ran it after the look, and a part counted twice)."""
+    fake = FakeController("klipper", None)  # not started: its thread has read nothing
+    try:
+        fd = os.open(fake.path, os.O_RDWR | os.O_NOCTTY)
+        os.write(fd, b"SET_PIN PIN=vacuum VALUE=1\n")
+        os.close(fd)  # the writer dies
+        assert not fake.planner and not fake._rx and fake.state != "Run"  # the old look: standing still
+        assert not settled(fake)
+    finally:
+        fake.close()

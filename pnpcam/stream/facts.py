@@ -20,9 +20,11 @@ For every line of an :class:`~pnpcam.stream.prepare.Outgoing` this module derive
   line, so such runs stream freely; every change of direction, every vacuum, dwell, sync,
   homing or modal line, and the first motion after one, is a barrier;
 * a **fence**: a vacuum line of a new move is sent only when no vacuum line is unacknowledged,
-  so at most one move's part is ever uncertain (the journal's ``held_part``); the firmwares
-  answer a vacuum line only after it ran (GRBL M8/M9 wait for the planner; Marlin and Klipper
-  after the preceding M400).
+  so at most one move's part is ever uncertain (the journal's ``held_part``); GRBL and Marlin
+  answer a vacuum line only after it ran (GRBL M8/M9 wait for the planner; Marlin after the
+  preceding M400); Klipper answers ``SET_PIN`` when it queues it, so there the streamer drains
+  (``M400``) before a fence line while an earlier vacuum line is not proven run
+  (:meth:`pnpcam.stream.session.Session._journal_before_vacuum`).
 """
 
 from __future__ import annotations
