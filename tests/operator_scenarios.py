@@ -476,7 +476,9 @@ class Scenario:
             jp = journal_path(self.prog)
             jr = read_journal(jp) if jp.exists() else None
             if run == 1:  # the fault is over: the operator waits for the machine to stop and fixes the cause
-                self.fake.wait(settled, timeout_s=10)
+                for _ in range(2):  # twice, 50 ms apart: bytes a dead writer left reach the master side late
+                    self.fake.wait(settled, timeout_s=10)
+                    time.sleep(0.05)
                 self.fake.faults = Faults(on_execute=self._recorder(None))
                 if kind == "port-loss" and self.fake.port_lost:
                     self.fake.replug()

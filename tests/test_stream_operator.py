@@ -12,13 +12,14 @@ from __future__ import annotations
 import io
 import os
 import shlex
+import time
 from pathlib import Path
 
 import pytest
 from fake_controllers import FakeController
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from operator_scenarios import FIRMWARES, KINDS, run_scenario, settled
+from operator_scenarios import FIRMWARES, KINDS, run_scenario, settled, unread_bytes
 
 from pnpcam.cli_stream_report import Command, SafeText, ways_text
 from pnpcam.stream.journal import Ended, HeldPart, Journal
@@ -187,6 +188,10 @@ def test_the_operator_looks_once_the_controller_has_read_what_a_killed_pnpcam_wr
         fd = os.open(fake.path, os.O_RDWR | os.O_NOCTTY)
         os.write(fd, b"SET_PIN PIN=vacuum VALUE=1\n")
         os.close(fd)  # the writer dies
+        for _ in range(200):  # the kernel passes the bytes to the master side a moment later
+            if unread_bytes(fake):
+                break
+            time.sleep(0.01)
         assert not fake.planner and not fake._rx and fake.state != "Run"  # the old look: standing still
         assert not settled(fake)
     finally:
