@@ -64,7 +64,7 @@ from pnpcam.stream.facts import facts
 from pnpcam.stream.guards import by_file_line, guard_for
 from pnpcam.stream.journal import Journal, JournalFile, program_hash, to_dict
 from pnpcam.stream.prepare import Outgoing, prepare
-from pnpcam.stream.streamer import Job, StreamConfig, Streamer
+from pnpcam.stream.streamer import StreamConfig, Streamer, StreamJob
 from pnpcam.verify.simulate import verify_program
 
 RX = 127
@@ -213,7 +213,7 @@ def shipped(prof: MachineProfile, out: Outgoing, unguarded: frozenset[int] | Non
             jf.write(j)
             spent[0] += time.perf_counter() - t
 
-    job = Job(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
+    job = StreamJob(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
               Journal("job.gcode", program_hash(text), prof.name, out.n_moves), sink)
     with external_fake(time_scale) as path:
         port = serial.Serial(path, 115200, timeout=0.05)
@@ -338,8 +338,8 @@ def in_process_cpu(out: Outgoing, unguarded: frozenset[int] | None, prof: Machin
         json.dumps(to_dict(j)).encode()  # the work of a journal write, without the file
 
     def pnpcam_loop(port: type[_InstantPort]) -> float:
-        job = Job(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
-                  Journal("job.gcode", program_hash(text), prof.name, out.n_moves), save_journal)
+        job = StreamJob(out, facts(out, prof, unguarded=unguarded), cells_by_move(text),
+                        Journal("job.gcode", program_hash(text), prof.name, out.n_moves), save_journal)
         streamer = _TimedStreamer(port(), cfg)
         streamer.stream(job)
         return streamer.loop_cpu_s

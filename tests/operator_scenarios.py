@@ -22,13 +22,16 @@ failed (refused, or ending in a traceback) and tracebacks.  The overlapped-motio
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import re
 import shlex
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,8 +49,8 @@ from pnpcam.job import Job
 from pnpcam.machine.profile import MachineProfile, load_profile
 from pnpcam.plan.planner import plan_to_dict
 from pnpcam.stream.journal import Journal, journal_path, read_journal
-from pnpcam.stream.recovery import _World, world_after
-from pnpcam.verify.simulate import verify_program
+from pnpcam.stream.recovery import world_after
+from pnpcam.verify.simulate import WorldPair, verify_program
 
 TIMEOUT_S = 2.0
 SLACK_S = 0.5  # a shared, loaded machine: a run is a hang past a clean one + the timeout + 2 s + this
@@ -144,9 +147,26 @@ def replay(events: list[Event], firmware: str, m0: int, m1: int) -> tuple[list[s
     w0 = world_after(job.plan.world_initial(), s.picks, s.places, m0)
     w1 = world_after(job.plan.world_initial(), s.picks, s.places, m1)
     joined = (int(s.places[m0 - 1][0]), int(s.places[m0 - 1][1])) if m0 else None
-    rep = verify_program(executed_gcode(_after_home(events), prof, skip_preamble_off=True), prof, _World(w0, w1), joined_from=joined)
+    rep = verify_program(executed_gcode(_after_home(events), prof, skip_preamble_off=True), prof, WorldPair(w0, w1), joined_from=joined)
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     return hits, [str(v) for v in rep.violations if str(v) not in hits]
+
+
+def unread_bytes(fake: FakeController) -> int:
+    """Bytes a client wrote to the port that the controller has not read yet (``FIONREAD`` on
+    the pty's master side: what a process wrote before it died stays readable)."""
+    try:
+        return int(struct.unpack("i", fcntl.ioctl(fake.master, termios.FIONREAD, b"\0\0\0\0"))[0])
+    except OSError:
+        return 0
+
+
+def settled(fake: FakeController) -> bool:
+    """The machine has stopped by itself: nothing left to read, parse, queue or run (a pnpcam
+    killed after it wrote a line leaves that line on its way: a real controller still runs it,
+    so the operator looks once it has — under load the fake's thread may not have read it yet)."""
+    return (not fake.planner and not fake._rx and not fake._queue and fake.state != "Run"
+            and not unread_bytes(fake))
 
 
 def hand_home(fake: FakeController) -> None:
@@ -456,7 +476,9 @@ class Scenario:
             jp = journal_path(self.prog)
             jr = read_journal(jp) if jp.exists() else None
             if run == 1:  # the fault is over: the operator waits for the machine to stop and fixes the cause
-                self.fake.wait(lambda f: not f.planner and not f._rx and f.state != "Run", timeout_s=10)
+                for _ in range(2):  # twice, 50 ms apart: bytes a dead writer left reach the master side late
+                    self.fake.wait(settled, timeout_s=10)
+                    time.sleep(0.05)
                 self.fake.faults = Faults(on_execute=self._recorder(None))
                 if kind == "port-loss" and self.fake.port_lost:
                     self.fake.replug()

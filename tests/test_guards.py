@@ -16,8 +16,7 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.stream.facts import facts
 from pnpcam.stream.guards import guard
 from pnpcam.stream.prepare import Outgoing, prepare
-from pnpcam.stream.recovery import _World
-from pnpcam.verify.simulate import _motion_guard, verify_program
+from pnpcam.verify.simulate import WorldPair, _motion_guard, verify_program
 
 #: what would hurt the machine or the structure (anything else — a final world that differs, a
 #: vacuum-off with nothing held — is the expected trace of a line that did not run)
@@ -43,7 +42,7 @@ def dangers(lines: tuple[str, ...], prof: MachineProfile, world) -> dict[int, li
     found: dict[int, list[str]] = {}
     for r in range(len(lines)):
         behind = lines[r + 1 : r + 1 + in_flight(lines, r, prof)]
-        rep = verify_program("\n".join((*lines[:r], *behind)) + "\n", prof, _World(world, world))
+        rep = verify_program("\n".join((*lines[:r], *behind)) + "\n", prof, WorldPair(world, world))
         settle_ok = lines[r].split()[0] in ("G4",)  # a rejected dwell only shortens a wait
         bad = [str(v) for v in rep.violations if v.line > r and any(d in v.reason for d in DANGER)
                and not (settle_ok and "too early" in v.reason)]

@@ -10,13 +10,16 @@ traceback.  Then the pieces: the ways on and the re-run guard (pure), the carrie
 from __future__ import annotations
 
 import io
+import os
 import shlex
+import time
 from pathlib import Path
 
 import pytest
+from fake_controllers import FakeController
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from operator_scenarios import FIRMWARES, KINDS, run_scenario
+from operator_scenarios import FIRMWARES, KINDS, run_scenario, settled, unread_bytes
 
 from pnpcam.cli.stream_report import Command, SafeText, ways_text
 from pnpcam.stream.journal import Ended, HeldPart, Journal
@@ -28,8 +31,6 @@ NEEDS_CORE: dict[tuple[str, str], str] = {
 
 # kinds that pass at their row's point but not anywhere: kept out of the property, with why
 NOT_ANYWHERE: dict[tuple[str, str], str] = {
-    ("klipper", "silence"): "a silence near the job's end (where ~0.9): Klipper acknowledges a line when it is "
-                            "queued and runs on to the end while silent, and the ways name only the part in doubt",
 }
 
 PAIRS = [(fw, k) for fw in FIRMWARES for k in KINDS[fw]]
@@ -56,6 +57,9 @@ def _rows() -> list[object]:
         marks = [pytest.mark.xfail(strict="timing" not in why and "second timeout" not in why,
                                    reason=f"needs stream-core: {why}")] if why else []
         rows.append(pytest.param(fw, kind, where.get(kind, 0.4), marks=marks, id=f"{fw}-{kind}"))
+    # Klipper silent late in the job: it acknowledges a line when it queues it and runs on while
+    # silent (the report once offered only ways for a part the machine had gone past)
+    rows.append(pytest.param("klipper", "silence", 0.9, id="klipper-silence-late"))
     return rows
 
 
@@ -173,3 +177,22 @@ def test_the_handler_records_the_first_stop_request(sigs: tuple[str, ...], count
     first = "Ctrl-C" if sigs[0] == "SIGINT" else sigs[0]
     assert it.source() == first
     assert it() == count  # a signal stops as the first Ctrl-C does; only a Ctrl-C counts on
+
+
+def test_the_operator_looks_once_the_controller_has_read_what_a_killed_pnpcam_wrote() -> None:
+    """A pnpcam killed right after writing a line leaves it on its way (a real controller still
+    runs it): the operator's look waits for it, not only for an empty planner (under load the
+    fake's thread had not read the line yet, ran it after the look, and a part counted twice)."""
+    fake = FakeController("klipper", None)  # not started: its thread has read nothing
+    try:
+        fd = os.open(fake.path, os.O_RDWR | os.O_NOCTTY)
+        os.write(fd, b"SET_PIN PIN=vacuum VALUE=1\n")
+        os.close(fd)  # the writer dies
+        for _ in range(200):  # the kernel passes the bytes to the master side a moment later
+            if unread_bytes(fake):
+                break
+            time.sleep(0.01)
+        assert not fake.planner and not fake._rx and fake.state != "Run"  # the old look: standing still
+        assert not settled(fake)
+    finally:
+        fake.close()

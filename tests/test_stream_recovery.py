@@ -29,8 +29,8 @@ from pnpcam.cli import main
 from pnpcam.machine.profile import load_profile
 from pnpcam.plan.planner import plan_to_dict
 from pnpcam.stream.journal import journal_path, read_journal
-from pnpcam.stream.recovery import _World, world_after
-from pnpcam.verify.simulate import verify_program
+from pnpcam.stream.recovery import world_after
+from pnpcam.verify.simulate import WorldPair, verify_program
 
 GRBL = "grbl-gantry"
 
@@ -57,7 +57,7 @@ def check_run(events, job, moves_from: int, moves_to: int, dropped: bool = False
     s = job.plan.sequence
     w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
     w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
-    rep = verify_program(executed_gcode(events, prof), prof, _World(w0, w1))
+    rep = verify_program(executed_gcode(events, prof), prof, WorldPair(w0, w1))
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     assert not hits, hits
     if not dropped:

@@ -27,8 +27,8 @@ from pnpcam.plan.planner import plan_to_dict
 from pnpcam.stream.facts import facts
 from pnpcam.stream.journal import journal_path, read_journal
 from pnpcam.stream.prepare import prepare
-from pnpcam.stream.recovery import _World, world_after
-from pnpcam.verify.simulate import verify_program
+from pnpcam.stream.recovery import world_after
+from pnpcam.verify.simulate import WorldPair, verify_program
 
 SENSING = {"grbl": "grbl-gantry-sensor", "marlin": "marlin-xyz-sensor", "klipper": "klipper-gantry-sensor"}
 
@@ -54,7 +54,7 @@ def collision_free(events, job, machine: str, moves_from: int, moves_to: int, ex
     s = job.plan.sequence
     w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
     w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
-    rep = verify_program(executed_gcode(events, prof), prof, _World(w0, w1))
+    rep = verify_program(executed_gcode(events, prof), prof, WorldPair(w0, w1))
     hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
     assert not hits, hits
     if exact:

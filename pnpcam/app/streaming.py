@@ -30,8 +30,8 @@ from pnpcam.stream.journal import (
 from pnpcam.stream.prepare import Outgoing
 
 if TYPE_CHECKING:
-    from pnpcam.stream.session import Recover
-    from pnpcam.stream.streamer import Job, StreamConfig
+    from pnpcam.stream.run import Recover
+    from pnpcam.stream.streamer import StreamConfig, StreamJob
     from pnpcam.verify.simulate import Report
 
 #: ``--held-part``: where the operator put the part a stopped run held
@@ -119,7 +119,7 @@ class StreamSession:
 
     profile: MachineProfile
     config: StreamConfig
-    job: Job
+    job: StreamJob
     journal_file: JournalFile
     journal_path: Path
     start: int
@@ -253,7 +253,7 @@ def stream_session(req: StreamRequest, program: Path, text: str, prof: MachinePr
     from pnpcam.stream.prepare import prepare
     from pnpcam.stream.resume import ResumeRefused, resume_point, start_conflict
     from pnpcam.stream.sense import sense_for
-    from pnpcam.stream.streamer import Job, StreamConfig
+    from pnpcam.stream.streamer import StreamConfig, StreamJob
     from pnpcam.verify.simulate import verify_program
 
     if req.check_only and prof.serial.protocol != "char-count":
@@ -313,7 +313,7 @@ def stream_session(req: StreamRequest, program: Path, text: str, prof: MachinePr
     jfile = JournalFile(jpath)
     journal = Journal(program=program.name, program_sha256=sha, machine=prof.name, n_moves=out.n_moves,
                       moves_done=moves_done, runs=runs, position_lost=position_lost)
-    job = Job(out=out, facts=facts(out, prof, unguarded=unguarded), cells=cells_by_move(text), journal=journal,
+    job = StreamJob(out=out, facts=facts(out, prof, unguarded=unguarded), cells=cells_by_move(text), journal=journal,
               write_journal=jfile.write, moves_before=moves_done,
               recover=None if plan is None else make_recover(prof, plan, moves_done),
               may_unlock=kept_alarm,

@@ -20,7 +20,7 @@ import numpy as np
 
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.post.emit import fmt_num
-from pnpcam.verify.simulate import verify_program
+from pnpcam.verify.simulate import WorldPair, verify_program
 
 Cell = tuple[int, int, int]
 
@@ -32,18 +32,6 @@ class Recovery:
     lines: tuple[str, ...]
     where: str
     cell: Cell
-
-
-@dataclass(frozen=True)
-class _World:
-    initial: np.ndarray
-    final: np.ndarray
-
-    def world_initial(self) -> np.ndarray:
-        return self.initial
-
-    def world_final(self) -> np.ndarray:
-        return self.final
 
 
 def set_down_lines(prof: MachineProfile, tip_xy_mm: tuple[float, float], cell: Cell) -> tuple[str, ...]:
@@ -102,7 +90,7 @@ def plan_recovery(prof: MachineProfile, executed: tuple[str, ...], world_start: 
     choices = [("placed", place, world_placed), ("returned", pick, world_returned)]
     for where, cell, goal in (choices[::-1] if return_first else choices):
         lines = set_down_lines(prof, tip_xy_mm, cell)
-        rep = verify_program("\n".join((*executed, *lines)) + "\n", prof, _World(world_start, goal))
+        rep = verify_program("\n".join((*executed, *lines)) + "\n", prof, WorldPair(world_start, goal))
         # what already ran is done (a rejected settle dwell there is a fact, not a choice):
         # the set-down lines and the world they leave must be right
         if not [v for v in rep.violations if v.line > len(executed)]:

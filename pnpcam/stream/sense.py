@@ -192,14 +192,14 @@ def make_prove(prof: MachineProfile, initial: np.ndarray, picks: np.ndarray, pla
     followed by the new lines must raise no violation in the new lines, which end with the
     move's part back in its cell (what already ran is done: a retry is proven with the release
     lines after it, so that the state it leaves can be let go safely)."""
-    from pnpcam.stream.recovery import _World, world_after
-    from pnpcam.verify.simulate import verify_program
+    from pnpcam.stream.recovery import world_after
+    from pnpcam.verify.simulate import WorldPair, verify_program
 
     start = world_after(initial, picks, places, moves_before)
 
     def prove(executed: tuple[str, ...], move: int, lines: tuple[str, ...]) -> bool:
         goal = world_after(initial, picks, places, move - 1)
-        rep = verify_program("\n".join((*executed, *lines)) + "\n", prof, _World(start, goal))
+        rep = verify_program("\n".join((*executed, *lines)) + "\n", prof, WorldPair(start, goal))
         return not [v for v in rep.violations if v.line > len(executed)]
 
     return prove

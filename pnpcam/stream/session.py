@@ -1,4 +1,4 @@
-"""The streamer's session with one controller: configuration, port I/O through the one reader,
+"""The streamer's session with one controller: port I/O through the one reader,
 the run's tracking, state and journal (the part every firmware module shares).
 
 :class:`Session` holds what a run knows: the port and its :class:`~pnpcam.stream.reader.Reader`
@@ -15,16 +15,15 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from pnpcam.errors import StopReason, StreamError
-from pnpcam.post.dialect import Link
 from pnpcam.stream.answers import Answer, Kind, Status, parse_status
-from pnpcam.stream.facts import MOTION, Facts
-from pnpcam.stream.journal import HeldPart, Journal
-from pnpcam.stream.prepare import Outgoing
+from pnpcam.stream.facts import MOTION
+from pnpcam.stream.journal import HeldPart
 from pnpcam.stream.reader import Clock, LineNoise, Port, PortLost, Reader, port_error
-from pnpcam.stream.sense import SenseJob, at, held_in_status
+from pnpcam.stream.run import Log, ProgressFn, StreamConfig, StreamJob, _nolog, _noprogress
+from pnpcam.stream.sense import at, held_in_status
 from pnpcam.stream.state import State, transition
 from pnpcam.stream.tracker import Tracker
 from pnpcam.stream.window import CharCount, OkPerLine, Window
@@ -36,69 +35,6 @@ class SystemClock:
 
     def sleep(self, s: float) -> None:
         time.sleep(s)
-
-
-@dataclass(frozen=True)
-class StreamConfig:
-    """How to talk to the controller.
-
-    Attributes:
-        protocol: ``"char-count"`` or ``"ok-per-line"``.
-        rx_buffer_bytes: controller receive buffer (char-count).
-        max_in_flight: unacknowledged lines allowed (ok-per-line).
-        checksums: send line numbers and checksums (ok-per-line, Marlin).
-        timeout_s: longest silence while lines are outstanding before giving up.
-        startup_wait_s: wait after opening the port (boards reset on DTR) before streaming.
-        messages: documented meanings of controller answers (the dialect's ``[messages]``).
-        stream_alone: first words of lines sent alone (GRBL EEPROM writes).
-        link: the dialect's answer patterns, sync codes and realtime bytes.
-        status_s: period of status queries (GRBL ``?``) while streaming.
-        home: the dialect's homing lines (GRBL ``$H``): sent when the position is lost, the
-            controller reports homing enabled and the operator confirms (``--home``).
-    """
-
-    protocol: str
-    rx_buffer_bytes: int = 128
-    max_in_flight: int = 1
-    checksums: bool = False
-    timeout_s: float = 60.0
-    startup_wait_s: float = 2.0
-    messages: tuple[tuple[str, str], ...] = ()
-    stream_alone: tuple[str, ...] = ()
-    link: Link = field(default_factory=Link)
-    status_s: float = 0.25
-    home: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class StreamResult:
-    """What was streamed: lines acknowledged, moves completed, wall time, and the receive-buffer
-    fill in bytes of sent, unanswered lines (char-count): ``mean_fill_bytes`` averaged over the
-    streamer's turns (one per answer), ``time_fill_bytes`` averaged over the wall time from the
-    first line sent to the last answer."""
-
-    lines_acked: int
-    moves_done: int
-    elapsed_s: float
-    mean_fill_bytes: float = 0.0
-    time_fill_bytes: float = 0.0
-    streaming_s: float = 0.0  # from the first program line sent to the last answer
-    retries: int = 0  # picks tried again after the vacuum switch showed them not held
-
-
-Log = Callable[[str], None]
-#: ``recover(executed_lines, tip_xy_mm, held) -> (lines, "placed"|"returned") or None``
-Recover = Callable[[tuple[str, ...], tuple[float, float], HeldPart], tuple[tuple[str, ...], str] | None]
-#: progress callback: (moves_done, n_moves, lines_acked, n_lines)
-ProgressFn = Callable[[int, int, int, int], None]
-
-
-def _nolog(_: str) -> None:
-    return None
-
-
-def _noprogress(_a: int, _b: int, _c: int, _d: int) -> None:
-    return None
 
 
 def window_for(cfg: StreamConfig) -> Window:
@@ -117,46 +53,12 @@ class Stop(Exception):
         self.reason, self.idx, self.detail, self.position_lost = reason, idx, detail, position_lost
 
 
-@dataclass
-class Job:
-    """A run: the lines, their facts, and what the journal needs.
-
-    Attributes:
-        out, facts: the lines to send and what each does.
-        cells: move (1-based) -> (pick, place) cells, from the boundary comments.
-        journal: the journal at the start of the run (identity, counters).
-        write_journal: persists a journal (the CLI passes :func:`journal.write_journal` bound to the path).
-        moves_before: moves already done before this run's first line (resume).
-        recover: sets a held part down (generated and verified lines), or None when it cannot.
-        may_unlock: a controller found in alarm may be unlocked (``link.unlock``) without homing
-            (the CLI: only on a resume after an alarm that keeps the position, GRBL ALARM:2).
-        confirm_home: asked (with a question) before pnpcam homes a machine whose position was
-            lost (GRBL ``$H`` with ``$22=1``): the ``--home`` flag, a prompt, or no.
-        queries, judge: the pre-flight against the firmware's own settings — the lines sent before
-            any motion (GRBL ``$$``, ``$#``, ``$G``; Marlin ``M503``) and a function from their
-            answers to findings ``(fatal, message)``; a fatal finding stops the run before motion.
-    """
-
-    out: Outgoing
-    facts: Facts
-    cells: dict[int, tuple[tuple[int, int, int], tuple[int, int, int]]]
-    journal: Journal
-    write_journal: Callable[[Journal], None]
-    moves_before: int = 0
-    recover: Recover | None = None
-    may_unlock: bool = False  # an alarm lock may be cleared without homing (position kept)
-    check_first: bool = False  # GRBL: run the lines through check mode ($C) before anything moves
-    queries: tuple[str, ...] = ()  # pre-flight: lines whose answers report the firmware's settings
-    judge: Callable[[dict[str, str]], tuple[tuple[bool, str], ...]] | None = None  # answers -> (fatal, message)
-    confirm_home: Callable[[str], bool] = lambda _question: False  # the operator says the machine is clear
-    sense: SenseJob | None = None  # the vacuum switch: grip checks, retries, carry watch (pnpcam.stream.sense)
-
-
 class Session:
     """A run's link to one controller (see module doc)."""
 
-    job: Job  # the run (set by Streamer.stream)
+    job: StreamJob  # the run (set by Streamer.stream)
     trk: Tracker  # what the machine has done (set by Streamer.stream)
+    ctrl: Controller  # the firmware's module (set by Streamer)
 
     def __init__(self, port: Port, cfg: StreamConfig, log: Log = _nolog, progress: ProgressFn = _noprogress,
                  clock: Clock | None = None, interrupts: Callable[[], int] = lambda: 0,
@@ -177,6 +79,8 @@ class Session:
         self.locked = False  # GRBL reported its alarm lock ([MSG:'$H'|'$X' to unlock])
         self.homing_enabled: bool | None = None  # GRBL $22, once read
         self.status: Status | None = None
+        self.cap: float | None = None  # no wait goes past this (the stop after a silence: pnpcam.stream.stop)
+        self._back: Answer | None = None  # an answer read and put back (_unread)
         self._in_flight = 0  # check mode: lines unanswered when it stopped
         self._last_q = 0.0  # when the last status query went out
         self._moved_at: tuple[object, ...] | None = None  # last status position (progress = it changed)
@@ -244,7 +148,23 @@ class Session:
 
     def _answer(self, deadline: float, poll: bool = False) -> Answer | None:
         """The next answer before ``deadline`` (with ``poll``, GRBL ``?`` every ``status_s``);
-        None at the deadline or at a Ctrl-C the caller has not looked at (:meth:`_pressed`)."""
+        None at the deadline or at a Ctrl-C the caller has not looked at (:meth:`_pressed`).
+        Once ``deadline`` has passed it is None at once, whatever the port holds, so that lines
+        that keep coming (chatter, standing status reports) never keep a wait alive: they stay
+        for the next wait to read.  Past :attr:`cap` (the stop after a silence) Stop
+        ``timeout``: no wait outlives it."""
+        back = self._back
+        if back is not None:
+            self._back = None
+            return back
+        now = self.clock.monotonic()
+        if now >= deadline:
+            return None
+        if self.cap is not None:
+            if now >= self.cap:
+                raise Stop(StopReason.TIMEOUT, self._concern(), "the stop after the silence ran out of time: "
+                           "the controller answered again but did not finish")
+            deadline = min(deadline, self.cap)
         while True:
             until = deadline
             if poll and self.link.status:
@@ -253,18 +173,41 @@ class Session:
                     self._rt(self.link.status)
                     self._last_q = now
                 until = min(deadline, self._last_q + self.cfg.status_s)
-            try:
-                a = self.reader.next(until)
-            except PortLost as exc:
-                raise Stop(StopReason.PORT_LOST, self._concern(), f"the serial port failed ({exc.cause})") from exc
-            except LineNoise as exc:
-                raise Stop(StopReason.LINE_NOISE, self._concern(),
-                            f"line noise: {exc} (a loose or unshielded cable, a ground loop near a motor or pump, "
-                            "or the wrong baud rate)") from exc
+            a = self._next(until)
             if a is not None:
                 return a
             if self.interrupts() > self.reader.seen_interrupts or self.clock.monotonic() >= deadline:
                 return None
+
+    def _until(self, wait_s: float) -> float:
+        """The deadline of a wait of ``wait_s`` that must end by itself (not with a stop) within
+        :attr:`cap`."""
+        end = self.clock.monotonic() + wait_s
+        return end if self.cap is None else min(end, self.cap)
+
+    def _next(self, until: float) -> Answer | None:
+        """One read of the reader (:meth:`Reader.next`), its faults as stops."""
+        try:
+            return self.reader.next(until)
+        except PortLost as exc:
+            raise Stop(StopReason.PORT_LOST, self._concern(), f"the serial port failed ({exc.cause})") from exc
+        except LineNoise as exc:
+            raise Stop(StopReason.LINE_NOISE, self._concern(),
+                       f"line noise: {exc} (a loose or unshielded cable, a ground loop near a motor or pump, "
+                       "or the wrong baud rate)") from exc
+
+    def _still_silent(self) -> None:
+        """After an answer that shows no progress in the stream (chatter, a standing status
+        report): past the timeout with lines outstanding, the silence stop — such answers do
+        not extend the wait for one that does (issue 20), however often they come."""
+        if (self.pending and self._expect_resend is None
+                and self.clock.monotonic() >= self._last_heard + self.cfg.timeout_s):
+            raise Stop(StopReason.TIMEOUT, self._concern(),
+                       f"no answer from the controller for {self.cfg.timeout_s:g} s (only lines that answer none)")
+
+    def _unread(self, a: Answer) -> None:
+        """Put ``a`` back: the next :meth:`_answer` returns it."""
+        self._back = a
 
     def _answer_through_noise(self, deadline: float, poll: bool = False) -> Answer | None:
         """:meth:`_answer`, with a burst of line noise read as no answer (for the waits that
@@ -325,7 +268,7 @@ class Session:
             if waiting is not None and not waiting:
                 return
             try:
-                a = self._answer(self.clock.monotonic())
+                a = self._next(self.clock.monotonic())
             except Stop as s:
                 if s.reason is not StopReason.LINE_NOISE:
                     raise
@@ -385,7 +328,14 @@ class Session:
     def _journal_before_vacuum(self, idx: int) -> None:
         """Write-ahead, once per move (its first vacuum line, ``facts.fence``): from here until
         the next one the journal says this move's part may be held, and counts the moves
-        known done (the fence holds this line until the last move's vacuum lines ran)."""
+        known done.  Every earlier vacuum line must have run first: where its answer did not
+        prove it (Klipper acknowledges a command when its handler returns, klippy/gcode.py
+        ``_process_commands`` -> ``gcmd.ack()``, and ``SET_PIN`` only queues the change on the
+        toolhead's lookahead, extras/output_pin.py ``register_lookahead_callback``), the
+        firmware's drain proves it (``M400``: toolhead.py ``wait_moves``), so that at most this
+        move's part is ever in doubt and the moves before it are counted done."""
+        if self.trk.in_flight_vacuum(self.sent) is not None:
+            self.ctrl.drain(self)
         move = self.job.out.move[idx]
         part = self.trk.part_of(move, certain=False)
         self._journal(held_part=part, vacuum="unknown", executed_line=self.job.out.file_line[max(self.exec_idx, 0)]
@@ -507,7 +457,7 @@ class Session:
     def _query_status(self) -> Status | None:
         """One status report (GRBL ``?``), or None if none comes within 2 s."""
         self._rt(self.link.status)
-        deadline = self.clock.monotonic() + 2.0
+        deadline = self._until(2.0)
         while True:
             a = self._answer(deadline)
             if a is None:
