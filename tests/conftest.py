@@ -131,9 +131,14 @@ SLOW: dict[str, tuple[str, ...]] = {
         "test_silent_controller_times_out",
         "test_stream_cli",
     ),
-    "test_stream_faults.py": (  # the stream split's (issue 20); not in the tree before it
+    "test_stream_faults.py": (
         "test_a_second_ctrl_c_holds_then_empties_the_controller",
         "test_line_noise_stops_in_time_with_or_without_the_buffer_field",
+        "test_the_stop_after_a_silence_has_one_deadline",
+    ),
+    "test_stream_operator.py": (
+        "test_each_kind_on_each_firmware",
+        "test_the_stop_names_the_signal_that_stopped_it",
     ),
     "test_stream_recovery.py": (
         "test_a_crash_of_pnpcam_leaves_a_journal_the_resume_finishes_from",
@@ -142,6 +147,9 @@ SLOW: dict[str, tuple[str, ...]] = {
         "test_error_while_carrying_sets_the_part_down_and_resume_finishes",
         "test_marlin_resend_of_an_acknowledged_line_is_refused",
         "test_rejected_settle_dwell_makes_the_grip_uncertain",
+    ),
+    "test_stream_sense.py": (
+        "test_a_part_lost_in_the_carry_stops_at_once_and_is_never_placed",
     ),
     "test_verify_batch.py": (
         "test_margin_check_matches_brute_force",

@@ -164,7 +164,11 @@ def unread_bytes(fake: FakeController) -> int:
 def settled(fake: FakeController) -> bool:
     """The machine has stopped by itself: nothing left to read, parse, queue or run (a pnpcam
     killed after it wrote a line leaves that line on its way: a real controller still runs it,
-    so the operator looks once it has — under load the fake's thread may not have read it yet)."""
+    so the operator looks once it has — under load the fake's thread may not have read it yet;
+    GRBL's critical alarm runs nothing it holds until a reset, which empties the buffer:
+    protocol.c, serial_reset_read_buffer() in main.c)."""
+    if fake._critical:  # GRBL's critical alarm runs nothing until a reset, which empties the buffer
+        return not fake.planner and fake.state != "Run"
     return (not fake.planner and not fake._rx and not fake._queue and fake.state != "Run"
             and not unread_bytes(fake))
 
