@@ -7,6 +7,8 @@ from pnpcam.console import blas_one_thread
 blas_one_thread()
 
 from functools import cache
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,6 +34,23 @@ def grid_from_xz(cells: list[tuple[int, int]], name: str, pitch: float = 10.0) -
 @pytest.fixture
 def worked_scene() -> Scene:
     return make_scene(grid_from_xz(WORKED_SOURCE, "s"), grid_from_xz(WORKED_DEST, "d"), SceneOptions(align=False))
+
+
+@pytest.fixture
+def job_files(tmp_path: Path) -> tuple[Path, Any]:
+    """The tiny test job on ``grbl-gantry`` written as ``job.gcode`` and ``job.plan.json`` in
+    ``tmp_path``: ``(program path, job)`` (the streamer's CLI tests)."""
+    import json
+
+    from jobs import tiny_job
+
+    from pnpcam.plan.planner import plan_to_dict
+
+    job = tiny_job("grbl-gantry")
+    prog = tmp_path / "job.gcode"
+    prog.write_text(job.program.text)
+    (tmp_path / "job.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
+    return prog, job
 
 
 @cache

@@ -4,10 +4,13 @@ streamer's recovery, fault, sensing and operator tests)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from fake_controllers import Event
 
-from pnpcam.machine.profile import MachineProfile
+from pnpcam.machine.profile import MachineProfile, load_profile
+from pnpcam.stream.recovery import world_after
+from pnpcam.verify.simulate import WorldPair, verify_program
 
 
 def executed_gcode(events: Sequence[Event], prof: MachineProfile, skip_preamble_off: bool = False) -> str:
@@ -32,3 +35,18 @@ def executed_gcode(events: Sequence[Event], prof: MachineProfile, skip_preamble_
         elif e.kind == "home":
             out += [e.line] if e.line in prof.dialect.home else list(prof.dialect.home)
     return "\n".join(out) + "\n"
+
+
+def collision_free(events: Sequence[Event], job: Any, machine: str, moves_from: int, moves_to: int,
+                   exact: bool) -> None:
+    """The executed ``events`` sweep through no part on the world after ``moves_from`` moves of
+    ``job``'s plan; with ``exact`` they end in the world after ``moves_to`` moves, as verified."""
+    prof = load_profile(machine)
+    s = job.plan.sequence
+    w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
+    w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
+    rep = verify_program(executed_gcode(events, prof), prof, WorldPair(w0, w1))
+    hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
+    assert not hits, hits
+    if exact:
+        assert rep.ok, [str(v) for v in rep.violations]

@@ -24,15 +24,6 @@ from pnpcam.stream.facts import facts
 from pnpcam.stream.journal import journal_path, read_journal
 
 
-@pytest.fixture
-def job_files(tmp_path: Path):
-    job = tiny_job(GRBL)
-    prog = tmp_path / "job.gcode"
-    prog.write_text(job.program.text)
-    (tmp_path / "job.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
-    return prog, job
-
-
 def _motion_before_home(fake: FakeController) -> list[str]:
     """Motion the machine ran after its last power-up and before a homing cycle."""
     ev = list(fake.executed)

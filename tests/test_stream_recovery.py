@@ -23,25 +23,14 @@ from fake_controllers import FakeController, Faults
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from jobs import guarded, tiny_job
-from replay import executed_gcode
+from replay import collision_free
 
 from pnpcam.cli import main
 from pnpcam.machine.profile import load_profile
 from pnpcam.plan.planner import plan_to_dict
 from pnpcam.stream.journal import journal_path, read_journal
-from pnpcam.stream.recovery import world_after
-from pnpcam.verify.simulate import WorldPair, verify_program
 
 GRBL = "grbl-gantry"
-
-
-@pytest.fixture
-def job_files(tmp_path: Path):
-    job = tiny_job(GRBL)
-    prog = tmp_path / "job.gcode"
-    prog.write_text(job.program.text)
-    (tmp_path / "job.plan.json").write_text(json.dumps(plan_to_dict(job.plan)))
-    return prog, job
 
 
 def run_stream(prog: Path, fake: FakeController, *extra: str):
@@ -53,15 +42,7 @@ def run_stream(prog: Path, fake: FakeController, *extra: str):
 def check_run(events, job, moves_from: int, moves_to: int, dropped: bool = False) -> None:
     """The run's executed events are collision-free on the world after ``moves_from`` moves
     and (unless a part was dropped) end in the world after ``moves_to`` moves."""
-    prof = load_profile(GRBL)
-    s = job.plan.sequence
-    w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
-    w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
-    rep = verify_program(executed_gcode(events, prof), prof, WorldPair(w0, w1))
-    hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
-    assert not hits, hits
-    if not dropped:
-        assert rep.ok, [str(v) for v in rep.violations]
+    collision_free(events, job, GRBL, moves_from, moves_to, exact=not dropped)
 
 
 def carry_line(job, prof=None, alone: bool = False) -> int:

@@ -19,7 +19,7 @@ from fake_controllers import FakeController, Grip
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from jobs import tiny_job
-from replay import executed_gcode
+from replay import collision_free
 
 from pnpcam.cli import main
 from pnpcam.machine.profile import load_profile
@@ -27,8 +27,6 @@ from pnpcam.plan.planner import plan_to_dict
 from pnpcam.stream.facts import facts
 from pnpcam.stream.journal import journal_path, read_journal
 from pnpcam.stream.prepare import prepare
-from pnpcam.stream.recovery import world_after
-from pnpcam.verify.simulate import WorldPair, verify_program
 
 SENSING = {"grbl": "grbl-gantry-sensor", "marlin": "marlin-xyz-sensor", "klipper": "klipper-gantry-sensor"}
 
@@ -45,20 +43,6 @@ def stream(prog: Path, fake: FakeController, machine: str, *extra: str):
     args = ["stream", str(prog), "--port", fake.path, "--machine", machine, "--startup-wait", "0",
             "--timeout", "3", "--no-preflight", "-q", *extra]
     return CliRunner().invoke(main, args)
-
-
-def collision_free(events, job, machine: str, moves_from: int, moves_to: int, exact: bool) -> None:
-    """The executed events sweep through no part on the world after ``moves_from`` moves; with
-    ``exact`` they end in the world after ``moves_to`` moves."""
-    prof = load_profile(machine)
-    s = job.plan.sequence
-    w0 = world_after(job.plan.world_initial(), s.picks, s.places, moves_from)
-    w1 = world_after(job.plan.world_initial(), s.picks, s.places, moves_to)
-    rep = verify_program(executed_gcode(events, prof), prof, WorldPair(w0, w1))
-    hits = [str(v) for v in rep.violations if "sweeps" in v.reason or "envelope" in v.reason]
-    assert not hits, hits
-    if exact:
-        assert rep.ok, [str(v) for v in rep.violations]
 
 
 def _near(a, b) -> bool:
