@@ -34,7 +34,8 @@ PROFILE_KEYS: dict[str, tuple[str, ...]] = {
     "grid": ("part_mm", "origin_mm"),
     "stock": ("side", "gap_cells", "offset_cells", "row_cells", "layers"),
     "motion": ("clearance_mm", "approach_mm", "approach_feed_mm_min", "rapid_feed_mm_min", "travel",
-               "clearance_mode", "clearance_margin_mm", "side_margin_mm", "lift", "home_at_start"),
+               "clearance_mode", "clearance_margin_mm", "side_margin_mm", "lift", "home_at_start",
+               "corner_blend_mm", "blend_raise_mm"),
     "limits": ("max_velocity_mm_s", "max_accel_mm_s2", "max_jerk_mm_s3"),
     "tool": ("offset_mm", "footprint_mm", "pick_tolerance_mm"),
     "vacuum": ("method", "params", "confirm", "settle_on_s", "settle_off_s", "sense"),
@@ -150,6 +151,8 @@ class MachineProfile:
     clearance_margin_mm: float  # adaptive/overlap: gap kept above every part the travel passes over
     side_margin_mm: float  # overlap: horizontal gap kept beside parts while climbing or descending
     lift: str  # overlap: "approach_feed" or "rapid" for the vertical lift off a pick or a place
+    corner_blend_mm: float  # overlap: largest arc a travel's corners are blended with; 0: sharp corners
+    blend_raise_mm: float  # overlap: how much higher than its taut path a blended travel may run
     home_at_start: bool  # emit the dialect's homing lines before the first move
     tool_offset_mm: tuple[float, float, float]
     tool_footprint_mm: float  # width of the gripper (cup and body) below the clearance plane
@@ -288,6 +291,8 @@ def profile_from_dict(doc: dict[str, Any], where: str, dialect: Dialect, extends
         side_margin_mm=mo.float_("side_margin_mm", 1.0, lo=0.0, hi=1000),
         lift=mo.str_("lift", "approach_feed", choices=("approach_feed", "rapid", "path")),
         home_at_start=mo.bool_("home_at_start", False),
+        corner_blend_mm=mo.float_("corner_blend_mm", 0.0, lo=0.0, hi=1000),
+        blend_raise_mm=mo.float_("blend_raise_mm", 0.5, lo=0.0, hi=100),
         tool_offset_mm=_vec3(tool.vec("offset_mm", 3, [0.0, 0.0, 0.0], lo=-1000, hi=1000)),
         tool_footprint_mm=tool.float_("footprint_mm", part_mm, lo=0.0, hi=500),
         pick_tolerance_mm=tool.float_("pick_tolerance_mm", 0.5, lo=0.0, hi=50, lo_open=True),

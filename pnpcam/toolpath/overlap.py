@@ -23,6 +23,7 @@ import itertools
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
@@ -31,7 +32,7 @@ from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
 from pnpcam.toolpath.detours import DetourWalk, WalkRunner, in_turn
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.taut import Point, TautJob, taut_paths
+from pnpcam.toolpath.taut import Point, TautJob, blended_paths, deviation_mm, taut_paths
 from pnpcam.toolpath.template import NAN, cell_top_mm, without_null_moves
 
 
@@ -50,24 +51,49 @@ def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True, walk: WalkR
     ``detours=False``: the straight taut paths only (a quicker toolpath, used to compare
     sequences before building the kept one in full); ``walk``: how the detour walk is run
     (:func:`overlap_travels`)."""
-    return travels_toolpath(plan, prof, overlap_travels(plan, prof, detours, run=walk))
+    travels = overlap_travels(plan, prof, detours, run=walk)
+    return travels_toolpath(plan, prof, with_blends(travels, blended_travels(plan, prof)) if detours else travels)
 
 
-def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True, straight: list[Travel] | None = None,
-                    budget: Budget = NO_BUDGET, run: WalkRunner | None = None) -> list[Travel]:
-    """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
+Blended = list[list[Point] | None]
+"""Per travel of a plan (in program order) its blended straight path, None where none
+(:func:`blended_travels`)."""
 
-    The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.taut.taut_paths`
-    over the heights each travel sees, :class:`~pnpcam.geometry.HeightLog`); then, with ``detours``,
-    one walk over the live heights (:class:`~pnpcam.toolpath.detours.DetourWalk`) picks each
-    travel's detours and finds its grid route (:mod:`pnpcam.toolpath.routes`), and all detours
-    are made (in batches under a memory cap) at once.  ``straight``: this plan's travels made
-    with ``detours=False`` before; their straight paths are reused (the same paths, not made
-    again).  ``budget``: progress of the detour walk (``"detours: travels"``, every
-    :data:`~pnpcam.toolpath.detours.PULL_EVERY` travels; a large job's walk takes a while).
-    ``run``: how the walk is run (:func:`~pnpcam.toolpath.detours.in_turn` by default; the
-    caller may split it over two cores, :class:`pnpcam.job.TwoCoreWalk`): the travels are the
-    same either way (tested)."""
+
+def blended_travels(plan: Plan, prof: MachineProfile) -> Blended | None:
+    """Each travel's blended straight path (:mod:`pnpcam.toolpath.blend`), None where none could
+    be made; None where the profile does not blend corners (``motion.corner_blend_mm`` = 0, or
+    a planner that stops at every corner) (pure; depends on the plan alone, so it can be made
+    beside the detour walk)."""
+    if not blends_corners(prof):
+        return None
+    jobs, _, log, _, _ = _travel_jobs(plan, prof)
+    return blended_paths(prof, plan.heights_initial.shape, jobs, log.at, prof.corner_blend_mm, prof.blend_raise_mm)
+
+
+def blends_corners(prof: MachineProfile) -> bool:
+    """Whether ``prof``'s travels get corner blends: ``motion.corner_blend_mm`` > 0 under a
+    planner that runs through corners (not ``stop``)."""
+    return prof.corner_blend_mm > 0 and deviation_mm(prof) > 0
+
+
+def with_blends(travels: list[Travel], blended: Blended | None) -> list[Travel]:
+    """``travels`` (:func:`overlap_travels`) each with its ``blended`` path
+    (:func:`blended_travels` of the same plan) added to its candidates; the planner model then
+    keeps the fastest of each (:func:`travels_toolpath`)."""
+    if blended is None:
+        return travels
+    return [tr if q is None else tr._replace(candidates=[*tr.candidates, q])
+            for tr, q in zip(travels, blended, strict=True)]
+
+
+def _travel_jobs(plan: Plan, prof: MachineProfile
+                 ) -> tuple[list[TautJob], list[tuple[Point, Point | None, Point]], HeightLog,
+                            npt.NDArray[np.intp], npt.NDArray[np.int64]]:
+    """Every travel's straight taut job (two per move, in program order), its ends (chain
+    start, the end of the vertical lift before it or None, contact point), the heights each
+    travel sees, and the column each changes after it (``(2n, 2)``) with how (``(2n,)``: -1 the
+    pick's, +1 the place's) (pure)."""
     seq = plan.sequence
     n = len(seq)
     pick_tip = cell_top_mm(prof, seq.picks).tolist()
@@ -96,6 +122,26 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True, stra
     changed[1::2] = seq.places[:, :2]
     delta = np.tile(np.array([-1, 1], dtype=np.int64), n)
     log = HeightLog(h0, changed, delta)
+    return jobs, ends, log, changed, delta
+
+
+def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True, straight: list[Travel] | None = None,
+                    budget: Budget = NO_BUDGET, run: WalkRunner | None = None) -> list[Travel]:
+    """Every travel of ``plan`` (two per move, in program order) with its candidate paths (pure).
+
+    The straight taut paths of all travels are made at once (:func:`~pnpcam.toolpath.taut.taut_paths`
+    over the heights each travel sees, :class:`~pnpcam.geometry.HeightLog`); then, with ``detours``,
+    one walk over the live heights (:class:`~pnpcam.toolpath.detours.DetourWalk`) picks each
+    travel's detours and finds its grid route (:mod:`pnpcam.toolpath.routes`), and all detours
+    are made (in batches under a memory cap) at once.  ``straight``: this plan's travels made
+    with ``detours=False`` before; their straight paths are reused (the same paths, not made
+    again).  ``budget``: progress of the detour walk (``"detours: travels"``, every
+    :data:`~pnpcam.toolpath.detours.PULL_EVERY` travels; a large job's walk takes a while).
+    ``run``: how the walk is run (:func:`~pnpcam.toolpath.detours.in_turn` by default; the
+    caller may split it over two cores, :class:`pnpcam.job.TwoCoreWalk`): the travels are the
+    same either way (tested)."""
+    jobs, ends, log, changed, delta = _travel_jobs(plan, prof)
+    h0 = plan.heights_initial
     if straight is not None:
         paths = [tr.candidates[0] for tr in straight]
     else:

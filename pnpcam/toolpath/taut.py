@@ -33,6 +33,7 @@ import numpy.typing as npt
 
 from pnpcam.geometry import slabs
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.toolpath.blend import Hull, blend_hulls
 
 #: a tool-tip point ``(x, y, z)``, work mm
 Point = tuple[float, float, float]
@@ -55,6 +56,9 @@ class TautJob(NamedTuple):
     key: int
 
 
+Blend = Callable[[list[Hull | None]], list[Hull | None]]
+"""``hulls -> blended hulls``, None where one cannot be blended (:func:`_taut_all`)."""
+
 HeightLookup = Callable[[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.intp]], npt.NDArray[np.int64]]
 """``(key, i, j) -> heights``: column heights (cells) of columns ``(i, j)`` at moment ``key``,
 all ``(n,)`` arrays."""
@@ -65,7 +69,16 @@ all ``(n,)`` arrays."""
 TAUT_BATCH_CELLS = 1 << 21
 
 
-def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup) -> list[list[Point]]:
+def blended_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup,
+                  radius_mm: float, grow_mm: float) -> list[list[Point] | None]:
+    """Every job's blended taut path (:mod:`pnpcam.toolpath.blend`: the taut path over the
+    requirements raised by ``grow_mm``, its corners blended with arcs of at most ``radius_mm``),
+    None where no corner could be blended; in the batches of :func:`taut_paths`."""
+    return [q or None for q in taut_paths(prof, shape, jobs, heights, radius_mm, grow_mm)]
+
+
+def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup,
+               blend_radius_mm: float = 0.0, grow_mm: float = 0.0) -> list[list[Point]]:
     """The taut path of every job (its tip points after ``a`` up to ``b``), over a grid of ``shape`` columns, in batches of jobs whose
     legs' bounding blocks hold at most :data:`TAUT_BATCH_CELLS` columns together (one job
     alone may hold more): the same paths as one batch (each path is made from its own legs),
@@ -78,15 +91,16 @@ def taut_paths(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob]
         xy = [(job.a[0], job.a[1]), *job.via, (job.b[0], job.b[1])]
         est = sum((abs(v[0] - u[0]) / p + grow) * (abs(v[1] - u[1]) / p + grow) for u, v in itertools.pairwise(xy))
         if cells + est > TAUT_BATCH_CELLS and k > start:
-            out += _taut_batch(prof, shape, jobs[start:k], heights)
+            out += _taut_batch(prof, shape, jobs[start:k], heights, blend_radius_mm, grow_mm)
             start, cells = k, 0.0
         cells += est
     if start < len(jobs):
-        out += _taut_batch(prof, shape, jobs[start:], heights)
+        out += _taut_batch(prof, shape, jobs[start:], heights, blend_radius_mm, grow_mm)
     return out
 
 
-def _taut_batch(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup) -> list[list[Point]]:
+def _taut_batch(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob], heights: HeightLookup,
+                blend_radius_mm: float = 0.0, grow_mm: float = 0.0) -> list[list[Point]]:
     """:func:`taut_paths` of one batch of jobs at once: the columns every leg of every
     job's footprint meets are found in one slab clip over the legs' bounding blocks and their
     heights in one lookup, then each path is the upper hull of its own."""
@@ -134,8 +148,42 @@ def _taut_batch(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob
     ends = np.floor((ab - np.array([o[0], o[1], o[0], o[1]])) / p).astype(np.intp)[cand]  # the columns of a and b (:func:`column_of`)
     at_start = (ii == ends[:, 0]) & (jj == ends[:, 1])
     own = at_start | ((ii == ends[:, 2]) & (jj == ends[:, 3]))
-    req = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
-    return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req, at_start)
+    req_m = np.minimum(np.where(own, req, req + prof.clearance_margin_mm), zc)
+    if blend_radius_mm <= 0:
+        return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req_m, at_start)
+    # blended: the hull over the requirements raised by grow_mm, each corner then blended and
+    # checked against the requirements themselves at the ends of every interval and the lift point
+    req_g = np.minimum(np.where(own, req, req + prof.clearance_margin_mm + grow_mm), zc)
+    lifting = at_start & (np.fromiter((job.lift_mm for job in jobs), dtype=np.float64, count=n)[cand] > 0)
+    lift_s = np.full(n, np.inf)
+    np.minimum.at(lift_s, cand[lifting], s_out[lifting])
+    lj = np.nonzero(np.isfinite(lift_s))[0]
+    check_job = np.concatenate([cand, cand, lj]).astype(np.intp)
+    check_s = np.concatenate([s_in, s_out, lift_s[lj]])
+    check_z = np.concatenate([req_m, req_m, np.asarray([jobs[c].a[2] + jobs[c].lift_mm for c in lj.tolist()], dtype=np.float64)])
+    order = np.lexsort((check_s, check_job))
+    check_job, check_s, check_z = check_job[order], check_s[order], check_z[order]
+    dev = deviation_mm(prof)
+    lim = prof.limits
+    vel_sz = (min(lim.max_velocity_mm_s[:2]), lim.max_velocity_mm_s[2])
+    acc_sz = (min(lim.max_accel_mm_s2[:2]), lim.max_accel_mm_s2[2])
+
+    def blend(hulls: list[Hull | None]) -> list[Hull | None]:
+        return blend_hulls(hulls, check_job, check_s, check_z, blend_radius_mm, dev, vel_sz, acc_sz)
+
+    return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req_g, at_start, blend)
+
+
+def deviation_mm(prof: MachineProfile) -> float:
+    """The junction deviation (mm) the profile's planner model turns corners with: GRBL's and
+    Marlin's own, Klipper's from its square corner velocity (klippy ``toolhead.py``); 0 for the
+    ``stop`` model (it stops at every corner: nothing to blend)."""
+    tm = prof.timing
+    if tm.planner == "junction_deviation":
+        return tm.junction_deviation_mm
+    if tm.planner == "square_corner":
+        return tm.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(prof.limits.max_accel_mm_s2[0])
+    return 0.0
 
 
 def _leg_columns(lg: npt.NDArray[np.float64], bl: npt.NDArray[np.intp], o: tuple[float, float, float], p: float
@@ -195,7 +243,7 @@ def _slab_runs(s: npt.NDArray[np.float64], e: npt.NDArray[np.float64], first: np
 def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_of: list[list[float]],
               lengths: list[float], cand: npt.NDArray[np.intp], s_in: npt.NDArray[np.float64],
               s_out: npt.NDArray[np.float64], req: npt.NDArray[np.float64],
-              at_start: npt.NDArray[np.bool_]) -> list[list[Point]]:
+              at_start: npt.NDArray[np.bool_], blend: Blend | None = None) -> list[list[Point]]:
     """The taut path of every job (``jobs[c]`` along the polyline ``xys[c]``, unrolled
     ``lengths[c]`` mm, waypoints at ``bends_of[c]``) over its columns: column ``k`` belongs to job
     ``cand[k]`` (sorted), is entered at ``s_in[k]`` and left at ``s_out[k]`` and needs ``req[k]``
@@ -242,6 +290,11 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
     keep = _running_max_survivors(gp, zp, z_rank[order])
     sk, zk = sp[keep].tolist(), zp[keep].tolist()
     cut = np.searchsorted(gp[keep], np.arange(n + 1)).tolist()
+    if blend is not None:  # the hulls of all jobs, blended at once; [] where none could be
+        hulls = [None if lengths[c] == 0 else _hull_of(c, job, lengths[c], bool(bends_of[c]), cut, sk, zk)
+                 for c, job in enumerate(jobs)]
+        return [[] if h is None else _unroll(job.a, job.b, xys[c], bends_of[c], lengths[c], h)
+                for c, (job, h) in enumerate(zip(jobs, blend(hulls), strict=True))]
     out: list[list[Point]] = []
     for c, job in enumerate(jobs):
         a, b = job.a, job.b
@@ -250,21 +303,29 @@ def _taut_all(jobs: list[TautJob], xys: list[list[tuple[float, float]]], bends_o
             t = float(top[c])
             out.append(([(a[0], a[1], t)] if t > max(a[2], b[2]) else []) + [b])
             continue
-        k0, k1 = cut[c], cut[c + 1]
-        bends = bends_of[c]
-        if k0 == k1:
-            if not bends:  # the straight chord: no vertex between the ends
-                out.append([b])
-                continue
-            hull = [(0.0, a[2]), (length_c, b[2])]
-        else:
-            hull = _chain(sk[k0:k1], zk[k0:k1])
-            if hull[0] != (0.0, a[2]):
-                hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
-            if hull[-1] != (length_c, b[2]):
-                hull.append((length_c, b[2]))  # descend vertically last
-        out.append(_unroll(a, b, xys[c], bends, length_c, hull))
+        hull = _hull_of(c, job, length_c, bool(bends_of[c]), cut, sk, zk)
+        if hull is None:  # the straight chord: no vertex between the ends
+            out.append([b])
+            continue
+        out.append(_unroll(a, b, xys[c], bends_of[c], length_c, hull))
     return out
+
+
+def _hull_of(c: int, job: TautJob, length: float, bent: bool, cut: list[int], sk: list[float], zk: list[float]
+             ) -> list[tuple[float, float]] | None:
+    """Job ``c``'s taut path in its unrolled plane, ``(s, z)`` from ``(0, a_z)`` to ``(length, b_z)``,
+    from its hull candidates ``sk[cut[c]:cut[c + 1]]``, ``zk[…]``; None for the straight chord
+    (no candidate above it and no waypoint)."""
+    a, b = job.a, job.b
+    k0, k1 = cut[c], cut[c + 1]
+    if k0 == k1:
+        return [(0.0, a[2]), (length, b[2])] if bent else None
+    hull = _chain(sk[k0:k1], zk[k0:k1])
+    if hull[0] != (0.0, a[2]):
+        hull.insert(0, (0.0, a[2]))  # climb vertically first: a neighbour is higher at the start
+    if hull[-1] != (length, b[2]):
+        hull.append((length, b[2]))  # descend vertically last
+    return hull
 
 
 def _below_the_top(g: npt.NDArray[np.intp], s: npt.NDArray[np.float64], z: npt.NDArray[np.float64], n: int

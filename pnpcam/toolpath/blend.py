@@ -1,0 +1,241 @@
+"""Corner blends: a taut path's corners replaced by short arcs the firmware's planner runs through.
+
+A taut path (:mod:`pnpcam.toolpath.taut`) bends at the corners of the columns it passes over.
+Under a junction-deviation planner (GRBL ``$11``, Marlin, Klipper's square corner velocity) a
+sharp bend is nearly a stop: at GRBL's default ``$11 = 0.010`` mm a vertical lift turning to a
+horizontal travel passes its corner at ~2.6 mm/s, and a path has 5–10 such corners.
+
+A blended path is the taut path over the requirements raised by ``grow_mm`` (every column but
+the start and end ones) with each corner replaced by a polygon inscribed in a circular arc of
+radius at most ``radius_mm``, tangent to both legs (its vertices on the arc).  The polygon's
+step angle is the largest whose junctions the planner passes at the speed the arc allows: at a
+junction of deflection ``φ`` the planner's virtual circle has radius
+``δ cos(φ/2) / (1 − cos(φ/2))`` (grbl ``planner.c``); the step is the one that makes it the
+arc's radius, so the planner's junction speed ``√(a_j r)`` is also the speed whose centripetal
+acceleration on the real arc is the axes' limit ``a_j``: the arc is not run faster than the
+machine can turn it.
+
+Everything is in the unrolled vertical plane of the travel, ``(s, z)`` (``s``: horizontal mm
+along the travel's polyline), where the safety of a path is exact: it must be at or above each
+column's requirement on the open interval ``(s_in, s_out)`` over which its footprint overlaps
+the column.  A taut path is concave and so is the blended one, so its least height on an
+interval is at one of the interval's ends: each blend is checked at the ends of every interval
+(and the lift point), and a blend that dips below a requirement there (less
+:data:`HEADROOM_MM`) has its tangent length halved until it does not, or is left a sharp
+corner.  The verifier still checks every segment of the program with its exact sweep.
+
+All hulls of a batch are blended at once (flat arrays; a build blends ~10,000 travels).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+#: corners turning less than this (rad) are left sharp (the planner runs through them nearly at speed)
+MIN_TURN_RAD = math.radians(4.0)
+#: a blend whose tangent length would fall below this (mm) is left a sharp corner
+MIN_TANGENT_MM = 0.05
+#: how often a blend that dips below a requirement is halved before its corner is left sharp
+HALVINGS = 10
+#: headroom (mm) every blend keeps above the requirements it spans: the program's coordinates
+#: are written to 0.001 mm
+HEADROOM_MM = 0.002
+#: most polygon steps of one blend
+MAX_STEPS = 24
+
+Hull = list[tuple[float, float]]
+
+
+def step_rad(radius_mm: float | npt.NDArray[np.float64], deviation_mm: float) -> npt.NDArray[np.float64]:
+    """The polygon step angle (rad) for arcs of ``radius_mm`` under junction deviation
+    ``deviation_mm`` (> 0): the deflection at which the planner's virtual circle has the arc's
+    radius, ``2 acos(r / (r + δ))``."""
+    r = np.asarray(radius_mm, dtype=np.float64)
+    return np.asarray(2.0 * np.arccos(r / (r + deviation_mm)), dtype=np.float64)
+
+
+def blend_hulls(hulls: list[Hull | None], check_job: npt.NDArray[np.intp], check_s: npt.NDArray[np.float64],
+                check_z: npt.NDArray[np.float64], radius_mm: float, deviation_mm: float,
+                vel_sz: tuple[float, float] = (math.inf, math.inf), acc_sz: tuple[float, float] = (1.0, 1.0)
+                ) -> list[Hull | None]:
+    """The blended version of each concave polyline of ``hulls`` (``(s, z)`` mm from ``s = 0`` to
+    the travel's length, a vertical first or last leg allowed; None: none), or None where no
+    corner of it could be blended.
+
+    ``check_job``, ``check_s``, ``check_z``: ``(c,)`` arrays: the path of hull ``check_job[k]``
+    must be at least ``check_z[k]`` at ``check_s[k]`` (the ends of every requirement interval and
+    the lift point); each hull is.  ``radius_mm``: the largest arc; ``deviation_mm``: the
+    planner's junction deviation (> 0); ``vel_sz``, ``acc_sz``: the velocity (mm/s) and
+    acceleration (mm/s²) limits along ``s`` (the slower of X and Y) and Z.  A polygon's steps are
+    no finer than the speed its legs allow can use: its virtual radius is at most ``v² / a``
+    for the lower of the legs' nominal speeds ``v`` and the acceleration ``a`` along the turn.
+    """
+    n = len(hulls)
+    out: list[Hull | None] = [None] * n
+    have = [j for j, h in enumerate(hulls) if h is not None and len(h) >= 3]
+    if not have or radius_mm <= 0 or deviation_mm <= 0:
+        return out
+    count = np.asarray([len(hulls[j]) for j in have], dtype=np.intp)  # type: ignore[arg-type]
+    flat = np.asarray([q for j in have for q in hulls[j]], dtype=np.float64).reshape(-1, 2)  # type: ignore[union-attr]
+    job = np.repeat(np.asarray(have, dtype=np.intp), count)
+    first = np.cumsum(count) - count
+    pos = np.arange(len(flat)) - np.repeat(first, count)
+    v = np.nonzero((pos > 0) & (pos < np.repeat(count, count) - 1))[0]  # the corners: inner vertices
+    d_in = flat[v] - flat[v - 1]
+    d_out = flat[v + 1] - flat[v]
+    l_in = np.hypot(d_in[:, 0], d_in[:, 1])
+    l_out = np.hypot(d_out[:, 0], d_out[:, 1])
+    ok = (l_in > 1e-9) & (l_out > 1e-9)
+    u1 = d_in / np.where(ok, l_in, 1.0)[:, None]
+    u2 = d_out / np.where(ok, l_out, 1.0)[:, None]
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1.0, 1.0))
+    share_in = np.where(pos[v] == 1, l_in, l_in / 2)  # a first or last leg is one corner's alone
+    share_out = np.where(pos[v + 1] == np.repeat(count, count)[v] - 1, l_out, l_out / 2)
+    t = np.minimum.reduce([radius_mm * np.tan(turn / 2), share_in, share_out])
+    t = np.where(ok & (turn >= MIN_TURN_RAD) & (turn < math.pi - 1e-6) & (t >= MIN_TANGENT_MM), t, 0.0)
+    # the largest virtual radius each corner's speed can use: v_nom^2 / a along the turn
+    v_nom = np.minimum(_along(u1, vel_sz), _along(u2, vel_sz))
+    ju = u2 - u1
+    ju /= np.maximum(np.hypot(ju[:, 0], ju[:, 1]), 1e-300)[:, None]
+    r_use = v_nom**2 / _along(ju, acc_sz)
+    # the checks a blend can reach, in the flat order (job, then s): within the span its largest
+    # tangent length gives it (a check on the boundary of two spans, both's)
+    corner_job = job[v]
+    width = float(max(flat[:, 0].max(initial=0.0), check_s.max(initial=0.0))) + 1.0
+    key_lo = corner_job * width + (flat[v, 0] - t * u1[:, 0])
+    key_hi = corner_job * width + (flat[v, 0] + t * u2[:, 0])
+    kc = check_job * width + check_s
+    c0 = np.searchsorted(key_lo, kc + 1e-9, side="right") - 1
+    pair_k: list[npt.NDArray[np.intp]] = []
+    pair_c: list[npt.NDArray[np.intp]] = []
+    for c in (c0, c0 - 1):
+        cc = np.maximum(c, 0)
+        on = np.nonzero((c >= 0) & (t[cc] > 0) & (kc <= key_hi[cc] + 1e-9) & (kc >= key_lo[cc] - 1e-9))[0]
+        pair_k.append(on)
+        pair_c.append(c[on])
+    pk, pc = np.concatenate(pair_k), np.concatenate(pair_c)
+    if len(pk):
+        hull_z = _heights(flat, job, check_job[pk], check_s[pk], width)
+        floor = np.minimum(check_z[pk] + HEADROOM_MM, hull_z - 1e-9)  # a blend only lowers the path
+        t = _largest_safe(flat[v], u1, u2, turn, t, r_use, deviation_mm, pc, check_s[pk], floor)
+    for _ in range(2):  # the blends made, checked exactly (the ladder's check is conservative)
+        pts, pjob = _blended(flat, job, v, u1, u2, turn, t, deviation_mm, r_use)
+        if not len(pk):
+            break
+        bad = _heights(pts, pjob, check_job[pk], check_s[pk], width) < floor
+        if not bad.any():
+            break
+        t = np.where(np.isin(corner_job, check_job[pk][bad]), 0.0, t)  # cannot be: leave those travels sharp
+    blended = np.zeros(n, dtype=bool)
+    blended[corner_job[t > 0]] = True
+    cut = np.searchsorted(pjob, np.arange(n + 1)).tolist()
+    ps, pz = pts[:, 0].tolist(), pts[:, 1].tolist()
+    for j in np.nonzero(blended)[0].tolist():
+        out[j] = list(zip(ps[cut[j] : cut[j + 1]], pz[cut[j] : cut[j + 1]], strict=True))
+    return out
+
+
+def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], u2: npt.NDArray[np.float64],
+                  turn: npt.NDArray[np.float64], t: npt.NDArray[np.float64], r_use: npt.NDArray[np.float64],
+                  deviation_mm: float, pc: npt.NDArray[np.intp], ps: npt.NDArray[np.float64],
+                  floor: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Each corner's tangent length: the largest of ``t, t/2, t/4, …`` (down to
+    :data:`MIN_TANGENT_MM`; else 0, a sharp corner) whose polygon stays at or above ``floor`` at
+    every check ``ps`` of that corner (``pc``).  Conservative: the polygon's chords lie outside
+    the circle of radius ``r cos(step/2)`` about the arc's centre, and its height at a check is
+    taken as that circle's (the centre's height where the circle does not reach)."""
+    m = np.arange(HALVINGS + 1)
+    tm = t[pc][:, None] * 0.5 ** m[None, :]  # (pairs, rungs)
+    phi = turn[pc][:, None]
+    r = tm / np.tan(phi / 2)
+    k = np.clip(np.ceil(phi / np.maximum(step_rad(np.maximum(np.minimum(r, r_use[pc][:, None]), 1e-12), deviation_mm),
+                                         1e-12)), 1, MAX_STEPS)
+    ri = r * np.cos(phi / (2 * k))
+    a1, a2 = u1[pc], u2[pc]
+    nrm = a2 - np.einsum("ij,ij->i", a2, a1)[:, None] * a1
+    nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
+    vx, vz = corner[pc, 0][:, None], corner[pc, 1][:, None]
+    ax, az = vx - tm * a1[:, 0:1], vz - tm * a1[:, 1:2]  # the tangent points on the leg in ...
+    bx = vx + tm * a2[:, 0:1]  # ... and out
+    cx, cz = ax + r * nrm[:, 0:1], az + r * nrm[:, 1:2]  # the arc's centre
+    s = ps[:, None]
+    inside = (s >= ax - 1e-9) & (s <= bx + 1e-9)
+    z = cz + np.sqrt(np.maximum(ri**2 - (s - cx) ** 2, 0.0))
+    unsafe = (inside & (z < floor[:, None])) | (tm < MIN_TANGENT_MM)
+    bad = np.zeros((len(t), len(m)), dtype=bool)
+    np.logical_or.at(bad, pc, unsafe)
+    bad |= (t[:, None] * 0.5 ** m[None, :]) < MIN_TANGENT_MM
+    ok = ~bad
+    first_ok = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
+    return np.where(first_ok >= 0, t * 0.5 ** np.maximum(first_ok, 0), 0.0)
+
+
+def _along(u: npt.NDArray[np.float64], lim_sz: tuple[float, float]) -> npt.NDArray[np.float64]:
+    """The largest value along each direction ``u`` (``(k, 2)`` unit, ``(s, z)``) that neither
+    axis' limit ``lim_sz`` exceeds (grbl ``limit_value_by_axis_maximum``)."""
+    au = np.abs(u)
+    with np.errstate(divide="ignore"):
+        return np.asarray(np.minimum(np.where(au[:, 0] > 1e-12, lim_sz[0] / np.maximum(au[:, 0], 1e-300), np.inf),
+                                     np.where(au[:, 1] > 1e-12, lim_sz[1] / np.maximum(au[:, 1], 1e-300), np.inf)),
+                          dtype=np.float64)
+
+
+def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.NDArray[np.intp],
+             u1: npt.NDArray[np.float64], u2: npt.NDArray[np.float64], turn: npt.NDArray[np.float64],
+             t: npt.NDArray[np.float64], deviation_mm: float, r_use: npt.NDArray[np.float64]
+             ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
+    """The blended polylines, flat: ``(points (p, 2), their job (p,))``: every vertex of ``flat``
+    kept but the corners ``v`` with a tangent length ``t > 0``, each replaced by its polygon's
+    ``k + 1`` vertices on the arc (from the tangent point on the leg in to the one on the leg out)."""
+    on = t > 0
+    r = np.where(on, t / np.tan(np.where(on, turn, 1.0) / 2), 0.0)
+    r_step = np.maximum(np.minimum(r, r_use), 1e-12)  # finer steps than this the legs' speed cannot use
+    k = np.where(on, np.clip(np.ceil(turn / np.maximum(step_rad(r_step, deviation_mm), 1e-12)),
+                             1, MAX_STEPS), 0).astype(np.intp)
+    emit = np.ones(len(flat), dtype=np.intp)
+    emit[v] = np.where(on, k + 1, 1)
+    src = np.repeat(np.arange(len(flat)), emit)  # the vertex each emitted point comes from
+    pts = flat[src].copy()
+    cidx = np.full(len(flat), -1, dtype=np.intp)
+    cidx[v] = np.arange(len(v))
+    ci = cidx[src]
+    arc = np.nonzero(ci >= 0)[0]
+    arc = arc[on[ci[arc]]]
+    if len(arc):
+        c = ci[arc]
+        step_no = arc - np.searchsorted(src, src[arc])  # 0 .. k along the polygon
+        ang = step_no * (turn[c] / k[c])
+        nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]  # toward the arc's centre
+        nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
+        a = flat[v[c]] - t[c][:, None] * u1[c]  # the tangent point on the leg in
+        pts[arc] = a + r[c][:, None] * (np.sin(ang)[:, None] * u1[c] + (1.0 - np.cos(ang))[:, None] * nrm)
+        last = step_no == k[c]
+        pts[arc[last]] = flat[v[c[last]]] + t[c[last]][:, None] * u2[c[last]]  # exactly on the leg out
+    pjob = job[src]
+    # a polygon starting where its leg starts (the whole first leg taken) repeats that point
+    same = np.zeros(len(pts), dtype=bool)
+    same[1:] = (pjob[1:] == pjob[:-1]) & (np.abs(pts[1:] - pts[:-1]).max(axis=1) <= 1e-9)
+    return pts[~same], pjob[~same]
+
+
+def _heights(pts: npt.NDArray[np.float64], pjob: npt.NDArray[np.intp], cj: npt.NDArray[np.intp],
+             cs: npt.NDArray[np.float64], width: float) -> npt.NDArray[np.float64]:
+    """Heights at ``cs`` of the polylines ``pts`` (flat, job ``pjob``, each sorted along s) of jobs
+    ``cj``: on each polyline's non-vertical part, the top of a vertical first or last leg at its
+    ``s`` (as the open intervals there see it)."""
+    key = pjob * width + pts[:, 0]
+    kc = cj * width + cs
+    first = np.searchsorted(pjob, cj, side="left")
+    end = np.searchsorted(pjob, cj, side="right") - 1
+    # the last point of the vertical first leg, the first point of the vertical last leg
+    start_top = np.searchsorted(key, cj * width + pts[first, 0], side="right") - 1
+    end_top = np.searchsorted(key, cj * width + pts[end, 0], side="left")
+    i = np.searchsorted(key, kc, side="right")
+    i = np.clip(i, start_top + 1, end_top)
+    s0, s1 = pts[i - 1, 0], pts[i, 0]
+    z0, z1 = pts[i - 1, 1], pts[i, 1]
+    f = np.clip((cs - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0, 1.0)
+    return np.asarray(z0 + f * (z1 - z0), dtype=np.float64)
