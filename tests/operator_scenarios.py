@@ -267,6 +267,9 @@ class Scenario:
         self._tty: int | None = None
         self.lost_at_motion = 0
         self.t_fault: float | None = None
+        # the operator took the part out of the gripper (the report said to): the vacuum output
+        # may still be on, but a vacuum-off before the next pick drops nothing
+        self.emptied = False
 
     # -- the fake ------------------------------------------------------------------------
     def _recorder(self, trigger_k: int | None) -> Any:
@@ -399,7 +402,9 @@ class Scenario:
     def truth(self, events: list[Event], m0: int, jr: Journal | None) -> tuple[int, bool] | None:
         """(moves placed in the world now, a part of the next move is out of its cells — carried
         or fallen), or None when the run's motion leaves no job state (parts lost or doubled)."""
-        dropped = any(e.kind == "vacuum_off" and e.cause for e in events)
+        first_on = next((k for k, e in enumerate(events) if e.kind == "vacuum_on"), len(events))
+        dropped = any(e.kind == "vacuum_off" and e.cause and not (self.emptied and k < first_on)
+                      for k, e in enumerate(events))
         carried = self.fake.vacuum or dropped
         if carried:
             hits, _ = replay(events, self.firmware, m0, m0)
@@ -530,6 +535,7 @@ class Scenario:
                         return
                     text = r2.out
             way = self.choose(text, m_true, jr)
+            self.emptied = "take it out of the gripper" in text  # what the operator does first
             if way is None:
                 self.o.failed.append(f"run {run}: no way on for what the operator sees ({m_true} placed): "
                                      f"{text.strip().splitlines()[-1][:300]}")

@@ -26,6 +26,7 @@ from jobs import guarded, tiny_job
 from replay import collision_free
 
 from pnpcam.cli import main
+from pnpcam.job import build_job
 from pnpcam.machine.profile import load_profile
 from pnpcam.plan.planner import plan_to_dict
 from pnpcam.stream.journal import journal_path, read_journal
@@ -105,6 +106,17 @@ def small_rx_profile(tmp_path: Path):
     (mdir / "grbl-small.toml").write_text('extends = "grbl-gantry"\n[machine]\nname = "grbl-small"\n'
                                           '[serial]\nrx_buffer_bytes = 48\n')
     return load_profile("grbl-small", (mdir,)), mdir
+
+
+def sharp_profile(tmp_path: Path):
+    """grbl-gantry without corner blends (``motion.corner_blend_mm = 0``): the tiny job's carries
+    are then a few lines, a move's vacuum-off in flight with the carry's first line (blended,
+    they are not)."""
+    mdir = tmp_path / "machines"
+    mdir.mkdir(exist_ok=True)
+    (mdir / "grbl-sharp.toml").write_text('extends = "grbl-gantry"\n[machine]\nname = "grbl-sharp"\n'
+                                          '[motion]\ncorner_blend_mm = 0.0\n')
+    return load_profile("grbl-sharp", (mdir,)), mdir
 
 
 def homing_job(tmp_path: Path):
@@ -367,8 +379,14 @@ def test_rejected_settle_dwell_makes_the_grip_uncertain(job_files, small_rx):
     pnpcam sets the gripper down at the pick cell (right whether or not the part came)."""
     prog, job = job_files
     prof, mdir = small_rx_profile(prog.parent)
-    extra = ["--machine", "grbl-small", "--machines-dir", str(mdir)] if small_rx else []
-    g = guarded(job.program.text, prof if small_rx else load_profile(GRBL), job.plan)
+    if small_rx:
+        extra = ["--machine", "grbl-small", "--machines-dir", str(mdir)]
+    else:  # sharp corners: the tiny job's carries are three lines, all in flight with the carry's first
+        prof, mdir = sharp_profile(prog.parent)
+        job = build_job(job.plan, prof, ("tiny test job",))
+        prog.write_text(job.program.text)
+        extra = ["--machine", "grbl-sharp", "--machines-dir", str(mdir)]
+    g = guarded(job.program.text, prof, job.plan)
     on = g.out.text.index("M8")
     k = next(i for i in range(on, len(g.out.text)) if g.out.text[i].startswith("G4")) + 1
     fake = FakeController("grbl", Faults(error_at=k), time_scale=0.0005)

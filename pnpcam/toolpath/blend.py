@@ -6,14 +6,16 @@ sharp bend is nearly a stop: at GRBL's default ``$11 = 0.010`` mm a vertical lif
 horizontal travel passes its corner at ~2.6 mm/s, and a path has 5–10 such corners.
 
 A blended path is the taut path over the requirements raised by ``grow_mm`` (every column but
-the start and end ones) with each corner replaced by a polygon inscribed in a circular arc of
-radius at most ``radius_mm``, tangent to both legs (its vertices on the arc).  The polygon's
-step angle is the largest whose junctions the planner passes at the speed the arc allows: at a
-junction of deflection ``φ`` the planner's virtual circle has radius
-``δ cos(φ/2) / (1 − cos(φ/2))`` (grbl ``planner.c``); the step is the one that makes it the
-arc's radius, so the planner's junction speed ``√(a_j r)`` is also the speed whose centripetal
-acceleration on the real arc is the axes' limit ``a_j``: the arc is not run faster than the
-machine can turn it.
+the start and end ones) with each corner replaced by a polygon about a circular arc of radius at
+most ``radius_mm`` tangent to both legs: circumscribed, its first and last sides on the legs and
+the sides between tangent to the arc, so it lies between the arc and the corner and each of its
+``k`` junctions turns by ``turn / k``.  At a junction of deflection ``φ`` the planner's virtual
+circle has radius ``R(φ) = δ cos(φ/2) / (1 − cos(φ/2))`` (grbl ``planner.c``) and the planner
+passes it at up to ``√(a_j R(φ))``; ``k`` is the most junctions whose ``R`` is at most the arc's
+radius ``r`` (``floor(turn / step_rad(r))``, at least 2), so no junction is passed faster than
+``√(a_j r)``, whose centripetal acceleration on the arc, ``v² / r``, is the axes' limit ``a_j``
+along the turn: the polygon is never run faster than the machine can turn the arc it stands
+for (a finer polygon would be: the planner would pass each of its smaller junctions faster).
 
 Everything is in the unrolled vertical plane of the travel, ``(s, z)`` (``s``: horizontal mm
 along the travel's polyline), where the safety of a path is exact: it must be at or above each
@@ -144,16 +146,14 @@ def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], 
                   floor: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Each corner's tangent length: the largest of ``t, t/2, t/4, …`` (down to
     :data:`MIN_TANGENT_MM`; else 0, a sharp corner) whose polygon stays at or above ``floor`` at
-    every check ``ps`` of that corner (``pc``).  Conservative: the polygon's chords lie outside
-    the circle of radius ``r cos(step/2)`` about the arc's centre, and its height at a check is
-    taken as that circle's (the centre's height where the circle does not reach)."""
+    every check ``ps`` of that corner (``pc``) and has at least two steps.  Conservative: the
+    polygon lies outside its arc's circle, and its height at a check is taken as the circle's
+    (the centre's height where the circle does not reach)."""
     m = np.arange(HALVINGS + 1)
     tm = t[pc][:, None] * 0.5 ** m[None, :]  # (pairs, rungs)
     phi = turn[pc][:, None]
     r = tm / np.tan(phi / 2)
-    k = np.clip(np.ceil(phi / np.maximum(step_rad(np.maximum(np.minimum(r, r_use[pc][:, None]), 1e-12), deviation_mm),
-                                         1e-12)), 1, MAX_STEPS)
-    ri = r * np.cos(phi / (2 * k))
+    k = _steps(phi, r, r_use[pc][:, None], deviation_mm)
     a1, a2 = u1[pc], u2[pc]
     nrm = a2 - np.einsum("ij,ij->i", a2, a1)[:, None] * a1
     nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
@@ -163,8 +163,8 @@ def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], 
     cx, cz = ax + r * nrm[:, 0:1], az + r * nrm[:, 1:2]  # the arc's centre
     s = ps[:, None]
     inside = (s >= ax - 1e-9) & (s <= bx + 1e-9)
-    z = cz + np.sqrt(np.maximum(ri**2 - (s - cx) ** 2, 0.0))
-    unsafe = (inside & (z < floor[:, None])) | (tm < MIN_TANGENT_MM)
+    z = cz + np.sqrt(np.maximum(r**2 - (s - cx) ** 2, 0.0))
+    unsafe = (inside & (z < floor[:, None])) | (tm < MIN_TANGENT_MM) | (k < 2)
     bad = np.zeros((len(t), len(m)), dtype=bool)
     np.logical_or.at(bad, pc, unsafe)
     bad |= (t[:, None] * 0.5 ** m[None, :]) < MIN_TANGENT_MM
@@ -188,15 +188,15 @@ def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.ND
              t: npt.NDArray[np.float64], deviation_mm: float, r_use: npt.NDArray[np.float64]
              ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
     """The blended polylines, flat: ``(points (p, 2), their job (p,))``: every vertex of ``flat``
-    kept but the corners ``v`` with a tangent length ``t > 0``, each replaced by its polygon's
-    ``k + 1`` vertices on the arc (from the tangent point on the leg in to the one on the leg out)."""
-    on = t > 0
-    r = np.where(on, t / np.tan(np.where(on, turn, 1.0) / 2), 0.0)
-    r_step = np.maximum(np.minimum(r, r_use), 1e-12)  # finer steps than this the legs' speed cannot use
-    k = np.where(on, np.clip(np.ceil(turn / np.maximum(step_rad(r_step, deviation_mm), 1e-12)),
-                             1, MAX_STEPS), 0).astype(np.intp)
+    kept but the corners ``v`` with a tangent length ``t > 0``, each replaced by the ``k``
+    vertices of its polygon (:func:`_steps`): the polygon circumscribed about the arc, its first
+    and last sides on the legs and the ``k - 1`` between tangent to the arc, so each of its ``k``
+    junctions turns by ``turn / k`` and the polygon lies between the arc and the corner."""
+    r = np.where(t > 0, t / np.tan(np.where(t > 0, turn, 1.0) / 2), 0.0)
+    k = np.where(t > 0, _steps(turn, r, r_use, deviation_mm), 0)
+    on = k >= 2
     emit = np.ones(len(flat), dtype=np.intp)
-    emit[v] = np.where(on, k + 1, 1)
+    emit[v] = np.where(on, k, 1)
     src = np.repeat(np.arange(len(flat)), emit)  # the vertex each emitted point comes from
     pts = flat[src].copy()
     cidx = np.full(len(flat), -1, dtype=np.intp)
@@ -206,19 +206,29 @@ def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.ND
     arc = arc[on[ci[arc]]]
     if len(arc):
         c = ci[arc]
-        step_no = arc - np.searchsorted(src, src[arc])  # 0 .. k along the polygon
-        ang = step_no * (turn[c] / k[c])
+        j = arc - np.searchsorted(src, src[arc])  # 0 .. k - 1 along the polygon
+        half = turn[c] / (2 * k[c])
+        beta = (2 * j + 1) * half  # the arc's angle at the middle of the polygon's side j
         nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]  # toward the arc's centre
         nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
-        a = flat[v[c]] - t[c][:, None] * u1[c]  # the tangent point on the leg in
-        pts[arc] = a + r[c][:, None] * (np.sin(ang)[:, None] * u1[c] + (1.0 - np.cos(ang))[:, None] * nrm)
-        last = step_no == k[c]
-        pts[arc[last]] = flat[v[c[last]]] + t[c[last]][:, None] * u2[c[last]]  # exactly on the leg out
+        centre = flat[v[c]] - t[c][:, None] * u1[c] + r[c][:, None] * nrm
+        out = (r[c] / np.cos(half))[:, None]
+        pts[arc] = centre + out * (np.sin(beta)[:, None] * u1[c] - np.cos(beta)[:, None] * nrm)
     pjob = job[src]
     # a polygon starting where its leg starts (the whole first leg taken) repeats that point
     same = np.zeros(len(pts), dtype=bool)
     same[1:] = (pjob[1:] == pjob[:-1]) & (np.abs(pts[1:] - pts[:-1]).max(axis=1) <= 1e-9)
     return pts[~same], pjob[~same]
+
+
+def _steps(turn: npt.NDArray[np.float64], r: npt.NDArray[np.float64], r_use: npt.NDArray[np.float64],
+           deviation_mm: float) -> npt.NDArray[np.intp]:
+    """How many equal junctions a blend of ``turn`` (rad) on an arc of radius ``r`` gets: the most
+    whose virtual radius (:func:`step_rad`) is at most the arc's (``floor(turn / step)``, at
+    most :data:`MAX_STEPS`), with the steps of ``min(r, r_use)`` (``r_use``: the radius the
+    corner's speed can use); fewer than 2: no blend."""
+    step = step_rad(np.maximum(np.minimum(r, r_use), 1e-12), deviation_mm)
+    return np.asarray(np.clip(np.floor(turn / np.maximum(step, 1e-12)), 0, MAX_STEPS), dtype=np.intp)
 
 
 def _heights(pts: npt.NDArray[np.float64], pjob: npt.NDArray[np.intp], cj: npt.NDArray[np.intp],

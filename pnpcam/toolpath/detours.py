@@ -30,7 +30,7 @@ from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.model import Budget
 from pnpcam.toolpath.routes import CornerMap, CornerRoute, pull_taut, route_corners
-from pnpcam.toolpath.taut import Point, TautJob, column_of, taut_paths
+from pnpcam.toolpath.taut import Point, TautJob, blended_paths, column_of, deviation_mm, taut_paths
 
 #: ``(travel, path)`` of the detours of a range of travels (:meth:`DetourWalk.detours`)
 DetourPaths = list[tuple[int, list[Point]]]
@@ -178,7 +178,12 @@ class DetourWalk:
             job = jobs[t]
             for via in [*d.kept, *([route_of[t]] if t in route_of else [])]:
                 more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
-        return [(job.key, q) for job, q in zip(more, taut_paths(prof, self.h0.shape, more, self.log.at), strict=True)]
+        out = [(job.key, q) for job, q in zip(more, taut_paths(prof, self.h0.shape, more, self.log.at), strict=True)]
+        if prof.corner_blend_mm > 0 and deviation_mm(prof) > 0:  # each detour blended too (pnpcam.toolpath.blend)
+            blended = blended_paths(prof, self.h0.shape, more, self.log.at, prof.corner_blend_mm, prof.blend_raise_mm)
+            out += [(job.key, q) for job, q in zip(more, blended, strict=True) if q is not None]
+            out.sort(key=lambda kq: kq[0])  # travel order (stable: each travel's detours, then their blends)
+        return out
 
 
 #: grid routes pulled taut together during the detour walk (their blocked tables live until then)

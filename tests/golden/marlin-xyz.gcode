@@ -1,7 +1,7 @@
 ; pnpcam 0.4.0 for machine marlin-xyz [Marlin 2]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
-; estimated machine time 22.7 s [planner model junction_deviation], lower bound 9.9 s
+; estimated machine time 22.8 s [planner model junction_deviation], lower bound 9.9 s
 G90
 M400
 M107 P0
@@ -14,18 +14,9 @@ M400
 M106 P0 S255
 G4 P400
 G1 X45 Y25 Z13 F300
-G0 X45 Y25 Z24.08 F9000
-G0 X44.967 Y25 Z24.345 F9000
-G0 X44.872 Y25 Z24.594 F9000
-G0 X44.719 Y25 Z24.812 F9000
-G0 X36.334 Y25 Z34.128 F9000
-G0 X36.095 Y25 Z34.329 F9000
-G0 X35.81 Y25 Z34.456 F9000
-G0 X35.5 Y25 Z34.5 F9000
-G0 X35.25 Y25 Z34.5 F9000
-G0 X35.125 Y25 Z34.467 F9000
-G0 X35.033 Y25 Z34.375 F9000
-G0 X35 Y25 Z34.25 F9000
+G0 X45 Y25 Z24 F9000
+G0 X36 Y25 Z34 F9000
+G0 X35 Y25 Z34 F9000
 G0 X35 Y25 Z23 F9000
 G1 X35 Y25 Z20 F300
 M400
