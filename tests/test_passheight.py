@@ -112,7 +112,7 @@ def test_every_candidate_travel_takes_at_least_its_bound(machine):
     approach = _approach_s(prof.approach_mm, min(fa / 60, prof.limits.max_velocity_mm_s[2]), prof.limits.max_accel_mm_s2[2])
     travels = overlap_travels(job.plan, prof, True)
     a, b, feed, rest, need, owner = [], [], [], [], [], []
-    for t, (origin, lifted, contact, cands) in enumerate(travels[1:], start=1):
+    for t, (origin, lifted, contact, cands, _) in enumerate(travels[1:], start=1):
         for path in cands:
             pts = [origin, *([lifted] if lifted is not None else []), *path, contact]
             f = [0.0] * (len(pts) - 1)

@@ -279,7 +279,8 @@ def test_overlap_travels_at_once_are_the_per_travel_candidates():
     seq = job.plan.sequence
     here = None
     ap = prof.approach_mm
-    for t, (origin, lifted, contact, cands) in enumerate(travels):
+    for t, (origin, lifted, contact, cands, vias) in enumerate(travels):
+        assert len(vias) == len(cands) and vias[0] == ()
         m, carrying = divmod(t, 2)
         a = origin if lifted is None else lifted
         if t > 0:

@@ -178,7 +178,7 @@ def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budg
             beside = walk.beside_result()
             assert beside is not None
             tb, blended = beside
-            travels = with_blends(travels, blended)
+            travels = with_blends(kept, prof, travels, blended)
             tp = travels_toolpath(kept, prof, travels)
             tm = time_toolpath(tp, prof, start)
             built.append((tm.total_s, k, tp, tm, tb))

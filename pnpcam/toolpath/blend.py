@@ -23,7 +23,7 @@ column's requirement on the open interval ``(s_in, s_out)`` over which its footp
 the column.  A taut path is concave and so is the blended one, so its least height on an
 interval is at one of the interval's ends: each blend is checked at the ends of every interval
 (and the lift point), and a blend that dips below a requirement there (less
-:data:`HEADROOM_MM`) has its tangent length halved until it does not, or is left a sharp
+:data:`HEADROOM_MM`) is made smaller (:data:`LADDER`) until it does not, or is left a sharp
 corner.  The verifier still checks every segment of the program with its exact sweep.
 
 All hulls of a batch are blended at once (flat arrays; a build blends ~10,000 travels).
@@ -40,8 +40,11 @@ import numpy.typing as npt
 MIN_TURN_RAD = math.radians(4.0)
 #: a blend whose tangent length would fall below this (mm) is left a sharp corner
 MIN_TANGENT_MM = 0.05
-#: how often a blend that dips below a requirement is halved before its corner is left sharp
-HALVINGS = 10
+#: a blend that dips below a requirement is tried smaller, its tangent length times LADDER, up to
+#: RUNGS times (0.75 ** 24 = 0.001) before its corner is left sharp (0.5 was 29 s, 0.3 %, slower
+#: on castle -> starfish; 0.85 no faster)
+LADDER = 0.75
+RUNGS = 24
 #: headroom (mm) every blend keeps above the requirements it spans: the program's coordinates
 #: are written to 0.001 mm
 HEADROOM_MM = 0.002
@@ -144,13 +147,13 @@ def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], 
                   turn: npt.NDArray[np.float64], t: npt.NDArray[np.float64], r_use: npt.NDArray[np.float64],
                   deviation_mm: float, pc: npt.NDArray[np.intp], ps: npt.NDArray[np.float64],
                   floor: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Each corner's tangent length: the largest of ``t, t/2, t/4, …`` (down to
+    """Each corner's tangent length: the largest of ``t, 0.75 t, 0.75² t, …`` (:data:`LADDER`, :data:`RUNGS`; down to
     :data:`MIN_TANGENT_MM`; else 0, a sharp corner) whose polygon stays at or above ``floor`` at
     every check ``ps`` of that corner (``pc``) and has at least two steps.  Conservative: the
     polygon lies outside its arc's circle, and its height at a check is taken as the circle's
     (the centre's height where the circle does not reach)."""
-    m = np.arange(HALVINGS + 1)
-    tm = t[pc][:, None] * 0.5 ** m[None, :]  # (pairs, rungs)
+    m = np.arange(RUNGS + 1)
+    tm = t[pc][:, None] * LADDER ** m[None, :]  # (pairs, rungs)
     phi = turn[pc][:, None]
     r = tm / np.tan(phi / 2)
     k = _steps(phi, r, r_use[pc][:, None], deviation_mm)
@@ -167,10 +170,10 @@ def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], 
     unsafe = (inside & (z < floor[:, None])) | (tm < MIN_TANGENT_MM) | (k < 2)
     bad = np.zeros((len(t), len(m)), dtype=bool)
     np.logical_or.at(bad, pc, unsafe)
-    bad |= (t[:, None] * 0.5 ** m[None, :]) < MIN_TANGENT_MM
+    bad |= (t[:, None] * LADDER ** m[None, :]) < MIN_TANGENT_MM
     ok = ~bad
     first_ok = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
-    return np.where(first_ok >= 0, t * 0.5 ** np.maximum(first_ok, 0), 0.0)
+    return np.where(first_ok >= 0, t * LADDER ** np.maximum(first_ok, 0), 0.0)
 
 
 def _along(u: npt.NDArray[np.float64], lim_sz: tuple[float, float]) -> npt.NDArray[np.float64]:

@@ -30,10 +30,11 @@ from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.plan.model import Budget
 from pnpcam.toolpath.routes import CornerMap, CornerRoute, pull_taut, route_corners
-from pnpcam.toolpath.taut import Point, TautJob, blended_paths, column_of, deviation_mm, taut_paths
+from pnpcam.toolpath.taut import Point, TautJob, column_of, taut_paths
 
-#: ``(travel, path)`` of the detours of a range of travels (:meth:`DetourWalk.detours`)
-DetourPaths = list[tuple[int, list[Point]]]
+#: ``(travel, path, its horizontal waypoints)`` of the detours of a range of travels
+#: (:meth:`DetourWalk.detours`)
+DetourPaths = list[tuple[int, list[Point], tuple[tuple[float, float], ...]]]
 
 
 @dataclass(frozen=True)
@@ -140,8 +141,8 @@ class DetourWalk:
         k = round(share * len(climbs))
         return climbs[k] if k < len(climbs) else len(self.jobs)
 
-    def detours(self, t0: int, t1: int, budget: Budget) -> list[tuple[int, list[Point]]]:
-        """``(travel, path)`` of every detour of travels ``t0 .. t1 - 1``, in travel order: the
+    def detours(self, t0: int, t1: int, budget: Budget) -> DetourPaths:
+        """``(travel, path, waypoints)`` of every detour of travels ``t0 .. t1 - 1``, in travel order: the
         L-shaped and midpoint detours that pass and the grid route pulled taut (:func:`plan_detours`,
         :func:`~pnpcam.toolpath.routes.pull_taut` in batches of :data:`PULL_EVERY`), each the
         taut path over the heights of its moment."""
@@ -178,12 +179,7 @@ class DetourWalk:
             job = jobs[t]
             for via in [*d.kept, *([route_of[t]] if t in route_of else [])]:
                 more.append(TautJob(job.a, job.b, job.carrying, via, job.lift_mm, t))
-        out = [(job.key, q) for job, q in zip(more, taut_paths(prof, self.h0.shape, more, self.log.at), strict=True)]
-        if prof.corner_blend_mm > 0 and deviation_mm(prof) > 0:  # each detour blended too (pnpcam.toolpath.blend)
-            blended = blended_paths(prof, self.h0.shape, more, self.log.at, prof.corner_blend_mm, prof.blend_raise_mm)
-            out += [(job.key, q) for job, q in zip(more, blended, strict=True) if q is not None]
-            out.sort(key=lambda kq: kq[0])  # travel order (stable: each travel's detours, then their blends)
-        return out
+        return [(job.key, q, job.via) for job, q in zip(more, taut_paths(prof, self.h0.shape, more, self.log.at), strict=True)]
 
 
 #: grid routes pulled taut together during the detour walk (their blocked tables live until then)
@@ -206,7 +202,7 @@ def _heights_under(prof: MachineProfile, log: HeightLog, shape: tuple[int, ...],
 
 
 WalkRunner = Callable[[DetourWalk, Budget], DetourPaths]
-"""How a :class:`DetourWalk` is run: ``(walk, budget) -> (travel, path)`` of every detour of all
+"""How a :class:`DetourWalk` is run: ``(walk, budget) -> (travel, path, waypoints)`` of every detour of all
 its travels, in travel order (:func:`in_turn`, or two ranges on two cores:
 :class:`pnpcam.job.TwoCoreWalk`)."""
 

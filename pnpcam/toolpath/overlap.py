@@ -43,6 +43,9 @@ class Travel(NamedTuple):
     lifted: Point | None  #: the approach point the vertical lift before it ends at, None without one
     contact: Point  #: the contact point it ends at
     candidates: list[list[Point]]  #: its candidate paths (points after the start): the straight taut path first
+    #: per candidate the horizontal waypoints of its polyline (() the straight path; a detour's
+    #: own), None for a blended path (:func:`with_blends`)
+    vias: list[tuple[tuple[float, float], ...] | None]
 
 
 def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True, walk: WalkRunner | None = None) -> Toolpath:
@@ -52,7 +55,7 @@ def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True, walk: WalkR
     sequences before building the kept one in full); ``walk``: how the detour walk is run
     (:func:`overlap_travels`)."""
     travels = overlap_travels(plan, prof, detours, run=walk)
-    return travels_toolpath(plan, prof, with_blends(travels, blended_travels(plan, prof)) if detours else travels)
+    return travels_toolpath(plan, prof, with_blends(plan, prof, travels, blended_travels(plan, prof)) if detours else travels)
 
 
 Blended = list[list[Point] | None]
@@ -77,14 +80,29 @@ def blends_corners(prof: MachineProfile) -> bool:
     return prof.corner_blend_mm > 0 and deviation_mm(prof) > 0
 
 
-def with_blends(travels: list[Travel], blended: Blended | None) -> list[Travel]:
-    """``travels`` (:func:`overlap_travels`) each with its ``blended`` path
-    (:func:`blended_travels` of the same plan) added to its candidates; the planner model then
-    keeps the fastest of each (:func:`travels_toolpath`)."""
+def with_blends(plan: Plan, prof: MachineProfile, travels: list[Travel], blended: Blended | None) -> list[Travel]:
+    """``plan``'s ``travels`` (:func:`overlap_travels`) with corner blends among their candidates:
+    each travel's ``blended`` straight path (:func:`blended_travels` of the same plan, None: the
+    profile does not blend), and where the planner model runs a detour fastest, that detour
+    blended too (only those: a plan has ~5 detours a travel, and blending them all took longer
+    than the walk).  The planner model then keeps the fastest of each (:func:`travels_toolpath`)
+    (pure)."""
     if blended is None:
         return travels
-    return [tr if q is None else tr._replace(candidates=[*tr.candidates, q])
-            for tr, q in zip(travels, blended, strict=True)]
+    out = [tr if q is None else tr._replace(candidates=[*tr.candidates, q], vias=[*tr.vias, None])
+           for tr, q in zip(travels, blended, strict=True)]
+    best = _fastest_indices(out, prof)
+    via_of = {t: v for t, c in enumerate(best) if (v := out[t].vias[c])}  # the travels a detour is fastest on
+    if not via_of:
+        return out
+    jobs, _, log, _, _ = _travel_jobs(plan, prof)
+    detoured = list(via_of)
+    more = [jobs[t]._replace(via=via_of[t]) for t in detoured]
+    for t, q in zip(detoured, blended_paths(prof, plan.heights_initial.shape, more, log.at, prof.corner_blend_mm,
+                                            prof.blend_raise_mm), strict=True):
+        if q is not None:
+            out[t] = out[t]._replace(candidates=[*out[t].candidates, q], vias=[*out[t].vias, None])
+    return out
 
 
 def _travel_jobs(plan: Plan, prof: MachineProfile
@@ -147,12 +165,14 @@ def overlap_travels(plan: Plan, prof: MachineProfile, detours: bool = True, stra
     else:
         paths = taut_paths(prof, h0.shape, jobs, log.at)
     cands: list[list[list[Point]]] = [[q] for q in paths]
+    vias: list[list[tuple[tuple[float, float], ...] | None]] = [[()] for _ in paths]
     if detours:
         walked = (run or in_turn)(DetourWalk(prof, h0, jobs, paths, log, changed, delta), budget)
         budget.tick("detours: travels", len(jobs), len(jobs))
-        for t, q in walked:
+        for t, q, via in walked:
             cands[t].append(q)
-    return [Travel(*e, c) for e, c in zip(ends, cands, strict=True)]
+            vias[t].append(via)
+    return [Travel(*e, c, v) for e, c, v in zip(ends, cands, vias, strict=True)]
 
 
 def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> Toolpath:
@@ -182,7 +202,7 @@ def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) ->
         dwell.append(0.0)
         move.append(m)
         for vac, settle in ((VAC_ON, prof.settle_on_s), (VAC_OFF, prof.settle_off_s)):
-            start, _, contact, _ = travels[t]
+            start, _, contact, _, _ = travels[t]
             path = [start, *chosen[t]] if m == 0 and vac == VAC_ON else chosen[t]
             t += 1
             k = len(path)
@@ -213,9 +233,13 @@ def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) ->
     return without_null_moves(tp)
 
 
-def _fastest_candidates(travels: list[Travel],
-                        prof: MachineProfile) -> list[list[Point]]:
-    """Per travel the candidate path the planner model runs fastest (the first one on ties).
+def _fastest_candidates(travels: list[Travel], prof: MachineProfile) -> list[list[Point]]:
+    """Per travel the candidate path the planner model runs fastest (:func:`_fastest_indices`)."""
+    return [tr.candidates[c] for tr, c in zip(travels, _fastest_indices(travels, prof), strict=True)]
+
+
+def _fastest_indices(travels: list[Travel], prof: MachineProfile) -> list[int]:
+    """Per travel the index of the candidate path the planner model runs fastest (the first one on ties).
 
     Each candidate is timed as the chain it is part of: at rest at the travel's origin (after a
     vacuum switch), the vertical lift to the approach point if the profile lifts separately,
@@ -228,7 +252,7 @@ def _fastest_candidates(travels: list[Travel],
     flat: list[float] = []  # every chain's points, x y z, chain after chain
     n_pts: list[int] = []
     lifts: list[bool] = []
-    for t, (origin, lifted, contact, cands) in enumerate(travels):
+    for t, (origin, lifted, contact, cands, _) in enumerate(travels):
         if len(cands) == 1:
             continue
         for c, path in enumerate(cands):
@@ -237,7 +261,7 @@ def _fastest_candidates(travels: list[Travel],
             flat += itertools.chain.from_iterable(pts)
             n_pts.append(len(pts))
             lifts.append(lifted is not None)
-    out = [cands[0] for *_, cands in travels]
+    out = [0] * len(travels)
     if not cand_of:
         return out
     xyz = np.asarray(flat, dtype=np.float64).reshape(-1, 3)
@@ -260,5 +284,5 @@ def _fastest_candidates(travels: list[Travel],
         if t not in best or tot[k] < best[t][0] - 1e-9:
             best[t] = (float(tot[k]), c)
     for t, (_, c) in best.items():
-        out[t] = travels[t].candidates[c]
+        out[t] = c
     return out
