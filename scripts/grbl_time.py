@@ -6,10 +6,12 @@ GRBLPLAN is a host build of GRBL's ``grbl/planner.c`` (https://github.com/gnea/g
 with the stub harness in ``scripts/grbl_harness/`` (build: ``sh scripts/grbl_harness/build.sh
 GRBL_CHECKOUT``) that stands in for the AVR parts: it reads ``L x y z F`` lines (F in
 mm/min, −1 for a rapid) and ``S`` (the machine stops: vacuum switch, dwell), calls
-``plan_buffer_line`` for every line so GRBL's junction-deviation and look-ahead code plans the
-chain, then runs the planned blocks as constant-acceleration trapezoids from the planned entry
-speeds (what ``stepper.c`` executes, without its 100 Hz acceleration steps) and prints the total
-motion time.
+``plan_buffer_line`` for every line as it arrives so GRBL's junction-deviation and look-ahead
+code plans the chain, and runs the planned blocks as constant-acceleration trapezoids from the
+planned entry speeds (what ``stepper.c`` executes, without its 100 Hz acceleration steps); a
+chain longer than the planner's ring (15 blocks of ``BLOCK_BUFFER_SIZE`` 16) is planned as GRBL
+plans a streamed one: a line that finds the ring full waits until the oldest block has run,
+with the exit speed planned so far.  Prints the total motion time.
 This script writes the motion of the default ``grbl-gantry`` program (the toolpath the G-code
 is made of), runs GRBLPLAN on it and prints both motion times (dwells and pnpcam's stop delays, ``[timing] stop_delay_s``, excluded).
 """

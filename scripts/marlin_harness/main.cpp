@@ -4,7 +4,7 @@
    line to Planner::buffer_line as Marlin's G0/G1 does, and plays the stepper: idle() (which
    Marlin's planner calls while it waits for a free block and in synchronize()) takes the
    current block with Planner::get_current_block, times the trapezoid Marlin planned for it
-   (initial_rate, accelerate_until, nominal_rate, decelerate_after, final_rate,
+   (initial_rate, accelerate_until/_before, nominal_rate, decelerate_after/_start, final_rate,
    acceleration_steps_per_s2, in steps: what stepper.cpp executes, its per-step rate updates
    taken as continuous) and releases it.  "S" calls Planner::synchronize().  Each idle() call
    that gets no block while blocks are queued (Marlin's first-move delay) is counted as the
@@ -46,7 +46,9 @@ uint8_t GCodeParser::param[26];
 bool GCodeParser::volumetric_enabled;
 hotend_info_t Temperature::temp_hotend[HOTENDS];
 hotend_watch_t Temperature::watch_hotend[HOTENDS];
+#ifndef MARLIN_MAXTEMP_CONSTEXPR  /* later Marlin defines it in temperature.h (build.sh tells) */
 const celsius_t Temperature::hotend_maxtemp[HOTENDS] = { 275 };
+#endif
 celsius_t Temperature::extrude_min_temp;
 bool Temperature::allow_cold_extrude = true;
 uint8_t Temperature::fan_speed[FAN_COUNT];
@@ -55,9 +57,28 @@ void serial_echo_start() {}
 void HAL_timer_enable_interrupt(const uint8_t) {}
 void HAL_timer_disable_interrupt(const uint8_t) {}
 bool HAL_timer_interrupt_enabled(const uint8_t) { return false; }
-uint32_t millis() { return 0; }
+decltype(millis()) millis() { return 0; }  /* uint32_t, or unsigned long in later HALs */
 void analogWrite(pin_t, int) {}
 int map(uint16_t, uint16_t, uint16_t, uint16_t, uint16_t) { return 0; }
+#ifdef MARLIN_LATER_SYMBOLS  /* what later bugfix-2.1.x planner.cpp also calls (build.sh tells) */
+void SERIAL_ECHO_START() {}
+template <> void SERIAL_ECHO(FSTR_P const) {}
+void Stepper::set_e_position(const int32_t &) {}
+/* motion.cpp get_move_distance() for three linear axes and no rotational ones (this
+   configuration): the length of the XYZ displacement, |dz| for a Z-only move */
+float get_move_distance(const xyze_pos_t &d OPTARG(HAS_ROTATIONAL_AXES, bool &)) {
+  return std::sqrt(double(d.x) * d.x + double(d.y) * d.y + double(d.z) * d.z);
+}
+#endif
+
+/* the step index where cruising / deceleration starts: planner.cpp
+   calculate_trapezoid_for_block() sets accelerate_until / decelerate_after (2.1.2.5, bugfix-2.1.x
+   at 3c929ab18), renamed accelerate_before / decelerate_start in later bugfix-2.1.x (the same
+   values: accelerate_steps, step_event_count - decelerate_steps) */
+template <class B> static auto accel_end(const B *b, int) -> decltype(double(b->accelerate_before)) { return b->accelerate_before; }
+template <class B> static auto accel_end(const B *b, long) -> decltype(double(b->accelerate_until)) { return b->accelerate_until; }
+template <class B> static auto decel_start(const B *b, int) -> decltype(double(b->decelerate_start)) { return b->decelerate_start; }
+template <class B> static auto decel_start(const B *b, long) -> decltype(double(b->decelerate_after)) { return b->decelerate_after; }
 
 static double total_s = 0;
 static long n_blocks = 0, delay_ms = 0;
@@ -66,8 +87,8 @@ static long n_blocks = 0, delay_ms = 0;
 static double block_time(const block_t *b) {
   const double a = b->acceleration_steps_per_s2, v0 = b->initial_rate, vf = b->final_rate,
                vn = b->nominal_rate, n = b->step_event_count;
-  const double n_acc = b->accelerate_until, n_dec = n - b->decelerate_after;
-  const double n_cru = b->decelerate_after - n_acc;
+  const double n_acc = accel_end(b, 0), n_dec = n - decel_start(b, 0);
+  const double n_cru = decel_start(b, 0) - n_acc;
   double t = 0, v = v0;
   if (n_acc > 0) { const double vr = std::sqrt(v0 * v0 + 2 * a * n_acc); v = std::min(vr, vn); t += (v - v0) / a
                    + (vr > vn ? (n_acc - (vn * vn - v0 * v0) / (2 * a)) / vn : 0); }
