@@ -110,8 +110,10 @@ def test_a_blended_travel_keeps_the_margins_and_the_shape(heights, ai, aj, bi, b
     for s, zz in _unrolled(a, blended):
         assert zz <= _z_at(sz_taut, s) + raise_mm + 1e-6
     if path_lift and (ai, aj) != (bi, bj):
-        half = (p / 2 if carrying else 0.0) + prof.side_margin_mm
-        for u, v in itertools.pairwise(pts):  # where the footprint leaves the start square
+        # where the footprint (the part's, or the empty gripper's) grown by the side margin leaves
+        # the start square (docs/machines.md, motion.lift = "path")
+        half = (p / 2 if carrying else prof.tool_footprint_mm / 2) + prof.side_margin_mm
+        for u, v in itertools.pairwise(pts):
             if max(abs(v[0] - a[0]), abs(v[1] - a[1])) >= p / 2 + half - 1e-9:
                 assert v[2] >= a[2] + ap - 1e-9 or u[2] >= a[2] + ap - 1e-9
                 break
@@ -161,9 +163,11 @@ def _z_at_open(poly, s):
 
 def _corner_junctions(radius: float):
     """A vertical rise of 50 mm turning to 50 mm along X on grbl-gantry, blended with an arc of
-    ``radius`` (its tangent length at 90° is the radius): the squared speed the planner model
-    passes each of the polygon's own junctions at, the acceleration the axes allow along each
-    turn, and the squared nominal speed of the slower of its two segments."""
+    at most ``radius``: per junction of its polygon (those between two of its own sides), the
+    squared speed the planner model passes it at, the acceleration the axes allow along its
+    turn, the squared nominal speed of the slower of its two sides, and the radius of the arc
+    the polygon follows there (from its own sides: length ``c`` and turn ``ψ`` give ``c / (2
+    tan(ψ/2))``)."""
     prof = profile("grbl-gantry")
     lim = prof.limits
     out = blend_hulls([[(0.0, 0.0), (0.0, 50.0), (50.0, 50.0)]], np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0),
@@ -175,26 +179,30 @@ def _corner_junctions(radius: float):
     length = np.linalg.norm(d, axis=1)
     u = d / length[:, None]
     vel, acc = _segment_limits(u, np.zeros(len(u)), prof.timing, lim)
-    vj2 = _junction_v2(u, length, vel, acc, prof.timing, lim)[2:-2]  # the arc's own (not where it meets the legs)
+    vj2 = _junction_v2(u, length, vel, acc, prof.timing, lim)[2:-2]  # junctions 2 .. n-2: between two sides
     ju = u[2:-1] - u[1:-2]
     au = np.abs(ju / np.linalg.norm(ju, axis=1)[:, None])
     aj = np.min(np.where(au > 1e-12, np.asarray(lim.max_accel_mm_s2) / np.maximum(au, 1e-300), np.inf), axis=1)
-    return vj2, aj, np.minimum(vel[1:-2], vel[2:-1]) ** 2
+    psi = np.arccos(np.clip(np.einsum("ij,ij->i", u[1:-2], u[2:-1]), -1.0, 1.0))
+    side = np.minimum(length[1:-2], length[2:-1])
+    rho = side / (2 * np.tan(psi / 2))
+    return vj2, aj, np.minimum(vel[1:-2], vel[2:-1]) ** 2, rho
 
 
 @pytest.mark.parametrize("radius", [0.5, 1.0, 3.0])
 def test_a_blend_turns_at_the_speed_its_arc_allows(radius):
     """A blended vertical-to-horizontal corner under GRBL's junction deviation: no junction of its
-    polygon passes faster than √(a_j r), the speed whose centripetal acceleration on the arc,
-    v² / r, is the axes' limit along the turn, and each passes at least half that where its
-    segments' own speeds allow (the steps as fine as that bound lets them be); the sharp corner
-    passes at under 3 mm/s."""
-    vj2, aj, cap = _corner_junctions(radius)
+    polygon passes faster than √(a_j ρ), the speed whose centripetal acceleration on the arc it
+    follows (radius ρ, from its own sides), v² / ρ, is the axes' limit along the turn, and each
+    passes at least half that where its sides' own speeds allow (the steps as fine as that bound
+    lets them be); the sharp corner passes at under 3 mm/s."""
+    vj2, aj, cap, rho = _corner_junctions(radius)
     assert len(vj2) >= 1
-    assert np.all(vj2 <= aj * radius * (1 + 1e-6))
-    free = aj * radius < cap
+    assert np.all(rho <= radius / math.tan(math.pi / 4) * 2.5)  # an arc of about the radius asked for
+    assert np.all(vj2 <= aj * rho * (1 + 1e-6))
+    free = aj * rho < cap
     assert free.any()
-    assert np.all(vj2[free] >= 0.25 * (aj * radius)[free])
+    assert np.all(vj2[free] >= 0.25 * (aj * rho)[free])
     prof = profile("grbl-gantry")
     sharp = _junction_v2(np.asarray([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), np.asarray([50.0, 50.0]),
                          np.asarray([30.0, 100.0]), np.asarray([200.0, 500.0]), prof.timing, prof.limits)[1]
@@ -204,11 +212,11 @@ def test_a_blend_turns_at_the_speed_its_arc_allows(radius):
 def test_a_large_blend_is_no_finer_than_its_speed_can_use():
     """An arc of 20 mm at a corner whose vertical leg runs at Z's 30 mm/s: the polygon's steps
     are those of the radius that speed can use (v² / a along the turn, ~3.2 mm), not of 20 mm:
-    fewer lines, every junction still within the arc's centripetal limit and above 10 mm/s."""
-    vj2, aj, _ = _corner_junctions(20.0)
-    fine, _, _ = _corner_junctions(3.0)
+    fewer lines, every junction still within its arc's centripetal limit and above 10 mm/s."""
+    vj2, aj, _, rho = _corner_junctions(20.0)
+    fine, _, _, _ = _corner_junctions(3.0)
     assert len(vj2) <= len(fine) + 2
-    assert np.all(vj2 <= aj * 20.0 * (1 + 1e-6))
+    assert np.all(vj2 <= aj * rho * (1 + 1e-6))
     assert math.sqrt(vj2.min()) > 10.0
     assert step_rad(20.0, 0.01) < step_rad(3.0, 0.01)
 

@@ -149,24 +149,25 @@ def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], 
                   floor: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Each corner's tangent length: the largest of ``t, 0.75 t, 0.75² t, …`` (:data:`LADDER`, :data:`RUNGS`; down to
     :data:`MIN_TANGENT_MM`; else 0, a sharp corner) whose polygon stays at or above ``floor`` at
-    every check ``ps`` of that corner (``pc``) and has at least two steps.  Conservative: the
+    every check ``ps`` of that corner (``pc``) and has at least two junctions.  Conservative: the
     polygon lies outside its arc's circle, and its height at a check is taken as the circle's
-    (the centre's height where the circle does not reach)."""
+    (the centre's height where the circle does not reach), at its two ends as the end's."""
     m = np.arange(RUNGS + 1)
     tm = t[pc][:, None] * LADDER ** m[None, :]  # (pairs, rungs)
     phi = turn[pc][:, None]
-    r = tm / np.tan(phi / 2)
-    k = _steps(phi, r, r_use[pc][:, None], deviation_mm)
+    k, r = _polygon(phi, tm, r_use[pc][:, None], deviation_mm)
     a1, a2 = u1[pc], u2[pc]
     nrm = a2 - np.einsum("ij,ij->i", a2, a1)[:, None] * a1
     nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
     vx, vz = corner[pc, 0][:, None], corner[pc, 1][:, None]
-    ax, az = vx - tm * a1[:, 0:1], vz - tm * a1[:, 1:2]  # the tangent points on the leg in ...
-    bx = vx + tm * a2[:, 0:1]  # ... and out
-    cx, cz = ax + r * nrm[:, 0:1], az + r * nrm[:, 1:2]  # the arc's centre
+    ax, az = vx - tm * a1[:, 0:1], vz - tm * a1[:, 1:2]  # the polygon's first vertex, on the leg in ...
+    bx, bz = vx + tm * a2[:, 0:1], vz + tm * a2[:, 1:2]  # ... and its last, on the leg out
+    back = r * np.tan(phi / 2)  # the arc's tangent points lie this far from the corner
+    cx, cz = vx - back * a1[:, 0:1] + r * nrm[:, 0:1], vz - back * a1[:, 1:2] + r * nrm[:, 1:2]  # its centre
     s = ps[:, None]
     inside = (s >= ax - 1e-9) & (s <= bx + 1e-9)
     z = cz + np.sqrt(np.maximum(r**2 - (s - cx) ** 2, 0.0))
+    z = np.where(s <= ax + 1e-9, np.maximum(z, az), np.where(s >= bx - 1e-9, np.maximum(z, bz), z))  # at the ends, exact
     unsafe = (inside & (z < floor[:, None])) | (tm < MIN_TANGENT_MM) | (k < 2)
     bad = np.zeros((len(t), len(m)), dtype=bool)
     np.logical_or.at(bad, pc, unsafe)
@@ -192,11 +193,12 @@ def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.ND
              ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
     """The blended polylines, flat: ``(points (p, 2), their job (p,))``: every vertex of ``flat``
     kept but the corners ``v`` with a tangent length ``t > 0``, each replaced by the ``k``
-    vertices of its polygon (:func:`_steps`): the polygon circumscribed about the arc, its first
-    and last sides on the legs and the ``k - 1`` between tangent to the arc, so each of its ``k``
-    junctions turns by ``turn / k`` and the polygon lies between the arc and the corner."""
-    r = np.where(t > 0, t / np.tan(np.where(t > 0, turn, 1.0) / 2), 0.0)
-    k = np.where(t > 0, _steps(turn, r, r_use, deviation_mm), 0)
+    vertices of its polygon (:func:`_polygon`): circumscribed about an arc tangent to both legs,
+    its first and last vertices on the legs ``t`` from the corner and its sides tangent to the
+    arc, so each of its ``k`` junctions turns by ``turn / k`` and the polygon lies between the
+    arc and the corner."""
+    k, r = _polygon(turn, t, r_use, deviation_mm)
+    k = np.where(t > 0, k, 0)
     on = k >= 2
     emit = np.ones(len(flat), dtype=np.intp)
     emit[v] = np.where(on, k, 1)
@@ -214,24 +216,41 @@ def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.ND
         beta = (2 * j + 1) * half  # the arc's angle at the middle of the polygon's side j
         nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]  # toward the arc's centre
         nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
-        centre = flat[v[c]] - t[c][:, None] * u1[c] + r[c][:, None] * nrm
+        centre = flat[v[c]] - (r[c] * np.tan(turn[c] / 2))[:, None] * u1[c] + r[c][:, None] * nrm
         out = (r[c] / np.cos(half))[:, None]
         pts[arc] = centre + out * (np.sin(beta)[:, None] * u1[c] - np.cos(beta)[:, None] * nrm)
     pjob = job[src]
-    # a polygon starting where its leg starts (the whole first leg taken) repeats that point
-    same = np.zeros(len(pts), dtype=bool)
-    same[1:] = (pjob[1:] == pjob[:-1]) & (np.abs(pts[1:] - pts[:-1]).max(axis=1) <= 1e-9)
-    return pts[~same], pjob[~same]
+    # a polygon starting or ending where its leg does (the whole first or last leg taken)
+    # repeats that point: the path's own point is kept
+    poly = np.zeros(len(pts), dtype=bool)
+    poly[arc] = True
+    same = (pjob[1:] == pjob[:-1]) & (np.abs(pts[1:] - pts[:-1]).max(axis=1) <= 1e-9)  # pairs (i, i + 1)
+    drop = np.zeros(len(pts), dtype=bool)
+    drop[1:] |= same & poly[1:]
+    drop[:-1] |= same & ~poly[1:] & poly[:-1]
+    return pts[~drop], pjob[~drop]
 
 
-def _steps(turn: npt.NDArray[np.float64], r: npt.NDArray[np.float64], r_use: npt.NDArray[np.float64],
-           deviation_mm: float) -> npt.NDArray[np.intp]:
-    """How many equal junctions a blend of ``turn`` (rad) on an arc of radius ``r`` gets: the most
-    whose virtual radius (:func:`step_rad`) is at most the arc's (``floor(turn / step)``, at
-    most :data:`MAX_STEPS`), with the steps of ``min(r, r_use)`` (``r_use``: the radius the
-    corner's speed can use); fewer than 2: no blend."""
-    step = step_rad(np.maximum(np.minimum(r, r_use), 1e-12), deviation_mm)
-    return np.asarray(np.clip(np.floor(turn / np.maximum(step, 1e-12)), 0, MAX_STEPS), dtype=np.intp)
+def _polygon(turn: npt.NDArray[np.float64], t: npt.NDArray[np.float64], r_use: npt.NDArray[np.float64],
+             deviation_mm: float) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64]]:
+    """The polygon of a blend of ``turn`` (rad) with tangent length ``t`` (mm: it starts and ends
+    ``t`` from the corner on the legs): ``(k, r)``, its number of junctions and the radius of the
+    arc it is circumscribed about.  With ``k`` equal junctions its first and last vertices lie
+    ``t`` from the corner when ``r = t / (tan(turn/2) - tan(turn/2k))``; ``k`` is the most (at
+    most :data:`MAX_STEPS`) whose junction's virtual radius (:func:`step_rad`) is at most that
+    ``r``, and no finer than the corner's speed can use (``r_use``) past two; 0 where not even
+    two fit (no blend).  Shapes broadcast."""
+    ks = np.arange(2, MAX_STEPS + 1, dtype=np.float64)
+    phi = np.asarray(turn, dtype=np.float64)[..., None]
+    half = phi / (2 * ks)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.asarray(t, dtype=np.float64)[..., None] / (np.tan(phi / 2) - np.tan(half))
+        rv = deviation_mm * np.cos(half) / (1.0 - np.cos(half))  # the planner's virtual radius
+    fits = (rv <= r) & ((ks == 2) | (rv <= np.asarray(r_use, dtype=np.float64)[..., None])) & (r > 0)
+    best = np.where(fits.any(axis=-1), fits.shape[-1] - 1 - np.argmax(fits[..., ::-1], axis=-1), -1)
+    k = np.where(best >= 0, best + 2, 0).astype(np.intp)
+    r_k = np.take_along_axis(r, np.maximum(best, 0)[..., None], axis=-1)[..., 0]
+    return k, np.where(k > 0, r_k, 0.0)
 
 
 def _heights(pts: npt.NDArray[np.float64], pjob: npt.NDArray[np.intp], cj: npt.NDArray[np.intp],

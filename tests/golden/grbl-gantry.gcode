@@ -1,7 +1,7 @@
 (pnpcam 0.4.0 for machine grbl-gantry [GRBL 1.1])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
-(estimated machine time 14.6 s [planner model junction_deviation], lower bound 5.7 s)
+(estimated machine time 14.5 s [planner model junction_deviation], lower bound 5.7 s)
 G21
 G90
 G94
@@ -15,23 +15,21 @@ G0 X65 Y45 Z14
 G1 X65 Y45 Z10 F600
 M8
 G4 P0.3
-G0 X65 Y45 Z24.304
-G0 X64.869 Y45 Z24.646
-G0 X56.229 Y45 Z34.246
-G0 X55.961 Y45 Z34.413
-G0 X55.658 Y45 Z34.5
-G0 X55.275 Y45 Z34.5
-G0 X55.1 Y45 Z34.4
-G0 X55 Y45 Z34.225
+G0 X65 Y45 Z24.121
+G0 X64.914 Y45 Z24.467
+G0 X64.747 Y45 Z24.782
+G0 X56.334 Y45 Z34.128
+G0 X55.943 Y45 Z34.373
+G0 X55.5 Y45 Z34.5
+G0 X55.375 Y45 Z34.5
+G0 X55.137 Y45 Z34.363
+G0 X55 Y45 Z34.125
 G0 X55 Y45 Z24
 G1 X55 Y45 Z20 F600
 M9
 G4 P0.2
 (move 2/2 pick [2, 1, 0] place [0, 0, 2])
-G0 X55 Y45 Z24.209
-G0 X55.075 Y45.075 Z24.393
-G0 X55.206 Y45.206 Z24.5
-G0 X56 Y46 Z24.5
+G0 X55 Y45 Z24
 G0 X65 Y55 Z24
 G0 X65 Y55 Z14
 G1 X65 Y55 Z10 F600
