@@ -24,9 +24,6 @@ T = TypeVar("T")
 #: forked child took 0.46 / 0.50 s for 45 % against 0.40 / 0.45 s here for 55 % (wall -> pyramid,
 #: castle -> starfish), which 41 % evens out
 BESIDE_SHARE = 0.41
-#: :data:`BESIDE_SHARE` when the travels' corner blends go beside the walk too (the blends took
-#: 0.25 s against the walk's 0.55 s on wall -> pyramid, 2026-12-24)
-BESIDE_SHARE_BLENDS = 0.2
 
 
 @dataclass(frozen=True)
@@ -45,18 +42,17 @@ class TwoCoreWalk(Generic[T]):
     :data:`~pnpcam.toolpath.detours.WalkRunner`) in two ranges of travels, the later one on a
     second core where there is one (:func:`~pnpcam.parallel.both`), together with ``beside``
     (pure; computed in turn with the rest otherwise): without ``beside`` the walk's work is
-    halved, with it the second core gets ``share`` of it (:data:`BESIDE_SHARE`).  The detours are the same,
+    halved, with it the second core gets :data:`BESIDE_SHARE` of it.  The detours are the same,
     in the same order, as one walk (tested).  :meth:`beside_result` is ``beside``'s result
     (computed here if the walk did not run)."""
 
-    def __init__(self, beside: Callable[[], T] | None = None, share: float = BESIDE_SHARE) -> None:
+    def __init__(self, beside: Callable[[], T] | None = None) -> None:
         self._beside = beside
-        self._share = share
         self._result: tuple[T | None] | None = None
 
     def __call__(self, walk: DetourWalk, budget: Budget) -> DetourPaths:
         beside = self._beside
-        cut = walk.split(0.5 if beside is None else 1.0 - self._share)
+        cut = walk.split(0.5 if beside is None else 1.0 - BESIDE_SHARE)
 
         def tail_and_beside() -> tuple[DetourPaths, T | None]:
             return walk.detours(cut, len(walk.jobs), NO_BUDGET), (beside() if beside is not None else None)

@@ -19,8 +19,8 @@ from pnpcam.job import build_job, start_position
 from pnpcam.machine.profile import profile_from_dict
 from pnpcam.timing.planner import _junction_v2, _segment_limits
 from pnpcam.timing.ruckig_timing import time_toolpath
-from pnpcam.toolpath.blend import blend_hulls, step_rad
-from pnpcam.toolpath.overlap import blended_travels, blends_corners
+from pnpcam.toolpath.blend import blend_hulls, corner_polygons, step_rad
+from pnpcam.toolpath.overlap import blends_corners, overlap_travels, with_blends
 from pnpcam.toolpath.taut import TautJob, blended_paths, deviation_mm, taut_paths
 
 
@@ -231,7 +231,9 @@ def test_blends_make_a_verified_program_faster():
     report = verify(job, "grbl-gantry")
     assert report.ok
     sharp_prof = dataclasses.replace(prof, corner_blend_mm=0.0)
-    assert not blends_corners(sharp_prof) and blended_travels(job.plan, sharp_prof) is None
+    assert not blends_corners(sharp_prof)
+    travels = overlap_travels(job.plan, sharp_prof)
+    assert with_blends(job.plan, sharp_prof, travels) is travels
     sharp = build_job(job.plan, sharp_prof)
     assert job.timing.total_s < sharp.timing.total_s * 0.99
     assert job.program.n_lines > sharp.program.n_lines
@@ -258,3 +260,47 @@ def test_blend_keys_are_checked(key, value, says):
     doc["motion"][key] = value
     with pytest.raises(ProfileError, match=says):
         profile_from_dict(doc, str(path), load_dialect("grbl"), None)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.floats(-300.0, 300.0), st.floats(-300.0, 300.0)), min_size=3, max_size=6),
+       st.sampled_from([5.0, 40.0]))
+def test_rounded_bends_stay_in_their_corner_and_turn_within_the_arc_limit(xy, radius):
+    """A detour's horizontal polyline with its bends rounded (corner_polygons): its ends stay,
+    each new point lies in the triangle of one bend and the midpoints of its two legs (within 0.45
+    of each leg: two bends' polygons never meet), and every junction between two sides of a
+    polygon is passed by GRBL's junction model no faster than the arc its sides follow allows
+    (its virtual radius R(ψ) at most the side / (2 tan(ψ/2)))."""
+    pts = np.asarray(xy, dtype=np.float64)
+    if (np.hypot(*np.diff(pts, axis=0).T) < 1.0).any():
+        return
+    prof = profile("grbl-gantry")
+    lim = prof.limits
+    out = corner_polygons([xy], radius, deviation_mm(prof), lim.max_velocity_mm_s[:2], lim.max_accel_mm_s2[:2])[0]
+    if out is None:
+        return
+    line = np.asarray([xy[0], *out, xy[-1]], dtype=np.float64)
+    tris = [((pts[i - 1] + pts[i]) / 2, pts[i], (pts[i] + pts[i + 1]) / 2) for i in range(1, len(pts) - 1)]
+
+    def inside(q, tri):
+        a, b, c = tri
+        d = [(b[0] - a[0]) * (q[1] - a[1]) - (b[1] - a[1]) * (q[0] - a[0]),
+             (c[0] - b[0]) * (q[1] - b[1]) - (c[1] - b[1]) * (q[0] - b[0]),
+             (a[0] - c[0]) * (q[1] - c[1]) - (a[1] - c[1]) * (q[0] - c[0])]
+        scale = 1e-7 * max(1.0, float(np.abs(np.asarray(tri)).max()) ** 2)
+        return all(x >= -scale for x in d) or all(x <= scale for x in d)
+
+    for q in out:
+        assert any(inside(q, tri) for tri in tris), q
+    d = np.diff(line, axis=0)
+    length = np.hypot(d[:, 0], d[:, 1])
+    assert length.min() > 1e-9  # no two points meet
+    u = d / length[:, None]
+    psi = np.arccos(np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0))
+    rv = 0.01 * np.cos(psi / 2) / np.maximum(1.0 - np.cos(psi / 2), 1e-300)  # GRBL's virtual radius at $11 = 0.010
+    rho = np.minimum(length[:-1], length[1:]) / np.maximum(2 * np.tan(psi / 2), 1e-300)
+    # the polygons' inner junctions, between two of their own (equal) sides; a bend too slight to
+    # round stays where it was, as it was
+    kept = np.asarray([any(np.allclose(q, b, atol=1e-9) for b in pts[1:-1]) for q in line[1:-1]])
+    inner = ~kept & (psi > 1e-6) & np.isclose(length[:-1], length[1:], rtol=1e-6, atol=0.0)
+    assert np.all(rv[inner] <= rho[inner] * (1 + 1e-6) + 1e-9)

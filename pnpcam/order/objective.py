@@ -20,7 +20,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
-from pnpcam.job import BESIDE_SHARE, BESIDE_SHARE_BLENDS, TwoCoreWalk, start_position
+from pnpcam.job import TwoCoreWalk, start_position
 from pnpcam.machine.profile import MachineProfile
 from pnpcam.order.relocate import MAX_MOVES as RELOCATE_MAX_MOVES
 from pnpcam.order.relocate import relocated
@@ -33,15 +33,7 @@ from pnpcam.timing.bound import TimeBound, machine_time_lower_bound
 from pnpcam.timing.ruckig_timing import Timing, time_toolpath
 from pnpcam.toolpath.generate import check_fits, toolpath
 from pnpcam.toolpath.ops import Toolpath
-from pnpcam.toolpath.overlap import (
-    Blended,
-    Travel,
-    blended_travels,
-    blends_corners,
-    overlap_travels,
-    travels_toolpath,
-    with_blends,
-)
+from pnpcam.toolpath.overlap import Travel, overlap_travels, travels_toolpath, with_blends
 
 
 @dataclass(frozen=True)
@@ -119,12 +111,6 @@ def _candidates(plan: Plan, prof: MachineProfile, budget: Budget, quick_always: 
     return mine + theirs
 
 
-def _bound_and_blends(plan: Plan, prof: MachineProfile) -> tuple[TimeBound, Blended | None]:
-    """``plan``'s machine-time lower bound and its travels' corner blends (what goes beside the
-    detour walk)."""
-    return machine_time_lower_bound(plan, prof), blended_travels(plan, prof)
-
-
 def fastest(plan: Plan, prof: MachineProfile, budget: Budget = NO_BUDGET) -> Choice:
     """The candidate sequence of ``plan`` with the least estimated machine time on ``prof`` (pure;
     ``budget`` hears how far it is: candidates made and timed, then the kept one's detours)."""
@@ -170,15 +156,10 @@ def fastest_of(plans: list[tuple[str, Plan]], prof: MachineProfile, budget: Budg
         for k in near:
             _, _, kept, (straight, _) = timed[k]
             # the kept plan's machine-time bound beside the second half of its detour walk
-            # beside the second half of its detour walk: the kept plan's machine-time bound and
-            # its travels' corner blends (both depend on the plan alone)
-            share = BESIDE_SHARE_BLENDS if blends_corners(prof) else BESIDE_SHARE
-            walk = TwoCoreWalk(functools.partial(_bound_and_blends, kept, prof), share)
-            travels = overlap_travels(kept, prof, True, straight, budget, run=walk)
-            beside = walk.beside_result()
-            assert beside is not None
-            tb, blended = beside
-            travels = with_blends(kept, prof, travels, blended)
+            walk = TwoCoreWalk(functools.partial(machine_time_lower_bound, kept, prof))
+            travels = with_blends(kept, prof, overlap_travels(kept, prof, True, straight, budget, run=walk))
+            tb = walk.beside_result()
+            assert tb is not None
             tp = travels_toolpath(kept, prof, travels)
             tm = time_toolpath(tp, prof, start)
             built.append((tm.total_s, k, tp, tm, tb))

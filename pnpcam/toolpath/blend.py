@@ -48,8 +48,15 @@ RUNGS = 24
 #: headroom (mm) every blend keeps above the requirements it spans: the program's coordinates
 #: are written to 0.001 mm
 HEADROOM_MM = 0.002
+#: most of a leg between two corners either corner's polygon may take: less than half, so two
+#: polygons never meet (their junctions there would add up to one sharper than either)
+SHARE = 0.45
 #: most polygon steps of one blend
 MAX_STEPS = 24
+#: most polygon steps of one rounded horizontal bend (:func:`corner_polygons`): a detour's taut
+#: path has a vertex at each (24 gave castle -> starfish 8,920 s against 8,953 s, for 0.3 s more
+#: of build on wall -> pyramid)
+XY_MAX_STEPS = 12
 
 Hull = list[tuple[float, float]]
 
@@ -97,8 +104,8 @@ def blend_hulls(hulls: list[Hull | None], check_job: npt.NDArray[np.intp], check
     u1 = d_in / np.where(ok, l_in, 1.0)[:, None]
     u2 = d_out / np.where(ok, l_out, 1.0)[:, None]
     turn = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1.0, 1.0))
-    share_in = np.where(pos[v] == 1, l_in, l_in / 2)  # a first or last leg is one corner's alone
-    share_out = np.where(pos[v + 1] == np.repeat(count, count)[v] - 1, l_out, l_out / 2)
+    share_in = np.where(pos[v] == 1, l_in, l_in * SHARE)  # a first or last leg is one corner's alone
+    share_out = np.where(pos[v + 1] == np.repeat(count, count)[v] - 1, l_out, l_out * SHARE)
     t = np.minimum.reduce([radius_mm * np.tan(turn / 2), share_in, share_out])
     t = np.where(ok & (turn >= MIN_TURN_RAD) & (turn < math.pi - 1e-6) & (t >= MIN_TANGENT_MM), t, 0.0)
     # the largest virtual radius each corner's speed can use: v_nom^2 / a along the turn
@@ -153,9 +160,12 @@ def _largest_safe(corner: npt.NDArray[np.float64], u1: npt.NDArray[np.float64], 
     polygon lies outside its arc's circle, and its height at a check is taken as the circle's
     (the centre's height where the circle does not reach), at its two ends as the end's."""
     m = np.arange(RUNGS + 1)
-    tm = t[pc][:, None] * LADDER ** m[None, :]  # (pairs, rungs)
+    used = np.unique(pc)  # the corners with checks: each one's polygon at every rung, once
+    slot = np.searchsorted(used, pc)
+    k_c, r_c = _polygon(turn[used][:, None], t[used][:, None] * LADDER ** m[None, :], r_use[used][:, None], deviation_mm)
+    k, r = k_c[slot], r_c[slot]  # (pairs, rungs)
+    tm = t[pc][:, None] * LADDER ** m[None, :]
     phi = turn[pc][:, None]
-    k, r = _polygon(phi, tm, r_use[pc][:, None], deviation_mm)
     a1, a2 = u1[pc], u2[pc]
     nrm = a2 - np.einsum("ij,ij->i", a2, a1)[:, None] * a1
     nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
@@ -232,15 +242,15 @@ def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.ND
 
 
 def _polygon(turn: npt.NDArray[np.float64], t: npt.NDArray[np.float64], r_use: npt.NDArray[np.float64],
-             deviation_mm: float) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64]]:
+             deviation_mm: float, max_steps: int = MAX_STEPS) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64]]:
     """The polygon of a blend of ``turn`` (rad) with tangent length ``t`` (mm: it starts and ends
     ``t`` from the corner on the legs): ``(k, r)``, its number of junctions and the radius of the
     arc it is circumscribed about.  With ``k`` equal junctions its first and last vertices lie
     ``t`` from the corner when ``r = t / (tan(turn/2) - tan(turn/2k))``; ``k`` is the most (at
-    most :data:`MAX_STEPS`) whose junction's virtual radius (:func:`step_rad`) is at most that
+    most ``max_steps``) whose junction's virtual radius (:func:`step_rad`) is at most that
     ``r``, and no finer than the corner's speed can use (``r_use``) past two; 0 where not even
     two fit (no blend).  Shapes broadcast."""
-    ks = np.arange(2, MAX_STEPS + 1, dtype=np.float64)
+    ks = np.arange(2, max_steps + 1, dtype=np.float64)
     phi = np.asarray(turn, dtype=np.float64)[..., None]
     half = phi / (2 * ks)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -271,3 +281,63 @@ def _heights(pts: npt.NDArray[np.float64], pjob: npt.NDArray[np.intp], cj: npt.N
     z0, z1 = pts[i - 1, 1], pts[i, 1]
     f = np.clip((cs - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0, 1.0)
     return np.asarray(z0 + f * (z1 - z0), dtype=np.float64)
+
+
+def corner_polygons(polylines: list[list[tuple[float, float]]], radius_mm: float, deviation_mm: float,
+                    vel: tuple[float, ...], acc: tuple[float, ...]) -> list[tuple[tuple[float, float], ...] | None]:
+    """Each horizontal polyline of ``polylines`` (``(x, y)`` mm, its ends kept) with every bend
+    replaced by the vertices of its polygon (:func:`_polygon`: about an arc of at most
+    ``radius_mm`` tangent to both legs, within :data:`SHARE` of each leg, at most :data:`XY_MAX_STEPS` junctions): its inner points, or None
+    where no bend can be rounded.  ``vel``, ``acc``: the X and Y limits (mm/s, mm/s²).  All
+    bends of all polylines at once."""
+    n = len(polylines)
+    out: list[tuple[tuple[float, float], ...] | None] = [None] * n
+    if radius_mm <= 0 or deviation_mm <= 0 or not n:
+        return out
+    count = np.asarray([len(q) for q in polylines], dtype=np.intp)
+    flat = np.asarray([p for q in polylines for p in q], dtype=np.float64).reshape(-1, 2)
+    line = np.repeat(np.arange(n), count)
+    pos = np.arange(len(flat)) - np.repeat(np.cumsum(count) - count, count)
+    w = np.nonzero((pos > 0) & (pos < np.repeat(count, count) - 1))[0]  # the bends
+    d_in, d_out = flat[w] - flat[w - 1], flat[w + 1] - flat[w]
+    l_in, l_out = np.hypot(d_in[:, 0], d_in[:, 1]), np.hypot(d_out[:, 0], d_out[:, 1])
+    ok = (l_in > 1e-9) & (l_out > 1e-9)
+    u1 = d_in / np.where(ok, l_in, 1.0)[:, None]
+    u2 = d_out / np.where(ok, l_out, 1.0)[:, None]
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1.0, 1.0))
+    t = np.minimum.reduce([radius_mm * np.tan(turn / 2), l_in * SHARE, l_out * SHARE])
+    t = np.where(ok & (turn >= MIN_TURN_RAD) & (turn < math.pi - 1e-6) & (t >= MIN_TANGENT_MM), t, 0.0)
+    v_nom = np.minimum(_along(u1, (vel[0], vel[1])), _along(u2, (vel[0], vel[1])))
+    ju = u2 - u1
+    ju /= np.maximum(np.hypot(ju[:, 0], ju[:, 1]), 1e-300)[:, None]
+    k, r = _polygon(turn, t, v_nom**2 / _along(ju, (acc[0], acc[1])), deviation_mm, XY_MAX_STEPS)
+    k = np.where(t > 0, k, 0)
+    on = k >= 2
+    emit = np.ones(len(flat), dtype=np.intp)
+    emit[w] = np.where(on, k, 1)
+    src = np.repeat(np.arange(len(flat)), emit)
+    pts = flat[src].copy()
+    bidx = np.full(len(flat), -1, dtype=np.intp)
+    bidx[w] = np.arange(len(w))
+    bi = bidx[src]
+    arc = np.nonzero(bi >= 0)[0]
+    arc = arc[on[bi[arc]]]
+    if len(arc):
+        c = bi[arc]
+        j = arc - np.searchsorted(src, src[arc])
+        half = turn[c] / (2 * k[c])
+        beta = (2 * j + 1) * half
+        nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]
+        nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
+        centre = flat[w[c]] - (r[c] * np.tan(turn[c] / 2))[:, None] * u1[c] + r[c][:, None] * nrm
+        pts[arc] = centre + (r[c] / np.cos(half))[:, None] * (np.sin(beta)[:, None] * u1[c] - np.cos(beta)[:, None] * nrm)
+    owner = line[src]
+    inner = (pos[src] > 0) & (pos[src] < np.repeat(count, count)[src] - 1)  # not the polylines' ends
+    rounded = np.zeros(n, dtype=bool)
+    rounded[line[w[on]]] = True
+    keep = inner & rounded[owner]
+    cut = np.searchsorted(owner[keep], np.arange(n + 1)).tolist()
+    xs, ys = pts[keep, 0].tolist(), pts[keep, 1].tolist()
+    for q in np.nonzero(rounded)[0].tolist():
+        out[q] = tuple(zip(xs[cut[q] : cut[q + 1]], ys[cut[q] : cut[q + 1]], strict=True))
+    return out

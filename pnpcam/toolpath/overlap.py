@@ -20,6 +20,7 @@ vacuum switch and ends at rest at the next) and writes the fastest of each trave
 from __future__ import annotations
 
 import itertools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -27,9 +28,11 @@ import numpy.typing as npt
 
 from pnpcam.geometry import HeightLog
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.parallel import both
 from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
 from pnpcam.timing.planner import segments_durations_s
+from pnpcam.toolpath.blend import corner_polygons
 from pnpcam.toolpath.detours import DetourWalk, WalkRunner, in_turn
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
 from pnpcam.toolpath.taut import Point, TautJob, blended_paths, deviation_mm, taut_paths
@@ -55,23 +58,7 @@ def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True, walk: WalkR
     sequences before building the kept one in full); ``walk``: how the detour walk is run
     (:func:`overlap_travels`)."""
     travels = overlap_travels(plan, prof, detours, run=walk)
-    return travels_toolpath(plan, prof, with_blends(plan, prof, travels, blended_travels(plan, prof)) if detours else travels)
-
-
-Blended = list[list[Point] | None]
-"""Per travel of a plan (in program order) its blended straight path, None where none
-(:func:`blended_travels`)."""
-
-
-def blended_travels(plan: Plan, prof: MachineProfile) -> Blended | None:
-    """Each travel's blended straight path (:mod:`pnpcam.toolpath.blend`), None where none could
-    be made; None where the profile does not blend corners (``motion.corner_blend_mm`` = 0, or
-    a planner that stops at every corner) (pure; depends on the plan alone, so it can be made
-    beside the detour walk)."""
-    if not blends_corners(prof):
-        return None
-    jobs, _, log, _, _ = _travel_jobs(plan, prof)
-    return blended_paths(prof, plan.heights_initial.shape, jobs, log.at, prof.corner_blend_mm, prof.blend_raise_mm)
+    return travels_toolpath(plan, prof, with_blends(plan, prof, travels) if detours else travels)
 
 
 def blends_corners(prof: MachineProfile) -> bool:
@@ -80,27 +67,65 @@ def blends_corners(prof: MachineProfile) -> bool:
     return prof.corner_blend_mm > 0 and deviation_mm(prof) > 0
 
 
-def with_blends(plan: Plan, prof: MachineProfile, travels: list[Travel], blended: Blended | None) -> list[Travel]:
-    """``plan``'s ``travels`` (:func:`overlap_travels`) with corner blends among their candidates:
-    each travel's ``blended`` straight path (:func:`blended_travels` of the same plan, None: the
-    profile does not blend), and where the planner model runs a detour fastest, that detour
-    blended too (only those: a plan has ~5 detours a travel, and blending them all took longer
-    than the walk).  The planner model then keeps the fastest of each (:func:`travels_toolpath`)
-    (pure)."""
-    if blended is None:
+#: a travel's best detour is also made with its horizontal bends rounded when it is within this
+#: fraction of the travel's fastest candidate (all: 8,916 s on castle -> starfish; 0.1: 8,920 s
+#: for 8 % less of that work; 0.02: 8,952 s)
+ROUND_NEAR = 0.1
+
+
+def with_blends(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> list[Travel]:
+    """``plan``'s ``travels`` (:func:`overlap_travels`) with corner blends among their candidates
+    where the profile blends corners (:func:`blends_corners`; else ``travels`` as they are)
+    (pure); the planner model then keeps the fastest of each (:func:`travels_toolpath`):
+
+    * each travel's straight path blended;
+    * where the planner model runs a detour fastest, that detour blended (only those: a plan has
+      ~5 detours a travel, and blending them all took longer than the walk);
+    * where a travel has a detour within :data:`ROUND_NEAR` of its fastest candidate, the best
+      detour with its horizontal bends rounded (:func:`~pnpcam.toolpath.blend.corner_polygons`:
+      waypoints on an arc in each bend, so it runs through them), as the taut path over that
+      polyline and that path blended.  Each is the taut path over its own polyline, so it is
+      safe as every detour is (the requirements along it), and the verifier checks it.
+
+    Which detours are chosen is judged before any blend; the work is split over two cores
+    (:func:`~pnpcam.parallel.both`): the straight paths' and fastest detours' blends on the second."""
+    if not blends_corners(prof):
         return travels
-    out = [tr if q is None else tr._replace(candidates=[*tr.candidates, q], vias=[*tr.vias, None])
-           for tr, q in zip(travels, blended, strict=True)]
-    best = _fastest_indices(out, prof)
-    via_of = {t: v for t, c in enumerate(best) if (v := out[t].vias[c])}  # the travels a detour is fastest on
-    if not via_of:
-        return out
+    timed = _timed(travels, prof)
+    best, best_s = _best(travels, timed)
+    via_of = {t: v for t, c in enumerate(best) if (v := travels[t].vias[c])}  # the travels a detour is fastest on
+    best_d, detour_s = _best(travels, timed, detours_only=True)
+    near = {t: v for t, c in enumerate(best_d)
+            if c >= 0 and detour_s[t] <= best_s[t] * (1 + ROUND_NEAR) and (v := travels[t].vias[c])}
     jobs, _, log, _, _ = _travel_jobs(plan, prof)
-    detoured = list(via_of)
-    more = [jobs[t]._replace(via=via_of[t]) for t in detoured]
-    for t, q in zip(detoured, blended_paths(prof, plan.heights_initial.shape, more, log.at, prof.corner_blend_mm,
-                                            prof.blend_raise_mm), strict=True):
-        if q is not None:
+    lim = prof.limits
+    ts = list(near)
+    vias = corner_polygons([[(jobs[t].a[0], jobs[t].a[1]), *near[t], (jobs[t].b[0], jobs[t].b[1])] for t in ts],
+                           prof.corner_blend_mm, deviation_mm(prof), lim.max_velocity_mm_s[:2], lim.max_accel_mm_s2[:2])
+    rounded = [(t, jobs[t]._replace(via=v)) for t, v in zip(ts, vias, strict=True) if v is not None]
+    detoured = [(t, jobs[t]._replace(via=v)) for t, v in via_of.items()]
+    shape = plan.heights_initial.shape
+
+    def blends_of(these: list[tuple[int, TautJob]]) -> list[list[Point] | None]:
+        return blended_paths(prof, shape, [j for _, j in these], log.at, prof.corner_blend_mm, prof.blend_raise_mm)
+
+    first = [*enumerate(jobs), *detoured]  # the straight paths and the fastest detours: blended on the second core
+
+    def here() -> tuple[list[list[Point]], list[list[Point] | None]]:
+        return taut_paths(prof, shape, [j for _, j in rounded], log.at), blends_of(rounded)
+
+    def there() -> list[list[Point] | None]:
+        return blends_of(first)
+
+    halves: tuple[list[list[Point] | None], tuple[list[list[Point]], list[list[Point] | None]]] = both(there, here)
+    first_blends, (rounded_paths, rounded_blends) = halves
+    adds: list[tuple[int, list[Point] | None]] = [
+        *zip([t for t, _ in first], first_blends, strict=True),
+        *zip([t for t, _ in rounded], rounded_paths, strict=True),
+        *zip([t for t, _ in rounded], rounded_blends, strict=True)]
+    out = list(travels)
+    for t, q in adds:
+        if q:
             out[t] = out[t]._replace(candidates=[*out[t].candidates, q], vias=[*out[t].vias, None])
     return out
 
@@ -239,7 +264,17 @@ def _fastest_candidates(travels: list[Travel], prof: MachineProfile) -> list[lis
 
 
 def _fastest_indices(travels: list[Travel], prof: MachineProfile) -> list[int]:
-    """Per travel the index of the candidate path the planner model runs fastest (the first one on ties).
+    """Per travel the index of the candidate path the planner model runs fastest (the first one
+    on ties; :func:`_timed`)."""
+    return _best(travels, _timed(travels, prof))[0]
+
+
+Timed = tuple[list[tuple[int, int]], list[float]]
+"""``(travel, candidate)`` of every candidate timed and its time, s (:func:`_timed`)."""
+
+
+def _timed(travels: list[Travel], prof: MachineProfile) -> Timed:
+    """The time of every candidate of every travel that has more than one (pure).
 
     Each candidate is timed as the chain it is part of: at rest at the travel's origin (after a
     vacuum switch), the vertical lift to the approach point if the profile lifts separately,
@@ -261,9 +296,8 @@ def _fastest_indices(travels: list[Travel], prof: MachineProfile) -> list[int]:
             flat += itertools.chain.from_iterable(pts)
             n_pts.append(len(pts))
             lifts.append(lifted is not None)
-    out = [0] * len(travels)
     if not cand_of:
-        return out
+        return cand_of, []
     xyz = np.asarray(flat, dtype=np.float64).reshape(-1, 3)
     n_seg = np.asarray(n_pts, dtype=np.intp) - 1
     last = np.cumsum(n_pts) - 1  # each chain's last point: no segment starts there
@@ -278,11 +312,18 @@ def _fastest_indices(travels: list[Travel], prof: MachineProfile) -> list[int]:
     rest[first] = True
     owner = np.repeat(np.arange(len(cand_of)), n_seg)
     dur = segments_durations_s(a_pts, b_pts, feeds, rest, prof.timing, prof.limits)
-    tot = np.bincount(owner, weights=dur, minlength=len(cand_of))
-    best: dict[int, tuple[float, int]] = {}
-    for k, (t, c) in enumerate(cand_of):
-        if t not in best or tot[k] < best[t][0] - 1e-9:
-            best[t] = (float(tot[k]), c)
-    for t, (_, c) in best.items():
-        out[t] = c
-    return out
+    return cand_of, np.bincount(owner, weights=dur, minlength=len(cand_of)).tolist()
+
+
+def _best(travels: list[Travel], timed: Timed, detours_only: bool = False) -> tuple[list[int], list[float]]:
+    """Per travel of ``travels`` the index of its fastest candidate by ``timed`` (the first one on
+    ties; 0 where only one was timed) and its time (inf where none was); with ``detours_only``
+    the fastest of its detours (-1 where it has none)."""
+    out = [-1 if detours_only else 0] * len(travels)
+    times = [math.inf] * len(travels)
+    for (t, c), time_s in zip(timed[0], timed[1], strict=True):
+        if detours_only and not travels[t].vias[c]:
+            continue
+        if out[t] < 0 or times[t] == math.inf or time_s < times[t] - 1e-9:
+            out[t], times[t] = c, time_s
+    return out, times

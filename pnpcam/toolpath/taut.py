@@ -437,8 +437,9 @@ def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float
                 out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), z))
         out.append(b)
         return out
-    inner = [(s, z) for s, z in hull[1:-1] if all(abs(s - w) > 1e-9 for w in bends)]
-    inner += [(w, _interp(w, hull)) for w in bends]
+    inner = [(s, z) for s, z in hull[1:-1] if not _near(bends, s)]
+    hs = [q[0] for q in hull]
+    inner += [(w, _interp(w, hull, hs)) for w in bends]
     inner.sort()
     knots = [0.0, *bends, length]
     pts: list[Point] = []
@@ -449,9 +450,16 @@ def _unroll(a: Point, b: Point, xy: list[tuple[float, float]], bends: list[float
     return [*pts, b]
 
 
-def _interp(s: float, hull: list[tuple[float, float]]) -> float:
-    """Height of the hull polyline at ``s`` (the last vertex at or before it, linearly on)."""
-    k = bisect.bisect_right([q[0] for q in hull], s) - 1
+def _near(sorted_s: list[float], s: float) -> bool:
+    """Whether ``s`` is within 1e-9 of a value of ``sorted_s`` (ascending)."""
+    i = bisect.bisect_left(sorted_s, s - 1e-9)
+    return i < len(sorted_s) and sorted_s[i] <= s + 1e-9
+
+
+def _interp(s: float, hull: list[tuple[float, float]], hs: list[float] | None = None) -> float:
+    """Height of the hull polyline at ``s`` (the last vertex at or before it, linearly on);
+    ``hs``: the hull's ``s`` values, if listed already."""
+    k = bisect.bisect_right([q[0] for q in hull] if hs is None else hs, s) - 1
     k = min(max(k, 0), len(hull) - 2)
     (s0, z0), (s1, z1) = hull[k], hull[k + 1]
     return z0 if s1 <= s0 else z0 + (z1 - z0) * (s - s0) / (s1 - s0)
