@@ -9,4 +9,4 @@ Pipeline (each stage a pure function, see ``docs/algorithms.md``)::
 The stages, their modules and the data each passes on: ``docs/architecture.md``.
 """
 
-__version__ = "0.4.0"
+__version__ = "0.5.0"

@@ -46,8 +46,8 @@ def header_text(version: str, machine: str, firmware: str) -> str:
 def built_for(text: str) -> str | None:
     """The machine profile named in a pnpcam program's first line, or None.
 
-    Inverse of :func:`header_text` as emitted: ``(pnpcam 0.4.0 for machine NAME [FIRMWARE])``
-    or ``; pnpcam 0.4.0 for machine NAME [FIRMWARE]``.
+    Inverse of :func:`header_text` as emitted: ``(pnpcam 0.5.0 for machine NAME [FIRMWARE])``
+    or ``; pnpcam 0.5.0 for machine NAME [FIRMWARE]``.
     """
     first = text.split("\n", 1)[0]
     m = _BUILT_FOR.match(first)

@@ -132,11 +132,12 @@ def test_fastest_on_two_cores_is_fastest_on_one(monkeypatch):
 
     monkeypatch.setattr(parallel, "_collect", watched)
     two = fastest(p, prof)
-    assert forks.n == 2  # the stages-by-time candidate, then half the detour walk and the bound
-    assert delivered == [True, True]  # both children's results were used, none recomputed here
+    # the stages-by-time candidate, then half the detour walk and the bound, then the corner blends
+    assert forks.n == 3
+    assert delivered == [True, True, True]  # every child's result was used, none recomputed here
     monkeypatch.setenv(parallel.WORKERS_ENV, "1")
     one = fastest(p, prof)
-    assert forks.n == 2
+    assert forks.n == 3
     assert two.kept == one.kept and two.times_s == one.times_s
     assert two.time_bound == one.time_bound and two.time_bound is not None
     assert np.array_equal(two.plan.sequence.picks, one.plan.sequence.picks)

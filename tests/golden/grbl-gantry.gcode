@@ -1,4 +1,4 @@
-(pnpcam 0.4.0 for machine grbl-gantry [GRBL 1.1])
+(pnpcam 0.5.0 for machine grbl-gantry [GRBL 1.1])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
 (estimated machine time 14.5 s [planner model junction_deviation], lower bound 5.7 s)

@@ -1,4 +1,4 @@
-; pnpcam 0.4.0 for machine klipper-gantry [Klipper]
+; pnpcam 0.5.0 for machine klipper-gantry [Klipper]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
 ; estimated machine time 16.2 s [planner model square_corner], lower bound 6.3 s

@@ -1,4 +1,4 @@
-(pnpcam 0.4.0 for machine linuxcnc-gantry [LinuxCNC 2.9])
+(pnpcam 0.5.0 for machine linuxcnc-gantry [LinuxCNC 2.9])
 (tiny test job)
 (moves 2, paper cost 13, lower bound 13)
 (estimated machine time 13.0 s [planner model stop], lower bound 5.3 s)

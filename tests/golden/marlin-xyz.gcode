@@ -1,4 +1,4 @@
-; pnpcam 0.4.0 for machine marlin-xyz [Marlin 2]
+; pnpcam 0.5.0 for machine marlin-xyz [Marlin 2]
 ; tiny test job
 ; moves 2, paper cost 13, lower bound 13
 ; estimated machine time 22.8 s [planner model junction_deviation], lower bound 9.9 s
