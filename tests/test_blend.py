@@ -19,7 +19,7 @@ from pnpcam.job import build_job, start_position
 from pnpcam.machine.profile import profile_from_dict
 from pnpcam.timing.planner import _junction_v2, _segment_limits
 from pnpcam.timing.ruckig_timing import time_toolpath
-from pnpcam.toolpath.blend import blend_hulls, corner_polygons, step_rad
+from pnpcam.toolpath.blend import blend_hulls, corner_polygons, virtual_radius_mm
 from pnpcam.toolpath.overlap import blends_corners, overlap_travels, with_blends
 from pnpcam.toolpath.taut import TautJob, blended_paths, deviation_mm, taut_paths
 
@@ -218,7 +218,6 @@ def test_a_large_blend_is_no_finer_than_its_speed_can_use():
     assert len(vj2) <= len(fine) + 2
     assert np.all(vj2 <= aj * rho * (1 + 1e-6))
     assert math.sqrt(vj2.min()) > 10.0
-    assert step_rad(20.0, 0.01) < step_rad(3.0, 0.01)
 
 
 def test_blends_make_a_verified_program_faster():
@@ -298,6 +297,7 @@ def test_rounded_bends_stay_in_their_corner_and_turn_within_the_arc_limit(xy, ra
     u = d / length[:, None]
     psi = np.arccos(np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0))
     rv = 0.01 * np.cos(psi / 2) / np.maximum(1.0 - np.cos(psi / 2), 1e-300)  # GRBL's virtual radius at $11 = 0.010
+    assert np.allclose(rv[psi > 1e-3], virtual_radius_mm(psi[psi > 1e-3], 0.01))
     rho = np.minimum(length[:-1], length[1:]) / np.maximum(2 * np.tan(psi / 2), 1e-300)
     # the polygons' inner junctions, between two of their own (equal) sides; a bend too slight to
     # round stays where it was, as it was

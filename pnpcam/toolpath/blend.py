@@ -6,16 +6,18 @@ sharp bend is nearly a stop: at GRBL's default ``$11 = 0.010`` mm a vertical lif
 horizontal travel passes its corner at ~2.6 mm/s, and a path has 5–10 such corners.
 
 A blended path is the taut path over the requirements raised by ``grow_mm`` (every column but
-the start and end ones) with each corner replaced by a polygon about a circular arc of radius at
-most ``radius_mm`` tangent to both legs: circumscribed, its first and last sides on the legs and
-the sides between tangent to the arc, so it lies between the arc and the corner and each of its
-``k`` junctions turns by ``turn / k``.  At a junction of deflection ``φ`` the planner's virtual
-circle has radius ``R(φ) = δ cos(φ/2) / (1 − cos(φ/2))`` (grbl ``planner.c``) and the planner
-passes it at up to ``√(a_j R(φ))``; ``k`` is the most junctions whose ``R`` is at most the arc's
-radius ``r`` (``floor(turn / step_rad(r))``, at least 2), so no junction is passed faster than
-``√(a_j r)``, whose centripetal acceleration on the arc, ``v² / r``, is the axes' limit ``a_j``
-along the turn: the polygon is never run faster than the machine can turn the arc it stands
-for (a finer polygon would be: the planner would pass each of its smaller junctions faster).
+the start and end ones) with each corner replaced by a polygon about a circular arc tangent to
+both legs: circumscribed, its first and last vertices on the legs at most ``radius_mm`` tan(turn/2)
+from the corner and its sides tangent to the arc, so it lies between the arc and the corner
+and each of its ``k`` junctions turns by ``turn / k`` (:func:`_polygon`).  At a junction of
+deflection ``φ`` the planner's virtual circle has radius ``R(φ) = δ cos(φ/2) / (1 − cos(φ/2))``
+(grbl ``planner.c``, :func:`virtual_radius_mm`) and the planner passes it at up to
+``√(a_j R(φ))``; ``k`` is the most junctions whose ``R`` is at most the arc's radius ``r`` (at
+least 2), so no junction between two sides is passed faster than ``√(a_j r)``, whose
+centripetal acceleration on the arc, ``v² / r``, is the axes' limit ``a_j`` along the turn: the
+polygon is never run faster than the machine can turn the arc it stands for (a finer polygon
+would be: the planner would pass each of its smaller junctions faster).  The same polygons
+round a detour's horizontal bends (:func:`corner_polygons`).
 
 Everything is in the unrolled vertical plane of the travel, ``(s, z)`` (``s``: horizontal mm
 along the travel's polyline), where the safety of a path is exact: it must be at or above each
@@ -61,12 +63,13 @@ XY_MAX_STEPS = 12
 Hull = list[tuple[float, float]]
 
 
-def step_rad(radius_mm: float | npt.NDArray[np.float64], deviation_mm: float) -> npt.NDArray[np.float64]:
-    """The polygon step angle (rad) for arcs of ``radius_mm`` under junction deviation
-    ``deviation_mm`` (> 0): the deflection at which the planner's virtual circle has the arc's
-    radius, ``2 acos(r / (r + δ))``."""
-    r = np.asarray(radius_mm, dtype=np.float64)
-    return np.asarray(2.0 * np.arccos(r / (r + deviation_mm)), dtype=np.float64)
+def virtual_radius_mm(turn_rad: npt.NDArray[np.float64] | float, deviation_mm: float) -> npt.NDArray[np.float64]:
+    """The radius (mm) of the junction-deviation planner's virtual circle at a junction turning by
+    ``turn_rad``: ``δ cos(φ/2) / (1 − cos(φ/2))`` (grbl ``planner.c`` ``plan_buffer_line``, with
+    ``sin(θ/2) = cos(φ/2)``); the planner passes the junction at up to ``√(a_j R)``."""
+    c = np.cos(np.asarray(turn_rad, dtype=np.float64) / 2)
+    with np.errstate(divide="ignore"):
+        return np.asarray(deviation_mm * c / (1.0 - c), dtype=np.float64)
 
 
 def blend_hulls(hulls: list[Hull | None], check_job: npt.NDArray[np.intp], check_s: npt.NDArray[np.float64],
@@ -96,23 +99,11 @@ def blend_hulls(hulls: list[Hull | None], check_job: npt.NDArray[np.intp], check
     first = np.cumsum(count) - count
     pos = np.arange(len(flat)) - np.repeat(first, count)
     v = np.nonzero((pos > 0) & (pos < np.repeat(count, count) - 1))[0]  # the corners: inner vertices
-    d_in = flat[v] - flat[v - 1]
-    d_out = flat[v + 1] - flat[v]
-    l_in = np.hypot(d_in[:, 0], d_in[:, 1])
-    l_out = np.hypot(d_out[:, 0], d_out[:, 1])
-    ok = (l_in > 1e-9) & (l_out > 1e-9)
-    u1 = d_in / np.where(ok, l_in, 1.0)[:, None]
-    u2 = d_out / np.where(ok, l_out, 1.0)[:, None]
-    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1.0, 1.0))
+    u1, u2, turn, l_in, l_out, ok = _corners(flat, v)
     share_in = np.where(pos[v] == 1, l_in, l_in * SHARE)  # a first or last leg is one corner's alone
     share_out = np.where(pos[v + 1] == np.repeat(count, count)[v] - 1, l_out, l_out * SHARE)
-    t = np.minimum.reduce([radius_mm * np.tan(turn / 2), share_in, share_out])
-    t = np.where(ok & (turn >= MIN_TURN_RAD) & (turn < math.pi - 1e-6) & (t >= MIN_TANGENT_MM), t, 0.0)
-    # the largest virtual radius each corner's speed can use: v_nom^2 / a along the turn
-    v_nom = np.minimum(_along(u1, vel_sz), _along(u2, vel_sz))
-    ju = u2 - u1
-    ju /= np.maximum(np.hypot(ju[:, 0], ju[:, 1]), 1e-300)[:, None]
-    r_use = v_nom**2 / _along(ju, acc_sz)
+    t = _tangents(turn, ok, radius_mm, share_in, share_out)
+    r_use = _usable_radius(u1, u2, vel_sz, acc_sz)
     # the checks a blend can reach, in the flat order (job, then s): within the span its largest
     # tangent length gives it (a check on the boundary of two spans, both's)
     corner_job = job[v]
@@ -209,26 +200,7 @@ def _blended(flat: npt.NDArray[np.float64], job: npt.NDArray[np.intp], v: npt.ND
     arc and the corner."""
     k, r = _polygon(turn, t, r_use, deviation_mm)
     k = np.where(t > 0, k, 0)
-    on = k >= 2
-    emit = np.ones(len(flat), dtype=np.intp)
-    emit[v] = np.where(on, k, 1)
-    src = np.repeat(np.arange(len(flat)), emit)  # the vertex each emitted point comes from
-    pts = flat[src].copy()
-    cidx = np.full(len(flat), -1, dtype=np.intp)
-    cidx[v] = np.arange(len(v))
-    ci = cidx[src]
-    arc = np.nonzero(ci >= 0)[0]
-    arc = arc[on[ci[arc]]]
-    if len(arc):
-        c = ci[arc]
-        j = arc - np.searchsorted(src, src[arc])  # 0 .. k - 1 along the polygon
-        half = turn[c] / (2 * k[c])
-        beta = (2 * j + 1) * half  # the arc's angle at the middle of the polygon's side j
-        nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]  # toward the arc's centre
-        nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
-        centre = flat[v[c]] - (r[c] * np.tan(turn[c] / 2))[:, None] * u1[c] + r[c][:, None] * nrm
-        out = (r[c] / np.cos(half))[:, None]
-        pts[arc] = centre + out * (np.sin(beta)[:, None] * u1[c] - np.cos(beta)[:, None] * nrm)
+    pts, src, arc = _emit(flat, v, u1, u2, turn, k, r)
     pjob = job[src]
     # a polygon starting or ending where its leg does (the whole first or last leg taken)
     # repeats that point: the path's own point is kept
@@ -247,7 +219,7 @@ def _polygon(turn: npt.NDArray[np.float64], t: npt.NDArray[np.float64], r_use: n
     ``t`` from the corner on the legs): ``(k, r)``, its number of junctions and the radius of the
     arc it is circumscribed about.  With ``k`` equal junctions its first and last vertices lie
     ``t`` from the corner when ``r = t / (tan(turn/2) - tan(turn/2k))``; ``k`` is the most (at
-    most ``max_steps``) whose junction's virtual radius (:func:`step_rad`) is at most that
+    most ``max_steps``) whose junction's virtual radius (:func:`virtual_radius_mm`) is at most that
     ``r``, and no finer than the corner's speed can use (``r_use``) past two; 0 where not even
     two fit (no blend).  Shapes broadcast."""
     ks = np.arange(2, max_steps + 1, dtype=np.float64)
@@ -255,12 +227,76 @@ def _polygon(turn: npt.NDArray[np.float64], t: npt.NDArray[np.float64], r_use: n
     half = phi / (2 * ks)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.asarray(t, dtype=np.float64)[..., None] / (np.tan(phi / 2) - np.tan(half))
-        rv = deviation_mm * np.cos(half) / (1.0 - np.cos(half))  # the planner's virtual radius
+    rv = virtual_radius_mm(2 * half, deviation_mm)  # at each junction
     fits = (rv <= r) & ((ks == 2) | (rv <= np.asarray(r_use, dtype=np.float64)[..., None])) & (r > 0)
     best = np.where(fits.any(axis=-1), fits.shape[-1] - 1 - np.argmax(fits[..., ::-1], axis=-1), -1)
     k = np.where(best >= 0, best + 2, 0).astype(np.intp)
     r_k = np.take_along_axis(r, np.maximum(best, 0)[..., None], axis=-1)[..., 0]
     return k, np.where(k > 0, r_k, 0.0)
+
+
+def _corners(flat: npt.NDArray[np.float64], v: npt.NDArray[np.intp]) -> tuple[
+        npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64],
+        npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """At each corner ``v`` of the flat polylines ``flat`` (``(p, 2)``; a corner's neighbours in
+    ``flat`` are its legs' other ends): the unit directions of its legs in and out (``(c, 2)``),
+    its turn (rad), the legs' lengths (mm) and whether both have any."""
+    d_in, d_out = flat[v] - flat[v - 1], flat[v + 1] - flat[v]
+    l_in, l_out = np.hypot(d_in[:, 0], d_in[:, 1]), np.hypot(d_out[:, 0], d_out[:, 1])
+    ok = (l_in > 1e-9) & (l_out > 1e-9)
+    u1 = d_in / np.where(ok, l_in, 1.0)[:, None]
+    u2 = d_out / np.where(ok, l_out, 1.0)[:, None]
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1.0, 1.0))
+    return u1, u2, turn, l_in, l_out, ok
+
+
+def _tangents(turn: npt.NDArray[np.float64], ok: npt.NDArray[np.bool_], radius_mm: float,
+              room_in: npt.NDArray[np.float64], room_out: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Each corner's largest tangent length (mm): an arc of ``radius_mm`` within the room on
+    its legs; 0 where it turns too little (:data:`MIN_TURN_RAD`), back on itself or the length
+    would be too short (:data:`MIN_TANGENT_MM`)."""
+    t = np.minimum.reduce([radius_mm * np.tan(turn / 2), room_in, room_out])
+    return np.asarray(np.where(ok & (turn >= MIN_TURN_RAD) & (turn < math.pi - 1e-6) & (t >= MIN_TANGENT_MM), t, 0.0),
+                      dtype=np.float64)
+
+
+def _usable_radius(u1: npt.NDArray[np.float64], u2: npt.NDArray[np.float64], vel: tuple[float, float],
+                   acc: tuple[float, float]) -> npt.NDArray[np.float64]:
+    """The largest virtual radius each corner's speed can use: ``v² / a`` for the slower leg's
+    nominal speed ``v`` and the acceleration ``a`` along the turn (both axes' limits ``vel``,
+    ``acc`` of the plane)."""
+    v_nom = np.minimum(_along(u1, vel), _along(u2, vel))
+    ju = u2 - u1
+    ju /= np.maximum(np.hypot(ju[:, 0], ju[:, 1]), 1e-300)[:, None]
+    return np.asarray(v_nom**2 / _along(ju, acc), dtype=np.float64)
+
+
+def _emit(flat: npt.NDArray[np.float64], v: npt.NDArray[np.intp], u1: npt.NDArray[np.float64],
+          u2: npt.NDArray[np.float64], turn: npt.NDArray[np.float64], k: npt.NDArray[np.intp],
+          r: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """``flat`` with each corner ``v`` of ``k >= 2`` junctions replaced by its polygon's ``k``
+    vertices (about the arc of radius ``r`` tangent to both legs, :func:`_polygon`): the points,
+    the index in ``flat`` each comes from, and which points are polygon vertices."""
+    on = k >= 2
+    emit = np.ones(len(flat), dtype=np.intp)
+    emit[v] = np.where(on, k, 1)
+    src = np.repeat(np.arange(len(flat)), emit)  # the vertex each emitted point comes from
+    pts = flat[src].copy()
+    cidx = np.full(len(flat), -1, dtype=np.intp)
+    cidx[v] = np.arange(len(v))
+    ci = cidx[src]
+    arc = np.nonzero(ci >= 0)[0]
+    arc = arc[on[ci[arc]]]
+    if len(arc):
+        c = ci[arc]
+        j = arc - np.searchsorted(src, src[arc])  # 0 .. k - 1 along the polygon
+        half = turn[c] / (2 * k[c])
+        beta = (2 * j + 1) * half  # the arc's angle at the middle of the polygon's side j
+        nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]  # toward the arc's centre
+        nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
+        centre = flat[v[c]] - (r[c] * np.tan(turn[c] / 2))[:, None] * u1[c] + r[c][:, None] * nrm
+        pts[arc] = centre + (r[c] / np.cos(half))[:, None] * (np.sin(beta)[:, None] * u1[c] - np.cos(beta)[:, None] * nrm)
+    return pts, src, arc
 
 
 def _heights(pts: npt.NDArray[np.float64], pjob: npt.NDArray[np.intp], cj: npt.NDArray[np.intp],
@@ -299,38 +335,12 @@ def corner_polygons(polylines: list[list[tuple[float, float]]], radius_mm: float
     line = np.repeat(np.arange(n), count)
     pos = np.arange(len(flat)) - np.repeat(np.cumsum(count) - count, count)
     w = np.nonzero((pos > 0) & (pos < np.repeat(count, count) - 1))[0]  # the bends
-    d_in, d_out = flat[w] - flat[w - 1], flat[w + 1] - flat[w]
-    l_in, l_out = np.hypot(d_in[:, 0], d_in[:, 1]), np.hypot(d_out[:, 0], d_out[:, 1])
-    ok = (l_in > 1e-9) & (l_out > 1e-9)
-    u1 = d_in / np.where(ok, l_in, 1.0)[:, None]
-    u2 = d_out / np.where(ok, l_out, 1.0)[:, None]
-    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1.0, 1.0))
-    t = np.minimum.reduce([radius_mm * np.tan(turn / 2), l_in * SHARE, l_out * SHARE])
-    t = np.where(ok & (turn >= MIN_TURN_RAD) & (turn < math.pi - 1e-6) & (t >= MIN_TANGENT_MM), t, 0.0)
-    v_nom = np.minimum(_along(u1, (vel[0], vel[1])), _along(u2, (vel[0], vel[1])))
-    ju = u2 - u1
-    ju /= np.maximum(np.hypot(ju[:, 0], ju[:, 1]), 1e-300)[:, None]
-    k, r = _polygon(turn, t, v_nom**2 / _along(ju, (acc[0], acc[1])), deviation_mm, XY_MAX_STEPS)
+    u1, u2, turn, l_in, l_out, ok = _corners(flat, w)
+    t = _tangents(turn, ok, radius_mm, l_in * SHARE, l_out * SHARE)
+    k, r = _polygon(turn, t, _usable_radius(u1, u2, (vel[0], vel[1]), (acc[0], acc[1])), deviation_mm, XY_MAX_STEPS)
     k = np.where(t > 0, k, 0)
     on = k >= 2
-    emit = np.ones(len(flat), dtype=np.intp)
-    emit[w] = np.where(on, k, 1)
-    src = np.repeat(np.arange(len(flat)), emit)
-    pts = flat[src].copy()
-    bidx = np.full(len(flat), -1, dtype=np.intp)
-    bidx[w] = np.arange(len(w))
-    bi = bidx[src]
-    arc = np.nonzero(bi >= 0)[0]
-    arc = arc[on[bi[arc]]]
-    if len(arc):
-        c = bi[arc]
-        j = arc - np.searchsorted(src, src[arc])
-        half = turn[c] / (2 * k[c])
-        beta = (2 * j + 1) * half
-        nrm = u2[c] - np.einsum("ij,ij->i", u2[c], u1[c])[:, None] * u1[c]
-        nrm /= np.maximum(np.hypot(nrm[:, 0], nrm[:, 1]), 1e-300)[:, None]
-        centre = flat[w[c]] - (r[c] * np.tan(turn[c] / 2))[:, None] * u1[c] + r[c][:, None] * nrm
-        pts[arc] = centre + (r[c] / np.cos(half))[:, None] * (np.sin(beta)[:, None] * u1[c] - np.cos(beta)[:, None] * nrm)
+    pts, src, _ = _emit(flat, w, u1, u2, turn, k, r)
     owner = line[src]
     inner = (pos[src] > 0) & (pos[src] < np.repeat(count, count)[src] - 1)  # not the polylines' ends
     rounded = np.zeros(n, dtype=bool)
