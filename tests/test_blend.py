@@ -17,11 +17,11 @@ from pnpcam.errors import ProfileError
 from pnpcam.geometry import MARGIN_TOL_MM
 from pnpcam.job import build_job, start_position
 from pnpcam.machine.profile import profile_from_dict
-from pnpcam.timing.planner import _junction_v2, _segment_limits
+from pnpcam.timing.planner import _junction_v2, _segment_limits, junction_deviation_mm
 from pnpcam.timing.ruckig_timing import time_toolpath
 from pnpcam.toolpath.blend import blend_hulls, corner_polygons, virtual_radius_mm
 from pnpcam.toolpath.overlap import blends_corners, overlap_travels, with_blends
-from pnpcam.toolpath.taut import TautJob, blended_paths, deviation_mm, taut_paths
+from pnpcam.toolpath.taut import TautJob, blended_paths, taut_paths
 
 
 def margin_violations(h: np.ndarray, prof, pts, carrying: bool, n: int = 600) -> list[tuple]:
@@ -171,7 +171,7 @@ def _corner_junctions(radius: float):
     prof = profile("grbl-gantry")
     lim = prof.limits
     out = blend_hulls([[(0.0, 0.0), (0.0, 50.0), (50.0, 50.0)]], np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0),
-                      radius, deviation_mm(prof), (lim.max_velocity_mm_s[0], lim.max_velocity_mm_s[2]),
+                      radius, junction_deviation_mm(prof.timing, prof.limits), (lim.max_velocity_mm_s[0], lim.max_velocity_mm_s[2]),
                       (lim.max_accel_mm_s2[0], lim.max_accel_mm_s2[2]))[0]
     assert out is not None
     pts = np.asarray([(s, 0.0, z) for s, z in out])
@@ -243,7 +243,7 @@ def test_blends_make_a_verified_program_faster():
 def test_a_stop_planner_gets_no_blends():
     """LinuxCNC under G61 stops at every vertex: a blend would only add stops, so none is made."""
     prof = dataclasses.replace(profile("linuxcnc-gantry"), corner_blend_mm=40.0)
-    assert deviation_mm(prof) == 0.0 and not blends_corners(prof)
+    assert junction_deviation_mm(prof.timing, prof.limits) == 0.0 and not blends_corners(prof)
 
 
 @pytest.mark.parametrize(("key", "value", "says"), [("corner_blend_mm", -1.0, "corner_blend_mm"),
@@ -275,7 +275,7 @@ def test_rounded_bends_stay_in_their_corner_and_turn_within_the_arc_limit(xy, ra
         return
     prof = profile("grbl-gantry")
     lim = prof.limits
-    out = corner_polygons([xy], radius, deviation_mm(prof), lim.max_velocity_mm_s[:2], lim.max_accel_mm_s2[:2])[0]
+    out = corner_polygons([xy], radius, junction_deviation_mm(prof.timing, prof.limits), lim.max_velocity_mm_s[:2], lim.max_accel_mm_s2[:2])[0]
     if out is None:
         return
     line = np.asarray([xy[0], *out, xy[-1]], dtype=np.float64)

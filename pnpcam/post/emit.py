@@ -125,24 +125,23 @@ def emit(tp: Toolpath, prof: MachineProfile, header: tuple[str, ...] = ()) -> Pr
     moves = tp.move.tolist()
     picks = tp.picks.tolist()
     places = tp.places.tolist()
-    words_of: tuple[dict[float, str], ...] = ({}, {}, {})  # "X12.5" per axis and value: coordinates repeat
+    words_of: dict[tuple[str, float], str] = {}  # "X12.5" per axis and value: coordinates repeat
 
-    def words(x: float, y: float, z: float) -> str:
-        out = []
-        for letter, v, known in (("X", x, words_of[0]), ("Y", y, words_of[1]), ("Z", z, words_of[2])):
-            if v == v:  # not NaN
-                w = known.get(v)
-                if w is None:
-                    w = known[v] = f"{letter}{fmt_num(v, dec)}"
-                out.append(w)
-        return " ".join(out)
+    def word(letter: str, v: float) -> str:
+        w = words_of.get((letter, v))
+        if w is None:
+            w = words_of[(letter, v)] = f"{letter}{fmt_num(v, dec)}"
+        return w
 
     cur = [float("nan")] * 3
     for n, k in enumerate(kinds):
         if k in (RAPID, FEED):
-            p = xyz[n]
-            cur = [v if v == v else c for v, c in zip(p, cur, strict=True)]
-            line = ("G0 " if k == RAPID else "G1 ") + words(p[0], p[1], p[2])
+            cur = [v if v == v else c for v, c in zip(xyz[n], cur, strict=True)]
+            words = ["G0" if k == RAPID else "G1"]
+            for letter, v in zip("XYZ", xyz[n], strict=True):
+                if v == v:  # not NaN
+                    words.append(word(letter, v))
+            line = " ".join(words)
             if k == FEED:
                 line += f" F{fmt_num(feeds[n], dec)}"
             else:

@@ -149,7 +149,7 @@ def _junction_v2(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], ve
     with np.errstate(divide="ignore", invalid="ignore"):
         r_jd = np.where(bend, sin_d2 / np.where(bend, 1.0 - sin_d2, 1.0), 0.0)
         if model.planner == "square_corner":
-            jd = model.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(limits.max_accel_mm_s2[0])
+            jd = junction_deviation_mm(model, limits)
             tan_d2 = sin_d2 / np.sqrt(np.maximum(0.5 * (1.0 + cos_t), 1e-300))
             v2 = np.minimum.reduce([r_jd * jd * acc[1:], r_jd * jd * acc[:-1],
                                     0.5 * length[1:] * acc[1:] * tan_d2, 0.5 * length[:-1] * acc[:-1] * tan_d2])
@@ -164,6 +164,18 @@ def _junction_v2(u: npt.NDArray[np.float64], length: npt.NDArray[np.float64], ve
     # a reversal stops (grbl MINIMUM_JUNCTION_SPEED = 0); straight on runs at the nominal speeds
     vj2[1:-1] = np.where(cos_t < -0.999999, cap, np.where(cos_t > 0.999999, 0.0, np.minimum(v2, cap)))
     return vj2
+
+
+def junction_deviation_mm(model: TimingModel, limits: Limits) -> float:
+    """The junction deviation (mm) the planner model turns corners with: GRBL's and Marlin's own
+    (``junction_deviation``), Klipper's from its square corner velocity (``square_corner``:
+    ``scv² (√2 − 1) / max_accel``, klippy ``toolhead.py``); 0 for the ``stop`` model, which
+    stops at every corner."""
+    if model.planner == "junction_deviation":
+        return model.junction_deviation_mm
+    if model.planner == "square_corner":
+        return model.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(limits.max_accel_mm_s2[0])
+    return 0.0
 
 
 def _trapezoids(length: npt.NDArray[np.float64], vel: npt.NDArray[np.float64], acc: npt.NDArray[np.float64],

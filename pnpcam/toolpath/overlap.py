@@ -31,11 +31,11 @@ from pnpcam.machine.profile import MachineProfile
 from pnpcam.parallel import both
 from pnpcam.plan.model import NO_BUDGET, Budget
 from pnpcam.plan.planner import Plan
-from pnpcam.timing.planner import segments_durations_s
+from pnpcam.timing.planner import junction_deviation_mm, segments_durations_s
 from pnpcam.toolpath.blend import corner_polygons
 from pnpcam.toolpath.detours import DetourWalk, WalkRunner, in_turn
 from pnpcam.toolpath.ops import DWELL, FEED, MARK, RAPID, VAC_OFF, VAC_ON, Toolpath
-from pnpcam.toolpath.taut import Point, TautJob, blended_paths, deviation_mm, taut_paths
+from pnpcam.toolpath.taut import Point, TautJob, blended_paths, taut_paths
 from pnpcam.toolpath.template import NAN, cell_top_mm, without_null_moves
 
 
@@ -64,7 +64,7 @@ def toolpath(plan: Plan, prof: MachineProfile, detours: bool = True, walk: WalkR
 def blends_corners(prof: MachineProfile) -> bool:
     """Whether ``prof``'s travels get corner blends: ``motion.corner_blend_mm`` > 0 under a
     planner that runs through corners (not ``stop``)."""
-    return prof.corner_blend_mm > 0 and deviation_mm(prof) > 0
+    return prof.corner_blend_mm > 0 and junction_deviation_mm(prof.timing, prof.limits) > 0
 
 
 #: a travel's best detour is also made with its horizontal bends rounded when it is within this
@@ -101,7 +101,8 @@ def with_blends(plan: Plan, prof: MachineProfile, travels: list[Travel]) -> list
     lim = prof.limits
     ts = list(near)
     vias = corner_polygons([[(jobs[t].a[0], jobs[t].a[1]), *near[t], (jobs[t].b[0], jobs[t].b[1])] for t in ts],
-                           prof.corner_blend_mm, deviation_mm(prof), lim.max_velocity_mm_s[:2], lim.max_accel_mm_s2[:2])
+                           prof.corner_blend_mm, junction_deviation_mm(prof.timing, lim), lim.max_velocity_mm_s[:2],
+                           lim.max_accel_mm_s2[:2])
     rounded = [(t, jobs[t]._replace(via=v)) for t, v in zip(ts, vias, strict=True) if v is not None]
     detoured = [(t, jobs[t]._replace(via=v)) for t, v in via_of.items()]
     shape = plan.heights_initial.shape
@@ -259,14 +260,9 @@ def travels_toolpath(plan: Plan, prof: MachineProfile, travels: list[Travel]) ->
 
 
 def _fastest_candidates(travels: list[Travel], prof: MachineProfile) -> list[list[Point]]:
-    """Per travel the candidate path the planner model runs fastest (:func:`_fastest_indices`)."""
-    return [tr.candidates[c] for tr, c in zip(travels, _fastest_indices(travels, prof), strict=True)]
-
-
-def _fastest_indices(travels: list[Travel], prof: MachineProfile) -> list[int]:
-    """Per travel the index of the candidate path the planner model runs fastest (the first one
-    on ties; :func:`_timed`)."""
-    return _best(travels, _timed(travels, prof))[0]
+    """Per travel the candidate path the planner model runs fastest (the first one on ties;
+    :func:`_timed`)."""
+    return [tr.candidates[c] for tr, c in zip(travels, _best(travels, _timed(travels, prof))[0], strict=True)]
 
 
 Timed = tuple[list[tuple[int, int]], list[float]]

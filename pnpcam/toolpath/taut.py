@@ -33,6 +33,7 @@ import numpy.typing as npt
 
 from pnpcam.geometry import slabs
 from pnpcam.machine.profile import MachineProfile
+from pnpcam.timing.planner import junction_deviation_mm
 from pnpcam.toolpath.blend import Hull, blend_hulls
 
 #: a tool-tip point ``(x, y, z)``, work mm
@@ -163,7 +164,7 @@ def _taut_batch(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob
     check_z = np.concatenate([req_m, req_m, np.asarray([jobs[c].a[2] + jobs[c].lift_mm for c in lj.tolist()], dtype=np.float64)])
     order = np.lexsort((check_s, check_job))
     check_job, check_s, check_z = check_job[order], check_s[order], check_z[order]
-    dev = deviation_mm(prof)
+    dev = junction_deviation_mm(prof.timing, prof.limits)
     lim = prof.limits
     vel_sz = (min(lim.max_velocity_mm_s[:2]), lim.max_velocity_mm_s[2])
     acc_sz = (min(lim.max_accel_mm_s2[:2]), lim.max_accel_mm_s2[2])
@@ -172,18 +173,6 @@ def _taut_batch(prof: MachineProfile, shape: tuple[int, ...], jobs: list[TautJob
         return blend_hulls(hulls, check_job, check_s, check_z, blend_radius_mm, dev, vel_sz, acc_sz)
 
     return _taut_all(jobs, xys, bends_of, lengths, cand, s_in, s_out, req_g, at_start, blend)
-
-
-def deviation_mm(prof: MachineProfile) -> float:
-    """The junction deviation (mm) the profile's planner model turns corners with: GRBL's and
-    Marlin's own, Klipper's from its square corner velocity (klippy ``toolhead.py``); 0 for the
-    ``stop`` model (it stops at every corner: nothing to blend)."""
-    tm = prof.timing
-    if tm.planner == "junction_deviation":
-        return tm.junction_deviation_mm
-    if tm.planner == "square_corner":
-        return tm.square_corner_velocity_mm_s ** 2 * (math.sqrt(2.0) - 1.0) / float(prof.limits.max_accel_mm_s2[0])
-    return 0.0
 
 
 def _leg_columns(lg: npt.NDArray[np.float64], bl: npt.NDArray[np.intp], o: tuple[float, float, float], p: float
